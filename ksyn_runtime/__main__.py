@@ -1,0 +1,7 @@
+"""``python -m ksyn_runtime`` is ``ksyn``."""
+
+import sys
+
+from ksyn_runtime.cli import main
+
+sys.exit(main())

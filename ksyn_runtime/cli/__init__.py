@@ -1,0 +1,96 @@
+"""The ``ksyn`` command: one entry point, subcommands gathered from plugins.
+
+Every subcommand, the core's included, is a ``CommandSpec`` returned by a plugin's ``ksyn_commands``
+hook, so a third-party plugin adds ``ksyn <its-verb>`` exactly as the built-ins do. Examples::
+
+    ksyn run tasks/mount_bulb.yaml          # run a task on the simulated cell
+    ksyn validate tasks/*.yaml              # check task files, file:line:col errors
+    ksyn plugins                            # what is installed
+    ksyn hand status --port /dev/ttyUSB0    # talk to an INSPIRE hand
+
+User mistakes exit 2 with one line naming the file and the problem; a failed task exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from ksyn_runtime.errors import KsynError, UserInputError
+
+#: Help for top-level words that group several subcommands.
+GROUP_HELP = {
+    "train": "train a model (synergies, perception)",
+    "eval": "evaluate a model (perception, segmentation)",
+    "bench": "benchmarks against a baseline run in the same process",
+    "model": "inspect model files",
+    "log": "inspect MCAP run logs",
+    "hand": "tools for a real or emulated INSPIRE hand",
+    "sim": "simulated-cell tools (demonstrations)",
+}
+
+
+def build_parser(registry=None) -> argparse.ArgumentParser:
+    """The argparse tree of every command the loaded plugins provide."""
+    from ksyn_runtime.registry import default_registry
+
+    registry = registry or default_registry()
+    parser = argparse.ArgumentParser(
+        prog="ksyn", description=__doc__.split("\n\n")[0],
+        epilog="Run 'ksyn COMMAND --help' for a command's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    from ksyn_runtime import __version__
+    parser.add_argument("--version", action="version", version=f"ksyn {__version__}")
+    subparsers: dict[tuple[str, ...], argparse._SubParsersAction] = {
+        (): parser.add_subparsers(dest="command", metavar="COMMAND")}
+    parsers: dict[tuple[str, ...], argparse.ArgumentParser] = {(): parser}
+    group_help = dict(GROUP_HELP)
+    specs = sorted(registry.commands(), key=lambda s: s.path)
+    for spec in specs:
+        group_help.update(spec.group_help)
+    for spec in specs:
+        for depth in range(1, len(spec.path)):
+            prefix = spec.path[:depth]
+            if prefix not in parsers:
+                sub = subparsers[prefix[:-1]].add_parser(
+                    prefix[-1], help=group_help.get(" ".join(prefix), ""),
+                    description=group_help.get(" ".join(prefix), ""))
+                parsers[prefix] = sub
+                subparsers[prefix] = sub.add_subparsers(dest="_".join(prefix) + "_command",
+                                                        metavar="COMMAND", required=True)
+        parent = subparsers[spec.path[:-1]]
+        sub = parent.add_parser(spec.path[-1], help=spec.help,
+                                description=spec.description or spec.help,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+        spec.configure(sub)
+        sub.set_defaults(_run=spec.run)
+        parsers[spec.path] = sub
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ksyn`` console script; returns the exit code."""
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        run = getattr(args, "_run", None)
+        if run is None:
+            parser.print_help()
+            return 2
+        return int(run(args) or 0)
+    except UserInputError as exc:
+        print(f"ksyn: error: {exc}", file=sys.stderr)
+        return 2
+    except KsynError as exc:
+        print(f"ksyn: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("ksyn: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

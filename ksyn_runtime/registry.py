@@ -1,0 +1,180 @@
+"""Plugin manager: entry-point discovery, selection of backends by kind and name, clear errors.
+
+``get_plugin_manager()`` adds the hook specs, loads every module of the entry-point group ``ksyn``
+(the built-ins in ``plugins/`` are registered there exactly like a third party's), and remembers the
+plugins that failed to import so that ``ksyn plugins`` can report them by name while the others work.
+Set ``KSYN_DISABLE_PLUGINS=name1,name2`` to block plugins by entry-point name, or
+``KSYN_NO_AUTOLOAD=1`` to load none (tests register what they need).
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import traceback
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Any
+
+import pluggy
+
+from ksyn_runtime import hookspecs
+from ksyn_runtime.errors import PluginError, UserInputError
+from ksyn_runtime.hookspecs import BACKEND_KINDS, BackendSpec, CommandSpec
+
+ENTRY_POINT_GROUP = "ksyn"
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    """What ``ksyn plugins`` shows about one loaded (or failed) plugin."""
+
+    name: str
+    module: str
+    version: str
+    origin: str            # distribution name, or "registered in process"
+    error: str | None = None
+
+
+class Registry:
+    """The loaded plugins and what they provide."""
+
+    def __init__(self, pm: pluggy.PluginManager, plugins: list[PluginInfo]) -> None:
+        self.pm = pm
+        self.plugins = plugins
+        self._backends: dict[tuple[str, str], tuple[BackendSpec, str]] | None = None
+        self._skills: dict[str, tuple[type, str]] | None = None
+
+    # -- backends -----------------------------------------------------------------------------
+    def backends(self) -> dict[tuple[str, str], tuple[BackendSpec, str]]:
+        """Every backend as ``{(kind, name): (spec, plugin_name)}``."""
+        if self._backends is None:
+            found: dict[tuple[str, str], tuple[BackendSpec, str]] = {}
+            for plugin, result in self._call_each("ksyn_backends"):
+                for spec in result or ():
+                    if spec.kind not in BACKEND_KINDS:
+                        raise PluginError(f"plugin {plugin!r} provides a backend of unknown kind "
+                                          f"{spec.kind!r}; kinds are {', '.join(BACKEND_KINDS)}", plugin)
+                    key = (spec.kind, spec.name)
+                    if key in found:
+                        raise PluginError(f"{spec.kind} backend {spec.name!r} is provided by both "
+                                          f"{found[key][1]!r} and {plugin!r}", plugin)
+                    found[key] = (spec, plugin)
+            self._backends = found
+        return self._backends
+
+    def backend_names(self, kind: str) -> list[str]:
+        return sorted(name for (k, name) in self.backends() if k == kind)
+
+    def backend(self, kind: str, name: str) -> BackendSpec:
+        """The backend spec of ``kind`` called ``name``; an error lists the installed names."""
+        if kind not in BACKEND_KINDS:
+            raise UserInputError(f"unknown backend kind {kind!r}; kinds are {', '.join(BACKEND_KINDS)}")
+        try:
+            return self.backends()[(kind, name)][0]
+        except KeyError:
+            names = self.backend_names(kind)
+            hint = difflib.get_close_matches(name, names, n=1)
+            msg = f"no {kind} backend named {name!r}; installed: {', '.join(names) or 'none'}"
+            if hint:
+                msg += f" (did you mean {hint[0]!r}?)"
+            failed = [p for p in self.plugins if p.error]
+            if failed:
+                msg += "; plugins that failed to load: " + ", ".join(p.name for p in failed)
+            raise UserInputError(msg) from None
+
+    def create(self, kind: str, name: str, **params: Any) -> Any:
+        """Build backend ``kind``/``name`` from its parameters."""
+        spec = self.backend(kind, name)
+        try:
+            return spec.factory(**params)
+        except TypeError as exc:
+            raise UserInputError(f"{kind} backend {name!r}: bad parameters: {exc}") from exc
+
+    # -- skills and commands ------------------------------------------------------------------
+    def skills(self) -> dict[str, type]:
+        """Every skill as ``{yaml_name: behaviour_class}``."""
+        if self._skills is None:
+            found: dict[str, tuple[type, str]] = {}
+            for plugin, result in self._call_each("ksyn_skills"):
+                for name, cls in result or ():
+                    if name in found:
+                        raise PluginError(f"skill {name!r} is provided by both {found[name][1]!r} and "
+                                          f"{plugin!r}", plugin)
+                    found[name] = (cls, plugin)
+            self._skills = found
+        return {name: cls for name, (cls, _) in self._skills.items()}
+
+    def commands(self) -> list[CommandSpec]:
+        out: list[CommandSpec] = []
+        for _plugin, result in self._call_each("ksyn_commands"):
+            out.extend(result or ())
+        return out
+
+    def _call_each(self, hook: str):
+        """Call ``hook`` on each plugin separately, so one broken plugin is named, not fatal."""
+        for plugin in self.pm.get_plugins():
+            impl = getattr(plugin, hook, None)
+            if impl is None:
+                continue
+            name = self.pm.get_name(plugin) or repr(plugin)
+            try:
+                yield name, impl()
+            except Exception as exc:  # a broken plugin must not break the others
+                self._mark_failed(name, f"{hook}() raised {type(exc).__name__}: {exc}")
+
+    def _mark_failed(self, name: str, error: str) -> None:
+        self.plugins = [PluginInfo(p.name, p.module, p.version, p.origin, error) if p.name == name else p
+                        for p in self.plugins]
+
+
+def _entry_points() -> list[metadata.EntryPoint]:
+    return sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda ep: ep.name)
+
+
+def get_plugin_manager(extra_plugins: list[tuple[str, Any]] | None = None,
+                       autoload: bool | None = None) -> Registry:
+    """Build the plugin manager: specs, entry-point plugins, then ``extra_plugins``.
+
+    Entry points are loaded in name order; hook calls then run in pluggy's LIFO order, which only
+    matters for the order of listings since no hook is ``firstresult``.
+    """
+    pm = pluggy.PluginManager(ENTRY_POINT_GROUP)
+    pm.add_hookspecs(hookspecs)
+    infos: list[PluginInfo] = []
+    if autoload is None:
+        autoload = os.environ.get("KSYN_NO_AUTOLOAD", "") not in ("1", "true", "yes")
+    blocked = {b.strip() for b in os.environ.get("KSYN_DISABLE_PLUGINS", "").split(",") if b.strip()}
+    if autoload:
+        for ep in _entry_points():
+            if ep.name in blocked:
+                continue
+            dist = getattr(ep, "dist", None)
+            version = dist.version if dist is not None else "?"
+            origin = dist.metadata["Name"] if dist is not None else "?"
+            try:
+                module = ep.load()
+            except Exception as exc:  # report by name, keep the others
+                last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+                where = f" ({last.filename}:{last.lineno})" if last else ""
+                infos.append(PluginInfo(ep.name, ep.value, version, origin,
+                                        f"{type(exc).__name__}: {exc}{where}"))
+                continue
+            pm.register(module, name=ep.name)
+            infos.append(PluginInfo(ep.name, ep.value, version, origin))
+    for name, module in extra_plugins or ():
+        pm.register(module, name=name)
+        infos.append(PluginInfo(name, getattr(module, "__name__", repr(module)), "-", "registered in process"))
+    pm.check_pending()
+    return Registry(pm, infos)
+
+
+_default: Registry | None = None
+
+
+def default_registry() -> Registry:
+    """The process-wide registry, built on first use."""
+    global _default
+    if _default is None:
+        _default = get_plugin_manager()
+    return _default

@@ -1,0 +1,1 @@
+"""ksyn_baselines plugin package."""

@@ -1,0 +1,1 @@
+"""ksyn_files plugin package."""

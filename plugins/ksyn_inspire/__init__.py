@@ -1,0 +1,1 @@
+"""ksyn_inspire plugin package."""

@@ -1,0 +1,1 @@
+"""ksyn_realsense plugin package."""

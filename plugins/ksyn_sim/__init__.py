@@ -1,0 +1,1 @@
+"""ksyn_sim plugin package."""
