@@ -106,6 +106,10 @@ class HandGoal:
     current_limit_a: np.ndarray | None = None
     stop_on_contact: bool = False
     synergy: np.ndarray | None = None     # (n_steps, n_synergies), for the log only
+    #: The object the plan was made for (label, oriented extent in metres). Real hands ignore it;
+    #: the simulated hand uses it to place the virtual object between the fingers.
+    object_label: str = ""
+    object_extent_m: np.ndarray | None = None
 
 
 @dataclass(kw_only=True)

@@ -18,8 +18,10 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_plugins",      # plugins
     "ksyn_runtime.cli.cmd_serve",        # serve
     "ksyn_runtime.cli.cmd_log",          # log info
-    "ksyn_runtime.cli.cmd_perception",   # detect, train/eval perception, eval segmentation, bench perception
-    "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info, bench synergies, bench kmp
+    "ksyn_runtime.cli.cmd_perception",   # detect, eval segmentation, bench perception
+    "ksyn_runtime.cli.cmd_recognition",  # train perception, eval perception
+    "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info, bench synergies
+    "ksyn_runtime.cli.cmd_kmp_bench",    # bench kmp
     "ksyn_runtime.cli.cmd_bench_tree",   # bench tree
 )
 

@@ -1,0 +1,46 @@
+"""Where ksyn keeps files it makes on its own: cached default models, run logs.
+
+``cache_dir()`` is ``$KSYN_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ksyn``, else ``~/.cache/ksyn``.
+Cached files are keyed by what made them (a hash of the training settings and the package
+version) so that a changed trainer never serves a stale model.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from ksyn_runtime import __version__
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("KSYN_CACHE_DIR")
+    if root:
+        path = Path(root)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        path = (Path(xdg) if xdg else Path.home() / ".cache") / "ksyn"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def cache_key(kind: str, settings: dict[str, Any]) -> str:
+    """A short stable key for a cached artefact made with ``settings``."""
+    blob = json.dumps({"kind": kind, "version": __version__, "settings": settings},
+                      sort_keys=True, default=str)
+    return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a crash never leaves a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
