@@ -19,6 +19,19 @@ from collections.abc import Sequence
 
 from ksyn_runtime.errors import KsynError, UserInputError
 
+DESCRIPTION = ("ksyn: grasp and manipulate objects with vision-adapted kernelized synergies.\n"
+               "Task trees in YAML, backends as plugins, a zenoh bus, every run logged to MCAP.")
+EPILOG = """examples:
+  ksyn run tasks/mount_bulb.yaml          run a task on the simulated cell (default cell)
+  ksyn run TASK --set hand=inspire --set hand.port=/dev/ttyUSB0
+                                          the same task with the real INSPIRE hand
+  ksyn validate tasks/*.yaml              check task files (file:line:col errors, exit 2)
+  ksyn plugins                            installed backends, skills and their versions
+  ksyn log info runs/<file>.mcap          what a run recorded
+
+Exit codes: 0 success, 1 task failure or device fault, 2 bad input.
+Run 'ksyn COMMAND --help' for a command's options."""
+
 #: Help for top-level words that group several subcommands.
 GROUP_HELP = {
     "train": "train a model (synergies, perception)",
@@ -37,8 +50,7 @@ def build_parser(registry=None) -> argparse.ArgumentParser:
 
     registry = registry or default_registry()
     parser = argparse.ArgumentParser(
-        prog="ksyn", description=__doc__.split("\n\n")[0],
-        epilog="Run 'ksyn COMMAND --help' for a command's options.",
+        prog="ksyn", description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     from ksyn_runtime import __version__
     parser.add_argument("--version", action="version", version=f"ksyn {__version__}")
