@@ -1,0 +1,27 @@
+"""The kernelized-synergies math core (the paper's Eqs. 1–4, 7 and 8): pure numpy, no I/O.
+
+* :class:`SynergySubspace` — PCA synergies, ``project`` (Eq. 1) and ``reconstruct`` (Eq. 8).
+* :class:`GMR` — Gaussian mixture regression: a reference trajectory from demonstrations.
+* :class:`KMP` — kernelized movement primitives: adapt the reference to via-/end-points (Eq. 2).
+* :func:`fuse` — priorities: product of Gaussians with precisions scaled by Υ (Eq. 3).
+* ``compliance`` — soft synergies and grasp forces (Eq. 4).
+* ``mapping`` — virtual-object mapping from an object's size and pose to a synergy end point (Eq. 7).
+* :class:`SynergyModel` — the trained bundle that plans grasps and manipulations.
+
+Every public function validates its input and raises ``ValueError`` naming the argument, index and
+problem (NaN/inf, shapes, time order, non-positive-definite covariances).
+"""
+
+from ksyn_runtime.messages import SynergyTrajectory
+from ksyn_runtime.synergy.fusion import fuse
+from ksyn_runtime.synergy.gmr import GMR
+from ksyn_runtime.synergy.kmp import KMP
+from ksyn_runtime.synergy.subspace import SynergySubspace
+
+__all__ = [
+    "GMR",
+    "KMP",
+    "SynergySubspace",
+    "SynergyTrajectory",
+    "fuse",
+]
