@@ -131,29 +131,56 @@ def parse_demo(text: str, path: str = "<string>") -> Demonstration:
     """
     meta: dict[str, str] = {}
     meta_line: dict[str, int] = {}
-    header: list[str] | None = None
-    header_line = 0
+    head: _Head | None = None
     rows: list[list[float]] = []
     row_lines: list[int] = []
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line:
             continue
-        if header is None and line.startswith("#"):
+        if head is None and line.startswith("#"):
             _parse_comment(line, path, lineno, meta, meta_line)
-            continue
-        if line.startswith("#"):
+        elif line.startswith("#"):
             raise UserInputError("comment lines must come before the header", path, lineno, 1)
-        if header is None:
-            header, header_line = [c.strip() for c in raw.split(",")], lineno
-            continue
-        rows.append(_parse_row(raw, path, lineno, len(header)))
-        row_lines.append(lineno)
-    if header is None:
+        elif head is None:
+            head = _parse_head(raw, lineno, meta, meta_line, path)
+        else:
+            rows.append(_parse_row(raw, path, lineno, len(head.order) + 1))
+            row_lines.append(lineno)
+    if head is None:
         raise UserInputError("no header line (expected 't,' followed by the joint names)", path, 1)
+    if len(rows) < 2:
+        raise UserInputError(f"a demonstration needs at least 2 rows, found {len(rows)}", path,
+                             row_lines[-1] if row_lines else head.line)
+    data = np.asarray(rows, dtype=float)
+    t, theta = data[:, 0], data[:, 1:][:, head.order]
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise UserInputError(f"time must increase strictly: t = {t[i]:g} s after {t[i - 1]:g} s", path,
+                             row_lines[i], 1)
+    _check_limits(theta, head.hand, path, row_lines)
+    return Demonstration(t=t, theta=theta, object=head.object, primitive=head.primitive, hand=head.hand,
+                         joint_names=HAND_JOINTS[head.hand], grasp=head.grasp, meta=meta, source=str(path))
+
+
+@dataclass(frozen=True)
+class _Head:
+    """What the comment lines and the header of a file say."""
+
+    hand: str
+    object: str
+    primitive: str
+    grasp: str | None
+    order: list[int]
+    line: int
+
+
+def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str, int], path: str) -> _Head:
+    """Check the metadata (popping the known keys from ``meta``) and the header line."""
     for key in ("object", "primitive"):
         if key not in meta:
-            raise UserInputError(f"missing '# {key}: ...' line before the header", path, header_line)
+            raise UserInputError(f"missing '# {key}: ...' line before the header", path, lineno)
     hand = meta.pop("hand", "inspire")
     if hand not in HAND_JOINTS:
         raise UserInputError(f"unknown hand {hand!r}; known: {', '.join(HAND_JOINTS)}", path,
@@ -169,20 +196,9 @@ def parse_demo(text: str, path: str = "<string>") -> Demonstration:
     if not _KEY.match(obj):
         raise UserInputError(f"object name {obj!r} must be a lower-case word (letters, digits, _)", path,
                              meta_line["object"])
-    order = _check_header(header, HAND_JOINTS[hand], path, header_line)
-    if len(rows) < 2:
-        raise UserInputError(f"a demonstration needs at least 2 rows, found {len(rows)}", path,
-                             row_lines[-1] if row_lines else header_line)
-    data = np.asarray(rows, dtype=float)
-    t, theta = data[:, 0], data[:, 1:][:, order]
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        i = int(bad[0]) + 1
-        raise UserInputError(f"time must increase strictly: t = {t[i]:g} s after {t[i - 1]:g} s", path,
-                             row_lines[i], 1)
-    _check_limits(theta, hand, path, row_lines)
-    return Demonstration(t=t, theta=theta, object=obj, primitive=primitive, hand=hand,
-                         joint_names=HAND_JOINTS[hand], grasp=grasp, meta=meta, source=str(path))
+    header = [c.strip() for c in raw.split(",")]
+    order = _check_header(header, HAND_JOINTS[hand], path, lineno)
+    return _Head(hand, obj, primitive, grasp, order, lineno)
 
 
 def load_demo(path: str | Path) -> Demonstration:
