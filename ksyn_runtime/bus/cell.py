@@ -1,0 +1,221 @@
+"""``open_cell``: create the cell's backends, serve them on the process's session, hand out clients.
+
+Which backends run where, with ``connect=EP`` (``ksyn run TASK --connect tcp/127.0.0.1:7447``):
+
+* a kind marked ``remote: true`` in the cell must be served by another process (``ksyn serve KIND``):
+  ``open_cell`` waits up to ``zenoh.query_timeout_s`` for its liveliness token and fails with a
+  ``BusError`` naming the kind if none appears;
+* any other kind is used remotely if a live server for it is seen within about a second of
+  connecting, and created in this process otherwise.
+
+Without ``connect`` every backend is created here, on an in-process session with no sockets.
+On exit (normal or not) the hand is stopped first, then the arm; nodes are closed, backends
+disconnected in reverse order, and the recorder finalises the MCAP file with the outcome.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from ksyn_runtime import codec
+from ksyn_runtime.bus import clients
+from ksyn_runtime.bus.keys import key
+from ksyn_runtime.bus.nodes import Node, serve
+from ksyn_runtime.bus.session import acquire_session, release_session
+from ksyn_runtime.cellconfig import CellConfig, load_cell
+from ksyn_runtime.clock import Clock, SimClock, WallClock
+from ksyn_runtime.errors import BusError
+from ksyn_runtime.hookspecs import BACKEND_KINDS
+
+log = logging.getLogger("ksyn.bus")
+
+#: Order backends are connected in; they are made safe in the reverse order, hand first of all.
+CONNECT_ORDER = ("sensor", "perception", "synergy", "arm", "hand")
+PROBE_S = 1.0
+
+
+def make_clock(cell: CellConfig) -> Clock:
+    """The cell's clock: ``SimClock(rate)`` for ``clock: {type: sim}``, else wall time."""
+    if cell.clock.get("type") == "sim":
+        return SimClock(rate=cell.clock.get("rate", 1.0))
+    return WallClock()
+
+
+class Cell:
+    """An open cell: clients per kind, the clock, tree publishing and the run's outcome."""
+
+    def __init__(self, config: CellConfig, session: Any, clock: Clock) -> None:
+        self.config = config
+        self.name = config.name
+        self.session = session
+        self.clock = clock
+        timeout = config.zenoh.get("query_timeout_s", 10.0)
+        self.sensor = clients.SensorClient(session, self.name, timeout)
+        self.perception = clients.PerceptionClient(session, self.name, timeout)
+        self.synergy = clients.SynergyClient(session, self.name, timeout)
+        self.hand = clients.HandClient(session, self.name, timeout)
+        self.arm = clients.ArmClient(session, self.name, timeout)
+        self.local: dict[str, Any] = {}          # kind -> backend created in this process
+        self.nodes: dict[str, Node] = {}
+        self.remote: list[str] = []              # kinds served by other processes
+        self.recorder: Any = None
+        self.outcome: dict[str, str] = {"status": "UNKNOWN", "reason": "", "failed_node": ""}
+        self._tree_pub = session.declare_publisher(key(self.name, "tree"))
+        self._log_pub = session.declare_publisher(key(self.name, "log"))
+
+    def publish_tree(self, snapshot: dict[str, Any]) -> None:
+        """Publish one tree snapshot on ``ksyn/<cell>/tree`` (the runner calls it each tick)."""
+        self._tree_pub.put(codec.encode(snapshot))
+
+    def log(self, level: str, message: str, node: str = "runner") -> None:
+        """A line on ``ksyn/<cell>/log`` (recorded with the run)."""
+        self._log_pub.put(codec.encode({"stamp_s": time.time(), "level": level, "node": node,
+                                        "message": message}))
+
+    def set_outcome(self, status: str, reason: str = "", failed_node: str = "") -> None:
+        """The run's result, written into the MCAP metadata at close."""
+        self.outcome = {"status": str(status), "reason": str(reason or ""), "failed_node": str(failed_node or "")}
+
+    def _close_clients(self) -> None:
+        for c in (self.sensor, self.perception, self.synergy, self.hand, self.arm):
+            c.close()
+        for pub in (self._tree_pub, self._log_pub):
+            with contextlib.suppress(Exception):
+                pub.undeclare()
+
+
+def live_kinds(session: Any, cell: str, timeout_s: float = 0.5) -> set[str]:
+    """Kinds with a live server for ``cell`` on the bus (liveliness tokens ``ksyn/<cell>/*/alive``)."""
+    found = set()
+    try:
+        replies = session.liveliness().get(key(cell, "*", "alive"), timeout=timeout_s)
+        for reply in replies:
+            if reply.ok is not None:
+                parts = str(reply.ok.key_expr).split("/")
+                if len(parts) >= 4:
+                    found.add(parts[2])
+    except Exception as exc:
+        raise BusError(f"liveliness query on {key(cell, '*', 'alive')} failed: {exc}") from exc
+    return found
+
+
+def _find_remote(session: Any, cell: CellConfig) -> list[str]:
+    required = {k for k, b in cell.backends.items() if b.remote}
+    deadline_required = time.monotonic() + cell.zenoh.get("query_timeout_s", 10.0)
+    deadline_probe = time.monotonic() + PROBE_S
+    seen: set[str] = set()
+    while True:
+        seen |= live_kinds(session, cell.name, timeout_s=0.3)
+        now = time.monotonic()
+        if required <= seen and now >= deadline_probe:
+            break
+        if now >= deadline_required:
+            missing = sorted(required - seen)
+            raise BusError(f"cell {cell.name!r}: no live server for {', '.join(missing)} on the bus "
+                           f"(marked remote: true; start it with 'ksyn serve {missing[0]} --plugin "
+                           f"{cell.backends[missing[0]].plugin} --listen/--connect ...')")
+        time.sleep(0.1)
+    return [k for k in BACKEND_KINDS if k in seen]
+
+
+def create_backend(cell: CellConfig, kind: str, registry: Any, clock: Clock) -> Any:
+    """Build (not connect) the backend the cell names for ``kind``."""
+    b = cell.backends[kind]
+    return registry.create(kind, b.plugin, clock=clock, cell=cell.to_dict(), **b.params)
+
+
+@contextlib.contextmanager
+def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | list[str] | None = None,
+              log_path: str | Path | None = None, attachments: dict[str, bytes] | None = None,
+              metadata: dict[str, Any] | None = None, registry: Any = None, clock: Clock | None = None,
+              listen: str | list[str] | None = None) -> Iterator[Cell]:
+    """Open the cell: backends, nodes, clients and (with ``log_path``) the MCAP recorder.
+
+    ``cell_cfg`` is a loaded ``CellConfig`` or a path (None: the default sim cell). ``attachments``
+    (name -> bytes, e.g. the task YAML) and ``metadata`` (name -> str-able values, e.g. the seed) go
+    into the log; the cell YAML is attached as ``cell.yaml`` automatically.
+    """
+    cell = cell_cfg if isinstance(cell_cfg, CellConfig) else load_cell(cell_cfg)
+    if registry is None:
+        from ksyn_runtime.registry import default_registry
+
+        registry = default_registry()
+    clock = clock or make_clock(cell)
+    session = acquire_session(cell.zenoh, listen=listen, connect=connect)
+    handle: Cell | None = None
+    try:
+        handle = Cell(cell, session, clock)
+        if log_path is not None:
+            from ksyn_runtime.recording import Recorder
+
+            files = {"cell.yaml": cell.text.encode()} if cell.text else {}
+            files.update(attachments or {})
+            handle.recorder = Recorder(log_path, cell, attachments=files,
+                                       metadata=_run_metadata(cell, registry, metadata, connect))
+            handle.recorder.start(session)
+        handle.remote = _find_remote(session, cell) if connect else []
+        for kind in CONNECT_ORDER:
+            if kind in handle.remote:
+                continue
+            backend = create_backend(cell, kind, registry, clock)
+            backend.connect()
+            handle.local[kind] = backend
+            handle.nodes[kind] = serve(backend, kind, session, cell)
+        yield handle
+    finally:
+        if handle is not None:
+            _shutdown(handle)
+        release_session()
+
+
+def _run_metadata(cell: CellConfig, registry: Any, extra: dict[str, Any] | None,
+                  connect: Any) -> dict[str, dict[str, str]]:
+    plugins = {p.name: f"{p.version} ({p.origin})" + (f" FAILED: {p.error}" if p.error else "")
+               for p in getattr(registry, "plugins", [])}
+    backends = {k: b.plugin for k, b in cell.backends.items()}
+    run = {"cell": cell.name, "cell_path": cell.path, "overrides": " ".join(cell.overrides),
+           "connect": str(connect or ""), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    try:
+        from ksyn_runtime import __version__
+
+        run["ksyn_version"] = __version__
+    except ImportError:
+        pass
+    run.update({str(k): str(v) for k, v in (extra or {}).items()})
+    return {"ksyn.run": run, "ksyn.plugins": plugins, "ksyn.backends": backends}
+
+
+def _shutdown(handle: Cell) -> None:
+    """Make everything safe: hand stop first, then arm; close nodes; disconnect; finalise the log."""
+    for client in (handle.hand, handle.arm):
+        with contextlib.suppress(Exception):
+            client.stop()
+    for kind in ("hand", "arm"):
+        backend = handle.local.get(kind)
+        if backend is not None:
+            try:
+                backend.stop()
+            except Exception as exc:
+                log.error("%s stop failed on close: %s", kind, exc)
+    for kind in reversed(CONNECT_ORDER):
+        node = handle.nodes.pop(kind, None)
+        if node is not None:
+            node.close()
+    for kind in ("hand", "arm", *[k for k in reversed(CONNECT_ORDER) if k not in ("hand", "arm")]):
+        backend = handle.local.pop(kind, None)
+        if backend is not None:
+            try:
+                backend.disconnect()
+            except Exception as exc:
+                log.error("%s disconnect failed: %s", kind, exc)
+    if handle.recorder is not None:
+        try:
+            handle.recorder.close(outcome=handle.outcome)
+        except Exception as exc:
+            log.error("recorder close failed: %s", exc)
+    handle._close_clients()

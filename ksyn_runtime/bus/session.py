@@ -1,0 +1,125 @@
+"""The zenoh session: one per process, loopback-only and scouting-free unless configured otherwise.
+
+Default (``zenoh: {}`` in the cell): a peer with **no listening socket**, multicast and gossip
+scouting off, so a run touches no network at all and every node talks through the in-process
+session. ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``) join several processes; endpoints
+other than loopback are refused unless the cell sets ``zenoh: {allow_remote_hosts: true}``.
+
+``acquire_session(config)`` hands out the process's single session (reference-counted, so the
+runner's cell and a test's extra client share it); ``release_session()`` closes it with the last user.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from typing import Any
+
+from ksyn_runtime.errors import BusError, UserInputError
+
+#: Hosts an endpoint may name without ``allow_remote_hosts``.
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
+
+
+def check_endpoint(endpoint: str, allow_remote_hosts: bool = False) -> str:
+    """Check ``proto/host:port`` syntax, and that the host is loopback unless allowed otherwise."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws"):
+        raise UserInputError(f"zenoh endpoint {endpoint!r}: expected e.g. tcp/127.0.0.1:7447")
+    if proto == "unixsock-stream":
+        return endpoint
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise UserInputError(f"zenoh endpoint {endpoint!r}: expected host:port, e.g. tcp/127.0.0.1:7447")
+    if host not in LOOPBACK_HOSTS and not allow_remote_hosts:
+        raise UserInputError(f"zenoh endpoint {endpoint!r}: only loopback hosts ({', '.join(LOOPBACK_HOSTS)}) "
+                             "are allowed; set 'zenoh: {allow_remote_hosts: true}' in the cell to use others")
+    return endpoint
+
+
+def _as_list(value: str | list[str] | tuple[str, ...] | None) -> list[str]:
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [value]
+    return list(value)
+
+
+def config_dict(settings: dict[str, Any] | None = None, listen: str | list[str] | None = None,
+                connect: str | list[str] | None = None) -> dict[str, Any]:
+    """The zenoh settings as a flat ``{json5 path: value}`` dict (inspectable, comparable)."""
+    settings = dict(settings or {})
+    allow = bool(settings.get("allow_remote_hosts", False))
+    listen_eps = _as_list(listen) or _as_list(settings.get("listen"))
+    connect_eps = _as_list(connect) or _as_list(settings.get("connect"))
+    out: dict[str, Any] = {
+        "mode": settings.get("mode", "peer"),
+        "listen/endpoints": [check_endpoint(e, allow) for e in listen_eps],
+        "connect/endpoints": [check_endpoint(e, allow) for e in connect_eps],
+        "scouting/multicast/enabled": bool(settings.get("multicast_scouting", False)),
+        "scouting/gossip/enabled": bool(settings.get("gossip_scouting", False)),
+    }
+    for path, value in (settings.get("config") or {}).items():
+        out[str(path)] = value
+    return out
+
+
+def make_config(settings: dict[str, Any] | None = None, listen: str | list[str] | None = None,
+                connect: str | list[str] | None = None):
+    """A ``zenoh.Config`` from the cell's ``zenoh`` settings and the ``--listen``/``--connect`` flags."""
+    import zenoh
+
+    conf = zenoh.Config()
+    for path, value in config_dict(settings, listen, connect).items():
+        try:
+            conf.insert_json5(path, json.dumps(value))
+        except Exception as exc:  # zenoh raises its own ZError
+            raise UserInputError(f"zenoh setting {path}={value!r} rejected: {exc}") from None
+    return conf
+
+
+_lock = threading.Lock()
+_session: Any = None
+_session_key: str = ""
+_users = 0
+
+
+def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[str] | None = None,
+                    connect: str | list[str] | None = None):
+    """The process's zenoh session, opened on first use with these settings.
+
+    A second user asking for different settings while the session is open gets a ``BusError``:
+    one zenoh session per process is the design (DESIGN.md §4).
+    """
+    global _session, _session_key, _users
+    key = json.dumps(config_dict(settings, listen, connect), sort_keys=True)
+    with _lock:
+        if _session is not None and not _session.is_closed():
+            if key != _session_key:
+                raise BusError(f"a zenoh session is already open in this process with other settings "
+                               f"({_session_key}); one session per process")
+            _users += 1
+            return _session
+        import zenoh
+
+        try:
+            _session = zenoh.open(make_config(settings, listen, connect))
+        except UserInputError:
+            raise
+        except Exception as exc:
+            raise BusError(f"could not open the zenoh session ({key}): {exc}") from exc
+        _session_key = key
+        _users = 1
+        return _session
+
+
+def release_session() -> None:
+    """Give back one use of the process session; the last one closes it."""
+    global _session, _users
+    with _lock:
+        _users = max(0, _users - 1)
+        if _users == 0 and _session is not None:
+            try:
+                _session.close()
+            finally:
+                _session = None
