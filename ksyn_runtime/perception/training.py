@@ -1,0 +1,190 @@
+"""Training and evaluation data for object recognition: rendered instances of the object set.
+
+As the paper (Sec. III-B): each of the 24 training objects in 10 orientations, 240 instances. Each
+instance is the object alone on the table at a random position and yaw, rendered by the simulated
+D435 (``ksyn_sim.camera``, with its depth and colour noise), and segmented with the ray caster's
+ground truth: the pixels whose ray hit the object (hit ids), minus the points within
+``TABLE_MARGIN_M`` of the table plane, which plane removal strips from a real cluster too. Features
+are computed with the table plane, as ``detect`` does. Evaluation renders fresh instances: another
+seed, so other positions, orientations and noise.
+
+The renderer belongs to the ``sim`` plugin; it is imported when data is made, not with this module.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ksyn_runtime.errors import PluginError
+from ksyn_runtime.objects import TRAINING_OBJECTS
+from ksyn_runtime.perception.classifier import Classifier
+from ksyn_runtime.perception.features import MIN_POINTS, compute_features
+
+#: Points closer than this to the table plane are not part of an object (plane-removal threshold).
+TABLE_MARGIN_M = 0.004
+#: Where on the table training objects stand (base frame, metres): the middle of the camera's view.
+X_RANGE_M = (0.32, 0.60)
+Y_RANGE_M = (-0.22, 0.22)
+#: Seed offset of evaluation data, so that it never repeats a training instance.
+EVAL_SEED_OFFSET = 1000
+
+#: The settings of the default model (also the key of its cache file).
+DEFAULT_TRAINING: dict[str, Any] = {"n_orientations": 10, "seed": 0, "C": 10.0, "segmentation": "ground-truth",
+                                    "table_margin_m": TABLE_MARGIN_M, "data_version": 1}
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class Dataset:
+    """Feature vectors ``X`` (n, F), labels ``y`` and each instance's pose ``(x, y, yaw_rad)``."""
+
+    X: np.ndarray
+    y: list[str]
+    poses: list[tuple[float, float, float]]
+    n_points: list[int]
+
+
+def table_plane_camera(cam2base: np.ndarray, table_z_m: float) -> np.ndarray:
+    """The table plane (a, b, c, d) in the camera frame, normal up, camera on the positive side."""
+    T = np.asarray(cam2base, float)
+    R, t = T[:3, :3], T[:3, 3]
+    n = R.T @ np.array([0.0, 0.0, 1.0])
+    point = R.T @ (np.array([0.0, 0.0, table_z_m]) - t)
+    plane = np.append(n, -n @ point)
+    return plane if plane[3] > 0 else -plane
+
+
+def _sim():
+    try:
+        from ksyn_sim import camera, scene
+    except ImportError as exc:
+        raise PluginError(f"recognition data is rendered by the 'sim' plugin (ksyn_sim), which failed to "
+                          f"import: {exc}", "sim") from exc
+    return camera, scene
+
+
+def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int) -> tuple[np.ndarray, np.ndarray,
+                                                                                         np.ndarray]:
+    """One object alone on the table: its segmented points, colours and the table plane (camera frame)."""
+    camera, scene_mod = _sim()
+    scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}])
+    window = camera.object_window(scene, 0)
+    renderer = camera.SceneRenderer(scene, window=window)
+    cloud, labels = renderer.frame(np.random.default_rng(seed))
+    plane = table_plane_camera(scene["cam2base"], scene["table"]["height_m"])
+    mask = labels == 1
+    pts = cloud.points[mask].astype(np.float64)
+    keep = pts @ plane[:3] + plane[3] > TABLE_MARGIN_M
+    return pts[keep], cloud.colors[mask][keep], plane
+
+
+def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int = 10, seed: int = 0,
+                 progress: Progress | None = None) -> Dataset:
+    """Render ``n_orientations`` instances of each object and compute their features.
+
+    Yaws are spread over the full turn (one per sector of 2π/n, at a random place in it); positions
+    are uniform in ``X_RANGE_M`` × ``Y_RANGE_M``; every instance has its own noise.
+    """
+    rng = np.random.default_rng(seed)
+    X, y, poses, counts = [], [], [], []
+    total = len(objects) * n_orientations
+    for i, name in enumerate(objects):
+        for k in range(n_orientations):
+            yaw = 2 * np.pi * (k + rng.random()) / n_orientations
+            px, py = rng.uniform(*X_RANGE_M), rng.uniform(*Y_RANGE_M)
+            pts, cols, plane = render_instance(name, px, py, yaw, int(rng.integers(2**31)))
+            if len(pts) < MIN_POINTS:
+                continue
+            X.append(compute_features(pts, cols, plane))
+            y.append(name)
+            poses.append((float(px), float(py), float(yaw)))
+            counts.append(len(pts))
+            done = i * n_orientations + k + 1
+            if progress and (done % 24 == 0 or done == total):
+                progress(f"rendered {done}/{total} instances")
+    return Dataset(np.asarray(X), y, poses, counts)
+
+
+def train(*, n_orientations: int = 10, seed: int = 0, C: float = 10.0, objects: Sequence[str] = TRAINING_OBJECTS,
+          progress: Progress | None = None) -> tuple[Classifier, Dataset]:
+    """Render the training set and fit the recognition model; returns the model and its data."""
+    data = make_dataset(objects, n_orientations, seed, progress)
+    if progress:
+        progress(f"fitting the SVM on {len(data.y)} instances of {len(set(data.y))} objects")
+    meta = {"training": {"n_orientations": n_orientations, "seed": seed, "objects": list(objects),
+                         "segmentation": DEFAULT_TRAINING["segmentation"], "table_margin_m": TABLE_MARGIN_M}}
+    return Classifier.fit(data.X, data.y, C=C, seed=seed, meta=meta), data
+
+
+def train_default(progress: Progress | None = None) -> tuple[Classifier, Dataset]:
+    """The default model (``DEFAULT_TRAINING``)."""
+    s = DEFAULT_TRAINING
+    return train(n_orientations=s["n_orientations"], seed=s["seed"], C=s["C"], progress=progress)
+
+
+def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SEED_OFFSET,
+             objects: Sequence[str] | None = None, progress: Progress | None = None) -> dict[str, Any]:
+    """Accuracy and the row-normalised confusion matrix of ``model`` on freshly rendered instances.
+
+    ``accuracy`` counts an "unknown" answer as wrong; ``top1_accuracy`` takes the most probable class
+    regardless of the unknown threshold. ``confusion[i][j]``: the fraction of class i labelled j
+    (columns: ``classes`` then "unknown").
+    """
+    from ksyn_runtime.perception.classifier import UNKNOWN
+
+    objects = list(objects) if objects is not None else list(model.classes)
+    data = make_dataset(objects, n_orientations, seed, progress)
+    results = model.predict(data.X)
+    labels = [r[0] for r in results]
+    top1 = [model.classes[int(np.argmax([r[2][c] for c in model.classes]))] for r in results]
+    columns = list(model.classes) + [UNKNOWN]
+    col = {c: j for j, c in enumerate(columns)}
+    rows = list(objects)
+    counts = np.zeros((len(rows), len(columns)))
+    for truth, label in zip(data.y, labels, strict=True):
+        counts[rows.index(truth), col[label]] += 1
+    confusion = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
+    correct = np.array([t == p for t, p in zip(data.y, labels, strict=True)])
+    correct1 = np.array([t == p for t, p in zip(data.y, top1, strict=True)])
+    mistakes = [{"truth": t, "label": p, "score": round(r[1], 3)}
+                for t, p, r in zip(data.y, labels, results, strict=True) if t != p]
+    return {"accuracy": float(correct.mean()), "top1_accuracy": float(correct1.mean()), "n": len(data.y),
+            "unknown_rate": float(np.mean([p == UNKNOWN for p in labels])), "seed": seed,
+            "n_orientations": n_orientations, "rows": rows, "columns": columns,
+            "confusion": confusion.round(4).tolist(),
+            "per_class_accuracy": {r: float(confusion[i, col[r]]) if r in col else 0.0 for i, r in enumerate(rows)},
+            "mistakes": mistakes}
+
+
+def plot_confusion(result: dict[str, Any], path: str, title: str = "") -> None:
+    """Save the normalised confusion matrix of ``evaluate`` as a PNG (the paper's Fig. 9)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    M = np.asarray(result["confusion"])
+    rows, cols = result["rows"], result["columns"]
+    if not any(M[:, -1]):       # no "unknown" answers: drop the empty column
+        M, cols = M[:, :-1], cols[:-1]
+    fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3, 0.42 * len(rows) + 2.5))
+    im = ax.imshow(M, cmap="Blues", vmin=0.0, vmax=1.0)
+    ax.set_xticks(range(len(cols)), cols, rotation=90)
+    ax.set_yticks(range(len(rows)), rows)
+    ax.set_xlabel("predicted label")
+    ax.set_ylabel("true label")
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            if M[i, j] > 0:
+                ax.text(j, i, f"{M[i, j]:.1f}".lstrip("0") if M[i, j] < 1 else "1",
+                        ha="center", va="center", fontsize=6, color="white" if M[i, j] > 0.5 else "black")
+    ax.set_title(title or f"Normalised confusion matrix, accuracy {result['accuracy']:.1%} (n = {result['n']})")
+    fig.colorbar(im, ax=ax, fraction=0.03)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,301 @@
+"""The simulated RGB-D camera: ray-cast frames of a scene at RealSense D435 intrinsics.
+
+Geometry: one ray per pixel through a pinhole with the D435's colour-camera intrinsics at 640×480,
+fx = fy = 615 px, cx = 320, cy = 240 (``D435_INTRINSICS``; typical factory values of that sensor
+are fx ≈ 615..617, cx ≈ 318..324, cy ≈ 238..244; the depth stream is aligned to colour, as
+``rs2::align`` gives it). Other image sizes scale these. Rays are cast with Open3D's
+``RaycastingScene`` against the table and each primitive of each object (one mesh per primitive,
+so the hit's geometry id tells the object and the colour).
+
+Depth noise (``DepthNoise``): the D435's RMS depth error is σ_z = z² · s / (f · b) (Intel's
+"depth RMS error" formula, stereo disparity error propagated to depth), with baseline b = 50 mm,
+depth focal length f = 383 px at 640×480 and sub-pixel matching noise s = 0.03 px, i.e.
+σ_z ≈ 0.0015 · z² m (1.5 mm at 1 m, 0.5 mm at 0.6 m). It is applied along the ray, so a point's
+x and y move with its depth as a re-projected disparity error does.
+
+Invalid pixels (NaN, as an organized RealSense cloud has them):
+
+- no hit, or depth outside the D435's range ``RANGE_M`` (0.1 m .. 3 m);
+- stereo shadow: the point is hidden from the second imager, 50 mm along the camera's +x;
+- depth edges: the far side of a depth jump larger than 1 cm + 2 % of the depth always; the near
+  side with probability ``edge_dropout`` per frame (stereo matching fails at discontinuities).
+
+Colour: the primitive's linear RGB, Lambert shading under an overhead light plus a head light,
+gamma-encoded to sRGB, with Gaussian noise of ``color_noise`` (in 0..255 units) per channel.
+
+The static part (ray hits, shading, masks) is cached per scene: a frame only adds fresh noise, so
+``SimCamera.read`` costs a few milliseconds. Example::
+
+    cloud = render_scene("bench_5_objects", seed=1)        # organized 640x480 Cloud, camera frame
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import open3d as o3d
+
+from ksyn_runtime.messages import Cloud
+from ksyn_sim.models import PartMesh, object_part_meshes, table_mesh
+from ksyn_sim.scene import load_scene
+
+#: Colour-camera intrinsics of a RealSense D435 at 640×480 (pixels); see the module docstring.
+D435_INTRINSICS = {"width": 640, "height": 480, "fx": 615.0, "fy": 615.0, "cx": 320.0, "cy": 240.0}
+#: Usable depth range of the D435, metres.
+RANGE_M = (0.1, 3.0)
+#: Distance between the two imagers along the camera's x axis, metres.
+BASELINE_M = 0.050
+
+#: Label of pixels that hit nothing, and of the table; object i of the scene has label i + 1.
+LABEL_NONE = -1
+LABEL_TABLE = 0
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """The noise model of a frame (defaults: the D435 as the module docstring derives it)."""
+
+    k_per_m: float = 0.0015       # σ_z = k · z², metres
+    edge_jump_m: float = 0.01     # depth jump (plus edge_jump_rel · z) that makes an edge
+    edge_jump_rel: float = 0.02
+    edge_dropout: float = 0.5     # probability that a near-side edge pixel is invalid
+    color_noise: float = 2.0      # σ of the colour noise, 0..255 units
+
+
+def intrinsics(width: int = 640, height: int = 480) -> np.ndarray:
+    """The 3×3 camera matrix K for a ``width``×``height`` image (the D435's, scaled)."""
+    sx, sy = width / D435_INTRINSICS["width"], height / D435_INTRINSICS["height"]
+    return np.array([[D435_INTRINSICS["fx"] * sx, 0.0, D435_INTRINSICS["cx"] * sx],
+                     [0.0, D435_INTRINSICS["fy"] * sy, D435_INTRINSICS["cy"] * sy],
+                     [0.0, 0.0, 1.0]])
+
+
+def scene_parts(scene: dict[str, Any]) -> tuple[list[PartMesh], list[int]]:
+    """The scene's meshes (table first) and each one's label (0 table, i + 1 object i)."""
+    tab = scene["table"]
+    meshes = [table_mesh(tuple(tab["size_m"]), tuple(tab["center_m"]), tab["height_m"], tuple(tab["color"]))]
+    labels = [LABEL_TABLE]
+    for i, obj in enumerate(scene["objects"]):
+        for part in object_part_meshes(obj["name"], obj["x"], obj["y"], obj["yaw_rad"], tab["height_m"]):
+            meshes.append(part)
+            labels.append(i + 1)
+    return meshes, labels
+
+
+def _srgb(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB 0..1 to sRGB 0..255 (float)."""
+    x = np.clip(linear, 0.0, 1.0)
+    return 255.0 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+class SceneRenderer:
+    """Casts the rays of one scene once and makes noisy frames of it.
+
+    ``window`` = (u0, v0, u1, v1) renders only that pixel rectangle (u1, v1 exclusive), e.g. around
+    one object for training; frames are then organized clouds of the window's size.
+    """
+
+    def __init__(self, scene: dict[str, Any] | str | Path, *, width: int = 640, height: int = 480,
+                 window: tuple[int, int, int, int] | None = None, noise: DepthNoise | None = None) -> None:
+        self.scene = scene if isinstance(scene, dict) else load_scene(scene)
+        self.width, self.height = int(width), int(height)
+        self.K = intrinsics(self.width, self.height)
+        self.noise = noise or DepthNoise()
+        self.window = window or (0, 0, self.width, self.height)
+        self._static: dict[str, np.ndarray] | None = None
+
+    # -- static part ---------------------------------------------------------------------------
+    def _cast(self) -> dict[str, np.ndarray]:
+        u0, v0, u1, v1 = self.window
+        T = np.asarray(self.scene["cam2base"], float)
+        R, origin = T[:3, :3], T[:3, 3]
+        meshes, labels = scene_parts(self.scene)
+        rc = o3d.t.geometry.RaycastingScene()
+        for m in meshes:
+            rc.add_triangles(o3d.core.Tensor(m.vertices), o3d.core.Tensor(m.triangles))
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        uu, vv = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
+        # ray directions with unit z in the camera frame, so the hit distance is the depth z
+        dirs_cam = np.stack([(uu - cx) / fx, (vv - cy) / fy, np.ones_like(uu)], axis=-1).reshape(-1, 3)
+        dirs = dirs_cam @ R.T
+        rays = np.hstack([np.broadcast_to(origin, dirs.shape), dirs]).astype(np.float32)
+        hit = rc.cast_rays(o3d.core.Tensor(rays))
+        z = hit["t_hit"].numpy().astype(np.float64)
+        gid = hit["geometry_ids"].numpy().astype(np.int64)
+        normals = hit["primitive_normals"].numpy().astype(np.float64)
+        valid = np.isfinite(z)
+        gid = np.where(valid, gid, -1)
+        lab = np.full(z.shape, LABEL_NONE, np.int32)
+        colors = np.zeros((z.size, 3))
+        label_of = np.asarray(labels, np.int32)
+        color_of = np.asarray([m.color for m in meshes], float)
+        lab[valid] = label_of[gid[valid]]
+        # Lambert shading: overhead light (from +z, slightly forward) plus a head light along the view
+        light = np.array([-0.3, 0.0, 1.0]) / np.linalg.norm([-0.3, 0.0, 1.0])
+        view = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+        n = normals[valid]
+        shade = 0.30 + 0.50 * np.abs(n @ light) + 0.25 * np.abs(np.sum(n * view[valid], axis=1))
+        colors[valid] = color_of[gid[valid]] * np.clip(shade, 0.0, 1.05)[:, None]
+
+        # stereo shadow: the segment from the hit point to the second imager must be free
+        shadow = np.zeros(z.size, bool)
+        if valid.any():
+            pts = origin + dirs[valid] * z[valid, None]
+            second = origin + R[:, 0] * BASELINE_M
+            to_second = second - pts
+            dist = np.linalg.norm(to_second, axis=1)
+            start = pts + to_second / dist[:, None] * 1e-4
+            srays = np.hstack([start, to_second / dist[:, None]]).astype(np.float32)
+            t2 = rc.cast_rays(o3d.core.Tensor(srays))["t_hit"].numpy()
+            shadow[np.flatnonzero(valid)] = t2 < dist - 2e-3
+        h, w = v1 - v0, u1 - u0
+        zi = z.reshape(h, w)
+        far_edge, near_edge = self._edges(zi)
+        return {"z": z, "dirs_cam": dirs_cam, "labels": lab, "srgb": _srgb(colors),
+                "fixed_invalid": (~valid) | shadow | far_edge.ravel(), "near_edge": near_edge.ravel()}
+
+    def _edges(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels on the far and on the near side of a depth discontinuity (4-neighbourhood)."""
+        zf = np.where(np.isfinite(z), z, 1e3)
+        far = np.zeros(z.shape, bool)
+        near = np.zeros(z.shape, bool)
+        thr = self.noise.edge_jump_m + self.noise.edge_jump_rel * zf
+        for axis in (0, 1):
+            d = np.diff(zf, axis=axis)
+            t = thr[:-1, :] if axis == 0 else thr[:, :-1]
+            a = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+            b = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+            jump_up = d > t        # the second pixel is farther
+            jump_down = -d > t     # the first pixel is farther
+            far[b] |= jump_up
+            near[a] |= jump_up
+            far[a] |= jump_down
+            near[b] |= jump_down
+        return far, near & ~far
+
+    @property
+    def static(self) -> dict[str, np.ndarray]:
+        """The cached ray hits: depth, labels, shaded colours, masks (flat, row-major)."""
+        if self._static is None:
+            self._static = self._cast()
+        return self._static
+
+    # -- frames -------------------------------------------------------------------------------
+    def frame(self, rng: np.random.Generator, *, stamp_s: float = 0.0, seq: int = 0) -> tuple[Cloud, np.ndarray]:
+        """A noisy frame and the ground-truth label of each pixel (``LABEL_*`` or object index + 1)."""
+        s = self.static
+        z_true = s["z"]
+        n = z_true.size
+        with np.errstate(invalid="ignore"):
+            z = z_true + self.noise.k_per_m * z_true * z_true * rng.standard_normal(n)
+            invalid = s["fixed_invalid"] | (z < RANGE_M[0]) | (z > RANGE_M[1])
+        invalid |= s["near_edge"] & (rng.random(n) < self.noise.edge_dropout)
+        z[invalid] = np.nan
+        pts = s["dirs_cam"] * z[:, None]
+        col = s["srgb"] + self.noise.color_noise * rng.standard_normal((n, 3))
+        colors = np.clip(np.rint(col), 0, 255).astype(np.uint8)
+        u0, v0, u1, v1 = self.window
+        labels = np.where(invalid, LABEL_NONE, s["labels"]).astype(np.int32)
+        cloud = Cloud(points=pts.astype(np.float32), colors=colors, frame_id="camera", stamp_s=stamp_s,
+                      width=u1 - u0, height=v1 - v0, seq=seq)
+        return cloud, labels
+
+
+def render_scene(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: int = 640, height: int = 480) -> Cloud:
+    """One organized frame (``width``×``height``, NaN where invalid) of ``scene``, camera optical frame.
+
+    ``scene`` is a dict from ``load_scene``/``make_scene``, a shipped scene's name or a file path.
+    """
+    cloud, _ = render_labelled(scene, seed, width=width, height=height)
+    return cloud
+
+
+def render_labelled(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: int = 640, height: int = 480,
+                    window: tuple[int, int, int, int] | None = None) -> tuple[Cloud, np.ndarray]:
+    """Like ``render_scene``, plus each pixel's ground-truth label (-1 none/invalid, 0 table, i + 1 object i)."""
+    renderer = SceneRenderer(scene, width=width, height=height, window=window)
+    return renderer.frame(np.random.default_rng(seed))
+
+
+def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
+                  margin_px: int = 6) -> tuple[int, int, int, int]:
+    """The pixel rectangle (u0, v0, u1, v1) that holds object ``index`` of ``scene`` in the image."""
+    from ksyn_runtime.objects import get_object
+    from ksyn_sim.models import pose_matrix
+
+    obj = scene["objects"][index]
+    lo, hi = get_object(obj["name"]).bounds_m
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    T = pose_matrix(obj["x"], obj["y"], obj["yaw_rad"], scene["table"]["height_m"])
+    world = corners @ T[:3, :3].T + T[:3, 3]
+    cam2base = np.asarray(scene["cam2base"], float)
+    cam = (world - cam2base[:3, 3]) @ cam2base[:3, :3]
+    K = intrinsics(width, height)
+    uv = (cam @ K.T)[:, :2] / cam[:, 2:3]
+    u0, v0 = np.floor(uv.min(axis=0)).astype(int) - margin_px
+    u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + margin_px + 1
+    return max(0, u0), max(0, v0), min(width, u1), min(height, v1)
+
+
+class SimCamera:
+    """Sensor backend ``sim``: frames of a scene at ``rate_hz``, fresh noise each, on ``clock``'s time.
+
+    Parameters: ``scene`` (a shipped scene's name or a path), ``rate_hz`` (default 15), ``seed``
+    (noise of the frame sequence), ``width``/``height`` (default 640×480). ``read`` blocks until the
+    next frame is due (at most ``timeout_s``) and returns it, or None when it is not due in time.
+    """
+
+    def __init__(self, scene: str = "bench_5_objects", rate_hz: float = 15.0, seed: int = 0, *,
+                 width: int = 640, height: int = 480, clock: Any = None, cell: Any = None) -> None:
+        from ksyn_runtime.clock import WallClock
+        from ksyn_runtime.errors import UserInputError
+
+        if not (isinstance(rate_hz, int | float) and rate_hz > 0):
+            raise UserInputError(f"sensor sim: rate_hz must be a positive number, got {rate_hz!r}")
+        self.scene = load_scene(scene)     # checked now: a bad scene fails at construction
+        self.rate_hz = float(rate_hz)
+        self.seed = int(seed)
+        self.width, self.height = int(width), int(height)
+        self.clock = clock or WallClock()
+        self._renderer: SceneRenderer | None = None
+        self._rng = np.random.default_rng(self.seed)
+        self._seq = 0
+        self._next_s: float | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def cam2base(self) -> np.ndarray:
+        """The camera optical frame -> base transform of the scene (4×4)."""
+        return np.asarray(self.scene["cam2base"], float)
+
+    def connect(self) -> None:
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.scene, width=self.width, height=self.height)
+            _ = self._renderer.static        # cast once, now
+        self._next_s = None
+
+    def disconnect(self) -> None:
+        self._renderer = None
+
+    def read(self, timeout_s: float = 1.0) -> Cloud | None:
+        from ksyn_runtime.errors import DeviceNotConnectedError
+
+        with self._lock:
+            if self._renderer is None:
+                raise DeviceNotConnectedError("sensor sim: call connect() first")
+            now = self.clock.now()
+            if self._next_s is None:
+                self._next_s = now
+            wait = self._next_s - now
+            if wait > timeout_s:
+                return None
+            self.clock.sleep(wait)
+            stamp = max(self._next_s, now)
+            self._next_s = max(self._next_s + 1.0 / self.rate_hz, stamp)
+            cloud, _ = self._renderer.frame(self._rng, stamp_s=stamp, seq=self._seq)
+            self._seq += 1
+            return cloud

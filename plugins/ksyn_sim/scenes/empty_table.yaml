@@ -1,0 +1,21 @@
+# No target on the table: distractors only (no bulb, no lemon, no spray).
+# Format: plugins/ksyn_sim/scene.py (base frame, metres, radians). The camera sits 0.55 m above the
+# table top, behind the table, looking down at its middle; the robot base is at the origin.
+camera:
+  position_m: [1.0, 0.0, 0.55]
+  look_at_m: [0.45, 0.0, 0.0]
+table:
+  size_m: [0.8, 1.0]
+  center_m: [0.45, 0.0]
+  height_m: 0.0
+  color: [0.55, 0.42, 0.30]
+objects:
+  - name: cube
+    position_m: [0.45, 0.12]
+    yaw_rad: 0.3
+  - name: mouse
+    position_m: [0.40, -0.12]
+    yaw_rad: -0.7
+  - name: eraser
+    position_m: [0.58, 0.0]
+    yaw_rad: 1.0
