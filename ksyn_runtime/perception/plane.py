@@ -1,0 +1,110 @@
+"""RANSAC plane fitting: find the table under the objects (Algorithm 1, "remove the planar component").
+
+The search is vectorised: all hypotheses (planes through three random points) are drawn at once and
+scored together on a random subset of the points, a matrix product of (n_score, 3) by (3, n_hyp).
+The best one is then scored on every point and refined by least squares on its inliers (the normal
+is the direction of least variance of the inliers), which is both more accurate than the
+three-point plane and cheap: one 3×3 eigen-decomposition per refit.
+
+Coefficients are (a, b, c, d) with a x + b y + c z + d = 0 and (a, b, c) a unit normal. The sign is
+chosen so that the sensor origin lies on the positive side (d > 0): for a table seen from above,
+points with a positive signed distance are *above* the table, where the objects are.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PlaneFit", "fit_plane", "fit_plane_ransac", "signed_distance"]
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    """A fitted plane: ``coefficients`` (a, b, c, d), ``inliers`` (indices into the input)."""
+
+    coefficients: np.ndarray
+    inliers: np.ndarray
+    n_hypotheses: int
+
+
+def signed_distance(points, coefficients) -> np.ndarray:
+    """Signed distance (m) of each point to the plane; positive on the sensor's side."""
+    p = np.asarray(points)
+    c = np.asarray(coefficients, dtype=p.dtype if p.dtype.kind == "f" else np.float64)
+    return p @ c[:3] + c[3]
+
+
+def fit_plane(points) -> np.ndarray:
+    """Least-squares plane through ``points`` (shape (n_points >= 3, 3)): (a, b, c, d), d >= 0.
+
+    The normal is the eigenvector of the smallest eigenvalue of the points' covariance (total
+    least squares: it minimises the sum of squared orthogonal distances).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) < 3:
+        raise ValueError(f"a plane needs at least 3 points, got {len(p)}")
+    centroid = p.mean(axis=0)
+    q = p - centroid
+    _, vectors = np.linalg.eigh(q.T @ q)
+    normal = vectors[:, 0]
+    return _oriented(np.append(normal, -normal @ centroid))
+
+
+def _oriented(c: np.ndarray) -> np.ndarray:
+    """Scale to a unit normal and flip so that the origin is on the positive side."""
+    c = c / np.linalg.norm(c[:3])
+    return -c if c[3] < 0 else c
+
+
+def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_score: int = 4096,
+                     n_refits: int = 2, refit_threshold: float | None = None,
+                     rng: np.random.Generator | int | None = 0) -> PlaneFit | None:
+    """The plane with the most points within ``threshold`` (m), by batched RANSAC + refits.
+
+    Args:
+        points: array-like, shape (n_points, 3), finite, metres.
+        threshold: inlier distance, metres.
+        n_hypotheses: three-point planes drawn (all scored in one batch).
+        n_score: points the hypotheses are scored on (a random subset; all if fewer).
+        n_refits: least-squares refits on the inliers after the best hypothesis.
+        refit_threshold: the band (m) of points each refit uses (default ``threshold``); a tighter
+            band keeps a noisy sensor's thick table slab from tilting the refit.
+        rng: a ``numpy.random.Generator`` or a seed; the same seed gives the same plane.
+
+    Returns:
+        The fit, or None when there are fewer than 3 points or every hypothesis is degenerate.
+    """
+    p = np.asarray(points)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points must have shape (n_points, 3), got {p.shape}")
+    n = len(p)
+    if n < 3:
+        return None
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    samples = p[gen.integers(0, n, size=(n_hypotheses, 3))].astype(np.float64)
+    normals = np.cross(samples[:, 1] - samples[:, 0], samples[:, 2] - samples[:, 0])
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-12
+    if not ok.any():
+        return None
+    normals = normals[ok] / norms[ok, None]
+    offsets = -np.einsum("ij,ij->i", normals, samples[ok, 0])
+    score_pts = p if n <= n_score else p[gen.choice(n, size=n_score, replace=False)]
+    dist = np.abs(score_pts.astype(np.float32) @ normals.T.astype(np.float32) + offsets.astype(np.float32))
+    best = int(np.argmax((dist <= threshold).sum(axis=0)))
+    coefficients = _oriented(np.append(normals[best], offsets[best]))
+    band = threshold if refit_threshold is None else refit_threshold
+    for _ in range(n_refits):
+        core = _inliers(p, coefficients, band)
+        if len(core) < 3:
+            break
+        coefficients = fit_plane(p[core])
+    inliers = _inliers(p, coefficients, threshold)
+    return PlaneFit(coefficients=coefficients, inliers=inliers, n_hypotheses=int(ok.sum()))
+
+
+def _inliers(p: np.ndarray, coefficients: np.ndarray, threshold: float) -> np.ndarray:
+    c = coefficients.astype(np.float32) if p.dtype == np.float32 else coefficients
+    return np.flatnonzero(np.abs(p @ c[:3] + c[3]) <= threshold)
