@@ -80,6 +80,10 @@ THUMB_ROTATION_RAD: dict[str, float] = {
 }
 #: Unengaged fingers curl this much closure beyond the engaged digits' mean, to clear the object.
 UNENGAGED_EXTRA_CLOSURE = 0.35
+#: How far past the contact posture a demonstrator (and a grasp plan) closes the engaged digits,
+#: radians: enough for every digit to reach the grasp's current threshold on soft objects too, so
+#: the grasp ends on current (as in the paper), not at the end of the plan.
+GRASP_SQUEEZE_RAD = 0.4
 
 # ---- closure kinematics (see the module docstring) ----
 #: Effective link length per joint, metres (thumb rotation: 0, it never touches).
@@ -214,6 +218,18 @@ def contact_posture(width_m: float, grasp: str) -> np.ndarray:
     theta = rad_from_closure(closure)
     theta[JOINT_INDEX["thumb_rotation"]] = THUMB_ROTATION_RAD[grasp]
     return theta
+
+
+def grasp_posture(width_m: float, grasp: str, squeeze_rad: float = GRASP_SQUEEZE_RAD) -> np.ndarray:
+    """The commanded end posture (6,) radians of a grasp: the contact posture closed further.
+
+    The engaged digits close ``squeeze_rad`` beyond ``contact_posture`` (clamped to the joint
+    limits); the hand, blocked by the object, stops there on its current threshold. This is the
+    posture a demonstration of ``grasp`` on an object of ``width_m`` ends at.
+    """
+    theta = contact_posture(width_m, grasp)
+    theta = np.where(engaged_mask(grasp) & CLOSING_MASK, theta - float(squeeze_rad), theta)
+    return np.clip(theta, LOWER_RAD, UPPER_RAD)
 
 
 def contact_stiffness_n_per_rad(theta_contact: np.ndarray, object_stiffness_n_per_m: float,
