@@ -1,0 +1,54 @@
+"""Configuration of the INSPIRE RH56 serial driver and hand backend, apart from the drivers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ksyn_inspire.registers import BAUD_CODES
+
+
+@dataclass(kw_only=True)
+class InspireDriverConfig:
+    """How to reach one hand on a serial (RS485/RS232) port."""
+
+    port: str                   # e.g. /dev/ttyUSB0, or the PTY path `ksyn hand emulate` prints
+    hand_id: int = 1            # bus ID 1..254; several hands may share one port with different IDs
+    baudrate: int = 115200      # line rate; the hand's default is 115200 (8N1)
+    timeout_s: float = 0.05     # reply deadline per attempt, on top of the frames' own wire time
+    retries: int = 2            # extra attempts after a missing or corrupt reply
+
+    def __post_init__(self) -> None:
+        if not self.port:
+            raise ValueError("port must name a serial device, e.g. /dev/ttyUSB0")
+        if not 1 <= int(self.hand_id) <= 254:
+            raise ValueError(f"hand_id must be 1..254, got {self.hand_id}")
+        if int(self.baudrate) not in BAUD_CODES.values():
+            raise ValueError(f"baudrate {self.baudrate} is not one the hand supports: "
+                             f"{', '.join(str(b) for b in sorted(BAUD_CODES.values()))}")
+        if not self.timeout_s > 0:
+            raise ValueError(f"timeout_s must be > 0, got {self.timeout_s}")
+        if int(self.retries) < 0:
+            raise ValueError(f"retries must be >= 0, got {self.retries}")
+
+
+@dataclass(kw_only=True)
+class InspireHandConfig(InspireDriverConfig):
+    """The hand backend: the link plus the safety settings of its control loop."""
+
+    watchdog_s: float = 0.2             # hold the posture when no command came for this long (wall time)
+    force_limit_n: float = 4.9          # default per-finger force threshold (FORCE_SET, 500 g)
+    current_limit_a: float = 0.6        # default per-finger software current threshold
+    speed: float = 1.0                  # SPEED_SET as a fraction of full speed, written on connect
+    idle_period_s: float = 0.02         # state-read period while no goal is active
+    fault_retry_s: float = 0.1          # period of reconnection reads after a link fault
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.watchdog_s > 0:
+            raise ValueError(f"watchdog_s must be > 0, got {self.watchdog_s}")
+        if not 0 < self.force_limit_n <= 9.80665:
+            raise ValueError(f"force_limit_n must be in (0, 9.81] N (1000 g), got {self.force_limit_n}")
+        if not 0 < self.current_limit_a <= 1.5:
+            raise ValueError(f"current_limit_a must be in (0, 1.5] A, got {self.current_limit_a}")
+        if not 0 < self.speed <= 1:
+            raise ValueError(f"speed must be in (0, 1], got {self.speed}")
