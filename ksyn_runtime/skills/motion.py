@@ -1,0 +1,172 @@
+"""Skills that move the arm or the hand without a synergy plan: ``move_arm``, ``open_hand``, ``wait``.
+
+Both motion skills share the pattern of every ksyn skill: send a goal in ``initialise``, watch the
+backend's feedback (matched by goal id) in ``update``, stop the motion in ``terminate`` when halted.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+
+from ksyn_runtime.messages import ArmGoal, HandCommand, Pose
+from ksyn_runtime.skills.base import Skill, new_goal_id
+from ksyn_runtime.skills.params import Float, Param, Str, Vector
+
+IDENTITY_QUATERNION = (1.0, 0.0, 0.0, 0.0)
+
+
+def detection_position(detection: Any) -> np.ndarray | None:
+    """The detection's centroid in the base frame (Eq. 6), or None if perception gave none."""
+    c = getattr(detection, "centroid_base", None)
+    return None if c is None else np.asarray(c, dtype=float).reshape(3)
+
+
+class ArmGoalWatcher(Skill):
+    """Shared by skills that send one ``ArmGoal`` and wait for it (``move_arm``, ``pre_grasp``)."""
+
+    arm_goal_id = ""
+
+    def send_arm(self, position: np.ndarray, orientation: Any, speed_mps: float) -> None:
+        self.arm_goal_id = new_goal_id("arm")
+        pose = Pose(position_m=np.asarray(position, float),
+                    orientation=np.asarray(orientation, float))
+        self.cell.arm.move(ArmGoal(goal_id=self.arm_goal_id, pose=pose, speed_mps=speed_mps))
+
+    def arm_status(self) -> tuple[str, str]:
+        """(``"active"``/``"done"``/``"aborted"``, fault) of our goal; "active" until the arm reports it."""
+        state = self.cell.arm.state()
+        if state is None or state.goal_id != self.arm_goal_id:
+            return "active", ""
+        return state.goal_status, state.fault
+
+    def current_orientation(self) -> Any:
+        state = self.cell.arm.state()
+        return IDENTITY_QUATERNION if state is None else state.pose.orientation
+
+    def current_position(self) -> np.ndarray | None:
+        state = self.cell.arm.state()
+        return None if state is None else np.asarray(state.pose.position_m, float)
+
+    def stop_arm_if_moving(self) -> None:
+        if self.arm_goal_id and self.arm_status()[0] == "active":
+            self.cell.arm.stop()
+
+
+class MoveArm(ArmGoalWatcher):
+    """Move the tool to ``position`` (base frame) or by ``offset`` from the tool or a detection."""
+
+    SKILL_NAME = "move_arm"
+    SUMMARY = "move the arm to a pose, or by an offset from the tool or from a detection"
+    READS = ("relative_to",)
+    PARAMETERS = {
+        "position": Param(Vector(3), None, "target tool position in the base frame (m)"),
+        "offset": Param(Vector(3), None, "offset (m) from the tool's position, or from `relative_to`"),
+        "relative_to": Param(Str(), None, "blackboard key of a detection the offset is taken from"),
+        "orientation": Param(Vector(4), None, "tool orientation quaternion (w, x, y, z); default: keep"),
+        "speed_mps": Param(Float(0.0, 2.0, "m/s", exclusive_lo=True), 0.25, "tool speed"),
+        "timeout_s": Param(Float(0.0, 600.0, "s", exclusive_lo=True), 30.0, "time allowed for the move"),
+    }
+
+    @classmethod
+    def check_combination(cls, values: dict[str, Any]) -> list[tuple[str, str]]:
+        """Cross-parameter rules: ``[(parameter, message)]``."""
+        if (values.get("position") is None) == (values.get("offset") is None):
+            return [("position", "give exactly one of 'position' and 'offset'")]
+        if values.get("relative_to") is not None and values.get("offset") is None:
+            return [("relative_to", "'relative_to' needs an 'offset'")]
+        return []
+
+    def initialise(self) -> None:
+        self.t0 = self.clock.now()
+        self.arm_goal_id = ""
+        self.problem = ""
+        p = self.params
+        if p["position"] is not None:
+            target = np.asarray(p["position"], float)
+        else:
+            if p["relative_to"] is not None:
+                base = detection_position(self.read("relative_to"))
+                what = f"detection {p['relative_to']!r}"
+            else:
+                base = self.current_position()
+                what = "arm state"
+            if base is None:
+                self.problem = f"no position to move from: {what} is not available"
+                return
+            target = base + np.asarray(p["offset"], float)
+        orientation = p["orientation"] if p["orientation"] is not None else self.current_orientation()
+        self.send_arm(target, orientation, p["speed_mps"])
+        self.target = target
+
+    def update(self) -> Status:
+        if self.problem:
+            return self.fail(self.problem)
+        status, fault = self.arm_status()
+        if status == "done":
+            return self.succeed(f"reached {np.round(self.target, 3).tolist()} m")
+        if status == "aborted":
+            return self.fail(f"arm aborted the move: {fault or 'no reason given'}")
+        if self.clock.now() - self.t0 > self.params["timeout_s"]:
+            self.cell.arm.stop()
+            return self.fail(f"arm did not reach {np.round(self.target, 3).tolist()} m "
+                             f"within {self.params['timeout_s']:g} s")
+        return self.running(f"moving to {np.round(self.target, 3).tolist()} m")
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID:
+            self.stop_arm_if_moving()
+
+
+class OpenHand(Skill):
+    """Open the hand fully and wait until every finger has stopped moving."""
+
+    SKILL_NAME = "open_hand"
+    SUMMARY = "open the hand fully"
+    PARAMETERS = {
+        "timeout_s": Param(Float(0.0, 60.0, "s", exclusive_lo=True), 5.0, "time allowed to open"),
+        "settle_s": Param(Float(0.0, 10.0, "s"), 0.1, "least time before the hand counts as open"),
+    }
+
+    def initialise(self) -> None:
+        self.t0 = self.clock.now()
+        self.cell.hand.command(HandCommand(mode="open"))
+
+    def update(self) -> Status:
+        self.feed_watchdog()
+        elapsed = self.clock.now() - self.t0
+        state = self.cell.hand.state()
+        if state is not None and state.fault:
+            return self.fail(f"hand fault: {state.fault}")
+        still = state is not None and all(s in ("reached", "idle") for s in state.finger_status)
+        if still and elapsed >= self.params["settle_s"]:
+            return self.succeed("hand open")
+        if elapsed > self.params["timeout_s"]:
+            self.cell.hand.stop()
+            moving = [] if state is None else [s for s in state.finger_status if s not in ("reached", "idle")]
+            return self.fail(f"hand not open after {self.params['timeout_s']:g} s "
+                             f"(finger status: {', '.join(moving) or 'no state'})")
+        return self.running("opening")
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID:
+            self.cell.hand.stop()
+
+
+class Wait(Skill):
+    """Succeed after ``seconds`` of the cell's clock."""
+
+    SKILL_NAME = "wait"
+    SUMMARY = "wait a while (cell clock)"
+    PARAMETERS = {"seconds": Param(Float(0.0, 3600.0, "s"), help="time to wait (s)")}
+
+    def initialise(self) -> None:
+        self.t0 = self.clock.now()
+
+    def update(self) -> Status:
+        left = self.params["seconds"] - (self.clock.now() - self.t0)
+        if left <= 0:
+            return self.succeed(f"waited {self.params['seconds']:g} s")
+        return self.running(f"{left:.2f} s left")
