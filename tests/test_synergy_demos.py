@@ -132,12 +132,12 @@ def test_generator_is_deterministic_per_demo():
     assert not np.allclose(c[0].theta[-1], b[0].theta[-1])
 
 
-def test_grasp_ends_near_contact_posture():
-    """A grasp ends within the demonstrator's noise of hand_model's contact posture, inside limits."""
+def test_grasp_ends_near_grasp_posture():
+    """A grasp ends within the demonstrator's noise of hand_model.grasp_posture, inside limits."""
     rng = np.random.default_rng(0)
     ends = np.array([demonstrate("cup", "precision", rng).theta[-1] for _ in range(40)])
     width = get_object("cup").grasp_width_m
-    target = hm.contact_posture(width, "precision")
+    target = hm.grasp_posture(width, "precision")
     assert np.all(ends >= hm.LOWER_RAD - 1e-12) and np.all(ends <= hm.UPPER_RAD + 1e-12)
     engaged = hm.engaged_mask("precision")
     err = np.abs(ends.mean(axis=0) - target)[engaged]

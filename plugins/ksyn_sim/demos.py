@@ -6,10 +6,10 @@ Lacking those recordings, this module produces demonstrations of the same shape 
 demonstrator, so that training, the runtime and the comparison of Fig. 7 can run anywhere. Every
 file it writes says so in its ``# source:`` line. What the model assumes:
 
-Posture (``ksyn_runtime.hand_model``). A grasp ends where the grasp's digits touch the object:
-``contact_posture(ŵ, grasp)`` for the object's grasp width ŵ (the smaller horizontal side of its
-box), the engaged digits at their contact closure, the others tucked, the thumb rotated for the
-grasp type; the demonstrator then presses a little further (``squeeze_closure``). The person
+Posture (``ksyn_runtime.hand_model``). A grasp ends at ``grasp_posture(ŵ, grasp)`` for the
+object's grasp width ŵ (the smaller horizontal side of its box): the engaged digits closed a fixed
+squeeze past the contact posture (where the real hand stops on its current threshold), the others
+tucked, the thumb rotated for the grasp type. The person
 misjudges the size by a relative error ``size_error`` (ŵ = w (1 + ε)) and holds the hand with a
 personal bias per demonstration: a closure offset with standard deviation ``posture_noise``,
 correlated between neighbouring fingers (ρ = ``finger_coupling`` per step, as the human hand's
@@ -74,7 +74,6 @@ class Demonstrator:
     posture_noise: float = 0.025          # std of the personal closure bias (0..1 closure)
     finger_coupling: float = 0.7          # correlation of the bias between neighbouring fingers
     thumb_noise_rad: float = 0.03         # std of the thumb-rotation bias
-    squeeze_closure: float = 0.02         # extra closure past contact at the end of a grasp
     open_closure: tuple[float, float] = (0.02, 0.10)   # relaxed open hand, closure range
     rotation_rad: float = 0.6             # object rotation per rotation stroke
     thumb_roll_rad: float = 0.10          # thumb-rotation change per 5 cm of width (rotation)
@@ -128,9 +127,7 @@ def demonstrate(name: str, primitive: str, rng: np.random.Generator,
         grasp = held_grasp(obj.grasp)
         duration = d.manipulation_duration_s
     contact = hm.contact_posture(width, grasp)
-    engaged = hm.engaged_mask(grasp)
-    squeeze = np.where(engaged & hm.CLOSING_MASK, d.squeeze_closure * hm.RANGE_RAD, 0.0)
-    held = contact - squeeze + bias
+    held = hm.grasp_posture(width, grasp) + bias
 
     duration *= float(np.exp(d.duration_sigma * rng.standard_normal()))
     n = max(int(round(duration * d.rate_hz)) + 1, 3)
