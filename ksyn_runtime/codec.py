@@ -208,9 +208,13 @@ def _expect_list(value: Any) -> list:
 def to_jsonable(value: Any) -> Any:
     """A JSON-friendly view of a decoded value (arrays to lists, messages to dicts), for logs and --json."""
     if isinstance(value, np.ndarray):
+        if value.dtype.kind in "fc" and not np.all(np.isfinite(value)):
+            obj = value.astype(object)
+            obj[~np.isfinite(value)] = None          # JSON has no NaN
+            return obj.tolist()
         return value.tolist()
     if isinstance(value, np.generic):
-        return value.item()
+        return to_jsonable(value.item())
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, dict):
