@@ -34,7 +34,7 @@ def test_power_up_state() -> None:
 
 def test_motion_at_speed_set() -> None:
     """SPEED_SET 1000 covers the full range in 0.8 s; 500 takes twice as long; -1 channels stay."""
-    sim = HandSim(EmulatorConfig())
+    sim = HandSim(EmulatorConfig(free_current_ma=120.0))
     write(sim, "SPEED_SET", [1000, 500, 1000, 1000, 1000, 1000], 0.0)
     write(sim, "ANGLE_SET", [0, 0, -1, -1, -1, -1], 0.0)
     assert read(sim, "STATUS", 0.0)[:3] == [1, 1, 255]
@@ -52,7 +52,7 @@ def test_motion_at_speed_set() -> None:
 def test_force_stop_on_virtual_object() -> None:
     """A finger meeting the object at 600 stops where FORCE_ACT reaches FORCE_SET, STATUS 3."""
     sim = HandSim(EmulatorConfig(contact_angle=(None, None, None, 600, None, None), stiffness_g_per_unit=2.0,
-                                 force_offset_g=(0,) * 6))
+                                 force_offset_g=(0,) * 6, ma_per_g=0.6))
     write(sim, "FORCE_SET", [-1, -1, -1, 300, -1, -1], 0.0)
     write(sim, "ANGLE_SET", [-1, -1, -1, 0, -1, -1], 0.0)
     assert read(sim, "ANGLE_ACT", 0.2)[3] == 750        # not there yet: no force
@@ -67,19 +67,23 @@ def test_force_stop_on_virtual_object() -> None:
 
 
 def test_current_limit_stop_and_clear_error() -> None:
-    """CURRENT_LIMIT below the force threshold's current stops with STATUS 5 and the over-current bit."""
-    sim = HandSim(EmulatorConfig(contact_angle=(500,) + (None,) * 5, stiffness_g_per_unit=2.0))
+    """CURRENT_LIMIT below the force threshold's current stops with STATUS 5; CLEAR_ERROR clears
+    injected faults except over-temperature."""
+    sim = HandSim(EmulatorConfig(contact_angle=(500,) + (None,) * 5, stiffness_g_per_unit=2.0,
+                                 free_current_ma=120.0, ma_per_g=0.6))
     write(sim, "FORCE_SET", [1000] * 6, 0.0)
     sim.mem[REGISTERS["CURRENT_LIMIT"].address:REGISTERS["CURRENT_LIMIT"].end] = p.pack_values([300] * 6)
     write(sim, "ANGLE_SET", [0, -1, -1, -1, -1, -1], 0.0)
     # 120 mA free + 0.6 mA/g: 300 mA at 300 g, i.e. 150 units past contact
     assert read(sim, "ANGLE_ACT", 2.0)[0] == 350
     assert read(sim, "STATUS", 2.0)[0] == 5
-    assert read(sim, "ERROR", 2.0)[0] == ERROR_OVER_CURRENT
+    assert read(sim, "ERROR", 2.0)[0] == 0
     sim.set_error(1, ERROR_OVER_TEMPERATURE)
+    sim.set_error(2, ERROR_OVER_CURRENT)
+    assert read(sim, "STATUS", 2.0)[:3] == [5, 7, 7]
     write(sim, "CLEAR_ERROR", [1], 2.1)
-    assert read(sim, "ERROR", 2.1)[:2] == [0, ERROR_OVER_TEMPERATURE]   # over-temperature stays
-    assert read(sim, "STATUS", 2.1)[:2] == [2, 7]
+    assert read(sim, "ERROR", 2.1)[:3] == [0, ERROR_OVER_TEMPERATURE, 0]   # over-temperature stays
+    assert read(sim, "STATUS", 2.1)[:3] == [2, 7, 2]
 
 
 def test_system_writes() -> None:

@@ -34,13 +34,12 @@ from dataclasses import dataclass, field, replace
 
 from ksyn_inspire import protocol as p
 from ksyn_inspire.registers import (
-    ERROR_OVER_CURRENT,
     ERROR_OVER_TEMPERATURE,
     FEEDBACK_END,
     FEEDBACK_START,
-    FULL_STROKE_S,
     REGISTERS,
 )
+from ksyn_runtime import hand_model as hm
 
 _R = REGISTERS
 _NOT_COMMANDED = 255
@@ -60,8 +59,9 @@ class EmulatorConfig:
     #: Vendor angle at which each finger meets the virtual object (None = closes freely).
     contact_angle: tuple[int | None, ...] = (None,) * 6
     stiffness_g_per_unit: float = 3.0      # force rise per vendor angle unit past contact
-    free_current_ma: float = 120.0         # actuator current while moving unloaded
-    ma_per_g: float = 0.6                  # extra current per gram of load
+    #: Actuator current while moving unloaded, and per gram of load: the shared hand model's figures.
+    free_current_ma: float = float(hm.FREE_CURRENT_A[0] * 1e3)
+    ma_per_g: float = float(hm.CURRENT_PER_NEWTON_A[0] * 1e3 * p.GRAMS_TO_NEWTONS)
     force_offset_g: tuple[int, ...] = (15, -15, -6, -6, -23, -28)   # unloaded sensor offsets (§2.5)
     temperature_c: int = 38
     voltage_raw: int = 560
@@ -164,7 +164,7 @@ class HandSim:
             if target is None or now < self.busy_until:
                 self.moving[i] = False
                 continue
-            rate = max(0, speed[i]) * (1000.0 / FULL_STROKE_S) / 1000.0
+            rate = max(0, speed[i]) * (1000.0 / hm.FULL_STROKE_S) / 1000.0
             a = self.angle[i]
             if target >= a:                                   # opening (or there)
                 a = min(target, a + rate * dt)
@@ -182,8 +182,6 @@ class HandSim:
                     if a <= stop_at:                  # stopped on the object
                         a = target = stop_at
                         done_status = code
-                        if code == 5:
-                            self.error[i] |= ERROR_OVER_CURRENT
             self.angle[i] = a
             if a == target or done_status != 2:
                 self.target[i] = None

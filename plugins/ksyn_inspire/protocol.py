@@ -18,13 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ksyn_inspire.registers import (
-    ANGLE_RANGE_DEG,
     FEEDBACK_N_BYTES,
     FEEDBACK_START,
     MAX_DATA_BYTES,
     REGISTERS,
     Register,
 )
+from ksyn_runtime import hand_model as hm
 
 REQUEST_HEADER = b"\xeb\x90"
 REPLY_HEADER = b"\x90\xeb"
@@ -221,25 +221,21 @@ def decode_groups(raw: dict[str, bytes]) -> Feedback:
 
 
 # -- vendor units <-> SI ----------------------------------------------------------------------
-_RANGE_RAD = np.deg2rad(np.asarray(ANGLE_RANGE_DEG, dtype=float))
-#: Joint limits in radians, shape (6, 2): vendor 0 -> column 0 (closed), 1000 -> column 1 (open).
-JOINT_LIMITS_RAD = _RANGE_RAD.copy()
-JOINT_LIMITS_RAD.setflags(write=False)
-
-
 def rad_from_angle(angle: Sequence[float]) -> np.ndarray:
-    """Joint angles in radians, shape (6,), from vendor ANGLE values 0..1000 (linear map)."""
-    a = np.asarray(angle, dtype=float)
-    return _RANGE_RAD[:, 0] + a / 1000.0 * (_RANGE_RAD[:, 1] - _RANGE_RAD[:, 0])
+    """Joint angles in radians, shape (6,), from vendor ANGLE values 0..1000.
+
+    Linear on the manual's physical ranges (``hand_model.LOWER_RAD`` .. ``UPPER_RAD``), 1000 = open =
+    the upper limit.
+    """
+    return hm.rad_from_raw(np.asarray(angle, dtype=float))
 
 
 def angle_from_rad(position_rad: Sequence[float]) -> np.ndarray:
     """Vendor ANGLE values (int, shape (6,), 0..1000) for joint angles in radians, clamped to range."""
     q = np.asarray(position_rad, dtype=float)
-    if q.shape != (6,):
-        raise ValueError(f"expected 6 joint angles, got shape {q.shape}")
-    u = (q - _RANGE_RAD[:, 0]) / (_RANGE_RAD[:, 1] - _RANGE_RAD[:, 0]) * 1000.0
-    return np.clip(np.rint(u), 0, 1000).astype(int)
+    if q.shape != (hm.N_JOINTS,):
+        raise ValueError(f"expected {hm.N_JOINTS} joint angles, got shape {q.shape}")
+    return np.clip(np.rint(hm.raw_from_rad(q)), 0, hm.RAW_MAX).astype(int)
 
 
 def newtons_from_grams(grams: Sequence[float]) -> np.ndarray:

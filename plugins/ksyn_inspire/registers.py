@@ -115,17 +115,10 @@ ERROR_OVER_CURRENT = 1 << 2
 #: RS485 baud codes written to BAUD_RATE (1002) / REDU_RATIO (1001).
 BAUD_CODES: dict[int, int] = {0: 115200, 1: 57600, 2: 19200, 3: 921600}
 
-#: Physical joint ranges in degrees from the manual (qs-wq §6.5), vendor 0 -> first, 1000 -> second
-#: (1000 = open = the upper value), in INSPIRE_JOINTS order.
-ANGLE_RANGE_DEG: tuple[tuple[float, float], ...] = (
-    (19.0, 176.7), (19.0, 176.7), (19.0, 176.7), (19.0, 176.7),   # little, ring, middle, index
-    (-13.0, 53.6),                                                  # thumb bend
-    (90.0, 165.0),                                                  # thumb rotation
-)
-
-#: Vendor angle of the fully open hand, and the unloaded full-stroke time at SPEED_SET 1000.
+#: Vendor angle of the fully open hand. The physical joint ranges (19..176.7 deg for the fingers,
+#: -13..53.6 thumb bend, 90..165 thumb rotation) and the 0.8 s full stroke are the shared hand model's
+#: (``ksyn_runtime.hand_model``); ``protocol`` converts with them.
 ANGLE_OPEN = 1000
-FULL_STROKE_S = 0.8
 
 
 def decode_status(code: int) -> str:
