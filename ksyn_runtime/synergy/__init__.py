@@ -13,15 +13,46 @@ problem (NaN/inf, shapes, time order, non-positive-definite covariances).
 """
 
 from ksyn_runtime.messages import SynergyTrajectory
+from ksyn_runtime.synergy.compliance import (
+    SoftSynergyHand,
+    contact_forces,
+    internal_force_map,
+    joint_displacement,
+    posture_from_torque,
+    torque_from_posture,
+)
 from ksyn_runtime.synergy.fusion import fuse
 from ksyn_runtime.synergy.gmr import GMR
 from ksyn_runtime.synergy.kmp import KMP
+from ksyn_runtime.synergy.mapping import (
+    HandGeometry,
+    fit_hand_geometry,
+    inspire_geometry,
+    integrate_end_point,
+    synergy_rate,
+    virtual_object_contacts,
+)
+from ksyn_runtime.synergy.model import Primitive, SynergyModel
 from ksyn_runtime.synergy.subspace import SynergySubspace
 
 __all__ = [
     "GMR",
+    "HandGeometry",
     "KMP",
+    "Primitive",
+    "SoftSynergyHand",
+    "SynergyModel",
     "SynergySubspace",
     "SynergyTrajectory",
+    "contact_forces",
+    "fit_hand_geometry",
     "fuse",
+    "inspire_geometry",
+    "integrate_end_point",
+    "internal_force_map",
+    "joint_displacement",
+    "posture_from_torque",
+    "synergy_rate",
+    "torque_from_posture",
+    "virtual_object_contacts",
 ]
