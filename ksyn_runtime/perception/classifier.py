@@ -192,10 +192,18 @@ class Classifier:
         path = Path(path)
         name = str(path)
         try:
+            with open(path, "rb") as f:
+                magic = f.read(4)
+            if magic != b"PK\x03\x04":       # an npz is a zip archive; anything else is refused here
+                raise ModelFileError("not a ksyn perception model (not an .npz archive)", name)
             with np.load(path, allow_pickle=False) as npz:
                 data = {k: npz[k] for k in npz.files}
+        except ModelFileError:
+            raise
         except FileNotFoundError:
             raise ModelFileError("perception model file not found", name) from None
+        except IsADirectoryError:
+            raise ModelFileError("is a directory, not a perception model file", name) from None
         except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
             raise ModelFileError(f"not a ksyn perception model (unreadable npz: {exc})", name) from None
         return cls._from_arrays(data, name)

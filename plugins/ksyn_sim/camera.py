@@ -40,6 +40,7 @@ import numpy as np
 import open3d as o3d
 
 from ksyn_runtime.messages import Cloud
+from ksyn_runtime.perception.pacing import FramePacer
 from ksyn_sim.models import PartMesh, object_part_meshes, table_mesh
 from ksyn_sim.scene import load_scene
 
@@ -264,7 +265,7 @@ class SimCamera:
         self._renderer: SceneRenderer | None = None
         self._rng = np.random.default_rng(self.seed)
         self._seq = 0
-        self._next_s: float | None = None
+        self._pacer = FramePacer(self.rate_hz, self.clock)
         self._lock = threading.Lock()
 
     @property
@@ -276,7 +277,7 @@ class SimCamera:
         if self._renderer is None:
             self._renderer = SceneRenderer(self.scene, width=self.width, height=self.height)
             _ = self._renderer.static        # cast once, now
-        self._next_s = None
+        self._pacer.reset()
 
     def disconnect(self) -> None:
         self._renderer = None
@@ -287,15 +288,9 @@ class SimCamera:
         with self._lock:
             if self._renderer is None:
                 raise DeviceNotConnectedError("sensor sim: call connect() first")
-            now = self.clock.now()
-            if self._next_s is None:
-                self._next_s = now
-            wait = self._next_s - now
-            if wait > timeout_s:
+            stamp = self._pacer.wait(timeout_s)
+            if stamp is None:
                 return None
-            self.clock.sleep(wait)
-            stamp = max(self._next_s, now)
-            self._next_s = max(self._next_s + 1.0 / self.rate_hz, stamp)
             cloud, _ = self._renderer.frame(self._rng, stamp_s=stamp, seq=self._seq)
             self._seq += 1
             return cloud

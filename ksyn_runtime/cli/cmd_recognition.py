@@ -1,0 +1,128 @@
+"""``ksyn train perception`` and ``ksyn eval perception``: the object-recognition model.
+
+Examples::
+
+    ksyn train perception --out models/perception.npz            # 24 objects x 10 orientations
+    ksyn eval perception models/perception.npz --plot confusion.png
+    ksyn eval perception models/perception.npz --json
+
+Training renders every training object alone on the simulated table (``ksyn_sim``), segments it by
+the ray caster's hit ids, computes the shape and colour features and fits the SVM; evaluation
+renders fresh instances (another seed: other positions, yaws and noise) and prints the accuracy and
+the normalised confusion matrix (the paper's Fig. 9).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.hookspecs import CommandSpec
+
+
+def _progress(quiet: bool):
+    def report(message: str) -> None:
+        if not quiet:
+            print(f"  {message}", file=sys.stderr, flush=True)
+    return report
+
+
+def _positive_int(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _configure_train(p) -> None:
+    p.add_argument("--out", required=True, metavar="FILE", help="where to write the model (.npz, no pickle)")
+    p.add_argument("--seed", type=int, default=0, help="seed of positions, yaws and noise (default 0)")
+    p.add_argument("--orientations", type=_positive_int, default=10, metavar="N",
+                   help="instances per object (default 10, as the paper: 24 x 10 = 240)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _run_train(args) -> int:
+    from ksyn_runtime.perception.training import DEFAULT_TRAINING, train
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise UserInputError("--out must be a file name, not a directory", str(out))
+    t0 = time.perf_counter()
+    clf, data = train(n_orientations=args.orientations, seed=args.seed, C=DEFAULT_TRAINING["C"],
+                      progress=_progress(args.quiet))
+    try:
+        clf.save(out)
+    except OSError as exc:
+        raise UserInputError(f"cannot write the model: {exc.strerror or exc}", str(out)) from None
+    print(f"trained on {len(data.y)} instances of {len(clf.classes)} objects in {time.perf_counter() - t0:.1f} s; "
+          f"{int(clf.arrays['n_support'].sum())} support vectors; wrote {out}")
+    return 0
+
+
+def _configure_eval(p) -> None:
+    p.add_argument("model", metavar="FILE", help="a model from 'ksyn train perception'")
+    p.add_argument("--plot", metavar="PNG", help="write the normalised confusion matrix as a PNG")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the fresh renders (default: the training seed + 1000)")
+    p.add_argument("--orientations", type=_positive_int, default=10, metavar="N",
+                   help="fresh instances per object (default 10)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _run_eval(args) -> int:
+    from ksyn_runtime.perception.classifier import Classifier
+    from ksyn_runtime.perception.training import EVAL_SEED_OFFSET, evaluate, plot_confusion
+
+    clf = Classifier.load(args.model)
+    unknown = [c for c in clf.classes if c not in _known_objects()]
+    if unknown:
+        raise UserInputError(f"the model's classes {unknown} are not objects of ksyn_runtime.objects, so "
+                             "they cannot be rendered", args.model)
+    seed = args.seed if args.seed is not None else int(clf.meta.get("training", {}).get("seed", 0)) + EVAL_SEED_OFFSET
+    t0 = time.perf_counter()
+    result = evaluate(clf, n_orientations=args.orientations, seed=seed, progress=_progress(args.quiet or args.json))
+    result["seconds"] = round(time.perf_counter() - t0, 2)
+    result["model"] = str(args.model)
+    if args.plot:
+        try:
+            plot_confusion(result, args.plot)
+        except OSError as exc:
+            raise UserInputError(f"cannot write the plot: {exc.strerror or exc}", args.plot) from None
+        result["plot"] = args.plot
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"accuracy {result['accuracy']:.1%} on {result['n']} fresh instances (seed {seed}); "
+          f"top-1 {result['top1_accuracy']:.1%}, unknown {result['unknown_rate']:.1%} "
+          f"(paper: 84% on 240 instances)")
+    worst = sorted(result["per_class_accuracy"].items(), key=lambda kv: kv[1])[:5]
+    print("lowest per-class accuracy: " + ", ".join(f"{k} {v:.0%}" for k, v in worst))
+    for m in result["mistakes"][:20]:
+        print(f"  {m['truth']} -> {m['label']} (p = {m['score']:.2f})")
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _known_objects() -> set[str]:
+    from ksyn_runtime.objects import OBJECTS
+
+    return set(OBJECTS)
+
+
+COMMANDS: list[CommandSpec] = [
+    CommandSpec(path=("train", "perception"), help="train the object-recognition SVM on rendered objects",
+                configure=_configure_train, run=_run_train, description=__doc__),
+    CommandSpec(path=("eval", "perception"), help="accuracy and confusion matrix of a recognition model",
+                configure=_configure_eval, run=_run_eval, description=__doc__),
+]
