@@ -105,6 +105,11 @@ class Registry:
             self._skills = found
         return {name: cls for name, (cls, _) in self._skills.items()}
 
+    def skill_plugins(self) -> dict[str, str]:
+        """Which plugin provides each skill, as ``{yaml_name: plugin_name}`` (for ``ksyn plugins``)."""
+        self.skills()
+        return {name: plugin for name, (_, plugin) in (self._skills or {}).items()}
+
     def commands(self) -> list[CommandSpec]:
         out: list[CommandSpec] = []
         for _plugin, result in self._call_each("ksyn_commands"):
