@@ -25,7 +25,8 @@ and a joint deflection into an indentation (δ = J Δq).
 Compliance and force (the paper's soft synergies, Eq. 4: Δq = E Δe, Δq = Δq_ref − C_h Δτ): a digit
 pressed into an object of contact stiffness k (N/m) sees the joint compliance ``C_H_RAD_PER_NM`` in
 series with the object's, seen through the lever J, so its normal force grows with the commanded
-closure beyond contact Δq_ref as f = Δq_ref / (C_h J + 1 / (k J)) (``contact_stiffness_n_per_rad``).
+closure beyond contact Δq_ref as f = Δq_ref / (C_h J + 1 / (k J)) (``ksyn_sim.hand`` evaluates it
+with ``ksyn_runtime.synergy.compliance.internal_force_map``).
 The motor current is ``FREE_CURRENT_A`` while the actuator moves plus ``CURRENT_PER_NEWTON_A`` per
 newton of fingertip force (a constant mechanical advantage is assumed), up to ``STALL_CURRENT_A``.
 """
@@ -94,9 +95,10 @@ BASE_OFFSET_M = np.array([0.065, 0.065, 0.065, 0.065, 0.065, 0.0])
 MAX_WIDTH_M = float(2 * BASE_OFFSET_M[CLOSING_MASK].min())
 
 # ---- compliance and motor model ----
-#: Joint compliance C_h (diagonal), rad per N·m. Calibrated, see ``ksyn_sim.hand`` (the value that
-#: makes the paper's tripod force rises come out of Eq. 4 on the trained synergies).
-C_H_RAD_PER_NM = np.array([1.2, 1.2, 1.2, 1.2, 1.2, 1.2])
+#: Joint compliance C_h (diagonal), rad per N·m: 2.38 N at a 4.4 cm lever deflects a finger by
+#: about 3°. Chosen, not measured: small enough that the paper's largest force rise is within reach
+#: of Eq. 4 (see ``ksyn_sim.hand_calibration``), soft enough that objects' stiffness still matters.
+C_H_RAD_PER_NM = np.full(N_JOINTS, 0.5)
 #: Motor current while the actuator moves unloaded, amperes.
 FREE_CURRENT_A = np.full(N_JOINTS, 0.05)
 #: Motor current per newton of fingertip normal force, amperes per newton.
@@ -232,22 +234,18 @@ def grasp_posture(width_m: float, grasp: str, squeeze_rad: float = GRASP_SQUEEZE
     return np.clip(theta, LOWER_RAD, UPPER_RAD)
 
 
-def contact_stiffness_n_per_rad(theta_contact: np.ndarray, object_stiffness_n_per_m: float,
-                                compliance_rad_per_nm: np.ndarray | None = None) -> np.ndarray:
-    """Fingertip force per radian of commanded closure beyond contact, N/rad, shape (6,).
+def closing_oriented(E: np.ndarray) -> np.ndarray:
+    """``E`` (6, n_synergies) with each column's sign chosen so that increasing e closes the hand.
 
-    Eq. 4 for one digit: the commanded extra closure Δq_ref splits into the joint's deflection
-    C_h Δτ = C_h J f and the object's indentation seen at the joint f / (k J), so
-    f = Δq_ref / (C_h J + 1 / (k J)). Zero for digits with no lever (thumb rotation).
+    PCA leaves the sign of a synergy arbitrary. The paper's via-points (e.g. the bulb's e_m1
+    −0.19 → −0.05, e_m2 0.21 → 0.37) press harder as e grows, so a column whose entries over the
+    closing joints sum to more than zero (θ grows = opens) is negated.
     """
-    c_h = C_H_RAD_PER_NM if compliance_rad_per_nm is None else np.asarray(compliance_rad_per_nm, float)
-    if not object_stiffness_n_per_m > 0:
-        raise ValueError(f"object stiffness must be > 0 N/m, got {object_stiffness_n_per_m!r}")
-    j = lever_m(theta_contact)
-    out = np.zeros(N_JOINTS)
-    ok = j > 1e-9
-    out[ok] = 1.0 / (c_h[ok] * j[ok] + 1.0 / (object_stiffness_n_per_m * j[ok]))
-    return out
+    E = np.array(E, dtype=float)
+    if E.ndim != 2 or E.shape[0] != N_JOINTS:
+        raise ValueError(f"E must have shape ({N_JOINTS}, n_synergies), got {E.shape}")
+    sign = np.where(E[CLOSING_MASK].sum(axis=0) > 0, -1.0, 1.0)
+    return E * sign
 
 
 def current_from_force(force_n: np.ndarray, moving: np.ndarray | bool = False) -> np.ndarray:

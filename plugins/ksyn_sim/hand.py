@@ -1,0 +1,533 @@
+"""The simulated INSPIRE RH56 hand: first-order actuators, a compliant contact model, a watchdog.
+
+``HandSim`` is the deterministic model, stepped explicitly (``advance``); ``SimHand`` runs it in its
+own thread against a ``Clock`` (a ``SimClock`` may run faster than real time) and is the ``hand``
+backend ``sim``. Joint order, limits and speeds are the INSPIRE's (``ksyn_runtime.hand_model``).
+
+Actuators. Each joint's actuator follows its reference r(t) as a first-order lag with time
+constant ``hand_model.ACTUATOR_TAU_S`` (0.03 s), rate-limited to ``MAX_SPEED_RAD_S`` × speed. The lag
+is integrated exactly (a ← r + (a − r)·exp(−dt/τ)) in fixed substeps of ``step_s`` (1 ms of sim
+time), so the model is stable and identical at any clock rate.
+
+Contact (the paper's soft synergies, Eq. 4). The goal's ``object_label`` (the object table gives the
+grasp type, hence the engaged digits, and the stiffness) and ``object_extent_m`` (the grasp width is
+the median side of the oriented box; without it the table's ``grasp_width_m``) place a virtual object
+centred between the digits, fixed in the hand. An engaged digit touches it at the contact closure of
+``hand_model.contact_closure``. When the actuator closes a further Δq_ref beyond contact, the
+commanded motion splits into joint deflection C_h Δτ and object indentation, and the fingertip
+normal force is f = K Δq_ref with K = ``hand_model.contact_stiffness_n_per_rad`` (series compliance of
+joint and object through the contact lever J). The digit's joint angle (the reported position) stops
+at contact plus the indentation's share. Motor current is ``hand_model.current_from_force`` (free
+current while the actuator moves plus a current per newton). Each digit is an independent spring
+against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resolved.
+
+``grip_force_n`` in ``HandState`` is the mean fingertip normal force over the engaged digits in
+contact (0 with no contact).
+
+Stops. While closing, a digit stops (reference frozen where the threshold is crossed, status
+"contact") when its current reaches ``current_limit_a`` or its force ``force_limit_n`` (the goal's,
+else the defaults below). Defaults: a goal with ``stop_on_contact`` stops at
+``hand_model.GRASP_CURRENT_THRESHOLD_A`` (the current of a moving digit pressing with the paper's
+2.38 N); any other goal or command only at the safety force ``safety_force_n`` (8 N). A
+``stop_on_contact`` goal ends with status "contact" once some digit stopped on contact and no other
+digit is still closing towards its reference. When its trajectory ends before an engaged digit has
+touched, that digit keeps closing at ``squeeze_speed`` (0.2 of full speed) until it stops on contact or
+reaches its limit (the INSPIRE way of grasping: close against a force threshold), so the grasp force
+does not depend on how far past contact the plan reaches.
+
+Manipulation about a grasp (Δq = E Δe). A goal that arrives while digits hold the object is applied
+to those digits as an increment from where they hold: r_i(t) = a_i + θ_i(t) − θ_i(0). A
+manipulation plan (θ = E e + θ0 from the grasp's synergy values on) thus presses each holding digit
+by E Δe beyond the posture its current threshold stopped it at, which is the soft-synergy model's
+Δq = E Δe about the established grasp; free digits follow θ(t) as it is. A one-sample goal is a point
+target and always absolute. ``open`` and ``position`` commands are absolute.
+
+Limits. Goal and command positions outside the joint limits are clamped (a warning names the joints
+and values); NaN/inf or wrong shapes are rejected with ValueError. Speeds are capped at 1.
+
+Watchdog (wall time, ``time.monotonic``): with a goal active or a joint moving, if no ``follow``,
+``command`` or heartbeat arrived for ``watchdog_s`` (0.2 s), the hand holds its posture and the goal
+ends with status "watchdog".
+
+Calibration (what was tuned to match the paper, Sec. IV): the paper gives neither stiffnesses nor
+compliances. The grasp force 2.38 N is the threshold setting (``hand_model.GRASP_FORCE_N``), as in the
+paper ("conditioned by the threshold on the robot hand motors' current"). The rises during
+manipulation come out of Eq. 4 above, and their size depends on the synergy matrix E (through E Δe),
+on C_h (``hand_model.C_H_RAD_PER_NM``) and on the contact stiffness of each object. The object
+table's generic stiffnesses (lemon softer than the bulb) cannot give the paper's ordering (bulb rises
+least, spray most, lemon in between, for nearly equal Δe of bulb and lemon), so the effective contact
+stiffness of the three task objects was fitted, on the trained synergy matrix, with
+``ksyn_sim.hand_calibration`` (``python -m ksyn_sim.hand_calibration`` prints the fit) and is stored in
+``TASK_CONTACT_STIFFNESS_N_PER_M``. Every other object uses its table stiffness.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ksyn_runtime import hand_model as hm
+from ksyn_runtime.clock import Clock, WallClock
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.messages import HandCommand, HandGoal, HandState
+from ksyn_runtime.objects import OBJECTS
+
+log = logging.getLogger("ksyn.sim.hand")
+
+#: Effective contact stiffness of the paper's task objects, N/m, fitted so that Eq. 4 on the trained
+#: synergy matrix reproduces the paper's force rises (see the module docstring). Others: the table's.
+TASK_CONTACT_STIFFNESS_N_PER_M: dict[str, float] = {"bulb": 482.0, "lemon": 1193.5, "spray": 1142.9}
+#: Stiffness of an object whose label is not in the table, N/m.
+DEFAULT_STIFFNESS_N_PER_M = 1000.0
+#: Tolerance for "reached" and for "still closing", radians.
+REACHED_TOL_RAD = 0.01
+#: Actuator speed below which a joint counts as still, rad/s.
+MOVING_EPS_RAD_S = 1e-3
+#: An actuator this close to its reference lands on it (ends the exponential tail), radians.
+SNAP_RAD = 1e-6
+
+
+@dataclass
+class ContactObject:
+    """The virtual object between the digits: which digits touch it, where, and how stiff it is."""
+
+    label: str
+    width_m: float
+    stiffness_n_per_m: float
+    engaged: np.ndarray             # (6,) bool
+    contact_theta: np.ndarray       # (6,) rad, joint angle at which each engaged digit touches
+
+    @classmethod
+    def from_goal(cls, label: str, extent_m: np.ndarray | None) -> ContactObject | None:
+        """The object of a goal, or None when the goal names none."""
+        model = OBJECTS.get(label) if label else None
+        width = None
+        if extent_m is not None:
+            extent = np.asarray(extent_m, dtype=float).ravel()
+            if extent.size != 3 or not np.all(np.isfinite(extent)) or np.any(extent < 0):
+                raise ValueError(f"object_extent_m must be 3 finite sizes ≥ 0 (m), got {extent_m!r}")
+            width = float(np.median(extent))
+        elif model is not None:
+            width = model.grasp_width_m
+        if width is None:
+            return None
+        grasp = model.grasp if model is not None else "power"
+        stiffness = TASK_CONTACT_STIFFNESS_N_PER_M.get(
+            label, model.stiffness_n_per_m if model is not None else DEFAULT_STIFFNESS_N_PER_M)
+        closure = hm.contact_closure(width)
+        return cls(label=label, width_m=width, stiffness_n_per_m=float(stiffness),
+                   engaged=hm.engaged_mask(grasp) & hm.CLOSING_MASK,
+                   contact_theta=hm.rad_from_closure(closure))
+
+    def gain_n_per_rad(self, compliance: np.ndarray) -> np.ndarray:
+        """Fingertip force per radian of closure beyond contact, per digit (0 for unengaged ones).
+
+        Eq. 4 through ``ksyn_runtime.synergy.compliance.internal_force_map`` with Ê = I (so ξ maps a
+        joint reference motion to contact forces), the contact Jacobian J = diag(lever) of the
+        engaged digits, C_h and the object's contact stiffness, and G = 0: the object is held
+        fixed between the digits, so every contact force counts (no G⁺ω balance).
+        """
+        from ksyn_runtime.synergy.compliance import internal_force_map
+
+        idx = np.flatnonzero(self.engaged)
+        out = np.zeros(hm.N_JOINTS)
+        if idx.size == 0:
+            return out
+        lever = hm.lever_m(self.contact_theta)[idx]
+        xi = internal_force_map(np.zeros((1, idx.size)), np.diag(lever), np.eye(idx.size),
+                                np.asarray(compliance, float)[idx], self.stiffness_n_per_m)
+        out[idx] = np.diag(xi)
+        return out
+
+
+class HandSim:
+    """The deterministic hand model, stepped by ``advance``; not thread-safe (``SimHand`` locks it).
+
+    Args:
+        step_s: integration substep, seconds of sim time.
+        tau_s: actuator time constant, seconds.
+        safety_force_n: force at which any digit stops pressing further, N.
+        squeeze_speed: speed (share of the maximum) at which a ``stop_on_contact`` goal keeps closing
+            the engaged digits that have not touched when its trajectory ends.
+        compliance_rad_per_nm: joint compliance C_h (6,), rad/(N·m); default the hand model's.
+        force_noise_n: standard deviation of the force sensor noise, N (0 = none).
+        seed: seed of the noise generator.
+    """
+
+    def __init__(self, *, step_s: float = 0.001, tau_s: float = hm.ACTUATOR_TAU_S,
+                 safety_force_n: float = 8.0, squeeze_speed: float = 0.2, compliance_rad_per_nm: Any = None,
+                 force_noise_n: float = 0.0, seed: int = 0) -> None:
+        for name, value in (("step_s", step_s), ("tau_s", tau_s), ("safety_force_n", safety_force_n),
+                            ("squeeze_speed", squeeze_speed)):
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"hand sim: {name} must be a number > 0, got {value!r}")
+        if not (isinstance(force_noise_n, int | float) and force_noise_n >= 0):
+            raise ValueError(f"hand sim: force_noise_n must be ≥ 0, got {force_noise_n!r}")
+        self.step_s = float(step_s)
+        self.decay = math.exp(-self.step_s / float(tau_s))
+        self.safety_force_n = float(safety_force_n)
+        self.squeeze_speed = min(float(squeeze_speed), 1.0)
+        self.compliance = (hm.C_H_RAD_PER_NM.copy() if compliance_rad_per_nm is None
+                           else np.asarray(compliance_rad_per_nm, float).reshape(hm.N_JOINTS))
+        self.force_noise_n = float(force_noise_n)
+        self.rng = np.random.default_rng(seed)
+        self.t = 0.0
+        self.actuator = hm.OPEN_POSTURE_RAD.copy()
+        self.reference = hm.OPEN_POSTURE_RAD.copy()
+        self.velocity = np.zeros(hm.N_JOINTS)
+        self.speed = 1.0
+        self.force = np.zeros(hm.N_JOINTS)
+        self.stopped = np.zeros(hm.N_JOINTS, bool)      # stopped on contact in this goal/command
+        self.commanded = False
+        self.object: ContactObject | None = None
+        self.gain = np.zeros(hm.N_JOINTS)
+        self.force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
+        self.current_limit = np.full(hm.N_JOINTS, np.inf)
+        self.stop_on_contact = False
+        # goal
+        self.goal: HandGoal | None = None
+        self.goal_id = ""
+        self.goal_status = "none"
+        self.goal_t0 = 0.0
+        self.goal_offset = np.zeros(hm.N_JOINTS)
+        self.goal_synergy: np.ndarray | None = None
+        self.goal_end_t = 0.0
+        self.fault = ""
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    def follow(self, goal: HandGoal) -> None:
+        """Start following ``goal`` now (sim time ``self.t``); see the module docstring."""
+        t_s = np.asarray(goal.t_s, dtype=float).ravel()
+        pos = np.asarray(goal.position_rad, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != hm.N_JOINTS or pos.shape[0] != t_s.size or t_s.size < 1:
+            raise ValueError(f"hand goal {goal.goal_id!r}: position_rad must have shape (n_steps, "
+                             f"{hm.N_JOINTS}) matching t_s ({t_s.size},), got {pos.shape}")
+        if not (np.all(np.isfinite(t_s)) and np.all(np.isfinite(pos))):
+            raise ValueError(f"hand goal {goal.goal_id!r}: t_s and position_rad must be finite")
+        if np.any(np.diff(t_s) < 0):
+            raise ValueError(f"hand goal {goal.goal_id!r}: t_s must not decrease")
+        pos = self._clamped(pos, f"hand goal {goal.goal_id!r}")
+        force_limit = self._limit(goal.force_limit_n, "force_limit_n", goal.goal_id)
+        current_limit = self._limit(goal.current_limit_a, "current_limit_a", goal.goal_id)
+        obj = ContactObject.from_goal(goal.object_label, goal.object_extent_m)
+        synergy = None if goal.synergy is None else np.asarray(goal.synergy, dtype=float)
+        if synergy is not None and (synergy.ndim != 2 or synergy.shape[0] != t_s.size):
+            synergy = None
+        if obj is not None:
+            self._set_object(obj)
+        holding = self.stopped | (self.force > 0)
+        self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s - t_s[0], position_rad=pos,
+                             stop_on_contact=goal.stop_on_contact)
+        self.goal_id, self.goal_status, self.goal_t0 = goal.goal_id, "active", self.t
+        self.goal_synergy = synergy
+        self.goal_offset = np.where(holding & (t_s.size > 1), self.actuator - pos[0], 0.0)
+        self.stop_on_contact = bool(goal.stop_on_contact)
+        if force_limit is None:
+            force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
+        if current_limit is None:
+            current_limit = (hm.GRASP_CURRENT_THRESHOLD_A.copy() if goal.stop_on_contact
+                             else np.full(hm.N_JOINTS, np.inf))
+        self.force_limit = np.minimum(force_limit, self.safety_force_n)
+        self.current_limit = current_limit
+        self.stopped[:] = False
+        self.speed = 1.0
+        self.commanded = True
+        self.fault = ""
+
+    def command(self, cmd: HandCommand) -> None:
+        """Apply a direct command: position, hold, open or heartbeat (a heartbeat changes nothing)."""
+        if cmd.mode == "heartbeat":
+            return
+        if cmd.mode not in ("position", "hold", "open"):
+            raise ValueError(f"hand command: unknown mode {cmd.mode!r}; known: position, hold, open, heartbeat")
+        speed = float(cmd.speed)
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"hand command: speed must be in (0, 1], got {cmd.speed!r}")
+        if cmd.mode == "position":
+            if cmd.position_rad is None:
+                raise ValueError("hand command 'position' needs position_rad (6 joint angles, rad)")
+            target = np.asarray(cmd.position_rad, dtype=float)
+            if target.shape != (hm.N_JOINTS,) or not np.all(np.isfinite(target)):
+                raise ValueError(f"hand command: position_rad must be 6 finite angles (rad), got {cmd.position_rad!r}")
+            target = self._clamped(target, "hand command")
+        elif cmd.mode == "open":
+            target = hm.OPEN_POSTURE_RAD.copy()
+            self.object, self.gain = None, np.zeros(hm.N_JOINTS)     # released: nothing between the digits
+        else:
+            target = self.actuator.copy()
+        self._end_goal("aborted")
+        self.reference = target
+        self.speed = min(speed, 1.0)
+        self.force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
+        self.current_limit = np.full(hm.N_JOINTS, np.inf)
+        self.stop_on_contact = False
+        self.stopped[:] = False
+        self.commanded = True
+
+    def hold(self, status: str = "aborted", fault: str = "") -> None:
+        """Freeze the reference at the actuators' positions and end the goal with ``status``."""
+        self.reference = self.actuator.copy()
+        self._end_goal(status)
+        if fault:
+            self.fault = fault
+
+    # ---- simulation -----------------------------------------------------------------------------
+    def advance(self, duration_s: float) -> None:
+        """Integrate ``duration_s`` of sim time in whole substeps (a remainder waits for the next call)."""
+        n = int((duration_s + 1e-12) / self.step_s)
+        for k in range(n):
+            if self.idle():
+                # Nothing changes until the next input: skip the remaining substeps at once.
+                self.t += (n - k) * self.step_s
+                self.velocity[:] = 0.0
+                return
+            self._step()
+
+    def idle(self) -> bool:
+        """True when no goal is active and every actuator sits on its reference."""
+        return self.goal_status != "active" and bool(np.all(self.actuator == self.reference))
+
+    def advance_to(self, t_s: float) -> None:
+        """Integrate up to sim time ``t_s`` (in whole substeps)."""
+        if t_s > self.t:
+            self.advance(t_s - self.t)
+
+    def _step(self) -> None:
+        dt = self.step_s
+        self.t += dt
+        if self.goal is not None and self.goal_status == "active":
+            self.reference = np.where(self.stopped, self.reference, self._goal_reference())
+        prev = self.actuator
+        nxt = self.reference + (prev - self.reference) * self.decay
+        max_step = hm.MAX_SPEED_RAD_S * self.speed * dt
+        nxt = prev + np.clip(nxt - prev, -max_step, max_step)
+        nxt = np.where(np.abs(nxt - self.reference) < SNAP_RAD, self.reference, nxt)
+        self.actuator, self.velocity = nxt, (nxt - prev) / dt
+        self._contact(prev)
+        self._update_goal()
+
+    def _goal_reference(self) -> np.ndarray:
+        goal = self.goal
+        assert goal is not None
+        tau = self.t - self.goal_t0
+        ts, pos = goal.t_s, goal.position_rad
+        if tau >= ts[-1] or ts.size == 1:
+            ref = pos[-1]
+            if self.stop_on_contact and self.object is not None:
+                # Close until contact: engaged digits that have not stopped go on closing.
+                more = self.object.engaged & ~self.stopped
+                ref = ref - np.where(more, self.squeeze_speed * hm.MAX_SPEED_RAD_S * (tau - ts[-1]), 0.0)
+        else:
+            i = int(np.searchsorted(ts, tau, side="right"))
+            i = min(max(i, 1), ts.size - 1)
+            span = ts[i] - ts[i - 1]
+            w = 0.0 if span <= 0 else (tau - ts[i - 1]) / span
+            ref = pos[i - 1] + w * (pos[i] - pos[i - 1])
+        return np.clip(ref + self.goal_offset, hm.LOWER_RAD, hm.UPPER_RAD)
+
+    def _contact(self, prev: np.ndarray) -> None:
+        """Forces from the actuators' closure beyond contact; stop digits that cross their limits."""
+        if self.object is None:
+            self.force = np.zeros(hm.N_JOINTS)
+            return
+        press = np.where(self.object.engaged, self.object.contact_theta - self.actuator, 0.0)
+        force = self.gain * np.maximum(press, 0.0)
+        moving = np.abs(self.velocity) > MOVING_EPS_RAD_S
+        closing = self.actuator < prev
+        current = hm.current_from_force(force, moving)
+        over = closing & ((current >= self.current_limit) | (force >= self.force_limit)) & (self.gain > 0)
+        if np.any(over):
+            # Place the stopped actuator exactly where its limit is crossed, so the stop force does
+            # not depend on the step size: the smaller of the force limit and the force that the
+            # current limit allows while moving.
+            f_lim = np.minimum(self.force_limit, hm.force_from_current(self.current_limit, True))
+            at = self.object.contact_theta - f_lim / np.where(self.gain > 0, self.gain, 1.0)
+            stop_at = np.minimum(np.maximum(at, self.actuator), prev)
+            self.actuator = np.where(over, stop_at, self.actuator)
+            self.reference = np.where(over, self.actuator, self.reference)
+            self.velocity = np.where(over, 0.0, self.velocity)
+            self.stopped |= over
+            press = np.where(self.object.engaged, self.object.contact_theta - self.actuator, 0.0)
+            force = self.gain * np.maximum(press, 0.0)
+        self.force = force
+
+    def _update_goal(self) -> None:
+        if self.goal is None or self.goal_status != "active":
+            return
+        closing = (~self.stopped) & (self.reference < self.actuator - REACHED_TOL_RAD)
+        if self.stop_on_contact and self.object is not None:
+            # engaged digits that have not touched yet will keep closing (close until contact)
+            closing |= self.object.engaged & ~self.stopped & (self.actuator > hm.LOWER_RAD + REACHED_TOL_RAD)
+        if self.stop_on_contact and np.any(self.stopped) and not np.any(closing):
+            self._end_goal("contact")
+            return
+        ended = self.t - self.goal_t0 >= self.goal.t_s[-1]
+        reached = self.stopped | (np.abs(self.reference - self.actuator) <= REACHED_TOL_RAD)
+        if ended and np.all(reached) and not np.any(closing):
+            self._end_goal("contact" if self.stop_on_contact and np.any(self.stopped) else "done")
+
+    # ---- output ---------------------------------------------------------------------------------
+    def moving(self) -> bool:
+        return bool(np.any(np.abs(self.velocity) > MOVING_EPS_RAD_S))
+
+    def state(self, stamp_s: float | None = None) -> HandState:
+        """The feedback at the current sim time (or stamped ``stamp_s``)."""
+        force = self.force.copy()
+        if self.force_noise_n > 0:
+            force = np.where(force > 0, np.maximum(force + self.rng.normal(0, self.force_noise_n, force.shape), 0), 0.0)
+        moving = np.abs(self.velocity) > MOVING_EPS_RAD_S
+        current = hm.current_from_force(force, moving)
+        position = self.actuator.copy()
+        if self.object is not None:
+            # The joint stops at contact plus the object's share of the indentation: δ = f / k, Δq = δ / J.
+            lever = hm.lever_m(self.object.contact_theta)
+            share = np.where(lever > 0, force / (self.object.stiffness_n_per_m * np.maximum(lever, 1e-9) ** 2), 0.0)
+            blocked = force > 0
+            position = np.where(blocked, self.object.contact_theta - share, position)
+        status = []
+        for i in range(hm.N_JOINTS):
+            if not self.commanded:
+                status.append("idle")
+            elif self.stopped[i] or (force[i] > 0 and not moving[i]):
+                status.append("contact")
+            elif moving[i]:
+                status.append("moving")
+            else:
+                status.append("reached")
+        engaged_contact = (force > 0) if self.object is None else (force > 0) & self.object.engaged
+        grip = float(force[engaged_contact].mean()) if np.any(engaged_contact) else 0.0
+        return HandState(stamp_s=self.t if stamp_s is None else stamp_s, position_rad=position,
+                         target_rad=self.reference.copy(), force_n=force, current_a=current,
+                         finger_status=status, goal_id=self.goal_id, goal_status=self.goal_status,
+                         grip_force_n=grip, synergy=self._synergy(), fault=self.fault)
+
+    # ---- helpers --------------------------------------------------------------------------------
+    def _synergy(self) -> np.ndarray | None:
+        if self.goal is None or self.goal_synergy is None:
+            return None
+        ts = self.goal.t_s
+        tau = min(self.t if self.goal_status == "active" else self.goal_end_t, self.goal_t0 + ts[-1]) - self.goal_t0
+        return np.array([np.interp(tau, ts, col) for col in self.goal_synergy.T])
+
+    def _end_goal(self, status: str) -> None:
+        if self.goal is not None and self.goal_status == "active":
+            self.goal_status = status
+            self.goal_end_t = self.t
+
+    def _set_object(self, obj: ContactObject) -> None:
+        self.object = obj
+        self.gain = obj.gain_n_per_rad(self.compliance)
+
+    @staticmethod
+    def _clamped(pos: np.ndarray, what: str) -> np.ndarray:
+        clamped = np.clip(pos, hm.LOWER_RAD, hm.UPPER_RAD)
+        changed = clamped != pos
+        if np.any(changed):
+            joints = sorted({hm.JOINT_NAMES[j] for j in np.nonzero(changed)[-1]})
+            worst = float(np.max(np.abs(clamped - pos)))
+            log.warning("%s: clamped %s to the joint limits (up to %.3f rad outside)", what, ", ".join(joints), worst)
+        return clamped
+
+    @staticmethod
+    def _limit(value: Any, name: str, goal_id: str) -> np.ndarray | None:
+        if value is None:
+            return None
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (hm.N_JOINTS,)).copy()
+        if np.any(np.isnan(arr)) or np.any(arr <= 0):
+            raise ValueError(f"hand goal {goal_id!r}: {name} must be > 0 per joint, got {value!r}")
+        return arr
+
+
+class SimHand:
+    """The ``hand`` backend ``sim``: a ``HandSim`` stepped in its own thread on the cell's clock.
+
+    Parameters (cell ``hand.params``): ``watchdog_s`` (0.2, wall seconds), ``step_s`` (0.001, sim
+    seconds per substep), ``tau_s``, ``safety_force_n``, ``force_noise_n`` (0), ``seed`` (0),
+    ``poll_s`` (0.002, wall seconds between the thread's wake-ups).
+    """
+
+    joint_names = hm.JOINT_NAMES
+
+    def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, watchdog_s: float = 0.2,
+                 poll_s: float = 0.002, **params: Any) -> None:
+        known = {"step_s", "tau_s", "safety_force_n", "squeeze_speed", "force_noise_n", "seed",
+                 "compliance_rad_per_nm"}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise UserInputError(f"hand sim: unknown parameter(s) {', '.join(unknown)}; known: "
+                                 f"{', '.join(sorted(known | {'watchdog_s', 'poll_s'}))}")
+        if not (isinstance(watchdog_s, int | float) and watchdog_s > 0):
+            raise UserInputError(f"hand sim: watchdog_s must be a number of seconds > 0, got {watchdog_s!r}")
+        try:
+            self.sim = HandSim(**params)
+        except (TypeError, ValueError) as exc:
+            raise UserInputError(str(exc)) from None
+        self.clock: Clock = clock or WallClock()
+        self.watchdog_s = float(watchdog_s)
+        self.poll_s = float(poll_s)
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._last_feed = time.monotonic()
+        self._t_origin = 0.0
+
+    # ---- lifecycle ------------------------------------------------------------------------------
+    def connect(self) -> None:
+        """Start the simulation thread (idempotent)."""
+        if self._thread is not None:
+            return
+        self._t_origin = self.clock.now() - self.sim.t
+        self._last_feed = time.monotonic()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="ksyn-sim-hand", daemon=True)
+        self._thread.start()
+
+    def disconnect(self) -> None:
+        """Hold the posture and stop the thread (idempotent)."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._running.clear()
+            thread.join(timeout=2.0)
+        with self._lock:
+            self.sim.hold("aborted")
+
+    # ---- HandBackend ------------------------------------------------------------------------------
+    def follow(self, goal: HandGoal) -> None:
+        with self._lock:
+            self._catch_up()
+            self._last_feed = time.monotonic()
+            self.sim.follow(goal)
+
+    def command(self, cmd: HandCommand) -> None:
+        with self._lock:
+            self._catch_up()
+            self._last_feed = time.monotonic()
+            self.sim.command(cmd)
+
+    def stop(self) -> None:
+        with self._lock:
+            self._catch_up()
+            self.sim.hold("aborted")
+
+    def state(self) -> HandState:
+        with self._lock:
+            return self.sim.state(stamp_s=self._t_origin + self.sim.t)
+
+    # ---- thread ---------------------------------------------------------------------------------
+    def _catch_up(self) -> None:
+        self.sim.advance_to(self.clock.now() - self._t_origin)
+        active = self.sim.goal_status == "active" or self.sim.moving()
+        if active and time.monotonic() - self._last_feed > self.watchdog_s:
+            self.sim.hold("watchdog", fault=f"no goal, command or heartbeat for {self.watchdog_s:g} s: holding")
+
+    def _run(self) -> None:
+        while self._running.is_set():
+            with self._lock:
+                self._catch_up()
+            time.sleep(self.poll_s)
