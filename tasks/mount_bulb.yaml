@@ -1,11 +1,13 @@
-# Mount a bulb on its socket (paper, Sec. IV task 1): tripod grasp at e_g = (-0.18, 0.21), then a
-# clockwise rotation primitive through e_m1 -0.19 -> -0.05, e_m2 0.21 -> 0.37 while the grip force
-# rises (2.38 N -> about 3.57 N in the paper, from the compliance model of Eq. 4).
+# Mount a bulb on its socket (paper, Sec. IV, task 1): tripod grasp at e_g = (-0.18, 0.21), carry it
+# over the socket, then the rotation primitive through e_m1 -0.19 -> -0.05, e_m2 0.21 -> 0.37 while
+# the grip force rises (2.38 N -> about 3.57 N in the paper, from the compliance model of Eq. 4).
 task: mount_bulb
 description: Pick the bulb, bring it over the socket and screw it in with the rotation primitive.
+cell:
+  sensor: {scene: mount_bulb}
 params:
   label: bulb
-  place_offset_m: {default: [0.0, 0.0, 0.12], help: "bulb position above the socket's centroid (m)"}
+  socket_m: {default: [0.40, -0.12, 0.16], help: "hand position over the socket, base frame (m)"}
 root:
   sequence:
     name: mount bulb
@@ -15,9 +17,9 @@ root:
       - include: lib/pick.yaml
         name: pick bulb
         with: {label: "${label}", primitive: tripod, grasp_point: [-0.18, 0.21]}
-      - include: lib/place_over.yaml
+      - include: lib/carry.yaml
         name: bring bulb over socket
-        with: {target: socket, offset_m: "${place_offset_m}"}
+        with: {position_m: "${socket_m}"}
       - name: screw bulb in
         manipulate:
           primitive: rotation

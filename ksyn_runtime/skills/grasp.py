@@ -41,6 +41,7 @@ class HandGoalWatcher(Skill):
 
     def send_plan(self, plan: SynergyTrajectory, detection: Any | None, **limits: Any) -> None:
         self.hand_goal_id = new_goal_id(self.SKILL_NAME or "hand")
+        self.hand_refusal = ""
         extent = None
         if detection is not None:
             extent = detection.extent_base if detection.extent_base is not None else detection.extent_camera
@@ -48,14 +49,27 @@ class HandGoalWatcher(Skill):
                         position_rad=np.asarray(plan.theta, float), synergy=np.asarray(plan.mean, float),
                         object_label=getattr(detection, "label", ""),
                         object_extent_m=None if extent is None else np.asarray(extent, float), **limits)
-        self.cell.hand.follow(goal)
+        self.hand_ack = self.cell.hand.follow(goal)
 
     def hand_goal_state(self) -> tuple[str, Any]:
-        """(goal status, state) of our goal; status is "pending" until the hand reports our goal id."""
+        """(goal status, state) of our goal; status is "pending" until the hand reports our goal id.
+
+        A goal the hand refused (its ack is an error) is "aborted", and ``self.hand_refusal`` says why.
+        """
         state = self.cell.hand.state()
         if state is None or state.goal_id != self.hand_goal_id:
+            ack = getattr(self, "hand_ack", None)
+            if ack is not None and ack.done():
+                try:
+                    ack.result()
+                except Exception as exc:  # the hand's node refused the goal: say why
+                    self.hand_refusal = f"hand refused the goal: {exc}"
+                    return "aborted", state
             return "pending", state
         return state.goal_status, state
+
+    def hand_fault(self, state: Any) -> str:
+        return getattr(self, "hand_refusal", "") or getattr(state, "fault", "") or "no reason given"
 
     def stop_hand_if_moving(self) -> None:
         if self.hand_goal_id and self.hand_goal_state()[0] in ("pending", "active"):
@@ -143,7 +157,7 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
             return self.fail(f"arm aborted the approach: {fault or 'no reason given'}")
         if hand in ("aborted", "watchdog"):
             self.stop_arm_if_moving()
-            return self.fail(f"hand {hand} during preshape: {getattr(state, 'fault', '') or 'no reason given'}")
+            return self.fail(f"hand {hand} during preshape: {self.hand_fault(state)}")
         if arm == "done" and hand in ("done", "contact"):
             return self.succeed(f"at {np.round(self.target, 3).tolist()} m, hand preshaped")
         if self.clock.now() - self.t0 > self.params["timeout_s"]:
@@ -234,7 +248,7 @@ class CloseHandOnSynergy(HandGoalWatcher):
         if status == "done":
             return self.fail("hand closed along the whole plan without touching the object")
         if status in ("aborted", "watchdog"):
-            return self.fail(f"hand goal {status}: {state.fault or 'no reason given'}")
+            return self.fail(f"hand goal {status}: {self.hand_fault(state)}")
         if self.clock.now() - self.t0 > self.params["timeout_s"]:
             self.cell.hand.stop()
             return self.fail(f"no contact within {self.params['timeout_s']:g} s (hand goal {status})")

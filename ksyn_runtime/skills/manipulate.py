@@ -131,7 +131,7 @@ class ManipulateInSynergySpace(HandGoalWatcher):
             self.write("output", {"plan": self.plan, "grip_force_n": f[-1], "max_grip_force_n": max(f)})
             return self.succeed(f"{self.params['primitive']} done, grip force {f[0]:.2f} -> {f[-1]:.2f} N")
         if status in ("aborted", "watchdog"):
-            return self.fail(f"hand goal {status}: {state.fault or 'no reason given'}")
+            return self.fail(f"hand goal {status}: {self.hand_fault(state)}")
         if now - self.t0 > self.params["timeout_s"]:
             self.cell.hand.stop()
             return self.fail(f"{self.params['primitive']} not finished within {self.params['timeout_s']:g} s")

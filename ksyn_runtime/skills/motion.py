@@ -33,12 +33,21 @@ class ArmGoalWatcher(Skill):
         self.arm_goal_id = new_goal_id("arm")
         pose = Pose(position_m=np.asarray(position, float),
                     orientation=np.asarray(orientation, float))
-        self.cell.arm.move(ArmGoal(goal_id=self.arm_goal_id, pose=pose, speed_mps=speed_mps))
+        self.arm_ack = self.cell.arm.move(ArmGoal(goal_id=self.arm_goal_id, pose=pose, speed_mps=speed_mps))
 
     def arm_status(self) -> tuple[str, str]:
-        """(``"active"``/``"done"``/``"aborted"``, fault) of our goal; "active" until the arm reports it."""
+        """(``"active"``/``"done"``/``"aborted"``, fault) of our goal; "active" until the arm reports it.
+
+        A goal the arm refused (its ack is an error, e.g. outside the workspace) is "aborted".
+        """
         state = self.cell.arm.state()
         if state is None or state.goal_id != self.arm_goal_id:
+            ack = getattr(self, "arm_ack", None)
+            if ack is not None and ack.done():
+                try:
+                    ack.result()
+                except Exception as exc:  # the arm's node refused the goal: say why
+                    return "aborted", f"arm refused the goal: {exc}"
             return "active", ""
         return state.goal_status, state.fault
 

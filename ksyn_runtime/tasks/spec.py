@@ -4,6 +4,7 @@ A task file::
 
     task: mount_bulb                      # optional; default: the file's stem
     description: Mount a bulb on its socket.
+    cell: {sensor: {scene: mount_bulb}}   # optional: settings of the cell this task needs
     params:                               # task parameters with defaults, used as ${name}
       label: bulb                         #   short form: the default
       grasp: {default: [-0.18, 0.21], help: "grasp end-point e_g"}   # long form
@@ -49,7 +50,7 @@ INCLUDE = "include"
 BUILTIN_KINDS = (*COMPOSITES, *DECORATORS, INCLUDE)
 #: Keys a node may have next to its kind key.
 NODE_EXTRA_KEYS = ("name", "with")
-TASK_KEYS = ("task", "description", "params", "root")
+TASK_KEYS = ("task", "description", "params", "cell", "root")
 PARALLEL_POLICIES = ("success_on_all", "success_on_one")
 
 
@@ -92,6 +93,7 @@ class TaskSpec:
     params: dict[str, Any]
     root: NodeSpec
     files: list[str] = field(default_factory=list)     # the task file and every included file
+    cell_patch: dict[str, Any] = field(default_factory=dict)  # the task's ``cell:`` settings
 
     def walk(self) -> Iterator[NodeSpec]:
         return self.root.walk()

@@ -100,6 +100,14 @@ class _Checker:
         for key in ("task", "description"):
             if key in doc.value and not isinstance(doc[key].value, str):
                 self.err(doc[key].error(f"{key!r} must be a string, got {doc[key].type_name()}"))
+        if "cell" in doc.value:
+            cell = doc["cell"]
+            if site is not None:
+                self.err(doc.key_error("cell", "'cell' settings belong in the top task file, not in an "
+                                               "included subtree"))
+            elif not cell.is_mapping or not all(v.is_mapping for v in cell.value.values()):
+                self.err(cell.error("'cell' must map a backend kind to its settings, e.g. "
+                                    "{sensor: {scene: mount_bulb}}"))
         scope = self.scope(doc, given or {}, site, path)
         if "root" not in doc.value:
             self.err(doc.error("missing key 'root' (the tree's top node)"))
@@ -447,10 +455,11 @@ def check_task(path: Path | str, params: dict[str, Any] | None = None,
     name = doc["task"].value if "task" in doc.value else path.stem
     desc = doc["description"].value if "description" in doc.value else ""
     files = [_display_path(f) or f for f in checker.files]
+    patch = doc["cell"].plain() if "cell" in doc.value else {}
     for n in root.walk():
         n.file = str(path) if n.file == str(path.resolve()) else (_display_path(n.file) or n.file)
         n.included_from = _display_path(n.included_from)
-    return TaskSpec(name, str(path), desc, values, root, files), []
+    return TaskSpec(name, str(path), desc, values, root, files, patch), []
 
 
 def load_task(path: Path | str, params: dict[str, Any] | None = None,

@@ -1,0 +1,154 @@
+"""``ksyn run``, ``ksyn validate``, ``ksyn show``, ``ksyn schema``: task files from the command line.
+
+    ksyn validate tasks/*.yaml                      # exit 0, or 2 with every error as file:line:col
+    ksyn show tasks/mount_bulb.yaml [--dot]         # the tree, as text or Graphviz
+    ksyn schema > task.schema.json                  # JSON Schema for editors
+    ksyn run tasks/mount_bulb.yaml --json --rate 5  # run on the simulated cell; last stdout line is JSON
+    ksyn run tasks/mount_bulb.yaml --set hand=inspire --set hand.port=/dev/ttyUSB0
+
+Exit codes of ``run``: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from ksyn_runtime.hookspecs import CommandSpec
+
+_PARAM_HELP = "override a task parameter (value parsed as YAML), e.g. --param label=lemon"
+
+
+def parse_params(items: list[str] | None) -> dict[str, Any]:
+    """``["label=lemon", "n=3"]`` -> ``{"label": "lemon", "n": 3}`` (values parsed as YAML)."""
+    import yaml
+
+    from ksyn_runtime.errors import UserInputError
+
+    out: dict[str, Any] = {}
+    for item in items or ():
+        name, eq, text = item.partition("=")
+        if not eq or not name.strip():
+            raise UserInputError(f"--param {item!r}: expected NAME=VALUE")
+        try:
+            out[name.strip()] = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError as exc:
+            raise UserInputError(f"--param {item!r}: value is not valid YAML: {exc}") from None
+    return out
+
+
+def _print_errors(errors: list) -> None:
+    for e in errors:
+        print(str(e), file=sys.stderr)
+
+
+# -- validate ----------------------------------------------------------------------------------------
+def _configure_validate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("files", nargs="+", metavar="FILE", help="task files")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
+
+
+def _run_validate(args: argparse.Namespace) -> int:
+    from ksyn_runtime.tasks.validate import check_task
+
+    params = parse_params(args.param)
+    failed = 0
+    for f in args.files:
+        spec, errors = check_task(f, params)
+        if errors:
+            failed += 1
+            _print_errors(errors)
+        else:
+            n = sum(1 for _ in spec.walk())
+            print(f"{f}: ok ({n} nodes, {len(spec.files) - 1} included file(s))")
+    if failed:
+        print(f"ksyn validate: {failed} of {len(args.files)} file(s) have errors", file=sys.stderr)
+    return 2 if failed else 0
+
+
+# -- show ----------------------------------------------------------------------------------------------
+def _configure_show(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="task file")
+    p.add_argument("--dot", action="store_true", help="print Graphviz dot instead of text")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
+
+
+def _run_show(args: argparse.Namespace) -> int:
+    from ksyn_runtime.tasks.render import render_dot, render_text
+    from ksyn_runtime.tasks.validate import check_task
+
+    spec, errors = check_task(args.file, parse_params(args.param))
+    if errors:
+        _print_errors(errors)
+        return 2
+    print(render_dot(spec) if args.dot else render_text(spec))
+    return 0
+
+
+# -- schema --------------------------------------------------------------------------------------------
+def _configure_schema(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--indent", type=int, default=2, help="JSON indentation (default 2)")
+
+
+def _run_schema(args: argparse.Namespace) -> int:
+    from ksyn_runtime.tasks.schema import task_schema
+
+    print(json.dumps(task_schema(), indent=args.indent or None))
+    return 0
+
+
+# -- run -----------------------------------------------------------------------------------------------
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("task", metavar="TASK", help="task file, e.g. tasks/mount_bulb.yaml")
+    p.add_argument("--cell", metavar="FILE", help="cell file (default tasks/cells/sim.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override the cell: --set hand=inspire, --set hand.port=/dev/ttyUSB0")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
+    p.add_argument("--connect", metavar="EP", help="zenoh endpoint of served backends, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--log-dir", default="runs", metavar="DIR", help="where the MCAP log goes (default runs/)")
+    p.add_argument("--quiet", action="store_true", help="no live progress on stderr")
+    p.add_argument("--json", action="store_true", help="end stdout with one JSON line of the result")
+    p.add_argument("--seed", type=int, metavar="N", help="seed of the simulated backends' noise")
+    p.add_argument("--rate", type=float, metavar="R", help="simulated clock speed-up (sim cells only)")
+    p.add_argument("--period-ms", type=float, default=20.0, metavar="MS", help="tick period (default 20)")
+    p.add_argument("--max-duration-s", type=float, default=600.0, metavar="S",
+                   help="fail a task still running after this much cell time (default 600)")
+
+
+def _run_run(args: argparse.Namespace) -> int:
+    from ksyn_runtime.errors import UserInputError, ValidationErrors
+    from ksyn_runtime.tasks.runner import run_task
+
+    if not args.period_ms > 0:
+        raise UserInputError(f"--period-ms must be > 0, got {args.period_ms:g}")
+    try:
+        result = run_task(args.task, cell_path=args.cell, overrides=args.overrides,
+                          params=parse_params(args.param), connect=args.connect, log_dir=args.log_dir,
+                          seed=args.seed, rate=args.rate, period_s=args.period_ms / 1000.0,
+                          max_duration_s=args.max_duration_s, progress=None if args.quiet else sys.stderr)
+    except ValidationErrors as exc:
+        _print_errors(exc.errors)
+        return 2
+    summary = (f"{result.status} {result.task} in {result.duration_s:.2f} s ({result.ticks} ticks)"
+               + (f": {result.reason}" if result.status != "SUCCESS" else "") + f"; log {result.log}")
+    if args.json:
+        if not args.quiet:
+            print(summary, file=sys.stderr)
+        print(result.to_json(), flush=True)
+    else:
+        print(summary)
+    return result.exit_code
+
+
+COMMANDS: list[CommandSpec] = [
+    CommandSpec(path=("run",), help="run a task on a cell", configure=_configure_run, run=_run_run,
+                description=__doc__.split("\n\n")[0]),
+    CommandSpec(path=("validate",), help="check task files (file:line:col errors)",
+                configure=_configure_validate, run=_run_validate),
+    CommandSpec(path=("show",), help="print a task's tree (--dot for Graphviz)", configure=_configure_show,
+                run=_run_show),
+    CommandSpec(path=("schema",), help="print the JSON Schema of task files", configure=_configure_schema,
+                run=_run_schema),
+]

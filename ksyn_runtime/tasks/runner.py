@@ -1,0 +1,252 @@
+"""Run a task: tick its tree at a fixed period on the cell's clock until it succeeds or fails.
+
+``run_tree`` is the loop (any cell-shaped object: the bus cell, or ``tasks.fake.FakeCell`` in tests);
+``run_task`` is what ``ksyn run`` does around it: check the task, load the cell with its overrides,
+open it on the bus with an MCAP log, run, and report a :class:`RunResult`::
+
+    result = run_task("tasks/mount_bulb.yaml", overrides=["hand.port=/dev/ttyUSB0"])
+    result.status, result.failed_node, result.reason
+
+Each tick publishes a tree snapshot (``cell.publish_tree``); live progress goes to a stream (stderr)
+as one line per skill that starts or ends. A failed run names the deepest failed node and its
+``feedback_message``, which every ksyn skill fills with the reason.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import traceback
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from py_trees.behaviour import Behaviour
+from py_trees.common import Status
+
+from ksyn_runtime.errors import KsynError, UserInputError
+from ksyn_runtime.tasks.build import BuiltTree, build_tree
+from ksyn_runtime.tasks.spec import TaskSpec
+
+#: Tick period on the cell's clock (s).
+DEFAULT_PERIOD_S = 0.02
+#: A task that neither succeeds nor fails within this much cell time fails.
+DEFAULT_MAX_DURATION_S = 600.0
+
+
+@dataclass
+class RunResult:
+    """The outcome of one run; ``to_json()`` is the last line ``ksyn run --json`` prints."""
+
+    status: str                     # "SUCCESS" | "FAILURE"
+    task: str
+    log: str | None
+    duration_s: float               # cell-clock seconds from the first tick to the end
+    ticks: int
+    failed_node: str | None
+    reason: str
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), separators=(", ", ": "))
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.status == "SUCCESS" else 1
+
+
+def _kind_of(tree: BuiltTree, b: Behaviour) -> str:
+    spec = tree.spec_of(b)
+    if spec is None:
+        return type(b).__name__
+    return spec.skill if spec.kind == "skill" else spec.kind
+
+
+class Snapshots:
+    """Builds the per-tick tree snapshot: one entry per node, in depth-first order.
+
+    ``{"task", "tick", "t_s", "status", "nodes": [{"name", "kind", "parent", "status", "feedback"}]}``
+    where ``parent`` is the index of the parent node (-1 for the root).
+    """
+
+    def __init__(self, tree: BuiltTree, task: str) -> None:
+        self.task = task
+        self.behaviours = list(tree.root.iterate())
+        index = {b.id: i for i, b in enumerate(self.behaviours)}
+        self.static = [(b.name, _kind_of(tree, b), index[b.parent.id] if b.parent is not None and
+                        b.parent.id in index else -1) for b in self.behaviours]
+
+    def take(self, tick: int, t_s: float, status: Status) -> dict[str, Any]:
+        return {"task": self.task, "tick": tick, "t_s": round(t_s, 4), "status": status.name,
+                "nodes": [{"name": n, "kind": k, "parent": p, "status": b.status.name,
+                           "feedback": b.feedback_message}
+                          for (n, k, p), b in zip(self.static, self.behaviours, strict=True)]}
+
+
+class Progress:
+    """Live progress: a line when a leaf (skill) starts, succeeds or fails."""
+
+    def __init__(self, tree: BuiltTree, stream: TextIO | None) -> None:
+        self.stream = stream
+        self.tree = tree
+        self.leaves = [b for b in tree.root.iterate() if not b.children]
+        self.last = {b.id: Status.INVALID for b in self.leaves}
+
+    def update(self, t_s: float) -> None:
+        if self.stream is None:
+            return
+        for b in self.leaves:
+            if b.status is self.last[b.id]:
+                continue
+            self.last[b.id] = b.status
+            if b.status is Status.RUNNING:
+                self.line(t_s, ">", f"{b.name} [{_kind_of(self.tree, b)}]")
+            elif b.status is Status.SUCCESS:
+                self.line(t_s, "+", f"{b.name}: {b.feedback_message}")
+            elif b.status is Status.FAILURE:
+                self.line(t_s, "x", f"{b.name}: {b.feedback_message}")
+
+    def line(self, t_s: float, mark: str, text: str) -> None:
+        print(f"[{t_s:8.2f} s] {mark} {text}", file=self.stream, flush=True)
+
+
+def failed_node(tree: BuiltTree) -> tuple[Behaviour, str]:
+    """The deepest failed node of a failed tree and the reason it gives (its feedback, located).
+
+    Follows FAILURE downwards (the last failed child of a selector, the failed child of a sequence);
+    a node whose children did not fail (a timeout, a skill) is the one that failed.
+    """
+    node = tree.root
+    while True:
+        failed = [c for c in node.children if c.status is Status.FAILURE]
+        if not failed:
+            break
+        node = failed[-1]
+    spec = tree.spec_of(node)
+    what = _kind_of(tree, node)
+    where = f" at {spec.where}" if spec is not None else ""
+    why = node.feedback_message or "failed"
+    if node.children and node.children[0].feedback_message and node.children[0].status is not Status.FAILURE:
+        child = node.children[0]
+        tip = child.tip() or child
+        why += f" (while {tip.name!r}: {tip.feedback_message})" if tip.feedback_message else ""
+    return node, f"{node.name!r} ({what}{where}): {why}"
+
+
+def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
+             period_s: float = DEFAULT_PERIOD_S, max_duration_s: float = DEFAULT_MAX_DURATION_S,
+             progress: TextIO | None = None) -> RunResult:
+    """Tick ``tree`` on ``cell`` every ``period_s`` of the cell clock until it ends; set the outcome.
+
+    Halting (Ctrl-C, an exception) stops the tree first, so every running skill stops its motion.
+    An exception inside a skill is a FAILURE of that node (its traceback goes to ``progress``
+    unless it is a ksyn error, whose message says it all).
+    """
+    clock = cell.clock
+    tree.setup(cell, clock)
+    snaps = Snapshots(tree, task)
+    live = Progress(tree, progress)
+    t0 = clock.now()
+    ticks = 0
+    root = tree.root
+    status, node_name, reason = "FAILURE", None, ""
+    try:
+        while True:
+            t_tick = clock.now()
+            try:
+                root.tick_once()
+            except KeyboardInterrupt:
+                raise
+            except Exception as exc:
+                running = root.tip() or root
+                node_name = running.name
+                reason = f"{running.name!r} ({_kind_of(tree, running)}) raised {type(exc).__name__}: {exc}"
+                if progress is not None and not isinstance(exc, KsynError):
+                    traceback.print_exc(file=progress)
+                break
+            ticks += 1
+            t = clock.now() - t0
+            cell.publish_tree(snaps.take(ticks, t, root.status))
+            live.update(t)
+            if root.status is Status.SUCCESS:
+                status, reason = "SUCCESS", root.feedback_message or "done"
+                break
+            if root.status is Status.FAILURE:
+                node, reason = failed_node(tree)
+                node_name = node.name
+                break
+            if t > max_duration_s:
+                tip = root.tip() or root
+                node_name = tip.name
+                reason = (f"task did not finish within {max_duration_s:g} s of cell time "
+                          f"(still running {tip.name!r}: {tip.feedback_message})")
+                break
+            clock.sleep(period_s - (clock.now() - t_tick))
+    except KeyboardInterrupt:
+        cell.set_outcome("FAILURE", "interrupted", (root.tip() or root).name)
+        tree.shutdown()
+        raise
+    tree.shutdown()
+    duration = clock.now() - t0
+    cell.set_outcome(status, reason, node_name or "")
+    return RunResult(status, task, log, round(duration, 4), ticks, node_name, reason)
+
+
+def default_log_path(log_dir: Path | str, task: str) -> Path:
+    """``<log_dir>/<UTC time>_<task>.mcap``."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return Path(log_dir) / f"{stamp}_{task}.mcap"
+
+
+def prepare_cell(task: TaskSpec, cell_path: str | Path | None, overrides: list[str], seed: int | None,
+                 rate: float | None) -> Any:
+    """The cell config for ``task``: its ``cell:`` patch, then ``--set`` overrides, seed and rate."""
+    from ksyn_runtime.cellconfig import load_cell
+
+    cfg = load_cell(cell_path, list(overrides), task.cell_patch or None)
+    if rate is not None:
+        if not rate > 0:
+            raise UserInputError(f"--rate must be > 0, got {rate:g}")
+        if cfg.clock.get("type") != "sim":
+            raise UserInputError(f"--rate {rate:g} needs a simulated clock; cell {cfg.name!r} runs on "
+                                 f"{cfg.clock.get('type', 'wall')} time", cfg.path)
+        cfg.clock["rate"] = float(rate)
+    if seed is not None:
+        for kind in ("sensor", "hand"):             # the simulated backends that draw noise
+            backend = cfg.backends.get(kind)
+            if backend is not None and backend.plugin == "sim":
+                backend.params["seed"] = int(seed)
+    return cfg
+
+
+def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, overrides: list[str] = (),
+             params: dict[str, Any] | None = None, connect: str | None = None,
+             log_dir: str | Path = "runs", log_path: str | Path | None = None, seed: int | None = None,
+             rate: float | None = None, period_s: float = DEFAULT_PERIOD_S,
+             max_duration_s: float = DEFAULT_MAX_DURATION_S, progress: TextIO | None = sys.stderr,
+             open_cell: Any = None) -> RunResult:
+    """Check ``task_path``, open the cell, run the tree with an MCAP log; ``UserInputError`` on bad input."""
+    from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.tasks.validate import load_task
+
+    registry = default_registry()
+    task = load_task(task_path, params, registry.skills())
+    cfg = prepare_cell(task, cell_path, list(overrides), seed, rate)
+    tree = build_tree(task, registry.skills())
+    log = Path(log_path) if log_path is not None else default_log_path(log_dir, task.name)
+    attachments = {}
+    for f in task.files:
+        try:
+            attachments[f"task/{f}"] = Path(f).read_bytes()
+        except OSError:
+            continue
+    metadata = {"task": task.name, "task_file": str(task_path), "seed": "" if seed is None else seed,
+                "rate": cfg.clock.get("rate", 1.0), "params": json.dumps(task.params, default=str),
+                "period_s": period_s}
+    if open_cell is None:
+        from ksyn_runtime.bus import open_cell
+    with open_cell(cfg, connect=connect, log_path=log, attachments=attachments, metadata=metadata) as cell:
+        if progress is not None:
+            print(f"ksyn: running {task.name} on cell {cfg.name!r} (log {log})", file=progress, flush=True)
+        return run_tree(tree, cell, task=task.name, log=str(log), period_s=period_s,
+                        max_duration_s=max_duration_s, progress=progress)
