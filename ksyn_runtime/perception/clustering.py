@@ -22,7 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["estimate_normals", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
+__all__ = ["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
 
 
 def neighbour_pairs(points, eps: float) -> np.ndarray:
@@ -101,6 +101,30 @@ def estimate_normals(points, pairs: np.ndarray, min_neighbours: int = 3) -> np.n
     flip = np.einsum("ij,ij->i", normals, p) > 0
     normals[flip] *= -1
     normals[count < min_neighbours + 1] = np.nan
+    return normals
+
+
+def estimate_normals_knn(points, k: int = 10) -> np.ndarray:
+    """Unit surface normals from each point's ``k`` nearest neighbours (itself included), by PCA.
+
+    Sign: towards the sensor origin. Faster than ``estimate_normals`` on dense voxel grids: one
+    k-d tree query and one batched 3×3 eigen-decomposition.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = len(p)
+    if n == 0:
+        return np.zeros((0, 3))
+    k = min(k, n)
+    _, nn = cKDTree(p).query(p, k=k)
+    nb = p[nn.reshape(n, k)]
+    d = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", d, d)
+    _, vectors = np.linalg.eigh(cov)
+    normals = vectors[:, :, 0]
+    flip = np.einsum("ij,ij->i", normals, p) > 0
+    normals[flip] *= -1
+    if k < 3:
+        normals[:] = np.nan
     return normals
 
 

@@ -60,7 +60,8 @@ def _oriented(c: np.ndarray) -> np.ndarray:
 
 def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_score: int = 4096,
                      n_refits: int = 2, refit_threshold: float | None = None,
-                     rng: np.random.Generator | int | None = 0) -> PlaneFit | None:
+                     n_refit: int = 20000, rng: np.random.Generator | int | None = 0,
+                     ) -> PlaneFit | None:
     """The plane with the most points within ``threshold`` (m), by batched RANSAC + refits.
 
     Args:
@@ -71,6 +72,8 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
         n_refits: least-squares refits on the inliers after the best hypothesis.
         refit_threshold: the band (m) of points each refit uses (default ``threshold``); a tighter
             band keeps a noisy sensor's thick table slab from tilting the refit.
+        n_refit: refits use the band's points among at most this many random points (the
+            least-squares plane of 20000 points is as good as that of 200000, ten times sooner).
         rng: a ``numpy.random.Generator`` or a seed; the same seed gives the same plane.
 
     Returns:
@@ -91,16 +94,19 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
         return None
     normals = normals[ok] / norms[ok, None]
     offsets = -np.einsum("ij,ij->i", normals, samples[ok, 0])
-    score_pts = p if n <= n_score else p[gen.choice(n, size=n_score, replace=False)]
+    score_pts = p if n <= n_score else p[gen.integers(0, n, size=n_score)]
     dist = np.abs(score_pts.astype(np.float32) @ normals.T.astype(np.float32) + offsets.astype(np.float32))
     best = int(np.argmax((dist <= threshold).sum(axis=0)))
     coefficients = _oriented(np.append(normals[best], offsets[best]))
     band = threshold if refit_threshold is None else refit_threshold
+    # Refits select their band on a fixed random subset: a full pass over every point per refit
+    # costs more than the whole hypothesis search.
+    sub = p if n <= n_refit else p[gen.integers(0, n, size=n_refit)]
     for _ in range(n_refits):
-        core = _inliers(p, coefficients, band)
+        core = sub[_inliers(sub, coefficients, band)]
         if len(core) < 3:
             break
-        coefficients = fit_plane(p[core])
+        coefficients = fit_plane(core)
     inliers = _inliers(p, coefficients, threshold)
     return PlaneFit(coefficients=coefficients, inliers=inliers, n_hypotheses=int(ok.sum()))
 
