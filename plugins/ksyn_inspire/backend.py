@@ -1,0 +1,441 @@
+"""The ``hand`` backend ``inspire``: a real (or emulated) RH56 following goals in its own loop.
+
+Each cycle of the loop thread is one full state read (one 90-byte request) and, while a goal or
+command is active, one 6-angle ANGLE_SET write, back to back, so the loop runs at the rate the wire
+allows (about 60 Hz at 115200 baud). Semantics follow the simulated hand (``ksyn_sim.hand``) so the
+same task runs on either:
+
+- ``follow(goal)``: the goal's joint trajectory is interpolated at the cell clock's current time.
+  A multi-sample goal that arrives while digits hold the object is applied to those digits as an
+  increment from where they hold (Δq = E Δe about the grasp).
+- Stops: each finger stops closing at its force threshold (written to FORCE_SET, so the hand stops
+  itself, STATUS 3) or at its current threshold (checked here on CURRENT every cycle; the finger's
+  target is frozen where it is). Either latches "contact" for the rest of the goal. A
+  ``stop_on_contact`` goal ends "contact" once some finger stopped on contact and none still closes.
+- Watchdog (wall time): with a goal active or a finger moving, no ``follow``/``command``/heartbeat
+  for ``watchdog_s`` makes the hand hold (ANGLE_ACT written as the target), goal status "watchdog".
+- Faults: a link error (no reply, bad replies) ends the goal "aborted", tries to write a hold, and
+  reports ``fault``; the loop then keeps probing the link every ``fault_retry_s``. ERROR bits the
+  hand reports mark those fingers "fault" and abort an active goal with a hold.
+
+Joint positions outside the limits are clamped (logged); forces above 1000 g (9.81 N), the
+FORCE_SET maximum, are clamped too.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+from ksyn_inspire import protocol as p
+from ksyn_inspire.config_inspire import InspireHandConfig
+from ksyn_inspire.driver import InspireDriver
+from ksyn_inspire.registers import REGISTERS, decode_error
+from ksyn_runtime import hand_model as hm
+from ksyn_runtime.clock import Clock, WallClock
+from ksyn_runtime.errors import HardwareError, UserInputError
+from ksyn_runtime.messages import INSPIRE_JOINTS, HandCommand, HandGoal, HandState
+
+log = logging.getLogger("ksyn.inspire.hand")
+
+#: Tolerance for "reached" and "still closing", radians (a vendor unit is 1.2..2.7 mrad).
+REACHED_TOL_RAD = 0.02
+#: A goal whose fingers still move this long after its last sample is aborted.
+SETTLE_TIMEOUT_S = 2.0
+_MOVING = (0, 1)
+_CONTACT = (3, 5)
+_FAULT = (6, 7, 8)
+_MAX_FORCE_G = REGISTERS["FORCE_SET"].hi
+
+
+class InspireHand:
+    """INSPIRE RH56 hand backend (kind ``hand``, name ``inspire``).
+
+    Parameters (cell ``hand.params``): ``port`` (required), ``hand_id`` (1), ``baudrate`` (115200),
+    ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.2), ``force_limit_n`` (default
+    per-finger force threshold, 8 N), ``current_limit_a`` (default software current threshold, 1 A),
+    ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1). ``clock`` and ``cell`` come
+    from the runtime.
+    """
+
+    joint_names = INSPIRE_JOINTS
+    config_class = InspireHandConfig
+
+    def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, driver: Any = None,
+                 **params: Any) -> None:
+        known = {f.name for f in fields(InspireHandConfig)}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise UserInputError(f"hand inspire: unknown parameter(s) {', '.join(unknown)}; known: "
+                                 f"{', '.join(sorted(known))}")
+        if "port" not in params:
+            raise UserInputError("hand inspire: parameter 'port' is required, e.g. --set hand.port=/dev/ttyUSB0 "
+                                 "(or the PTY path printed by 'ksyn hand emulate')")
+        params.setdefault("force_limit_n", 8.0)
+        params.setdefault("current_limit_a", 1.0)
+        try:
+            self.config = InspireHandConfig(**params)
+        except (TypeError, ValueError) as exc:
+            raise UserInputError(f"hand inspire: {exc}") from None
+        self.clock: Clock = clock or WallClock()
+        self.driver = driver or InspireDriver.from_config(self.config)
+        self._lock = threading.Lock()
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_feed = time.monotonic()
+        self._fb: p.Feedback | None = None
+        self._stamp = 0.0
+        self.position = hm.OPEN_POSTURE_RAD.copy()
+        self.reference = hm.OPEN_POSTURE_RAD.copy()
+        self.force = np.zeros(hm.N_JOINTS)
+        self.current = np.zeros(hm.N_JOINTS)
+        self.status = [255] * hm.N_JOINTS
+        self.error = [0] * hm.N_JOINTS
+        self.stopped = np.zeros(hm.N_JOINTS, bool)
+        self.commanded = False
+        #: What the loop writes: "goal" / "command" (ANGLE_SET every cycle), "hold" (once), None.
+        self.drive: str | None = None
+        self.writes_since_command = 0   # ANGLE_SET writes since the current goal/command began
+        self._watchdog_tripped = False
+        self.goal: HandGoal | None = None
+        self.goal_id = ""
+        self.goal_status = "none"
+        self.goal_t0 = 0.0
+        self.goal_end_t = 0.0
+        self.goal_offset = np.zeros(hm.N_JOINTS)
+        self.stop_on_contact = False
+        self.force_limit = np.full(hm.N_JOINTS, self.config.force_limit_n)
+        self.current_limit = np.full(hm.N_JOINTS, self.config.current_limit_a)
+        self.fault = ""
+        self._pending: dict[str, list[int]] = {}
+        self._written: dict[str, list[int]] = {}
+        self.cycles = 0
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def connect(self) -> None:
+        """Open the port, check the hand answers, set speed and force threshold, start the loop."""
+        if self._thread is not None:
+            return
+        self.driver.connect()
+        try:
+            fb = self.driver.read_state()
+            self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * hm.N_JOINTS)
+            self._set_register("FORCE_SET", self._force_grams(self.force_limit))
+            self._flush_registers()
+        except HardwareError:
+            self.driver.disconnect()
+            raise
+        with self._lock:
+            self._absorb(fb, self.clock.now())
+            self.reference = self.position.copy()
+        self._last_feed = time.monotonic()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name=f"ksyn-inspire-hand {self.config.port}",
+                                        daemon=True)
+        self._thread.start()
+
+    def disconnect(self) -> None:
+        """Hold the posture, stop the loop and release the port. Idempotent."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._running.clear()
+            thread.join(timeout=2.0)
+            with self._lock:
+                self._hold("aborted")
+                hold = p.angle_from_rad(self.reference).tolist()
+            try:
+                self.driver.set_angles(hold)
+            except HardwareError as exc:
+                log.warning("hand inspire: could not write the hold posture on disconnect: %s", exc)
+        self.driver.disconnect()
+
+    # -- HandBackend --------------------------------------------------------------------------
+    def follow(self, goal: HandGoal) -> None:
+        """Start following ``goal`` now (replaces any active goal)."""
+        t_s = np.asarray(goal.t_s, dtype=float).ravel()
+        pos = np.asarray(goal.position_rad, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != hm.N_JOINTS or pos.shape[0] != t_s.size or t_s.size < 1:
+            raise ValueError(f"hand goal {goal.goal_id!r}: position_rad must have shape (n_steps, "
+                             f"{hm.N_JOINTS}) matching t_s ({t_s.size},), got {pos.shape}")
+        if not (np.all(np.isfinite(t_s)) and np.all(np.isfinite(pos))):
+            raise ValueError(f"hand goal {goal.goal_id!r}: t_s and position_rad must be finite")
+        if np.any(np.diff(t_s) < 0):
+            raise ValueError(f"hand goal {goal.goal_id!r}: t_s must not decrease")
+        pos = _clamped(pos, f"hand goal {goal.goal_id!r}")
+        force_limit = _limit(goal.force_limit_n, "force_limit_n", goal.goal_id)
+        current_limit = _limit(goal.current_limit_a, "current_limit_a", goal.goal_id)
+        synergy = None if goal.synergy is None else np.asarray(goal.synergy, dtype=float)
+        if synergy is not None and (synergy.ndim != 2 or synergy.shape[0] != t_s.size):
+            synergy = None
+        with self._lock:
+            holding = self.stopped | np.isin(self.status, _CONTACT)
+            self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s - t_s[0], position_rad=pos,
+                                 stop_on_contact=goal.stop_on_contact, synergy=synergy)
+            self.goal_id, self.goal_status, self.goal_t0 = goal.goal_id, "active", self.clock.now()
+            self.goal_offset = np.where(holding & (t_s.size > 1), self.position - pos[0], 0.0)
+            self.stop_on_contact = bool(goal.stop_on_contact)
+            self.force_limit = (np.full(hm.N_JOINTS, self.config.force_limit_n) if force_limit is None
+                                else force_limit)
+            self.current_limit = (np.full(hm.N_JOINTS, self.config.current_limit_a) if current_limit is None
+                                  else current_limit)
+            self._set_register("FORCE_SET", self._force_grams(self.force_limit))
+            self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * hm.N_JOINTS)
+            self._start_motion("goal")
+
+    def command(self, cmd: HandCommand) -> None:
+        """Position, hold, open or heartbeat; every command feeds the watchdog."""
+        if cmd.mode == "heartbeat":
+            with self._lock:
+                self._last_feed = time.monotonic()
+                self._watchdog_tripped = False
+            return
+        if cmd.mode not in ("position", "hold", "open"):
+            raise ValueError(f"hand command: unknown mode {cmd.mode!r}; known: position, hold, open, heartbeat")
+        speed = float(cmd.speed)
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError(f"hand command: speed must be in (0, 1], got {cmd.speed!r}")
+        if cmd.mode == "position":
+            if cmd.position_rad is None:
+                raise ValueError("hand command 'position' needs position_rad (6 joint angles, rad)")
+            target = np.asarray(cmd.position_rad, dtype=float)
+            if target.shape != (hm.N_JOINTS,) or not np.all(np.isfinite(target)):
+                raise ValueError(f"hand command: position_rad must be 6 finite angles (rad), got {cmd.position_rad!r}")
+            target = _clamped(target, "hand command")
+        with self._lock:
+            self._end_goal("aborted")
+            if cmd.mode == "hold":
+                target = self.position.copy()
+            elif cmd.mode == "open":
+                target = hm.OPEN_POSTURE_RAD.copy()
+            self.reference = target
+            self.force_limit = np.full(hm.N_JOINTS, self.config.force_limit_n)
+            self.current_limit = np.full(hm.N_JOINTS, self.config.current_limit_a)
+            self.stop_on_contact = False
+            self._set_register("FORCE_SET", self._force_grams(self.force_limit))
+            self._set_register("SPEED_SET", [round(min(speed, 1.0) * 1000)] * hm.N_JOINTS)
+            if cmd.mode == "hold":
+                self.drive = "hold"
+                self._last_feed = time.monotonic()
+                self._watchdog_tripped = False
+            else:
+                self._start_motion("command")
+
+    def stop(self) -> None:
+        """Hold the current posture now (abort the active goal)."""
+        with self._lock:
+            self._hold("aborted")
+
+    def state(self) -> HandState:
+        """The latest feedback (stamped with the cell clock at its read)."""
+        with self._lock:
+            return HandState(stamp_s=self._stamp, position_rad=self.position.copy(),
+                             target_rad=self.reference.copy(), force_n=self.force.copy(),
+                             current_a=self.current.copy(), finger_status=self._finger_status(),
+                             goal_id=self.goal_id, goal_status=self.goal_status,
+                             grip_force_n=self._grip_force(), synergy=self._synergy(), fault=self.fault)
+
+    # -- the loop -----------------------------------------------------------------------------
+    def _run(self) -> None:
+        while self._running.is_set():
+            try:
+                fb = self.driver.read_state()
+            except HardwareError as exc:
+                self._link_fault(exc)
+                time.sleep(self.config.fault_retry_s)
+                continue
+            with self._lock:
+                self._absorb(fb, self.clock.now())
+                self._control()
+                angles = p.angle_from_rad(self.reference).tolist() if self.drive else None
+                if angles is not None:
+                    self.writes_since_command += 1
+                if self.drive == "hold":
+                    self.drive = None
+            try:
+                self._flush_registers()
+                if angles is not None:
+                    self.driver.set_angles(angles)
+            except HardwareError as exc:
+                self._link_fault(exc)
+                time.sleep(self.config.fault_retry_s)
+                continue
+            self.cycles += 1
+            if angles is None:
+                time.sleep(self.config.idle_period_s)
+
+    def _absorb(self, fb: p.Feedback, now: float) -> None:
+        """Take one feedback block into SI units."""
+        self._fb = fb
+        self._stamp = now
+        self.position = p.rad_from_angle(fb.angle)
+        self.force = np.maximum(p.newtons_from_grams(fb.force), 0.0)   # unloaded sensors read slightly < 0
+        self.current = p.amperes_from_ma(fb.current)
+        self.status = list(fb.status)
+        self.error = list(fb.error)
+
+    def _control(self) -> None:
+        """One control step: contact stops, goal reference, goal end, hand faults, watchdog."""
+        fresh = self.writes_since_command >= 1          # this read already reflects our command
+        if any(self.error):
+            text = "; ".join(f"{INSPIRE_JOINTS[i]}: {', '.join(decode_error(e))}"
+                             for i, e in enumerate(self.error) if e)
+            if self.fault != f"hand reports {text}":
+                log.warning("hand inspire: hand reports %s", text)
+            self.fault = f"hand reports {text}"
+            if self.drive in ("goal", "command"):
+                self._hold("aborted")
+            return
+        if self.drive in ("goal", "command") and fresh:
+            closing = self.reference < self.position - REACHED_TOL_RAD
+            by_hand = np.isin(self.status, _CONTACT)
+            by_current = (self.current >= self.current_limit) & closing & hm.CLOSING_MASK
+            newly = (by_hand | by_current) & ~self.stopped
+            if np.any(newly):
+                self.stopped |= newly
+                self.reference = np.where(newly, self.position, self.reference)
+        if self.goal is not None and self.goal_status == "active":
+            self.reference = np.where(self.stopped, self.reference, self._goal_reference())
+            if fresh:
+                self._update_goal()
+        elif self.drive == "command" and fresh and not any(s in _MOVING for s in self.status):
+            self.drive = None                                # the command has arrived: stop writing
+        moving = self.drive in ("goal", "command") or any(s in _MOVING for s in self.status)
+        if moving and not self._watchdog_tripped and time.monotonic() - self._last_feed > self.config.watchdog_s:
+            self._watchdog_tripped = True
+            self._hold("watchdog", fault=f"no goal, command or heartbeat for {self.config.watchdog_s:g} s: holding")
+
+    def _goal_reference(self) -> np.ndarray:
+        goal = self.goal
+        assert goal is not None
+        tau = self.clock.now() - self.goal_t0
+        ts, pos = goal.t_s, goal.position_rad
+        ref = pos[-1] if tau >= ts[-1] or ts.size == 1 else np.array(
+            [np.interp(tau, ts, pos[:, j]) for j in range(hm.N_JOINTS)])
+        return np.clip(ref + self.goal_offset, hm.LOWER_RAD, hm.UPPER_RAD)
+
+    def _update_goal(self) -> None:
+        assert self.goal is not None
+        closing = (~self.stopped) & (self.reference < self.position - REACHED_TOL_RAD)
+        if self.stop_on_contact and np.any(self.stopped) and not np.any(closing):
+            self._finish("contact")
+            return
+        tau = self.clock.now() - self.goal_t0
+        if tau < self.goal.t_s[-1]:
+            return
+        arrived = np.isin(self.status, (2,) + _CONTACT)     # the hand's own "done" (may stop short)
+        reached = self.stopped | arrived | (np.abs(self.reference - self.position) <= REACHED_TOL_RAD)
+        if np.all(reached):
+            self._finish("contact" if self.stop_on_contact and np.any(self.stopped) else "done")
+        elif tau > self.goal.t_s[-1] + SETTLE_TIMEOUT_S:
+            late = [INSPIRE_JOINTS[i] for i in np.nonzero(~reached)[0]]
+            self._hold("aborted", fault=f"{', '.join(late)} still moving {SETTLE_TIMEOUT_S:g} s after the goal's end")
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _start_motion(self, drive: str) -> None:
+        self.stopped[:] = False
+        self.commanded = True
+        self.drive = drive
+        self.writes_since_command = 0
+        self.fault = ""
+        self._last_feed = time.monotonic()
+        self._watchdog_tripped = False
+
+    def _finish(self, status: str) -> None:
+        """End the goal where it is: the last reference (contact stops included) is written once more."""
+        self._end_goal(status)
+        self.drive = "hold"
+
+    def _hold(self, status: str, fault: str = "") -> None:
+        """Freeze the target at the measured posture (written once, next cycle) and end the goal."""
+        self.reference = self.position.copy()
+        self._end_goal(status)
+        self.drive = "hold"
+        if fault:
+            self.fault = fault
+
+    def _end_goal(self, status: str) -> None:
+        if self.goal is not None and self.goal_status == "active":
+            self.goal_status = status
+            self.goal_end_t = self.clock.now()
+
+    def _link_fault(self, exc: Exception) -> None:
+        with self._lock:
+            first = not self.fault.startswith("link:")
+            self.fault = f"link: {exc}"
+            self._end_goal("aborted")
+            self.reference = self.position.copy()
+            self.drive = None
+            hold = p.angle_from_rad(self.reference).tolist()
+        if first:
+            log.error("hand inspire: %s; holding", exc)
+            try:
+                self.driver.set_angles(hold)
+            except HardwareError:
+                pass
+
+    def _set_register(self, name: str, values: list[int]) -> None:
+        """Queue a register write for the loop (skipped when the hand already holds these values)."""
+        if self._written.get(name) != values:
+            self._pending[name] = values
+
+    def _flush_registers(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, {}
+        for name, values in pending.items():
+            self.driver.write_register(name, values)
+            self._written[name] = values
+
+    @staticmethod
+    def _force_grams(force_n: np.ndarray) -> list[int]:
+        return np.clip(p.grams_from_newtons(force_n), 1, _MAX_FORCE_G).astype(int).tolist()
+
+    def _finger_status(self) -> list[str]:
+        out = []
+        for i in range(hm.N_JOINTS):
+            s = self.status[i]
+            if self.error[i] or s in _FAULT or self.fault.startswith("link:"):
+                out.append("fault")
+            elif self.stopped[i] or (self.commanded and s in _CONTACT):
+                out.append("contact")
+            elif s in _MOVING:
+                out.append("moving")
+            elif s == 2:
+                out.append("reached")
+            else:
+                out.append("idle")
+        return out
+
+    def _grip_force(self) -> float:
+        contact = (self.stopped | np.isin(self.status, _CONTACT)) & (self.force > 0) & hm.CLOSING_MASK
+        return float(self.force[contact].mean()) if np.any(contact) else 0.0
+
+    def _synergy(self) -> np.ndarray | None:
+        if self.goal is None or self.goal.synergy is None:
+            return None
+        ts = self.goal.t_s
+        end = self.clock.now() if self.goal_status == "active" else self.goal_end_t
+        tau = min(end - self.goal_t0, ts[-1])
+        return np.array([np.interp(tau, ts, col) for col in self.goal.synergy.T])
+
+
+def _clamped(pos: np.ndarray, what: str) -> np.ndarray:
+    clamped, changed = hm.clamp_posture(pos)
+    if np.any(changed):
+        joints = sorted({hm.JOINT_NAMES[j] for j in np.nonzero(changed)[-1]})
+        worst = float(np.max(np.abs(clamped - pos)))
+        log.warning("%s: clamped %s to the joint limits (up to %.3f rad outside)", what, ", ".join(joints), worst)
+    return clamped
+
+
+def _limit(value: Any, name: str, goal_id: str) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (hm.N_JOINTS,)).copy()
+    if np.any(np.isnan(arr)) or np.any(arr <= 0):
+        raise ValueError(f"hand goal {goal_id!r}: {name} must be > 0 per joint, got {value!r}")
+    return arr

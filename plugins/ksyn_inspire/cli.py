@@ -1,0 +1,313 @@
+"""``ksyn hand ...`` and ``ksyn bench hand``: talk to a real or emulated INSPIRE RH56 hand.
+
+Examples::
+
+    ksyn hand emulate --latency-ms 2            # prints "PTY /dev/pts/N", serves until Ctrl-C
+    ksyn hand status --port /dev/pts/N --json
+    ksyn hand set --port /dev/pts/N --angle -1,-1,-1,500,-1,-1 --speed 500
+    ksyn hand scan --port /dev/ttyUSB0 --ids 1-10
+    ksyn hand clear-error --port /dev/ttyUSB0
+    ksyn bench hand --seconds 3 --json          # against an in-process emulator
+
+Every value is checked before the port is opened: a value out of range exits 2 and writes nothing.
+Changing the ID or baud rate, SAVE and RESET_PARA need ``--yes``. Heavy imports stay inside ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.hookspecs import CommandSpec
+from ksyn_runtime.messages import INSPIRE_JOINTS
+
+
+# -- shared argument helpers ------------------------------------------------------------------
+def _add_link(parser: argparse.ArgumentParser, port_required: bool = True) -> None:
+    parser.add_argument("--port", required=port_required,
+                        help="serial device, e.g. /dev/ttyUSB0, or the PTY printed by 'ksyn hand emulate'")
+    parser.add_argument("--id", type=int, default=1, dest="hand_id", help="hand ID on the bus (default 1)")
+    parser.add_argument("--baud", type=int, default=115200, help="line rate in bit/s (default 115200)")
+    parser.add_argument("--timeout-ms", type=float, default=50.0, help="reply deadline per attempt (default 50)")
+
+
+def _driver(args: argparse.Namespace, **overrides: Any):
+    from ksyn_inspire.driver import InspireDriver
+
+    kw = {"port": args.port, "hand_id": args.hand_id, "baudrate": args.baud, "timeout_s": args.timeout_ms / 1e3}
+    kw.update(overrides)
+    try:
+        return InspireDriver(**kw)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None
+
+
+def _six(option: str, text: str | None, register: str) -> list[int] | None:
+    """``a,b,c,d,e,f`` (or one value for all six) as checked ints of ``register``; None if absent."""
+    if text is None:
+        return None
+    from ksyn_inspire.protocol import check_values
+    from ksyn_inspire.registers import REGISTERS
+
+    parts = [s.strip() for s in text.split(",")]
+    try:
+        values = [int(s) for s in parts]
+    except ValueError:
+        raise UserInputError(f"{option}: {text!r} is not a list of integers (a,b,c,d,e,f; -1 keeps a channel)") \
+            from None
+    if len(values) == 1:
+        values = values * 6
+    if len(values) != 6:
+        raise UserInputError(f"{option}: expected 6 values (little, ring, middle, index, thumb bend, thumb "
+                             f"rotation) or one for all, got {len(values)}")
+    try:
+        return check_values(REGISTERS[register], values)
+    except ValueError as exc:
+        raise UserInputError(f"{option}: {exc}") from None
+
+
+def _id_range(text: str) -> list[int]:
+    """``1-10`` or ``1,3,5`` (or a mix) as a list of IDs 1..254."""
+    ids: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            ids.extend(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise UserInputError(f"--ids: {text!r} is not an ID range like 1-10 or 1,2,5") from None
+    bad = [i for i in ids if not 1 <= i <= 254]
+    if bad or not ids:
+        raise UserInputError(f"--ids: IDs must be 1..254, got {text!r}")
+    return ids
+
+
+# -- ksyn hand emulate ------------------------------------------------------------------------
+def _configure_emulate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--id", type=int, default=1, dest="hand_id", help="the emulated hand's ID (default 1)")
+    p.add_argument("--wire-baud", type=int, default=115200, help="paced line rate, bit/s (default 115200)")
+    p.add_argument("--latency-ms", type=float, default=2.0, help="reply latency after a request (default 2)")
+    p.add_argument("--echo", action="store_true", help="echo every request first, like an adapter with RE enabled")
+    p.add_argument("--contact", default=None, metavar="ANGLES",
+                   help="vendor angle at which each finger meets a virtual object: one value or six, "
+                        "-1 = no object for that finger (default: no object)")
+    p.add_argument("--extra-ids", default="", help="more hands on the same bus, e.g. 2,3")
+
+
+def _run_emulate(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from ksyn_inspire.emulator import EmulatorConfig, RH56Emulator
+
+    contact: tuple[int | None, ...] = (None,) * 6
+    if args.contact is not None:
+        values = _six("--contact", args.contact, "ANGLE_SET")
+        assert values is not None
+        contact = tuple(None if v == -1 else v for v in values)
+    extra = _id_range(args.extra_ids) if args.extra_ids else []
+    try:
+        config = EmulatorConfig(hand_id=args.hand_id, wire_baud=args.wire_baud, latency_s=args.latency_ms / 1e3,
+                                echo=args.echo, contact_angle=contact)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None
+    emu = RH56Emulator(config, extra_hand_ids=extra)
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: Any) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        print(f"PTY {emu.port}", flush=True)
+        print(f"emulating INSPIRE RH56 hand {args.hand_id} at {args.wire_baud} baud, latency {args.latency_ms:g} ms"
+              f"{', echo on' if args.echo else ''}; Ctrl-C to stop", file=sys.stderr, flush=True)
+        emu.serve_forever(stop)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        emu.stop()
+    print(f"served {emu.requests} requests", file=sys.stderr)
+    return 0
+
+
+# -- ksyn hand status -------------------------------------------------------------------------
+def _configure_status(p: argparse.ArgumentParser) -> None:
+    _add_link(p)
+    p.add_argument("--json", action="store_true", help="one JSON object, vendor units")
+
+
+def _run_status(args: argparse.Namespace) -> int:
+    from ksyn_inspire.registers import decode_error, decode_status
+
+    with _driver(args) as hand:
+        fb = hand.read_state()
+    data = {"angle": fb.angle, "force": fb.force, "current": fb.current, "status": fb.status,
+            "error": fb.error, "temperature": fb.temperature}
+    if args.json:
+        print(json.dumps(data))
+        return 0
+    print(f"INSPIRE hand {args.hand_id} on {args.port}")
+    print(f"{'actuator':<15}{'angle':>6}{'force g':>9}{'mA':>6}{'degC':>6}  status / errors")
+    for i, name in enumerate(INSPIRE_JOINTS):
+        errors = ", ".join(decode_error(fb.error[i])) or "no errors"
+        print(f"{name:<15}{fb.angle[i]:>6}{fb.force[i]:>9}{fb.current[i]:>6}{fb.temperature[i]:>6}  "
+              f"{decode_status(fb.status[i])} / {errors}")
+    return 0
+
+
+# -- ksyn hand set ----------------------------------------------------------------------------
+def _configure_set(p: argparse.ArgumentParser) -> None:
+    _add_link(p)
+    p.add_argument("--angle", help="ANGLE_SET a,b,c,d,e,f in 0..1000 (1000 = open), -1 keeps a channel")
+    p.add_argument("--speed", help="SPEED_SET a,b,c,d,e,f in 0..1000, -1 keeps a channel")
+    p.add_argument("--force", help="FORCE_SET a,b,c,d,e,f in grams 0..1000, -1 keeps a channel")
+    p.add_argument("--new-id", type=int, help="give the hand a new bus ID 1..254 (needs --yes; --save keeps it)")
+    p.add_argument("--new-baud", type=int, help="store a new line rate (needs --yes; applies after --save and "
+                                                "a power cycle)")
+    p.add_argument("--save", action="store_true", help="SAVE the parameters to flash (needs --yes)")
+    p.add_argument("--reset-params", action="store_true", help="RESET_PARA: factory parameters (needs --yes)")
+    p.add_argument("--yes", action="store_true", help="confirm writing ID, baud, SAVE or RESET_PARA")
+
+
+def _run_set(args: argparse.Namespace) -> int:
+    from ksyn_inspire.registers import BAUD_CODES
+
+    speed = _six("--speed", args.speed, "SPEED_SET")
+    force = _six("--force", args.force, "FORCE_SET")
+    angle = _six("--angle", args.angle, "ANGLE_SET")
+    guarded = [name for name, on in (("--new-id", args.new_id is not None), ("--new-baud", args.new_baud is not None),
+                                     ("--save", args.save), ("--reset-params", args.reset_params)) if on]
+    if guarded and not args.yes:
+        raise UserInputError(f"{', '.join(guarded)} change(s) the hand's identity or flash; add --yes to confirm")
+    if args.new_id is not None and not 1 <= args.new_id <= 254:
+        raise UserInputError(f"--new-id: IDs are 1..254, got {args.new_id}")
+    if args.new_baud is not None and args.new_baud not in BAUD_CODES.values():
+        raise UserInputError(f"--new-baud: {args.new_baud} is not a rate the hand supports: "
+                             f"{', '.join(str(b) for b in sorted(BAUD_CODES.values()))}")
+    if speed is None and force is None and angle is None and not guarded:
+        raise UserInputError("nothing to set: give --angle, --speed, --force, --new-id, --new-baud, --save "
+                             "or --reset-params")
+    with _driver(args) as hand:
+        done = []
+        for name, values, setter in (("speed", speed, hand.set_speeds), ("force", force, hand.set_forces),
+                                     ("angle", angle, hand.set_angles)):
+            if values is not None:
+                setter(values)
+                done.append(f"{name} {','.join(map(str, values))}")
+        if args.reset_params:
+            hand.reset_parameters(confirm=True)
+            done.append("factory parameters restored")
+        if args.new_baud is not None:
+            hand.set_baud(args.new_baud, confirm=True)
+            done.append(f"baud {args.new_baud} stored (applies after save and a power cycle)")
+        if args.new_id is not None:
+            hand.set_hand_id(args.new_id, confirm=True)
+            done.append(f"ID {args.hand_id} -> {args.new_id}")
+        if args.save:
+            if args.new_id is not None:
+                hand.config.hand_id = args.new_id
+            ok = hand.save(confirm=True)
+            done.append("saved to flash" if ok else "SAVE FAILED (the hand reported an error)")
+            if not ok:
+                print(f"hand {args.hand_id}: " + "; ".join(done), file=sys.stderr)
+                return 1
+    print(f"hand {args.hand_id} on {args.port}: " + "; ".join(done))
+    return 0
+
+
+# -- ksyn hand scan, clear-error --------------------------------------------------------------
+def _configure_scan(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--port", required=True, help="serial device or PTY")
+    p.add_argument("--ids", default="1-10", help="IDs to try: 1-10 (default), or 1,2,5")
+    p.add_argument("--baud", type=int, default=115200, help="line rate in bit/s (default 115200)")
+    p.add_argument("--timeout-ms", type=float, default=20.0, help="deadline per ID (default 20)")
+
+
+def _run_scan(args: argparse.Namespace) -> int:
+    from ksyn_inspire.driver import InspireDriver
+
+    ids = _id_range(args.ids)
+    found = []
+    first = _driver(argparse.Namespace(port=args.port, hand_id=ids[0], baud=args.baud, timeout_ms=args.timeout_ms))
+    with first:                                  # keeps the port open while each ID is tried
+        for hid in ids:
+            with InspireDriver(args.port, hand_id=hid, baudrate=args.baud) as probe:
+                if probe.ping(timeout_s=args.timeout_ms / 1e3):
+                    found.append(hid)
+                    print(f"hand {hid} answers on {args.port}")
+    if not found:
+        print(f"no hand answered on {args.port} (IDs {args.ids}, {args.timeout_ms:g} ms each); check wiring, "
+              f"baud ({args.baud}) and power", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _configure_clear(p: argparse.ArgumentParser) -> None:
+    _add_link(p)
+
+
+def _run_clear(args: argparse.Namespace) -> int:
+    from ksyn_inspire.registers import decode_error
+
+    with _driver(args) as hand:
+        hand.clear_error()
+        fb = hand.read_state()
+    left = [f"{INSPIRE_JOINTS[i]}: {', '.join(decode_error(e))}" for i, e in enumerate(fb.error) if e]
+    if left:
+        print(f"hand {args.hand_id}: errors cleared; still present (over-temperature clears itself once cool): "
+              + "; ".join(left))
+        return 1
+    print(f"hand {args.hand_id} on {args.port}: errors cleared, none left")
+    return 0
+
+
+# -- ksyn bench hand --------------------------------------------------------------------------
+def _configure_bench(p: argparse.ArgumentParser) -> None:
+    _add_link(p, port_required=False)
+    p.add_argument("--seconds", type=float, default=3.0, help="total measuring time, split over the 3 loops")
+    p.add_argument("--latency-ms", type=float, default=2.0,
+                   help="the hand's reply latency, for the wire-limit figure (and the in-process emulator's)")
+    p.add_argument("--json", action="store_true", help="one JSON object")
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from ksyn_inspire.bench import bench_hand
+
+    if not args.seconds > 0:
+        raise UserInputError(f"--seconds must be > 0, got {args.seconds}")
+    result = bench_hand(port=args.port, hand_id=args.hand_id, baudrate=args.baud, seconds=args.seconds,
+                        latency_s=args.latency_ms / 1e3, timeout_s=args.timeout_ms / 1e3)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"INSPIRE hand link on {result['port']} at {result['baudrate']} baud "
+              f"(latency {result['latency_ms']:g} ms assumed)")
+        print(f"  state read (1 request, 90 bytes)   {result['state_hz']:7.1f} Hz   limit {result['state_limit_hz']:.1f}")
+        print(f"  cycle (state read + 6-angle write) {result['cycle_hz']:7.1f} Hz   limit {result['wire_limit_hz']:.1f}"
+              f"   {100 * result['ratio_to_limit']:.0f} % of the wire limit")
+        print(f"  legacy cycle (7 reads + write)     {result['legacy_cycle_hz']:7.1f} Hz   limit "
+              f"{result['legacy_limit_hz']:.1f}   ours is {result['ratio_to_legacy']:.2f}x")
+        print(f"  retries {result['retries']}")
+    return 0
+
+
+COMMANDS: list[CommandSpec] = [
+    CommandSpec(path=("hand", "emulate"), help="serve an emulated RH56 hand on a pseudo-terminal",
+                configure=_configure_emulate, run=_run_emulate,
+                description="Opens a pseudo-terminal, prints 'PTY <path>' as its first line and answers the RH56 "
+                            "protocol at wire speed until SIGINT/SIGTERM."),
+    CommandSpec(path=("hand", "status"), help="read the hand's whole feedback (one request)",
+                configure=_configure_status, run=_run_status),
+    CommandSpec(path=("hand", "set"), help="write angles, speeds, force thresholds (-1 keeps a channel)",
+                configure=_configure_set, run=_run_set),
+    CommandSpec(path=("hand", "scan"), help="which hand IDs answer on a port", configure=_configure_scan,
+                run=_run_scan),
+    CommandSpec(path=("hand", "clear-error"), help="clear the hand's clearable errors", configure=_configure_clear,
+                run=_run_clear),
+    CommandSpec(path=("bench", "hand"), help="hand link rate: single-request state + command vs the 7-request "
+                                             "baseline and the wire limit",
+                configure=_configure_bench, run=_run_bench),
+]
