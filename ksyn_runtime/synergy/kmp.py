@@ -53,6 +53,8 @@ from ksyn_runtime.synergy._validate import (
 
 #: Queries for the covariance are processed in chunks of this many times (bounds the memory use).
 _COV_CHUNK = 256
+#: Mean queries are evaluated in chunks of this many times (keeps the kernel block in cache).
+_MEAN_CHUNK = 256
 
 
 class KMP:
@@ -78,9 +80,15 @@ class KMP:
         self.replace_tol = replace_tol
         self._inv_l2 = 1.0 / self.length_scale ** 2
         self._neg_half_inv_l2 = -0.5 * self._inv_l2
-        self.t: np.ndarray | None = None
-        self.mu: np.ndarray | None = None
-        self.sigma: np.ndarray | None = None
+        # Base reference (sorted) with its cached factor, plus the via-points added since.
+        self._bt: np.ndarray | None = None
+        self._bmu: np.ndarray | None = None
+        self._bsig: np.ndarray | None = None
+        self._keep: np.ndarray | None = None          # base points not replaced by a via-point
+        self._vias: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._bfactor = None                          # Cholesky of the base K + λΣ
+        self._bW: np.ndarray | None = None            # base weights (N·D,)
+        self._sorted = None                           # cached (t, mu, sigma) of the current set
         self._dirty = True
         self._cov_inv: np.ndarray | None = None
 
@@ -88,18 +96,51 @@ class KMP:
     @property
     def n_points(self) -> int:
         """N, the number of reference points (via-points included)."""
-        return 0 if self.t is None else self.t.shape[0]
+        return 0 if self._bt is None else int(self._keep.sum()) + len(self._vias)
 
     @property
     def dim(self) -> int:
         """D, the state dimension (positions and velocities when ``derivatives``)."""
-        if self.mu is None:
+        if self._bmu is None:
             raise RuntimeError("KMP is not fitted: call fit(t, mean, cov) first")
-        return self.mu.shape[1]
+        return self._bmu.shape[1]
 
     @property
     def _orders(self) -> int:
         return 2 if self.derivatives else 1
+
+    @property
+    def t(self) -> np.ndarray | None:
+        """Times (N,) of the current reference points, via-points included, sorted."""
+        return None if self._bt is None else self._current()[0]
+
+    @property
+    def mu(self) -> np.ndarray | None:
+        """Means (N, D) of the current reference points, in the order of :attr:`t`."""
+        return None if self._bt is None else self._current()[1]
+
+    @property
+    def sigma(self) -> np.ndarray | None:
+        """Covariances (N, D, D) of the current reference points, in the order of :attr:`t`."""
+        return None if self._bt is None else self._current()[2]
+
+    def _working(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The current points in working order: kept base points, then via-points (as added)."""
+        k = self._keep
+        if not self._vias:
+            return self._bt[k], self._bmu[k], self._bsig[k]
+        vt = np.array([v[0] for v in self._vias])
+        vmu = np.array([v[1] for v in self._vias])
+        vsig = np.array([v[2] for v in self._vias])
+        return (np.concatenate([self._bt[k], vt]), np.concatenate([self._bmu[k], vmu]),
+                np.concatenate([self._bsig[k], vsig]))
+
+    def _current(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._sorted is None:
+            t, mu, sig = self._working()
+            order = np.argsort(t, kind="stable")
+            self._sorted = (t[order], mu[order], sig[order])
+        return self._sorted
 
     # ---- reference ------------------------------------------------------------------------------
     def fit(self, t, mean, cov) -> KMP:
@@ -127,9 +168,16 @@ class KMP:
         cov = as_array(cov, "cov", ndim=3)
         check_shape(cov, "cov", (n, d, d))
         check_spd(cov, "cov")
-        self.t, self.mu, self.sigma = t.copy(), mean.copy(), cov.copy()
-        self._invalidate()
+        self._set_base(t.copy(), mean.copy(), cov.copy())
         return self
+
+    def _set_base(self, t: np.ndarray, mu: np.ndarray, sig: np.ndarray) -> None:
+        self._bt, self._bmu, self._bsig = t, mu, sig
+        self._keep = np.ones(t.shape[0], dtype=bool)
+        self._vias = []
+        self._bfactor = None
+        self._bW = None
+        self._invalidate()
 
     def add_via_point(self, t: float, mean, cov) -> KMP:
         """Insert a via-point (replaces the reference point within ``replace_tol`` of t).
@@ -140,9 +188,9 @@ class KMP:
             cov: shape (D, D) symmetric positive definite, or a positive scalar s for s·I.
 
         Returns:
-            self (the factorisation is redone lazily, at the next query).
+            self (the weights are updated lazily, at the next query).
         """
-        if self.t is None:
+        if self._bt is None:
             raise RuntimeError("KMP is not fitted: call fit(t, mean, cov) before add_via_point")
         t = float(as_array(t, "t", ndim=0))
         d = self.dim
@@ -153,34 +201,41 @@ class KMP:
             cov = check_positive(float(cov), "cov") * np.eye(d)
         check_shape(cov, "cov", (d, d))
         check_spd(cov, "cov")
-        i = int(np.argmin(np.abs(self.t - t)))
-        if abs(self.t[i] - t) <= self.replace_tol:
-            self.t[i], self.mu[i], self.sigma[i] = t, mean, cov
-            check_increasing(self.t, "t (after replacing a reference point by the via-point)")
-        else:
-            j = int(np.searchsorted(self.t, t))
-            self.t = np.insert(self.t, j, t)
-            self.mu = np.insert(self.mu, j, mean, axis=0)
-            self.sigma = np.insert(self.sigma, j, cov, axis=0)
+        # The nearest current point: a kept base point or an earlier via-point.
+        base_idx = np.flatnonzero(self._keep)
+        db = np.abs(self._bt[base_idx] - t) if base_idx.size else np.array([np.inf])
+        dv = np.array([abs(v[0] - t) for v in self._vias]) if self._vias else np.array([np.inf])
+        ib, iv = int(np.argmin(db)), int(np.argmin(dv))
+        if min(db[ib], dv[iv]) <= self.replace_tol:
+            if db[ib] <= dv[iv]:
+                self._keep = self._keep.copy()
+                self._keep[base_idx[ib]] = False
+            else:
+                del self._vias[iv]
+        self._vias.append((t, mean.copy(), cov.copy()))
         self._invalidate()
         return self
 
     def add_via_points(self, points) -> KMP:
-        """Insert several via-points, each ``(t, mean, cov)``; one refactorisation at the next query."""
+        """Insert several via-points, each ``(t, mean, cov)``; one update at the next query."""
         for p in points:
             self.add_via_point(*p)
         return self
 
     def copy(self) -> KMP:
-        """An independent copy (reference and cached factors)."""
+        """An independent copy; cached factors (never modified in place) are shared."""
         other = KMP(self.length_scale, self.lam, self.lam_cov, self.derivatives, self.replace_tol)
-        if self.t is not None:
-            other.t, other.mu, other.sigma = self.t.copy(), self.mu.copy(), self.sigma.copy()
+        if self._bt is None:
+            return other
+        other._bt, other._bmu, other._bsig = self._bt, self._bmu, self._bsig     # read-only
+        other._keep = self._keep.copy()
+        other._vias = list(self._vias)
+        other._bfactor, other._bW = self._bfactor, self._bW
+        other._sorted = self._sorted
         if not self._dirty:
-            other._W = self._W.copy()
-            other._W_flat = other._W.reshape(self._W_flat.shape)
+            other._pt, other._W, other._W_flat = self._pt, self._W, self._W_flat
             other._kbuf = np.empty_like(self._kbuf)
-            other._cov_inv = self._cov_inv        # never modified in place: safe to share
+            other._cov_inv = self._cov_inv
             other._dirty = False
         return other
 
@@ -204,47 +259,113 @@ class KMP:
         out[:, 1, :, 1] = k * (a - r * r * a * a)     # ∂²k/∂t∂t'
         return out
 
-    def _system(self, lam: float) -> np.ndarray:
-        """K + lam·Σ, shape (N·D, N·D), state index (n·R + order)·d + component."""
-        n, d_full = self.mu.shape
+    def _kernel(self, ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
+        """The kernel matrix (|a|·D × |b|·D), state index (n·R + order)·d + component."""
         r = self._orders
-        d = d_full // r
-        phi = self.kernel_blocks(self.t, self.t).reshape(n * r, n * r)
-        A4 = np.zeros((n * r, d, n * r, d))
+        d = self.dim // r
+        phi = self.kernel_blocks(ta, tb).reshape(ta.shape[0] * r, tb.shape[0] * r)
+        out = np.zeros((phi.shape[0], d, phi.shape[1], d))
         for a in range(d):              # phi ⊗ I_d, filled slice by slice (np.kron is 4x slower)
-            A4[:, a, :, a] = phi
-        A = A4.reshape(n * d_full, n * d_full)
-        idx = np.arange(n)[:, None] * d_full + np.arange(d_full)[None, :]
-        A[idx[:, :, None], idx[:, None, :]] += lam * self.sigma
+            out[:, a, :, a] = phi
+        return out.reshape(phi.shape[0] * d, phi.shape[1] * d)
+
+    def _system(self, t: np.ndarray, sigma: np.ndarray, lam: float) -> np.ndarray:
+        """K + lam·Σ for the points (t, sigma)."""
+        A = self._kernel(t, t)
+        n, dd = t.shape[0], self.dim
+        idx = np.arange(n)[:, None] * dd + np.arange(dd)[None, :]
+        A[idx[:, :, None], idx[:, None, :]] += lam * sigma
         return A
 
     def _invalidate(self) -> None:
         self._dirty = True
         self._cov_inv = None
+        self._sorted = None
 
     def _refresh(self) -> None:
-        if self.t is None:
+        """Weights W = (K + λΣ)⁻¹μ for the current points, in working order.
+
+        Without via-points this is one Cholesky solve with the cached base factor. With via-points it
+        is a block (Schur-complement) solve that reuses the base factor: replaced base points R are
+        eliminated exactly, (A_SS)⁻¹b = A⁻¹b − Z (Z_R)⁻¹ (A⁻¹b)_R with Z = A⁻¹E_R, and the appended
+        via-points V are bordered on, S_c = C − Bᵀ A_SS⁻¹ B. Cost O(N²D²·(|R| + |V|)D) instead of a
+        new O(N³D³) factorisation. Once the via-points outnumber ``max(8, N/8)``, the current set
+        becomes the new base and is factorised afresh.
+        """
+        if self._bt is None:
             raise RuntimeError("KMP is not fitted: call fit(t, mean, cov) first")
-        n, d_full = self.mu.shape
-        factor = sla.cho_factor(self._system(self.lam), lower=True, check_finite=False)
-        w = sla.cho_solve(factor, self.mu.reshape(-1), check_finite=False)
-        d = d_full // self._orders
-        self._W = w.reshape(n, self._orders, d)              # (N, R, d)
-        self._W_flat = self._W.reshape(n * self._orders, d)    # (N·R, d)
-        self._kbuf = np.empty(n)
+        n_base = self._bt.shape[0]
+        if len(self._vias) > max(8, n_base // 8):
+            self._set_base(*self._current())
+        if self._bfactor is None:
+            A = self._system(self._bt, self._bsig, self.lam)
+            self._bfactor = sla.cho_factor(A, lower=True, check_finite=False)
+            self._bW = sla.cho_solve(self._bfactor, self._bmu.reshape(-1), check_finite=False)
+        dd = self.dim
+        removed = np.flatnonzero(~self._keep)
+        if not self._vias and not removed.size:
+            w = self._bW
+        else:
+            w = self._schur_solve(removed, dd)
+        pt = self._working()[0]
+        r = self._orders
+        self._pt = pt
+        self._W = w.reshape(pt.shape[0], r, dd // r)                 # (N, R, d)
+        self._W_flat = self._W.reshape(pt.shape[0] * r, dd // r)     # (N·R, d)
+        self._kbuf = np.empty(pt.shape[0])
         self._cov_inv = None
         self._dirty = False
+
+    def _schur_solve(self, removed: np.ndarray, dd: int) -> np.ndarray:
+        n_base = self._bt.shape[0]
+        rows_r = (removed[:, None] * dd + np.arange(dd)[None, :]).reshape(-1)
+        keep_rows = np.ones(n_base * dd, dtype=bool)
+        keep_rows[rows_r] = False
+        mu_s = np.where(keep_rows, self._bmu.reshape(-1), 0.0)
+        cols = [mu_s[:, None]]
+        if rows_r.size:
+            er = np.zeros((n_base * dd, rows_r.size))
+            er[rows_r, np.arange(rows_r.size)] = 1.0
+            cols.append(er)
+        if self._vias:
+            vt = np.array([v[0] for v in self._vias])
+            B = self._kernel(self._bt, vt)                          # (N·D, V·D)
+            B[rows_r] = 0.0
+            cols.append(B)
+        rhs = np.concatenate(cols, axis=1)
+        sol = sla.cho_solve(self._bfactor, rhs, check_finite=False)
+        nr = rows_r.size
+
+        def restrict(x: np.ndarray) -> np.ndarray:
+            """A_SS⁻¹ applied (base-embedded) given x = A⁻¹ b for b supported on S."""
+            if not nr:
+                return x
+            Z = sol[:, 1:1 + nr]
+            return x - Z @ np.linalg.solve(Z[rows_r], x[rows_r])
+
+        y = restrict(sol[:, :1])[:, 0]
+        if not self._vias:
+            return y[keep_rows]
+        Bs = B[keep_rows]
+        X = restrict(sol[:, 1 + nr:])[keep_rows]                   # A_SS⁻¹ B
+        vmu = np.concatenate([v[1] for v in self._vias])
+        vsig = [v[2] for v in self._vias]
+        C = self._kernel(vt, vt) + self.lam * sla.block_diag(*vsig)
+        Sc = C - Bs.T @ X
+        w_v = np.linalg.solve(Sc, vmu - Bs.T @ y[keep_rows])
+        w_s = y[keep_rows] - X @ w_v
+        return np.concatenate([w_s, w_v])
 
     def _covariance_inverse(self) -> np.ndarray:
         if self._dirty:
             self._refresh()
         if self._cov_inv is None:
-            c, lower = sla.cho_factor(self._system(self.lam_cov), lower=True, check_finite=False)
+            t, _, sig = self._working()
+            c, lower = sla.cho_factor(self._system(t, sig, self.lam_cov), lower=True, check_finite=False)
             inv, info = sla.lapack.dpotri(c, lower=lower)
             if info != 0:
                 raise np.linalg.LinAlgError(f"KMP: inverting K + lam_cov*Sigma failed (info={info})")
-            inv = np.tril(inv) + np.tril(inv, -1).T
-            self._cov_inv = inv
+            self._cov_inv = np.tril(inv) + np.tril(inv, -1).T
         return self._cov_inv
 
     # ---- prediction -----------------------------------------------------------------------------
@@ -260,7 +381,7 @@ class KMP:
                 raise ValueError(f"t: non-finite value {t}")
             if not self.derivatives:
                 buf = self._kbuf
-                np.subtract(self.t, t, out=buf)
+                np.subtract(self._pt, t, out=buf)
                 np.multiply(buf, buf, out=buf)
                 np.multiply(buf, self._neg_half_inv_l2, out=buf)
                 np.exp(buf, out=buf)
@@ -273,22 +394,40 @@ class KMP:
         return self._mean(t)
 
     def _mean(self, t: np.ndarray) -> np.ndarray:
-        r = t[:, None] - self.t[None, :]
-        k = np.exp(self._neg_half_inv_l2 * r * r)
-        if not self.derivatives:
-            return k @ self._W_flat
-        # The four blocks of Φ share k and k·r/ℓ²: two products per output half, no (Q,2,N,2) array.
-        a = self._inv_l2
-        kr = k * r
-        kr *= a
-        wx, wv = self._W[:, 0], self._W[:, 1]
-        pos = k @ wx + kr @ wv
-        r *= r
-        r *= -a * a
-        r += a
-        r *= k                          # ∂²k/∂t∂t'
-        vel = r @ wv - kr @ wx
-        return np.concatenate([pos, vel], axis=1)
+        """Vectorised mean, in chunks of ``_MEAN_CHUNK`` queries so the kernel block stays in cache
+        (on a 3000 × 200 query the chunked in-place version is several times faster)."""
+        q, n = t.shape[0], self._pt.shape[0]
+        out = np.empty((q, self.dim))
+        buf = np.empty((min(q, _MEAN_CHUNK), n))
+        if self.derivatives:
+            kbuf, kr = np.empty_like(buf), np.empty_like(buf)
+            wx, wv = self._W[:, 0], self._W[:, 1]
+            d = self.dim // 2
+            a = self._inv_l2
+        for s in range(0, q, _MEAN_CHUNK):
+            m = min(_MEAN_CHUNK, q - s)
+            r = buf[:m]
+            np.subtract.outer(t[s:s + m], self._pt, out=r)
+            if not self.derivatives:
+                np.multiply(r, r, out=r)
+                np.multiply(r, self._neg_half_inv_l2, out=r)
+                np.exp(r, out=r)
+                np.matmul(r, self._W_flat, out=out[s:s + m])
+                continue
+            # The four blocks of Φ share k and k·r/ℓ²: two products per output half.
+            k, kra = kbuf[:m], kr[:m]
+            np.multiply(r, r, out=k)
+            np.multiply(k, self._neg_half_inv_l2, out=k)
+            np.exp(k, out=k)
+            np.multiply(k, r, out=kra)
+            kra *= a                                    # ∂k/∂t' = k r/ℓ²  (∂k/∂t = −that)
+            np.multiply(r, r, out=r)
+            r *= -a * a
+            r += a
+            r *= k                                      # ∂²k/∂t∂t' = k (1/ℓ² − r²/ℓ⁴)
+            out[s:s + m, :d] = k @ wx + kra @ wv
+            out[s:s + m, d:] = r @ wv - kra @ wx
+        return out
 
     def prior_cov(self) -> np.ndarray:
         """k(t, t), shape (D, D): I, or blockdiag(I, I/ℓ²) with derivatives."""
@@ -302,8 +441,8 @@ class KMP:
         """Mean (Q, D) and covariance (Q, D, D) at the times ``t`` (Q,) (a scalar counts as Q = 1)."""
         t = as_array(t, "t", ndim=(0, 1)).reshape(-1)
         mean = self.predict_mean(t)
-        inv = self._covariance_inverse()
-        n, d_full = self.mu.shape
+        inv = self._covariance_inverse()              # in working order, like self._pt
+        n, d_full = self._pt.shape[0], self.dim
         r = self._orders
         d = d_full // r
         m = inv.reshape(n * r, d * n * r * d)
@@ -313,7 +452,7 @@ class KMP:
         for s in range(0, t.shape[0], _COV_CHUNK):
             tc = t[s:s + _COV_CHUNK]
             q = tc.shape[0]
-            phi = self.kernel_blocks(tc, self.t).reshape(q, r, n * r)
+            phi = self.kernel_blocks(tc, self._pt).reshape(q, r, n * r)
             tmp = (phi.reshape(q * r, n * r) @ m).reshape(q, r, d, n * r, d)
             quad = np.einsum("qraxb,qsx->qrasb", tmp, phi).reshape(q, d_full, d_full)
             cov[s:s + q] = scale * (prior - quad)
