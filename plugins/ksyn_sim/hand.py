@@ -387,7 +387,7 @@ class HandSim:
         if self.object is not None:
             # The joint stops at contact plus the object's share of the indentation: δ = f / k, Δq = δ / J.
             lever = hm.lever_m(self.object.contact_theta)
-            share = np.where(lever > 0, force / (self.object.stiffness_n_per_m * np.maximum(lever, 1e-9) ** 2), 0.0)
+            share = np.where(lever > 0, force / (self.object.stiffness_n_per_m * np.maximum(lever, 1e-9)), 0.0)
             blocked = force > 0
             position = np.where(blocked, self.object.contact_theta - share, position)
         status = []

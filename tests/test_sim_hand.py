@@ -1,0 +1,254 @@
+"""The simulated INSPIRE hand: actuators, contact stop, the paper's force bands, watchdog, limits."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import pytest
+from ksyn_sim import hand_calibration as hc
+from ksyn_sim.hand import HandSim, SimHand
+
+from ksyn_runtime import hand_model as hm
+from ksyn_runtime.backends import HandBackend
+from ksyn_runtime.clock import SimClock
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.messages import HandCommand, HandGoal
+from ksyn_runtime.objects import get_object
+
+TRIPOD = [2, 3, 4]          # middle, index, thumb bend
+
+
+def min_jerk(n: int, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    t = np.linspace(0.0, duration_s, n)
+    s = t / duration_s
+    return t, 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def grasp_goal(label: str, squeeze_rad: float = hm.GRASP_SQUEEZE_RAD, duration_s: float = 1.5,
+               **kw) -> HandGoal:
+    """A grasp plan like the synergy model's: open hand → squeezed grasp posture, stop on contact."""
+    obj = get_object(label)
+    target = hm.grasp_posture(obj.grasp_width_m, obj.grasp, squeeze_rad)
+    t, s = min_jerk(31, duration_s)
+    theta = hm.OPEN_POSTURE_RAD + s[:, None] * (target - hm.OPEN_POSTURE_RAD)
+    return HandGoal(goal_id=f"grasp-{label}", t_s=t, position_rad=theta, stop_on_contact=True,
+                    object_label=label, object_extent_m=obj.extent_m, **kw)
+
+
+def test_satisfies_the_backend_protocol_and_is_registered():
+    from ksyn_runtime.registry import default_registry
+
+    hand = default_registry().create("hand", "sim", clock=SimClock(), cell={})
+    assert isinstance(hand, SimHand) and isinstance(hand, HandBackend)
+    assert hand.joint_names == hm.JOINT_NAMES
+    with pytest.raises(UserInputError, match="unknown parameter.*stifness"):
+        SimHand(clock=SimClock(), cell={}, stifness=3)
+    with pytest.raises(UserInputError, match="watchdog_s"):
+        SimHand(clock=SimClock(), cell={}, watchdog_s=0)
+
+
+def test_free_motion_is_rate_limited_then_first_order():
+    sim = HandSim()
+    closed = hm.LOWER_RAD.copy()
+    sim.command(HandCommand(mode="position", position_rad=closed, speed=1.0))
+    sim.advance(0.2)
+    travelled = hm.OPEN_POSTURE_RAD - sim.actuator
+    assert np.all(travelled <= hm.MAX_SPEED_RAD_S * 0.2 + 1e-9)
+    assert np.all(travelled >= 0.9 * hm.MAX_SPEED_RAD_S * 0.2)       # at full speed, rate-limited
+    state = sim.state()
+    assert state.finger_status == ["moving"] * 6
+    np.testing.assert_allclose(state.current_a, hm.FREE_CURRENT_A)
+    sim.advance(1.0)                                                  # 0.8 s stroke + lag
+    state = sim.state()
+    np.testing.assert_allclose(state.position_rad, closed, atol=1e-5)
+    assert state.finger_status == ["reached"] * 6 and np.all(state.current_a == 0)
+    # a small step is not rate-limited: after one time constant e^-1 of it is left
+    sim.command(HandCommand(mode="position", position_rad=closed + 0.01))
+    sim.advance(hm.ACTUATOR_TAU_S)
+    np.testing.assert_allclose(closed + 0.01 - sim.actuator, 0.01 * np.exp(-1), rtol=0.02)
+    # half speed: half the travel
+    sim.command(HandCommand(mode="open", speed=0.5))
+    sim.advance(0.2)
+    assert np.all(sim.actuator - closed - 0.01 <= 0.5 * hm.MAX_SPEED_RAD_S * 0.2 + 1e-9)
+
+
+@pytest.mark.parametrize("label", ["bulb", "lemon", "spray", "cube", "coke_can"])
+def test_grasp_stops_on_the_current_threshold(label):
+    sim = HandSim()
+    sim.follow(grasp_goal(label))
+    sim.advance(3.0)
+    state = sim.state()
+    engaged = hm.engaged_mask(get_object(label).grasp) & hm.CLOSING_MASK
+    assert state.goal_status == "contact"
+    np.testing.assert_allclose(state.force_n[engaged], hm.GRASP_FORCE_N, atol=1e-6)
+    assert np.all(state.force_n[~engaged] == 0)
+    assert state.grip_force_n == pytest.approx(hm.GRASP_FORCE_N)
+    assert [state.finger_status[i] for i in np.flatnonzero(engaged)] == ["contact"] * engaged.sum()
+    # held still: the current is the load's only, below the moving threshold
+    np.testing.assert_allclose(state.current_a[engaged], hm.CURRENT_PER_NEWTON_A[engaged] * hm.GRASP_FORCE_N)
+    # the digits rest at the object (joint at contact minus the object's indentation share), not at the plan
+    obj = get_object(label)
+    contact = hm.contact_posture(obj.grasp_width_m, obj.grasp)
+    assert np.all(state.position_rad[engaged] < contact[engaged])
+    assert np.all(state.position_rad[engaged] > contact[engaged] - 0.3)
+
+
+def test_plan_that_stops_short_of_contact_still_closes_until_contact():
+    sim = HandSim()
+    sim.follow(grasp_goal("bulb", squeeze_rad=-0.05))      # the plan ends 0.05 rad before touching
+    sim.advance(4.0)
+    state = sim.state()
+    assert state.goal_status == "contact"
+    np.testing.assert_allclose(state.force_n[TRIPOD], hm.GRASP_FORCE_N, atol=1e-6)
+
+
+def test_own_current_limit_sets_the_grasp_force_and_no_object_means_no_force():
+    sim = HandSim()
+    sim.follow(grasp_goal("bulb", current_limit_a=np.full(6, 0.45)))
+    sim.advance(3.0)
+    np.testing.assert_allclose(sim.state().force_n[TRIPOD], (0.45 - 0.05) / 0.10, atol=1e-6)
+    sim = HandSim()
+    goal = grasp_goal("bulb")
+    goal.object_label, goal.object_extent_m = "", None
+    sim.follow(goal)
+    sim.advance(3.0)
+    state = sim.state()
+    assert state.goal_status == "done" and state.grip_force_n == 0 and np.all(state.force_n == 0)
+
+
+@pytest.fixture(scope="module")
+def synergies():
+    return hc.calibration_synergies()
+
+
+@pytest.mark.parametrize("name", list(hc.PAPER_TASKS))
+def test_manipulation_force_rises_into_the_papers_band(name, synergies):
+    """Grasp (tripod) then the paper's via-points in synergy space: 2.38 N → 3.57 / 4.16 / 4.76 N."""
+    task = hc.PAPER_TASKS[name]
+    E = synergies
+    sim = HandSim()
+    sim.follow(grasp_goal(name))
+    sim.advance(3.0)
+    grasped = sim.state()
+    assert grasped.goal_status == "contact"
+    assert abs(grasped.grip_force_n - task.grip_start_n) <= 0.3
+    # θ = E e + θ0 (Eq. 8) from the first via-point to the last, θ0 placing the start at the grasp
+    theta0 = grasped.target_rad - E @ np.asarray(task.start)
+    t, s = min_jerk(41, 2.0)
+    e = np.asarray(task.start) + s[:, None] * task.delta_e
+    sim.follow(HandGoal(goal_id="manipulate", t_s=t, position_rad=e @ E.T + theta0, synergy=e))
+    forces = []
+    for _ in range(25):
+        sim.advance(0.1)
+        forces.append(sim.state().grip_force_n)
+    final = sim.state()
+    assert final.goal_status == "done"
+    assert abs(forces[-1] - task.grip_end_n) <= 0.4
+    assert np.all(np.diff(forces) >= -1e-9)                     # pressing in: the force only rises
+    assert forces[0] < task.grip_start_n + 0.1                  # no jump at the start of the plan
+    np.testing.assert_allclose(final.synergy, task.end)
+    # the static Eq. 4 prediction and the simulated hand agree
+    assert forces[-1] - grasped.grip_force_n == pytest.approx(hc.predicted_rise_n(E, task), abs=0.05)
+
+
+def test_open_releases_the_object():
+    sim = HandSim()
+    sim.follow(grasp_goal("lemon"))
+    sim.advance(3.0)
+    sim.command(HandCommand(mode="open"))
+    sim.advance(1.5)
+    state = sim.state()
+    assert state.grip_force_n == 0 and np.all(state.force_n == 0)
+    np.testing.assert_allclose(state.position_rad, hm.OPEN_POSTURE_RAD, atol=1e-5)
+    assert state.goal_status == "contact"       # a finished goal keeps its outcome
+
+
+def test_out_of_limit_goals_are_clamped_with_a_warning_and_bad_ones_rejected(caplog):
+    sim = HandSim()
+    theta = np.tile(hm.LOWER_RAD - 0.3, (2, 1))
+    with caplog.at_level(logging.WARNING, logger="ksyn.sim.hand"):
+        sim.follow(HandGoal(goal_id="g", t_s=np.array([0.0, 0.5]), position_rad=theta))
+    assert "clamped" in caplog.text and "thumb_rotation" in caplog.text
+    sim.advance(2.0)
+    np.testing.assert_allclose(sim.state().position_rad, hm.LOWER_RAD, atol=1e-5)
+    with pytest.raises(ValueError, match="finite"):
+        sim.follow(HandGoal(goal_id="g", t_s=np.array([0.0, 1.0]), position_rad=np.full((2, 6), np.nan)))
+    with pytest.raises(ValueError, match="shape"):
+        sim.follow(HandGoal(goal_id="g", t_s=np.array([0.0, 1.0]), position_rad=np.zeros((2, 5))))
+    with pytest.raises(ValueError, match="decrease"):
+        sim.follow(HandGoal(goal_id="g", t_s=np.array([1.0, 0.0]), position_rad=np.zeros((2, 6))))
+    with pytest.raises(ValueError, match="unknown mode 'grip'"):
+        sim.command(HandCommand(mode="grip"))
+
+
+def test_deterministic_given_a_seed():
+    def run(seed):
+        sim = HandSim(force_noise_n=0.05, seed=seed)
+        sim.follow(grasp_goal("bulb"))
+        out = []
+        for _ in range(30):
+            sim.advance(0.1)
+            out.append(sim.state().force_n)
+        return np.array(out)
+
+    a, b, c = run(1), run(1), run(2)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_threaded_hand_on_a_fast_clock_matches_the_model():
+    clock = SimClock(rate=20.0)
+    hand = SimHand(clock=clock, cell={}, watchdog_s=5.0)
+    hand.connect()
+    try:
+        hand.follow(grasp_goal("bulb"))
+        deadline = time.monotonic() + 5.0
+        while hand.state().goal_status == "active" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        state = hand.state()
+    finally:
+        hand.disconnect()
+    assert state.goal_status == "contact"
+    assert state.grip_force_n == pytest.approx(hm.GRASP_FORCE_N, abs=1e-6)
+    assert hand._thread is None
+
+
+def test_watchdog_holds_the_posture_when_feeding_stops():
+    hand = SimHand(clock=SimClock(rate=1.0), cell={}, watchdog_s=0.2)
+    hand.connect()
+    try:
+        t, s = min_jerk(11, 10.0)
+        theta = hm.OPEN_POSTURE_RAD + s[:, None] * (hm.LOWER_RAD - hm.OPEN_POSTURE_RAD)
+        hand.follow(HandGoal(goal_id="slow", t_s=t, position_rad=theta))
+        time.sleep(0.6)                               # nobody feeds it
+        first = hand.state()
+        time.sleep(0.1)
+        second = hand.state()
+    finally:
+        hand.disconnect()
+    assert first.goal_status == "watchdog" and "heartbeat" in first.fault
+    np.testing.assert_array_equal(first.position_rad, second.position_rad)
+    assert np.all(first.position_rad > hm.LOWER_RAD + 0.5)       # stopped early in the 10 s motion
+
+
+def test_heartbeats_keep_the_goal_alive_and_stop_holds():
+    hand = SimHand(clock=SimClock(rate=1.0), cell={}, watchdog_s=1.0)
+    hand.connect()
+    try:
+        t, s = min_jerk(11, 10.0)
+        theta = hm.OPEN_POSTURE_RAD + s[:, None] * (hm.LOWER_RAD - hm.OPEN_POSTURE_RAD)
+        hand.follow(HandGoal(goal_id="slow", t_s=t, position_rad=theta))
+        for _ in range(8):
+            time.sleep(0.05)
+            hand.command(HandCommand(mode="heartbeat"))
+        assert hand.state().goal_status == "active"
+        hand.stop()
+        held = hand.state()
+        time.sleep(0.1)
+        later = hand.state()
+    finally:
+        hand.disconnect()
+    assert held.goal_status == "aborted"
+    np.testing.assert_allclose(later.position_rad, held.position_rad, atol=1e-3)
