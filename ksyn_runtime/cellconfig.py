@@ -179,12 +179,12 @@ def load_cell(path: str | Path | None = None, overrides: list[str] | tuple[str, 
         raise UserInputError("cell file not found", str(path)) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UserInputError(f"cannot read cell file: {exc}", str(path)) from None
-    return parse_cell(text, str(path), overrides, patch)
+    return parse_cell(text, overrides, patch, path=str(path))
 
 
-def parse_cell(text: str, path: str = "<cell>", overrides: list[str] | tuple[str, ...] = (),
-               patch: dict[str, Any] | None = None) -> CellConfig:
-    """Like ``load_cell`` for YAML text already in memory."""
+def parse_cell(text: str, overrides: list[str] | tuple[str, ...] = (), patch: dict[str, Any] | None = None, *,
+               path: str = "<cell>") -> CellConfig:
+    """Like ``load_cell`` for YAML text already in memory (``path`` only names it in errors)."""
     data, marks = _parse(text, path)
     if not isinstance(data, dict):
         raise marks.error(f"a cell file must be a mapping, got {type(data).__name__}")
@@ -342,9 +342,10 @@ def _zenoh(value: Any, marks: _Marks) -> dict[str, Any]:
     bad = [k for k in value if k not in ZENOH_KEYS]
     if bad:
         raise marks.error(f"zenoh: unknown key {bad[0]!r}; known: {', '.join(ZENOH_KEYS)}", ("zenoh", bad[0]))
-    out: dict[str, Any] = {"mode": value.get("mode", "peer")}
-    if out["mode"] not in ("peer", "client", "router"):
-        raise marks.error(f"zenoh: 'mode' must be peer, client or router, got {out['mode']!r}", ("zenoh", "mode"))
+    out: dict[str, Any] = {"mode": value.get("mode", "auto")}
+    if out["mode"] not in ("auto", "peer", "client", "router"):
+        raise marks.error(f"zenoh: 'mode' must be auto, peer, client or router, got {out['mode']!r}",
+                          ("zenoh", "mode"))
     for key in ("listen", "connect"):
         eps = value.get(key) or []
         if isinstance(eps, str):

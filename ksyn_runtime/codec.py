@@ -79,9 +79,10 @@ def encode(value: Any) -> bytes:
     _PREFIX.pack_into(out, 0, MAGIC, VERSION, len(header))
     out[_PREFIX.size:start] = header
     base = start + pad0
+    view = memoryview(out)
     for arr, (_, _, off, nbytes) in zip(buffers, specs, strict=True):
         if nbytes:
-            out[base + off: base + off + nbytes] = memoryview(arr).cast("B")
+            view[base + off: base + off + nbytes] = arr.reshape(-1).view(np.uint8)
     return bytes(out)
 
 
@@ -96,7 +97,7 @@ def _to_tree(value: Any, buffers: list[np.ndarray]) -> Any:
         key = _dtype_key(value.dtype)
         if key not in _DTYPES:
             raise CodecError(f"cannot encode array of dtype {value.dtype}; allowed: {', '.join(_DTYPES)}")
-        buffers.append(np.ascontiguousarray(value, dtype=_DTYPES[key]))
+        buffers.append(np.asarray(value, dtype=_DTYPES[key], order="C"))   # keeps 0-d arrays 0-d
         return {"$nd": len(buffers) - 1}
     cls = type(value)
     if cls in _FIELDS:

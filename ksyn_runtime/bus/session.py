@@ -5,6 +5,12 @@ scouting off, so a run touches no network at all and every node talks through th
 session. ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``) join several processes; endpoints
 other than loopback are refused unless the cell sets ``zenoh: {allow_remote_hosts: true}``.
 
+Mode ``auto`` (the default) is ``router`` for a process that listens, ``client`` for one that only
+connects, and ``peer`` for the in-process session. With scouting off, a zenoh router does not forward
+between two *peers* connected to it (measured with eclipse-zenoh 1.10: 0 of 30 samples), while it
+does route for clients (30 of 30). So ``ksyn serve perception --listen EP`` is the hub that
+``ksyn serve hand --connect EP`` and ``ksyn run --connect EP`` reach each other through.
+
 ``acquire_session(config)`` hands out the process's single session (reference-counted, so the
 runner's cell and a test's extra client share it); ``release_session()`` closes it with the last user.
 """
@@ -52,8 +58,11 @@ def config_dict(settings: dict[str, Any] | None = None, listen: str | list[str] 
     allow = bool(settings.get("allow_remote_hosts", False))
     listen_eps = _as_list(listen) or _as_list(settings.get("listen"))
     connect_eps = _as_list(connect) or _as_list(settings.get("connect"))
+    mode = settings.get("mode", "auto")
+    if mode == "auto":      # a process others connect to routes between them (peers do not forward)
+        mode = "router" if listen_eps else ("client" if connect_eps else "peer")
     out: dict[str, Any] = {
-        "mode": settings.get("mode", "peer"),
+        "mode": mode,
         "listen/endpoints": [check_endpoint(e, allow) for e in listen_eps],
         "connect/endpoints": [check_endpoint(e, allow) for e in connect_eps],
         "scouting/multicast/enabled": bool(settings.get("multicast_scouting", False)),

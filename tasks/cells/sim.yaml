@@ -3,7 +3,7 @@
 name: sim
 clock: {type: sim, rate: 1.0}          # simulated time; rate > 1 runs faster than real time
 zenoh:                                 # in-process by default: no sockets, no scouting
-  mode: peer
+  mode: auto                           # router when listening, client when only connecting, else peer
   listen: []
   connect: []
   multicast_scouting: false
