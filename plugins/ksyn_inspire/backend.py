@@ -328,7 +328,8 @@ class InspireHand:
         if tau < self.goal.t_s[-1]:
             return
         arrived = np.isin(self.status, (2,) + _CONTACT)     # the hand's own "done" (may stop short)
-        reached = self.stopped | arrived | (np.abs(self.reference - self.position) <= REACHED_TOL_RAD)
+        still = ~np.isin(self.status, _MOVING)
+        reached = self.stopped | arrived | (still & (np.abs(self.reference - self.position) <= REACHED_TOL_RAD))
         if np.all(reached):
             self._finish("contact" if self.stop_on_contact and np.any(self.stopped) else "done")
         elif tau > self.goal.t_s[-1] + SETTLE_TIMEOUT_S:
