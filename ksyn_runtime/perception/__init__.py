@@ -17,11 +17,11 @@ by the functions that need them.
 
 from ksyn_runtime.messages import Cloud, Detection, DetectResult
 from ksyn_runtime.perception.clustering import (
-    estimate_normals,
     estimate_normals_knn,
     euclidean_clusters,
     neighbour_pairs,
     refine_clusters,
+    smallest_eigenvectors,
 )
 from ksyn_runtime.perception.evaluation import SegmentationScore, mosd_objects, segmentation_score
 from ksyn_runtime.perception.filters import (
@@ -55,7 +55,6 @@ __all__ = [
     "centroid",
     "crop_box",
     "detect",
-    "estimate_normals",
     "estimate_normals_knn",
     "euclidean_clusters",
     "finite_indices",
@@ -74,6 +73,7 @@ __all__ = [
     "refine_clusters",
     "segmentation_score",
     "signed_distance",
+    "smallest_eigenvectors",
     "statistical_outlier_removal",
     "transform_from_spec",
     "transform_points",

@@ -22,7 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
+__all__ = ["estimate_normals_knn", "smallest_eigenvectors", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
 
 
 def neighbour_pairs(points, eps: float) -> np.ndarray:
@@ -75,33 +75,36 @@ def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int 
     return _relabel_by_size(_components(n, pairs), min_points, max_points)
 
 
-def estimate_normals(points, pairs: np.ndarray, min_neighbours: int = 3) -> np.ndarray:
-    """Unit surface normals from the ε-neighbourhoods given by ``pairs`` (PCA of each neighbourhood).
+def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
+    """Unit eigenvectors of the smallest eigenvalue of symmetric 3×3 matrices, shape (n, 3).
 
-    The covariance of every point's neighbourhood (itself included) is summed with ``bincount`` over
-    the pair list, so the cost is linear in the number of pairs; points with fewer than
-    ``min_neighbours`` neighbours get a NaN normal. Sign: towards the sensor origin.
+    Closed form instead of ``numpy.linalg.eigh``, which costs ~5 µs per matrix in a batch: the
+    eigenvalue by the trigonometric solution of the characteristic cubic (Smith 1961), the vector as
+    the longest cross product of two rows of (C − λI), which is orthogonal to both. Matrices whose
+    smallest eigenvalue is not simple (points on a line or a single point) give NaN.
     """
-    p = np.asarray(points, dtype=np.float64)
-    n = len(p)
-    if n == 0:
-        return np.zeros((0, 3))
-    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
-    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
-    count = np.bincount(i, minlength=n).astype(np.float64)
-    q = p[j]
-    mean = np.stack([np.bincount(i, weights=q[:, a], minlength=n) for a in range(3)], axis=1) / count[:, None]
-    d = q - mean[i]
-    cov = np.empty((n, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            cov[:, a, b] = cov[:, b, a] = np.bincount(i, weights=d[:, a] * d[:, b], minlength=n)
-    _, vectors = np.linalg.eigh(cov)
-    normals = vectors[:, :, 0]
-    flip = np.einsum("ij,ij->i", normals, p) > 0
-    normals[flip] *= -1
-    normals[count < min_neighbours + 1] = np.nan
-    return normals
+    c = np.asarray(cov, dtype=np.float64)
+    a00, a11, a22 = c[:, 0, 0], c[:, 1, 1], c[:, 2, 2]
+    a01, a02, a12 = c[:, 0, 1], c[:, 0, 2], c[:, 1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01 ** 2 + a02 ** 2 + a12 ** 2
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+    p = np.sqrt(p2 / 6.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        b = (c - q[:, None, None] * np.eye(3)) / p[:, None, None]
+        r = np.clip(np.linalg.det(b) / 2.0, -1.0, 1.0)
+        phi = np.arccos(r) / 3.0
+        smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+        m = c - smallest[:, None, None] * np.eye(3)
+        crosses = np.stack([np.cross(m[:, 0], m[:, 1]), np.cross(m[:, 0], m[:, 2]),
+                            np.cross(m[:, 1], m[:, 2])], axis=1)
+        norms = np.linalg.norm(crosses, axis=2)
+        best = norms.argmax(axis=1)
+        rows = np.arange(len(c))
+        vec = crosses[rows, best] / norms[rows, best][:, None]
+    bad = ~(norms[rows, best] > 1e-12 * np.maximum(p2, 1e-300))
+    vec[bad] = np.nan
+    return vec
 
 
 def estimate_normals_knn(points, k: int = 10) -> np.ndarray:
@@ -119,8 +122,7 @@ def estimate_normals_knn(points, k: int = 10) -> np.ndarray:
     nb = p[nn.reshape(n, k)]
     d = nb - nb.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", d, d)
-    _, vectors = np.linalg.eigh(cov)
-    normals = vectors[:, :, 0]
+    normals = smallest_eigenvectors(cov)
     flip = np.einsum("ij,ij->i", normals, p) > 0
     normals[flip] *= -1
     if k < 3:
@@ -147,7 +149,7 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
         points: shape (n_points, 3), the clustered points, camera frame (sensor at the origin).
         labels: their cluster labels from ``euclidean_clusters`` (-1 = noise).
         pairs: the ε-pairs the clusters were built from.
-        normals: shape (n_points, 3) or None (``estimate_normals``, towards the sensor). NaN
+        normals: shape (n_points, 3) or None (``estimate_normals_knn``, towards the sensor). NaN
             normals never make an edge discontinuous.
         concave_angle_deg: an edge is discontinuous when its ends' normals differ by more than this
             angle *and* the surface folds inwards there, (n_i - n_j) · (p_i - p_j) < 0 (the

@@ -18,7 +18,7 @@ Transforms in a cell file (``transforms: {cam2marker: ..., marker2base: ...}``) 
 
 The extent is the size of an oriented box: with the table plane known, one axis is the table normal
 (objects stand upright, so "height" stays height whatever the camera's tilt) and the two others are
-the principal axes of the points projected on the table.
+the sides of the smallest rectangle around the points projected on the table.
 """
 
 from __future__ import annotations
@@ -54,8 +54,8 @@ def oriented_extent(points, up=None) -> tuple[np.ndarray, np.ndarray]:
     Args:
         points: array-like, shape (n_points, 3), finite.
         up: the table normal (3,), pointing up, or None. With it the box's third axis is ``up`` and
-            the first two are the principal axes of the points projected on the table; without it
-            all three are the points' principal axes.
+            the first two are the sides of the smallest rectangle around the points projected on
+            the table; without it all three are the points' principal axes.
 
     Returns:
         ``(extent, axes)``: extent shape (3,), the box's side lengths along ``axes`` shape (3, 3)
@@ -71,20 +71,44 @@ def oriented_extent(points, up=None) -> tuple[np.ndarray, np.ndarray]:
     else:
         n = np.asarray(up, dtype=np.float64)
         n = n / np.linalg.norm(n)
-        flat = q - np.outer(q @ n, n)
-        _, vectors = np.linalg.eigh(flat.T @ flat)
-        major = vectors[:, 2]
-        major = major - (major @ n) * n
-        norm = np.linalg.norm(major)
-        if norm < 1e-12:     # a single vertical line of points: any horizontal axis will do
-            major = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-            norm = np.linalg.norm(major)
-        major /= norm
+        helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(n, helper)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        angle = _min_area_angle(np.stack([q @ e1, q @ e2], axis=1))
+        major = np.cos(angle) * e1 + np.sin(angle) * e2
         axes = np.stack([major, np.cross(n, major), n], axis=1)
     if np.linalg.det(axes) < 0:
         axes[:, 1] *= -1
     proj = q @ axes
-    return proj.max(axis=0) - proj.min(axis=0), axes
+    extent = proj.max(axis=0) - proj.min(axis=0)
+    if up is not None and extent[1] > extent[0]:     # longest horizontal side first
+        axes = np.stack([axes[:, 1], -axes[:, 0], axes[:, 2]], axis=1)
+        extent = extent[[1, 0, 2]]
+    return extent, axes
+
+
+def _min_area_angle(flat: np.ndarray) -> float:
+    """Direction (rad) of a side of the smallest rectangle around 2-D points (rotating calipers).
+
+    The smallest-area enclosing rectangle has a side along an edge of the convex hull, so only the
+    hull's edge directions are tried. PCA axes would be wrong here: a camera sees a box's top and
+    two of its sides, whose points pull the principal axes towards the diagonal.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = flat[ConvexHull(flat).vertices]
+    except (QhullError, ValueError):      # collinear or too few points: their principal direction
+        _, vectors = np.linalg.eigh(flat.T @ flat) if len(flat) else (None, np.eye(2))
+        return float(np.arctan2(vectors[1, -1], vectors[0, -1]))
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.mod(np.arctan2(edges[:, 1], edges[:, 0]), np.pi / 2)
+    c, s = np.cos(angles), np.sin(angles)
+    u = hull @ np.stack([c, s])              # (n_hull, n_angles)
+    v = hull @ np.stack([-s, c])
+    area = np.ptp(u, axis=0) * np.ptp(v, axis=0)
+    return float(angles[int(np.argmin(area))])
 
 
 def transform_points(T, points) -> np.ndarray:
