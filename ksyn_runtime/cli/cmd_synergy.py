@@ -1,0 +1,126 @@
+"""``ksyn train synergies``, ``ksyn model info`` and ``ksyn bench synergies``.
+
+Examples::
+
+    ksyn sim demos --out demos/                       # simulated demonstrations (not human data)
+    ksyn train synergies demos/train --out inspire.ksyn.npz
+    ksyn model info inspire.ksyn.npz [--json]
+    ksyn bench synergies --plot fig7.png [--json]     # the paper's comparison (Fig. 7)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.hookspecs import CommandSpec
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    return lambda msg: print(f"  {msg}", file=sys.stderr)
+
+
+# ---- train synergies -----------------------------------------------------------------------------
+def _configure_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("demos", nargs="+", metavar="DEMOS", help="demonstration CSV files or folders of them")
+    p.add_argument("--out", required=True, metavar="FILE", help="model file to write (.npz)")
+    p.add_argument("--components", type=int, default=2, metavar="N", help="synergies kept (default 2)")
+    p.add_argument("--gaussians", type=int, default=6, metavar="K", help="GMR components per primitive (default 6)")
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from ksyn_runtime.synergy.demos import load_demos
+    from ksyn_runtime.synergy.training import TrainingSettings, train_model
+
+    if args.gaussians < 1:
+        raise UserInputError(f"--gaussians must be >= 1, got {args.gaussians}")
+    demos = load_demos(args.demos)
+    settings = TrainingSettings(n_components=args.components, n_gaussians=args.gaussians)
+    model = train_model(demos, settings)
+    path = model.save(args.out)
+    sub = model.subspace
+    print(f"trained on {len(demos)} demonstrations of {len(model.objects)} objects: "
+          f"{sub.n_components} synergies explain {100 * sub.explained_variance_ratio_total:.1f} % of the variance; "
+          f"primitives {', '.join(model.primitives)}")
+    print(f"wrote {path}")
+    return 0
+
+
+# ---- model info ----------------------------------------------------------------------------------
+def _configure_info(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="a model file (.npz)")
+    p.add_argument("--hand", help="refuse a model for another hand (e.g. inspire)")
+    p.add_argument("--json", action="store_true", help="print the description as JSON")
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    from ksyn_runtime.synergy.model import SynergyModel
+
+    model = SynergyModel.load(args.file, hand=args.hand)
+    d = model.describe()
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    evr = d["explained_variance_ratio"]
+    print(f"model       {args.file}")
+    print(f"hand        {d['hand']}  ({d['n_joints']} joints: {', '.join(d['joint_names'])})")
+    print(f"components  {d['n_components']}  (explain {100 * d['explained_variance_ratio_total']:.1f} % of the "
+          f"variance; per component " + ", ".join(f"{100 * v:.1f} %" for v in evr) + ")")
+    for p in d["primitives"]:
+        print(f"primitive   {p['name']:<12} {p['kind']:<13} {p['n_points']} reference points")
+    print(f"objects     {len(d['objects'])}: {', '.join(d['objects'])}")
+    sources = (d.get("extra") or {}).get("sources")
+    if sources:
+        print(f"trained on  {'; '.join(sources)}")
+    print("versions    " + ", ".join(f"{k} {v}" for k, v in d["versions"].items()))
+    return 0
+
+
+# ---- bench synergies -----------------------------------------------------------------------------
+def _configure_bench(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--plot", metavar="FILE.png", help="write a Fig. 7-like plot of NSE and PA")
+    p.add_argument("--per-object", type=int, default=5, metavar="K",
+                   help="simulated demonstrations per object and primitive (default 5)")
+    p.add_argument("--components", type=int, nargs="+", metavar="N", default=list(range(1, 9)),
+                   help="numbers of components to compare (default 1..8)")
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from ksyn_runtime.synergy import evaluation
+
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise UserInputError(f"--plot must name a .png file, got {args.plot!r}")
+    if args.per_object < 2:
+        raise UserInputError(f"--per-object must be >= 2, got {args.per_object}")
+    bad = [n for n in args.components if n < 1]
+    if bad:
+        raise UserInputError(f"--components must be >= 1, got {bad[0]}")
+    progress = _progress(args.quiet or args.json)
+    train, test = evaluation.default_comparison_demos(args.per_object, progress=progress)
+    result = evaluation.compare(train, test, components=sorted(set(args.components)), progress=progress)
+    if args.plot:
+        evaluation.plot(result, args.plot)
+        result["plot"] = args.plot
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(evaluation.format_table(result))
+        if args.plot:
+            print(f"wrote {args.plot}")
+    return 0
+
+
+COMMANDS = [
+    CommandSpec(path=("train", "synergies"), help="train a synergy model from demonstrations",
+                description=__doc__, configure=_configure_train, run=_run_train),
+    CommandSpec(path=("model", "info"), help="describe a synergy model file",
+                configure=_configure_info, run=_run_info),
+    CommandSpec(path=("bench", "synergies"), help="NSE/PA of kernelized vs manipulation vs complex synergies",
+                description=__doc__, configure=_configure_bench, run=_run_bench),
+]
