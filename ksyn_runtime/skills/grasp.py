@@ -100,6 +100,8 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
 
     def initialise(self) -> None:
         self.t0 = self.clock.now()
+        self.deadline = self.t0 + self.params["timeout_s"]
+        self.shown: tuple[str, str] = ("", "")
         self.arm_goal_id = self.hand_goal_id = ""
         self.problem = ""
         self.pending: Any = None
@@ -159,13 +161,17 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
             self.stop_arm_if_moving()
             return self.fail(f"hand {hand} during preshape: {self.hand_fault(state)}")
         if arm == "done" and hand in ("done", "contact"):
-            return self.succeed(f"at {np.round(self.target, 3).tolist()} m, hand preshaped")
-        if self.clock.now() - self.t0 > self.params["timeout_s"]:
+            t = self.target
+            return self.succeed(f"at [{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}] m, hand preshaped")
+        if self.clock.now() > self.deadline:
             self.stop_arm_if_moving()
             self.stop_hand_if_moving()
             return self.fail(f"approach not finished within {self.params['timeout_s']:g} s "
                              f"(arm {arm}, hand {hand})")
-        return self.running(f"approaching (arm {arm}, hand {hand})")
+        if (arm, hand) != self.shown:           # format the feedback only when it changes
+            self.shown = (arm, hand)
+            self.feedback_message = f"approaching (arm {arm}, hand {hand})"
+        return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:
@@ -204,10 +210,12 @@ class CloseHandOnSynergy(HandGoalWatcher):
 
     def initialise(self) -> None:
         self.t0 = self.clock.now()
+        self.deadline = self.t0 + self.params["timeout_s"]
         self.hand_goal_id = ""
         self.problem = ""
         self.pending: Any = None
         self.plan: SynergyTrajectory | None = None
+        self.f_shown = -1.0
         self.detection = self.read("input")
         if self.detection is None:
             self.problem = f"no detection under {self.params['input']!r} (run detect first)"
@@ -249,10 +257,13 @@ class CloseHandOnSynergy(HandGoalWatcher):
             return self.fail("hand closed along the whole plan without touching the object")
         if status in ("aborted", "watchdog"):
             return self.fail(f"hand goal {status}: {self.hand_fault(state)}")
-        if self.clock.now() - self.t0 > self.params["timeout_s"]:
+        if self.clock.now() > self.deadline:
             self.cell.hand.stop()
             return self.fail(f"no contact within {self.params['timeout_s']:g} s (hand goal {status})")
-        return self.running(f"closing (grip force {force:.2f} N)")
+        if force != self.f_shown:             # format the feedback only when it changes
+            self.f_shown = force
+            self.feedback_message = f"closing (grip force {force:.2f} N)"
+        return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:

@@ -85,12 +85,18 @@ class ManipulateInSynergySpace(HandGoalWatcher):
 
     def initialise(self) -> None:
         self.t0 = self.clock.now()
+        self.deadline = self.t0 + self.params["timeout_s"]
+        self.lo, self.hi = self.params["force_band"]
+        self.grace_s = self.params["band_grace_s"]
         self.hand_goal_id = ""
         self.problem = ""
         self.pending: Any = None
         self.plan = None
         self.out_since: float | None = None
-        self.forces: list[float] = []
+        self.f_first: float | None = None
+        self.f_last: float | None = None
+        self.f_max: float | None = None
+        self.f_shown: float | None = -1.0
         grasp = self.read("input")
         if not isinstance(grasp, dict) or "synergy" not in grasp:
             self.problem = f"no grasp under {self.params['input']!r} (run synergy_grasp first)"
@@ -99,43 +105,55 @@ class ManipulateInSynergySpace(HandGoalWatcher):
         self.pending = self.cell.synergy.plan_manipulation(self.request(grasp), self.params["timeout_s"])
 
     def update(self) -> Status:
-        if self.problem:
-            return self.fail(self.problem)
-        if self.pending is not None:
-            if not self.pending.done():
-                return self.running(f"planning {self.params['primitive']}")
-            try:
-                self.plan = self.pending.result()
-            except Exception as exc:  # the synergy backend's error, said as it said it
-                return self.fail(f"manipulation planning failed: {exc}")
-            finally:
-                self.pending = None
-            self.send_plan(self.plan, None)
+        if self.pending is not None or self.problem:
+            return self.start()
         self.feed_watchdog()
         status, state = self.hand_goal_state()
-        lo, hi = self.params["force_band"]
         now = self.clock.now()
         if state is not None and status != "pending":
-            force = float(state.grip_force_n)
-            self.forces.append(force)
-            if lo <= force <= hi:
+            force = state.grip_force_n
+            if self.f_first is None:
+                self.f_first = self.f_max = force
+            elif force > self.f_max:
+                self.f_max = force
+            self.f_last = force
+            if self.lo <= force <= self.hi:
                 self.out_since = None
-            else:
-                self.out_since = now if self.out_since is None else self.out_since
-                if now - self.out_since > self.params["band_grace_s"]:
-                    self.cell.hand.stop()
-                    return self.fail(f"grip force {force:.2f} N left the band [{lo:g}, {hi:g}] N for more "
-                                     f"than {self.params['band_grace_s']:g} s")
-        if status in ("done", "contact"):
-            f = self.forces or [0.0]
-            self.write("output", {"plan": self.plan, "grip_force_n": f[-1], "max_grip_force_n": max(f)})
-            return self.succeed(f"{self.params['primitive']} done, grip force {f[0]:.2f} -> {f[-1]:.2f} N")
-        if status in ("aborted", "watchdog"):
+            elif self.out_since is None:
+                self.out_since = now
+            elif now - self.out_since > self.grace_s:
+                self.cell.hand.stop()
+                return self.fail(f"grip force {force:.2f} N left the band [{self.lo:g}, {self.hi:g}] N for "
+                                 f"more than {self.grace_s:g} s")
+        if status == "done" or status == "contact":
+            first, last = self.f_first or 0.0, self.f_last or 0.0
+            self.write("output", {"plan": self.plan, "grip_force_n": last,
+                                  "max_grip_force_n": self.f_max or 0.0, "first_grip_force_n": first})
+            return self.succeed(f"{self.params['primitive']} done, grip force {first:.2f} -> {last:.2f} N")
+        if status == "aborted" or status == "watchdog":
             return self.fail(f"hand goal {status}: {self.hand_fault(state)}")
-        if now - self.t0 > self.params["timeout_s"]:
+        if now > self.deadline:
             self.cell.hand.stop()
             return self.fail(f"{self.params['primitive']} not finished within {self.params['timeout_s']:g} s")
-        return self.running(f"{self.params['primitive']} (grip force {self.forces[-1] if self.forces else 0:.2f} N)")
+        if self.f_last != self.f_shown:       # format the feedback only when it changes
+            self.f_shown = self.f_last
+            self.feedback_message = f"{self.params['primitive']} (grip force {self.f_last or 0.0:.2f} N)"
+        return Status.RUNNING
+
+    def start(self) -> Status:
+        """The planning phase: wait for the plan, then send it to the hand."""
+        if self.problem:
+            return self.fail(self.problem)
+        if not self.pending.done():
+            return self.running(f"planning {self.params['primitive']}")
+        try:
+            self.plan = self.pending.result()
+        except Exception as exc:  # the synergy backend's error, said as it said it
+            return self.fail(f"manipulation planning failed: {exc}")
+        finally:
+            self.pending = None
+        self.send_plan(self.plan, None)
+        return self.running(f"{self.params['primitive']}: plan sent to the hand")
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:

@@ -90,6 +90,7 @@ class MoveArm(ArmGoalWatcher):
 
     def initialise(self) -> None:
         self.t0 = self.clock.now()
+        self.deadline = self.t0 + self.params["timeout_s"]
         self.arm_goal_id = ""
         self.problem = ""
         p = self.params
@@ -109,20 +110,22 @@ class MoveArm(ArmGoalWatcher):
         orientation = p["orientation"] if p["orientation"] is not None else self.current_orientation()
         self.send_arm(target, orientation, p["speed_mps"])
         self.target = target
+        self.target_text = f"[{target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}] m"
+        self.moving_text = f"moving to {self.target_text}"
 
     def update(self) -> Status:
         if self.problem:
             return self.fail(self.problem)
+        self.feedback_message = self.moving_text
         status, fault = self.arm_status()
         if status == "done":
-            return self.succeed(f"reached {np.round(self.target, 3).tolist()} m")
+            return self.succeed(f"reached {self.target_text}")
         if status == "aborted":
             return self.fail(f"arm aborted the move: {fault or 'no reason given'}")
-        if self.clock.now() - self.t0 > self.params["timeout_s"]:
+        if self.clock.now() > self.deadline:
             self.cell.arm.stop()
-            return self.fail(f"arm did not reach {np.round(self.target, 3).tolist()} m "
-                             f"within {self.params['timeout_s']:g} s")
-        return self.running(f"moving to {np.round(self.target, 3).tolist()} m")
+            return self.fail(f"arm did not reach {self.target_text} within {self.params['timeout_s']:g} s")
+        return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:

@@ -135,21 +135,31 @@ class FakeSynergy(_Recorder):
         self.clock = clock
         self.latency_s = latency_s
         self.error = error
+        self._plans: dict[tuple, SynergyTrajectory] = {}
 
     def plan_grasp(self, request: dict[str, Any], timeout_s: float) -> FakePending:
         self.record("plan_grasp", request)
         end = request.get("end_point") or [0.1, 0.3]
-        plan = _trajectory([(0.0, [0.0] * len(end)), (request.get("duration_s", 1.0), end)],
-                           request.get("primitive", ""))
-        return FakePending(self.clock, plan, self.error, self.latency_s)
+        key = ("grasp", request.get("primitive", ""), tuple(end), request.get("duration_s", 1.0))
+        if key not in self._plans:           # instant: the same request gets the same plan object
+            self._plans[key] = _trajectory([(0.0, [0.0] * len(end)), (key[3], end)], key[1])
+        return FakePending(self.clock, self._plans[key], self.error, self.latency_s)
 
     def plan_manipulation(self, request: dict[str, Any], timeout_s: float) -> FakePending:
         self.record("plan_manipulation", request)
         points = [(v["t"], v["e"]) for v in request["via_points"]]
         if len(points) == 1:
             points = [(0.0, request["start"]), points[0]]
-        return FakePending(self.clock, _trajectory(points, request.get("primitive", "")), self.error,
-                           self.latency_s)
+        key = ("manipulation", request.get("primitive", ""), repr(points))
+        if key not in self._plans:
+            self._plans[key] = _trajectory(points, key[1])
+        return FakePending(self.clock, self._plans[key], self.error, self.latency_s)
+
+
+_FORCE_SHARE = np.array([0.0, 0.0, 1 / 3, 1 / 3, 1 / 3, 0.0])   # tripod: middle, index, thumb
+_CURRENT = np.full(6, 0.1)
+_CONTACT = ["contact"] * 6
+_REACHED = ["reached"] * 6
 
 
 class FakeHand(_Recorder):
@@ -174,46 +184,62 @@ class FakeHand(_Recorder):
         self.position = np.zeros(6)
         self.status = "none"
         self.force = 0.0
+        self._key: tuple = ()
+        self._state: HandState | None = None
+        self._next_change = 0.0
 
     def follow(self, goal: HandGoal) -> None:
         self.record("follow", goal)
+        self._next_change = 0.0
         self.goal, self.t_goal, self.status = goal, self.clock.now(), "active"
+        self.t_end = max(float(goal.t_s[-1]), 1e-9)
 
     def command(self, cmd: HandCommand) -> None:
         self.record(cmd.mode, cmd)
         if cmd.mode == "open":
             self.position, self.held, self.force = np.zeros(6), False, 0.0
+            self._next_change = 0.0
 
     def stop(self) -> None:
         self.record("stop")
+        self._next_change = 0.0
         if self.status == "active":
             self.status = "aborted"
 
     def state(self) -> HandState:
         g = self.goal
-        if g is not None and self.status == "active":
-            frac = min(1.0, (self.clock.now() - self.t_goal) / max(float(g.t_s[-1]), 1e-9))
-            i = int(round(frac * (len(g.t_s) - 1)))
-            self.position = np.asarray(g.position_rad[i], float)
-            if self.held and not g.stop_on_contact:
-                self.force = self.grip_n + frac * (self.final_grip_n - self.grip_n)
-            if frac >= 1.0:
-                if self.outcome:
-                    self.status = self.outcome
-                elif g.stop_on_contact:
-                    self.status, self.held, self.force = "contact", True, self.grip_n
-                else:
-                    self.status = "done"
-        synergy = None
-        if g is not None and g.synergy is not None:
-            frac = min(1.0, (self.clock.now() - self.t_goal) / max(float(g.t_s[-1]), 1e-9))
-            synergy = np.asarray(g.synergy[int(round(frac * (len(g.t_s) - 1)))], float)
-        return HandState(stamp_s=self.clock.now(), position_rad=self.position, target_rad=self.position,
-                         force_n=np.full(6, self.force / 3), current_a=np.full(6, 0.1),
-                         finger_status=["contact" if self.held else "reached"] * 6,
-                         goal_id="" if g is None else g.goal_id, goal_status=self.status,
-                         grip_force_n=self.force, synergy=synergy,
-                         fault="simulated fault" if self.status == "aborted" else "")
+        if self._state is not None and self.clock.now() < self._next_change:
+            return self._state             # nothing moved since the last call: as cheap as a cache read
+        i = 0
+        if g is not None:
+            n = len(g.t_s)
+            frac = min(1.0, (self.clock.now() - self.t_goal) / self.t_end)
+            i = int(frac * (n - 1) + 0.5)
+            if self.status == "active":
+                self.position = g.position_rad[i]
+                if self.held and not g.stop_on_contact:   # force steps with the plan's samples
+                    self.force = self.grip_n + i / max(n - 1, 1) * (self.final_grip_n - self.grip_n)
+                if frac >= 1.0:
+                    if self.outcome:
+                        self.status = self.outcome
+                    elif g.stop_on_contact:
+                        self.status, self.held, self.force = "contact", True, self.grip_n
+                    else:
+                        self.status = "done"
+        self._next_change = float("inf")
+        if g is not None and self.status == "active":    # the next plan sample starts at this time
+            self._next_change = self.t_goal + (i + 0.5) / max(len(g.t_s) - 1, 1) * self.t_end
+        key = (id(g), i, self.status, self.force, self.held)
+        if key != self._key:          # a new state only when something changed: "instant" clients
+            self._key = key
+            self._state = HandState(
+                stamp_s=self.clock.now(), position_rad=self.position, target_rad=self.position,
+                force_n=_FORCE_SHARE * self.force, current_a=_CURRENT,
+                finger_status=_CONTACT if self.held else _REACHED,
+                goal_id="" if g is None else g.goal_id, goal_status=self.status, grip_force_n=self.force,
+                synergy=None if g is None or g.synergy is None else g.synergy[i],
+                fault="simulated fault" if self.status == "aborted" else "")
+        return self._state
 
 
 class FakeArm(_Recorder):
@@ -227,6 +253,8 @@ class FakeArm(_Recorder):
         self.goal: ArmGoal | None = None
         self.t_done = 0.0
         self.status = "none"
+        self._key: tuple = ()
+        self._state: ArmState | None = None
 
     def move(self, goal: ArmGoal) -> None:
         self.record("move", goal)
@@ -245,9 +273,14 @@ class FakeArm(_Recorder):
             if self.status == "done":
                 self.pose = Pose(position_m=np.asarray(self.goal.pose.position_m, float),
                                  orientation=np.asarray(self.goal.pose.orientation, float))
-        return ArmState(stamp_s=self.clock.now(), pose=self.pose,
-                        goal_id="" if self.goal is None else self.goal.goal_id, goal_status=self.status,
-                        fault="workspace limit" if self.status == "aborted" else "")
+        key = (id(self.goal), self.status)
+        if key != self._key:
+            self._key = key
+            self._state = ArmState(stamp_s=self.clock.now(), pose=self.pose,
+                                   goal_id="" if self.goal is None else self.goal.goal_id,
+                                   goal_status=self.status,
+                                   fault="workspace limit" if self.status == "aborted" else "")
+        return self._state
 
 
 class FakeCell:

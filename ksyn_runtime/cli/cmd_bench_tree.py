@@ -1,0 +1,155 @@
+"""``ksyn bench tree``: what ksyn's task tree costs per tick against a bare py_trees tree of its shape.
+
+    ksyn bench tree                 # mount_bulb, text report
+    ksyn bench tree --json          # one JSON line: ksyn_tick_us, bare_tick_us, ratio, goal, ok
+
+Both trees run in this process, on the same inputs, interleaved round by round:
+
+* **ksyn**: ``tasks/mount_bulb.yaml`` loaded, checked and built as ``ksyn run`` builds it, with every
+  skill talking to the fake instant clients of ``ksyn_runtime.tasks.fake`` (a manual clock advanced
+  20 ms per tick), so the task runs end to end again and again;
+* **bare**: the same composites and decorators, each skill replaced by py_trees' ``TickCounter`` that
+  stays RUNNING for exactly as many ticks as the skill did in a warm-up cycle.
+
+The ratio (goal <= 1.5) is the best round's per-tick time of ksyn over the best round of bare (the
+minimum, as ``timeit`` advises: other processes only ever add time). The runner's own per-tick work
+(snapshot for the bus, live progress) is reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from ksyn_runtime.hookspecs import CommandSpec
+
+GOAL_RATIO = 1.5
+DEFAULT_TASK = Path(__file__).resolve().parents[2] / "tasks" / "mount_bulb.yaml"
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", default=str(DEFAULT_TASK), help="task file (default tasks/mount_bulb.yaml)")
+    p.add_argument("--ticks", type=int, default=3000, help="ticks per round (default 3000)")
+    p.add_argument("--rounds", type=int, default=5, help="rounds, alternating the two trees (default 5)")
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+
+
+def _cycle_profile(tree: Any, cell: Any, period_s: float) -> tuple[dict[Any, int], int]:
+    """Tick one full cycle of the ksyn tree; per leaf, how many ticks it ended RUNNING."""
+    from py_trees.common import Status
+
+    leaves = [b for b in tree.root.iterate() if not b.children]
+    running = {b.id: 0 for b in leaves}
+    ticks = 0
+    while True:
+        tree.root.tick_once()
+        ticks += 1
+        cell.clock.advance(period_s)
+        for b in leaves:
+            if b.status is Status.RUNNING:
+                running[b.id] += 1
+        if tree.root.status is Status.SUCCESS:
+            return running, ticks
+        if tree.root.status is Status.FAILURE or ticks > 1_000_000:
+            raise RuntimeError(f"benchmark task failed on the fake cell: {tree.root.tip().feedback_message}")
+
+
+def bare_copy(node: Any, running: dict[Any, int]) -> Any:
+    """The same tree shape in plain py_trees; leaves become TickCounters of the measured length."""
+    from py_trees import behaviours, common, composites, decorators
+
+    if not node.children:
+        return behaviours.TickCounter(name=node.name, duration=running.get(node.id, 0),
+                                      completion_status=common.Status.SUCCESS)
+    kids = [bare_copy(c, running) for c in node.children]
+    if isinstance(node, composites.Sequence):
+        return composites.Sequence(name=node.name, memory=node.memory, children=kids)
+    if isinstance(node, composites.Selector):
+        return composites.Selector(name=node.name, memory=node.memory, children=kids)
+    if isinstance(node, composites.Parallel):
+        return composites.Parallel(name=node.name, policy=node.policy, children=kids)
+    if isinstance(node, decorators.Retry):
+        return decorators.Retry(name=node.name, child=kids[0], num_failures=node.num_failures)
+    if isinstance(node, decorators.Repeat):
+        return decorators.Repeat(name=node.name, child=kids[0], num_success=node.num_success)
+    if isinstance(node, decorators.Timeout):
+        return decorators.Timeout(name=node.name, child=kids[0], duration=node.duration)
+    return type(node)(name=node.name, child=kids[0])   # Inverter, FailureIsSuccess, SuccessIsFailure
+
+
+def _time_ticks(root: Any, n: int, clock: Any, period_s: float) -> float:
+    tick = root.tick_once
+    advance = clock.advance if clock is not None else None
+    t0 = time.perf_counter()
+    if advance is None:
+        for _ in range(n):
+            tick()
+    else:
+        for _ in range(n):
+            tick()
+            advance(period_s)
+    return (time.perf_counter() - t0) / n
+
+
+def bench(task_path: str | Path, ticks: int = 3000, rounds: int = 5, period_s: float = 0.02) -> dict[str, Any]:
+    """Run the benchmark; the result's keys are those ``--json`` prints."""
+    from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.tasks.build import build_tree
+    from ksyn_runtime.tasks.fake import FakeCell
+    from ksyn_runtime.tasks.runner import Progress, Snapshots
+    from ksyn_runtime.tasks.validate import load_task
+
+    skills = default_registry().skills()
+    task = load_task(task_path, skills=skills)
+    labels = [n.params["label"] for n in task.walk() if n.kind == "skill" and "label" in n.params]
+    cell = FakeCell(scene=tuple(labels))
+    cell.keep_snapshots = False
+    tree = build_tree(task, skills)
+    tree.setup(cell, cell.clock)
+    running, cycle = _cycle_profile(tree, cell, period_s)
+    bare = bare_copy(tree.root, running)
+    bare.setup_with_descendants()
+    ksyn_us, bare_us = [], []
+    for _ in range(rounds):
+        ksyn_us.append(_time_ticks(tree.root, ticks, cell.clock, period_s) * 1e6)
+        bare_us.append(_time_ticks(bare, ticks, None, period_s) * 1e6)
+    snaps, live = Snapshots(tree, task.name), Progress(tree, None)
+    t0 = time.perf_counter()
+    for i in range(ticks):
+        cell.publish_tree(snaps.take(i, 0.0, tree.root.status))
+        live.update(0.0)
+    runner_us = (time.perf_counter() - t0) / ticks * 1e6
+    tree.shutdown()
+    k, b = min(ksyn_us), min(bare_us)
+    return {"task": task.name, "nodes": sum(1 for _ in tree.root.iterate()), "ticks_per_cycle": cycle,
+            "ticks": ticks * rounds, "ksyn_tick_us": round(k, 2), "bare_tick_us": round(b, 2),
+            "ratio": round(k / b, 3), "goal": GOAL_RATIO, "ok": k / b <= GOAL_RATIO,
+            "runner_snapshot_us": round(runner_us, 2),
+            "rounds_ksyn_us": [round(x, 2) for x in ksyn_us], "rounds_bare_us": [round(x, 2) for x in bare_us]}
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ksyn_runtime.errors import UserInputError
+
+    if args.ticks < 1 or args.rounds < 1:
+        raise UserInputError("--ticks and --rounds must be >= 1")
+    r = bench(args.task, args.ticks, args.rounds)
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print(f"{r['task']}: {r['nodes']} nodes, {r['ticks_per_cycle']} ticks per task cycle, "
+              f"{r['ticks']} ticks per tree")
+        print(f"  ksyn tree (fake instant clients): {r['ksyn_tick_us']:8.2f} us/tick")
+        print(f"  bare py_trees tree, same shape:   {r['bare_tick_us']:8.2f} us/tick")
+        print(f"  ratio {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}")
+        print(f"  runner per tick (snapshot + progress, not in the ratio): {r['runner_snapshot_us']:.2f} us")
+    return 0
+
+
+COMMANDS: list[CommandSpec] = [
+    CommandSpec(path=("bench", "tree"), help="task tree tick cost vs a bare py_trees tree",
+                configure=_configure, run=_run, description=__doc__.split("\n\n")[0]),
+]
