@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from typing import Any
 
@@ -94,6 +95,7 @@ def _configure_emulate(p: argparse.ArgumentParser) -> None:
                    help="vendor angle at which each finger meets a virtual object: one value or six, "
                         "-1 = no object for that finger (default: no object)")
     p.add_argument("--extra-ids", default="", help="more hands on the same bus, e.g. 2,3")
+    _accept_negative_lists(p)
 
 
 def _run_emulate(args: argparse.Namespace) -> int:
@@ -159,8 +161,15 @@ def _run_status(args: argparse.Namespace) -> int:
 
 
 # -- ksyn hand set ----------------------------------------------------------------------------
+def _accept_negative_lists(parser: argparse.ArgumentParser) -> None:
+    """Let ``--angle -1,-1,-1,500,-1,-1`` parse: argparse takes a value starting with '-' for an option
+    unless it looks like a negative number, and its test for that is this (instance) pattern."""
+    parser._negative_number_matcher = re.compile(r"^-\d+(,-?\d+)*$|^-\d*\.\d+$")
+
+
 def _configure_set(p: argparse.ArgumentParser) -> None:
     _add_link(p)
+    _accept_negative_lists(p)
     p.add_argument("--angle", help="ANGLE_SET a,b,c,d,e,f in 0..1000 (1000 = open), -1 keeps a channel")
     p.add_argument("--speed", help="SPEED_SET a,b,c,d,e,f in 0..1000, -1 keeps a channel")
     p.add_argument("--force", help="FORCE_SET a,b,c,d,e,f in grams 0..1000, -1 keeps a channel")
