@@ -252,3 +252,24 @@ def test_heartbeats_keep_the_goal_alive_and_stop_holds():
         hand.disconnect()
     assert held.goal_status == "aborted"
     np.testing.assert_allclose(later.position_rad, held.position_rad, atol=1e-3)
+
+
+def test_the_object_table_is_the_truth_and_unknown_objects_use_the_perceived_extent():
+    from ksyn_sim.hand import ContactObject
+
+    bulb = ContactObject.from_goal("bulb", np.array([0.02, 0.03, 0.04]))    # a poor perception
+    assert bulb.width_m == pytest.approx(get_object("bulb").grasp_width_m)
+    assert bulb.engaged.tolist() == [False, False, True, True, True, False]
+    thing = ContactObject.from_goal("thing", np.array([0.09, 0.05, 0.07]))
+    assert thing.width_m == pytest.approx(0.07)
+    assert thing.engaged.tolist() == [True, True, True, True, True, False]
+    assert ContactObject.from_goal("", None) is None
+    with pytest.raises(ValueError, match="object_extent_m"):
+        ContactObject.from_goal("thing", np.array([0.1, np.nan, 0.1]))
+    sim = HandSim()
+    sim.follow(HandGoal(goal_id="g", t_s=np.array([0.0, 1.0]), position_rad=np.tile(hm.LOWER_RAD, (2, 1)),
+                        stop_on_contact=True, object_label="thing", object_extent_m=np.array([0.09, 0.05, 0.07])))
+    sim.advance(3.0)
+    state = sim.state()
+    assert state.goal_status == "contact"
+    np.testing.assert_allclose(state.force_n[:5], hm.GRASP_FORCE_N, atol=1e-6)

@@ -9,14 +9,16 @@ constant ``hand_model.ACTUATOR_TAU_S`` (0.03 s), rate-limited to ``MAX_SPEED_RAD
 is integrated exactly (a ← r + (a − r)·exp(−dt/τ)) in fixed substeps of ``step_s`` (1 ms of sim
 time), so the model is stable and identical at any clock rate.
 
-Contact (the paper's soft synergies, Eq. 4). The goal's ``object_label`` (the object table gives the
-grasp type, hence the engaged digits, and the stiffness) and ``object_extent_m`` (the grasp width is
-the median side of the oriented box; without it the table's ``grasp_width_m``) place a virtual object
-centred between the digits, fixed in the hand. An engaged digit touches it at the contact closure of
-``hand_model.contact_closure``. When the actuator closes a further Δq_ref beyond contact, the
-commanded motion splits into joint deflection C_h Δτ and object indentation, and the fingertip
-normal force is f = K Δq_ref with K = ``hand_model.contact_stiffness_n_per_rad`` (series compliance of
-joint and object through the contact lever J). The digit's joint angle (the reported position) stops
+Contact (the paper's soft synergies, Eq. 4). The goal's ``object_label`` places a virtual object
+centred between the digits, fixed in the hand: the object table (``ksyn_runtime.objects``) is the
+simulated world's truth, so it gives the grasp width (``grasp_width_m``), the grasp type (hence the
+engaged digits) and the stiffness. Only for a label the table does not know does the perceived
+``object_extent_m`` give the width (the median side of the box), with all closing digits engaged. A
+goal naming no object keeps the one held. An engaged digit touches the object at the contact
+closure of ``hand_model.contact_closure``. When the actuator closes a further Δq_ref beyond contact,
+the commanded motion splits into joint deflection C_h Δτ and object indentation, and the fingertip
+normal force is f = K Δq_ref with K = 1 / (C_h J + 1 / (k J)) (series compliance of joint and object
+through the contact lever J, from ``ksyn_runtime.synergy.compliance.internal_force_map``). The digit's joint angle (the reported position) stops
 at contact plus the indentation's share. Motor current is ``hand_model.current_from_force`` (free
 current while the actuator moves plus a current per newton). Each digit is an independent spring
 against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resolved.
@@ -113,7 +115,7 @@ class ContactObject:
             if extent.size != 3 or not np.all(np.isfinite(extent)) or np.any(extent < 0):
                 raise ValueError(f"object_extent_m must be 3 finite sizes ≥ 0 (m), got {extent_m!r}")
             width = float(np.median(extent))
-        elif model is not None:
+        if model is not None:
             width = model.grasp_width_m
         if width is None:
             return None
@@ -181,7 +183,6 @@ class HandSim:
         self.actuator = hm.OPEN_POSTURE_RAD.copy()
         self.reference = hm.OPEN_POSTURE_RAD.copy()
         self.velocity = np.zeros(hm.N_JOINTS)
-        self.speed = 1.0
         self.force = np.zeros(hm.N_JOINTS)
         self.stopped = np.zeros(hm.N_JOINTS, bool)      # stopped on contact in this goal/command
         self.commanded = False
@@ -190,6 +191,7 @@ class HandSim:
         self.force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
         self.current_limit = np.full(hm.N_JOINTS, np.inf)
         self.stop_on_contact = False
+        self._set_speed(1.0)
         # goal
         self.goal: HandGoal | None = None
         self.goal_id = ""
@@ -236,7 +238,7 @@ class HandSim:
         self.force_limit = np.minimum(force_limit, self.safety_force_n)
         self.current_limit = current_limit
         self.stopped[:] = False
-        self.speed = 1.0
+        self._set_speed(1.0)
         self.commanded = True
         self.fault = ""
 
@@ -259,13 +261,14 @@ class HandSim:
         elif cmd.mode == "open":
             target = hm.OPEN_POSTURE_RAD.copy()
             self.object, self.gain = None, np.zeros(hm.N_JOINTS)     # released: nothing between the digits
+            self.force = np.zeros(hm.N_JOINTS)
         else:
             target = self.actuator.copy()
         self._end_goal("aborted")
         self.reference = target
-        self.speed = min(speed, 1.0)
         self.force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
         self.current_limit = np.full(hm.N_JOINTS, np.inf)
+        self._set_speed(min(speed, 1.0))
         self.stop_on_contact = False
         self.stopped[:] = False
         self.commanded = True
@@ -301,16 +304,22 @@ class HandSim:
     def _step(self) -> None:
         dt = self.step_s
         self.t += dt
-        if self.goal is not None and self.goal_status == "active":
-            self.reference = np.where(self.stopped, self.reference, self._goal_reference())
+        if self.goal_status == "active" and self.goal is not None:
+            ref = self._goal_reference()
+            self.reference = np.where(self.stopped, self.reference, ref) if self.stopped.any() else ref
         prev = self.actuator
-        nxt = self.reference + (prev - self.reference) * self.decay
-        max_step = hm.MAX_SPEED_RAD_S * self.speed * dt
-        nxt = prev + np.clip(nxt - prev, -max_step, max_step)
-        nxt = np.where(np.abs(nxt - self.reference) < SNAP_RAD, self.reference, nxt)
+        ref = self.reference
+        nxt = ref + (prev - ref) * self.decay
+        max_step = self.max_step
+        nxt = prev + np.minimum(np.maximum(nxt - prev, -max_step), max_step)
+        snap = np.abs(nxt - ref) < SNAP_RAD
+        if snap.any():
+            nxt = np.where(snap, ref, nxt)
         self.actuator, self.velocity = nxt, (nxt - prev) / dt
-        self._contact(prev)
-        self._update_goal()
+        if self.object is not None:
+            self._contact(prev)
+        if self.goal_status == "active":
+            self._update_goal()
 
     def _goal_reference(self) -> np.ndarray:
         goal = self.goal
@@ -324,53 +333,51 @@ class HandSim:
                 more = self.object.engaged & ~self.stopped
                 ref = ref - np.where(more, self.squeeze_speed * hm.MAX_SPEED_RAD_S * (tau - ts[-1]), 0.0)
         else:
-            i = int(np.searchsorted(ts, tau, side="right"))
+            i = int(ts.searchsorted(tau, side="right"))
             i = min(max(i, 1), ts.size - 1)
             span = ts[i] - ts[i - 1]
             w = 0.0 if span <= 0 else (tau - ts[i - 1]) / span
             ref = pos[i - 1] + w * (pos[i] - pos[i - 1])
-        return np.clip(ref + self.goal_offset, hm.LOWER_RAD, hm.UPPER_RAD)
+        return np.minimum(np.maximum(ref + self.goal_offset, hm.LOWER_RAD), hm.UPPER_RAD)
 
     def _contact(self, prev: np.ndarray) -> None:
-        """Forces from the actuators' closure beyond contact; stop digits that cross their limits."""
-        if self.object is None:
-            self.force = np.zeros(hm.N_JOINTS)
-            return
-        press = np.where(self.object.engaged, self.object.contact_theta - self.actuator, 0.0)
-        force = self.gain * np.maximum(press, 0.0)
-        moving = np.abs(self.velocity) > MOVING_EPS_RAD_S
-        closing = self.actuator < prev
-        current = hm.current_from_force(force, moving)
-        over = closing & ((current >= self.current_limit) | (force >= self.force_limit)) & (self.gain > 0)
-        if np.any(over):
+        """Forces from the actuators' closure beyond contact; stop digits that cross their limits.
+
+        ``gain`` is zero for unengaged digits, so they never press. A closing digit is moving, so
+        its current limit means a force of (limit − free current) / current per newton: ``f_stop``.
+        """
+        obj = self.object
+        assert obj is not None
+        force = self.gain * np.maximum(obj.contact_theta - self.actuator, 0.0)
+        over = (self.actuator < prev) & (force >= self.f_stop) & (self.gain > 0)
+        if over.any():
             # Place the stopped actuator exactly where its limit is crossed, so the stop force does
-            # not depend on the step size: the smaller of the force limit and the force that the
-            # current limit allows while moving.
-            f_lim = np.minimum(self.force_limit, hm.force_from_current(self.current_limit, True))
-            at = self.object.contact_theta - f_lim / np.where(self.gain > 0, self.gain, 1.0)
+            # not depend on the step size.
+            at = obj.contact_theta - self.f_stop / np.where(self.gain > 0, self.gain, 1.0)
             stop_at = np.minimum(np.maximum(at, self.actuator), prev)
             self.actuator = np.where(over, stop_at, self.actuator)
             self.reference = np.where(over, self.actuator, self.reference)
             self.velocity = np.where(over, 0.0, self.velocity)
             self.stopped |= over
-            press = np.where(self.object.engaged, self.object.contact_theta - self.actuator, 0.0)
-            force = self.gain * np.maximum(press, 0.0)
+            force = self.gain * np.maximum(obj.contact_theta - self.actuator, 0.0)
         self.force = force
 
     def _update_goal(self) -> None:
-        if self.goal is None or self.goal_status != "active":
+        if self.goal is None:
             return
-        closing = (~self.stopped) & (self.reference < self.actuator - REACHED_TOL_RAD)
+        stopped = self.stopped
+        closing = ~stopped & (self.reference < self.actuator - REACHED_TOL_RAD)
         if self.stop_on_contact and self.object is not None:
             # engaged digits that have not touched yet will keep closing (close until contact)
-            closing |= self.object.engaged & ~self.stopped & (self.actuator > hm.LOWER_RAD + REACHED_TOL_RAD)
-        if self.stop_on_contact and np.any(self.stopped) and not np.any(closing):
+            closing |= self.object.engaged & ~stopped & (self.actuator > hm.LOWER_RAD + REACHED_TOL_RAD)
+        if closing.any():
+            return
+        if self.stop_on_contact and stopped.any():
             self._end_goal("contact")
             return
         ended = self.t - self.goal_t0 >= self.goal.t_s[-1]
-        reached = self.stopped | (np.abs(self.reference - self.actuator) <= REACHED_TOL_RAD)
-        if ended and np.all(reached) and not np.any(closing):
-            self._end_goal("contact" if self.stop_on_contact and np.any(self.stopped) else "done")
+        if ended and (stopped | (np.abs(self.reference - self.actuator) <= REACHED_TOL_RAD)).all():
+            self._end_goal("done")
 
     # ---- output ---------------------------------------------------------------------------------
     def moving(self) -> bool:
@@ -419,6 +426,12 @@ class HandSim:
         if self.goal is not None and self.goal_status == "active":
             self.goal_status = status
             self.goal_end_t = self.t
+
+    def _set_speed(self, speed: float) -> None:
+        """Set the speed share and the limits derived per step (max travel, stop force)."""
+        self.speed = speed
+        self.max_step = hm.MAX_SPEED_RAD_S * speed * self.step_s
+        self.f_stop = np.minimum(self.force_limit, hm.force_from_current(self.current_limit, True))
 
     def _set_object(self, obj: ContactObject) -> None:
         self.object = obj
