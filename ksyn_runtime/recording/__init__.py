@@ -4,7 +4,14 @@
 and ``iter_samples`` read, also files cut short by a crash.
 """
 
-from ksyn_runtime.recording.reader import Message, iter_messages, iter_samples, read_metadata, summarize
+from ksyn_runtime.recording.reader import (
+    KsynDecoderFactory,
+    Message,
+    iter_messages,
+    iter_samples,
+    read_metadata,
+    summarize,
+)
 from ksyn_runtime.recording.writer import RAW_ENCODING, Recorder
 
-__all__ = ["RAW_ENCODING", "Message", "Recorder", "iter_messages", "iter_samples", "read_metadata", "summarize"]
+__all__ = ["RAW_ENCODING", "KsynDecoderFactory", "Message", "Recorder", "iter_messages", "iter_samples", "read_metadata", "summarize"]

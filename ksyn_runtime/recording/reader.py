@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcap.decoder import DecoderFactory
+
 from ksyn_runtime import codec
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.recording.writer import RAW_ENCODING
@@ -72,6 +74,23 @@ def _records(path: Path, scan: _Scan) -> Iterator[Any]:
             scan.error = f"{type(exc).__name__}: {exc}"
     finally:
         f.close()
+
+
+class KsynDecoderFactory(DecoderFactory):
+    """An ``mcap`` decoder factory for ksyn logs: ``ksyn-codec`` channels via the codec, ``json`` via json.
+
+    Use with mcap's own reader::
+
+        reader = make_reader(f, decoder_factories=[KsynDecoderFactory()])
+        for schema, channel, message, value in reader.iter_decoded_messages(): ...
+    """
+
+    def decoder_for(self, message_encoding: str, schema: Any) -> Any:
+        if message_encoding == RAW_ENCODING:
+            return codec.decode
+        if message_encoding == "json":
+            return json.loads
+        return None
 
 
 def _check_magic(path: Path) -> None:

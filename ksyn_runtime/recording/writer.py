@@ -79,12 +79,21 @@ class Recorder:
         self._writer.flush()
 
     # -- input side -------------------------------------------------------------------------------
-    def start(self, session: Any) -> Recorder:
-        """Subscribe to ``ksyn/<cell>/**`` and start the writer thread."""
+    def start(self, session: Any = None) -> Recorder:
+        """Start the writer thread and, given a session, subscribe to ``ksyn/<cell>/**``."""
         self._thread = threading.Thread(target=self._run, name="ksyn-recorder", daemon=True)
         self._thread.start()
-        self._sub = session.declare_subscriber(cell_prefix(self.cell_name), self._on_sample)
+        if session is not None:
+            self._sub = session.declare_subscriber(cell_prefix(self.cell_name), self._on_sample)
         return self
+
+    def flush(self, timeout_s: float = 10.0) -> bool:
+        """Wait until everything queued so far is written and flushed to the file (True if it was)."""
+        if self._thread is None or self._closed:
+            return False
+        done = threading.Event()
+        self._queue.put(done)
+        return done.wait(timeout_s)
 
     def _on_sample(self, sample: Any) -> None:
         self.record(str(sample.key_expr), sample.payload.to_bytes())
@@ -111,6 +120,11 @@ class Recorder:
                 item = False
             if item is None:
                 break
+            if isinstance(item, threading.Event):        # flush() marker
+                self._writer.flush()
+                last_flush, dirty = time.monotonic(), False
+                item.set()
+                continue
             if item:
                 key_expr, data, t_ns = item
                 with self._lock:
@@ -220,4 +234,7 @@ class Recorder:
             item = self._queue.get()
             if item is None:
                 return
+            if isinstance(item, threading.Event):
+                item.set()
+                continue
             self._write_sample(*item)
