@@ -93,6 +93,8 @@ REACHED_TOL_RAD = 0.01
 MOVING_EPS_RAD_S = 1e-3
 #: An actuator this close to its reference lands on it (ends the exponential tail), radians.
 SNAP_RAD = 1e-6
+#: Most substeps integrated while holding the lock once (see ``SimHand._catch_up``).
+MAX_CATCH_UP_STEPS = 500
 
 
 @dataclass
@@ -533,14 +535,24 @@ class SimHand:
             return self.sim.state(stamp_s=self._t_origin + self.sim.t)
 
     # ---- thread ---------------------------------------------------------------------------------
-    def _catch_up(self) -> None:
-        self.sim.advance_to(self.clock.now() - self._t_origin)
+    def _catch_up(self) -> bool:
+        """Integrate towards the clock's time, at most ``MAX_CATCH_UP_STEPS`` substeps per call.
+
+        Returns True when the model has reached the clock. Bounding the work keeps the lock short
+        when a very fast clock outruns the integration (the model then lags the clock, it never
+        skips time); each substep costs about 20 µs here, so up to about rate 30 keeps up.
+        """
+        target = self.clock.now() - self._t_origin
+        limit = self.sim.t + MAX_CATCH_UP_STEPS * self.sim.step_s
+        self.sim.advance_to(min(target, limit))
         active = self.sim.goal_status == "active" or self.sim.moving()
         if active and time.monotonic() - self._last_feed > self.watchdog_s:
             self.sim.hold("watchdog", fault=f"no goal, command or heartbeat for {self.watchdog_s:g} s: holding")
+        return target <= limit
 
     def _run(self) -> None:
         while self._running.is_set():
             with self._lock:
-                self._catch_up()
-            time.sleep(self.poll_s)
+                caught_up = self._catch_up()
+            if caught_up:
+                time.sleep(self.poll_s)
