@@ -17,9 +17,9 @@ engaged digits) and the stiffness. Only for a label the table does not know does
 goal naming no object keeps the one held. An engaged digit touches the object at the contact
 closure of ``hand_model.contact_closure``. When the actuator closes a further Δq_ref beyond contact,
 the commanded motion splits into joint deflection C_h Δτ and object indentation, and the fingertip
-normal force is f = K Δq_ref with K = 1 / (C_h J + 1 / (k J)) (series compliance of joint and object
-through the contact lever J, from ``ksyn_runtime.synergy.compliance.internal_force_map``). The digit's joint angle (the reported position) stops
-at contact plus the indentation's share. Motor current is ``hand_model.current_from_force`` (free
+normal force is f = K Δq_ref with K = 1 / (C_h J + 1 / (k J)) (series compliance of joint and
+object through the contact lever J, from ``ksyn_runtime.synergy.compliance.internal_force_map``).
+The digit's joint angle (the reported position) stops at contact plus the indentation's share. Motor current is ``hand_model.current_from_force`` (free
 current while the actuator moves plus a current per newton). Each digit is an independent spring
 against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resolved.
 
@@ -60,7 +60,11 @@ table's generic stiffnesses (lemon softer than the bulb) cannot give the paper's
 least, spray most, lemon in between, for nearly equal Δe of bulb and lemon), so the effective contact
 stiffness of the three task objects was fitted, on the trained synergy matrix, with
 ``ksyn_sim.hand_calibration`` (``python -m ksyn_sim.hand_calibration`` prints the fit) and is stored in
-``TASK_CONTACT_STIFFNESS_N_PER_M``. Every other object uses its table stiffness.
+``TASK_CONTACT_STIFFNESS_N_PER_M``: bulb 482, lemon 1194, spray 1143 N/m (table: 2000, 400, 1000),
+with C_h = 0.5 rad/(N·m) chosen. Every other object uses its table stiffness. The fit assumes the
+synergy matrix oriented so that increasing e closes the hand (``hand_model.closing_oriented``), as the
+paper's via-points press harder as e grows; with an opening-oriented E the same via-points open the
+grasp and the force falls.
 """
 
 from __future__ import annotations
