@@ -323,8 +323,15 @@ class SynergyModel:
         target = as_array([theta[j] for j in theta], f"{where}.theta", ndim=1)
         Eg = self.subspace.E[idx]
         e = np.linalg.pinv(Eg) @ (target - self.subspace.q0[idx])
-        sigma2 = 1e-6 if cov is None else float(as_array(cov, f"{where}.cov", ndim=0))
-        info = Eg.T @ Eg / sigma2 + GROUP_DELTA * np.eye(self.subspace.n_components)
+        # σ² is the largest synergy-space variance along the directions these joints constrain:
+        # information ÊgᵀÊg / (σ² s_min²), s_min the smallest non-zero singular value of Êg; the
+        # directions they leave free get the uninformative 1/δ.
+        sigma2 = DEFAULT_VIA_COV if cov is None else float(as_array(cov, f"{where}.cov", ndim=0))
+        if not sigma2 > 0:
+            raise ValueError(f"{where}.cov: must be > 0, got {sigma2}")
+        sv = np.linalg.svd(Eg, compute_uv=False)
+        s_min = sv[sv > 1e-9 * sv.max()].min() if sv.max() > 0 else 1.0
+        info = Eg.T @ Eg / (sigma2 * s_min**2) + GROUP_DELTA * np.eye(self.subspace.n_components)
         return e, np.linalg.inv(info)
 
     def _time_scale(self, p: Primitive, duration_s: float | None) -> float:
@@ -400,6 +407,8 @@ class SynergyModel:
         """Read a model file; refuse (ModelFileError) another hand/joint order, bad shapes, pickles."""
         path = Path(path)
         where = str(path)
+        if path.exists() and not zipfile.is_zipfile(path):
+            raise ModelFileError("not a readable .npz model file (not a zip archive)", path=where)
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
