@@ -20,13 +20,28 @@ def _or_ref(schema: dict[str, Any]) -> dict[str, Any]:
     return {"anyOf": [schema, REF]}
 
 
+def _allow_refs(schema: dict[str, Any]) -> dict[str, Any]:
+    """``schema`` with a ``${name}`` reference accepted at every level (a list item, a field)."""
+    s = dict(schema)
+    if "items" in s:
+        s["items"] = _allow_refs(s["items"])
+    if "properties" in s:
+        s["properties"] = {k: _allow_refs(v) for k, v in s["properties"].items()}
+    if "anyOf" in s:
+        s["anyOf"] = [_allow_refs(o) for o in s["anyOf"]]
+    return _or_ref(s)
+
+
 def _kind(kind: str, body: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
     props: dict[str, Any] = {kind: body, "name": {"type": "string", "description": "node name"}}
     props.update(extra or {})
     return {"type": "object", "properties": props, "required": [kind], "additionalProperties": False}
 
 
-def _body(props: dict[str, Any], required: list[str], description: str) -> dict[str, Any]:
+def _body(props: dict[str, Any], required: list[str], description: str, named: bool = True) -> dict[str, Any]:
+    """A node's mapping; composites and decorators may carry their ``name`` inside it too."""
+    if named:
+        props = {**props, "name": {"type": "string", "description": "node name"}}
     return {"type": "object", "description": description, "properties": props, "required": required,
             "additionalProperties": False}
 
@@ -65,9 +80,9 @@ def task_schema(skills: dict[str, type] | None = None) -> dict[str, Any]:
         defs[deco] = _kind(deco, _body({"child": node}, ["child"], what))
     for name, cls in sorted(skills.items()):
         params = getattr(cls, "PARAMETERS", {})
-        body = _body({p: _or_ref(param.schema()) for p, param in params.items()},
+        body = _body({p: _allow_refs(param.schema()) for p, param in params.items()},
                      [p for p, param in params.items() if param.required],
-                     getattr(cls, "SUMMARY", "") or (cls.__doc__ or "").strip().split("\n")[0])
+                     getattr(cls, "SUMMARY", "") or (cls.__doc__ or "").strip().split("\n")[0], named=False)
         body["type"] = ["object", "null"]
         defs[f"skill_{name}"] = _kind(name, body)
     defs["node"] = {"oneOf": [{"$ref": f"#/$defs/{k}"} for k in defs]}
@@ -79,6 +94,8 @@ def task_schema(skills: dict[str, type] | None = None) -> dict[str, Any]:
             "task": {"type": "string"},
             "description": {"type": "string"},
             "params": {"type": "object", "description": "name: default, or name: {default:, help:}"},
+            "cell": {"type": "object", "description": "cell settings this task needs, per backend kind",
+                     "additionalProperties": {"type": "object"}},
             "root": node,
         },
         "required": ["root"],

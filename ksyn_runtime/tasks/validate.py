@@ -13,6 +13,7 @@ nothing runs: skills are checked against their declared ``PARAMETERS``.
 from __future__ import annotations
 
 import difflib
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -352,9 +353,10 @@ class _Checker:
         if not isinstance(target.value, str) or not target.value.strip():
             self.err(target.error(f"include takes a file path, got {target.type_name()}"))
             return None
-        path = (Path(node.file).parent / target.value).resolve()
-        if path in stack:
-            chain = " -> ".join(p.name for p in (*stack[stack.index(path):], path))
+        path = Path(os.path.normpath(Path(node.file).parent / target.value))   # as the user sees it
+        resolved = path.resolve()
+        if resolved in stack:
+            chain = " -> ".join(p.name for p in (*stack[stack.index(resolved):], resolved))
             self.err(target.error(f"include cycle: {chain}"))
             return None
         if not path.is_file():
@@ -368,7 +370,7 @@ class _Checker:
                                          f"{with_node.type_name()}"))
             else:
                 given = {k: self.subst(v, scope) for k, v in with_node.value.items()}
-        spec, _, _ = self.check_file(path, given, target, (*stack, path))
+        spec, _, _ = self.check_file(path, given, target, (*stack, resolved))
         if spec is None:
             return None
         if name:
@@ -398,16 +400,6 @@ class _Checker:
                          else where.error(f"{skill}: {message}"))
         default = cls.default_name(values) if hasattr(cls, "default_name") else skill
         return NodeSpec("skill", name or default, node.file, line, col, skill=skill, params=values)
-
-
-def _display_path(path: str | None) -> str | None:
-    """``path`` relative to the working directory when it lies below it."""
-    if path is None or not Path(path).is_absolute():
-        return path
-    try:
-        return str(Path(path).relative_to(Path.cwd()))
-    except ValueError:
-        return path
 
 
 def _check_blackboard(spec: NodeSpec, skills: dict[str, type], errors: list[UserInputError]) -> None:
@@ -442,11 +434,9 @@ def check_task(path: Path | str, params: dict[str, Any] | None = None,
         skills = default_registry().skills()
     path = Path(path)
     checker = _Checker(skills)
-    given = {k: Node.from_plain(v, "<--param>", via=f"--param {k}") for k, v in (params or {}).items()}
-    root, values, doc = checker.check_file(path.resolve(), given, None, (path.resolve(),))
+    given = {k: Node.from_plain(v, f"--param {k}") for k, v in (params or {}).items()}
+    root, values, doc = checker.check_file(path, given, None, (path.resolve(),))
     errors = checker.errors
-    for e in errors:                     # report paths as the user wrote them, not resolved
-        e.path = str(path) if e.path == str(path.resolve()) else _display_path(e.path)
     if root is not None and not errors:
         _check_blackboard(root, skills, errors)
     errors.sort(key=lambda e: (e.path != str(path), str(e.path), e.line or 0, e.col or 0))
@@ -454,11 +444,8 @@ def check_task(path: Path | str, params: dict[str, Any] | None = None,
         return None, errors
     name = doc["task"].value if "task" in doc.value else path.stem
     desc = doc["description"].value if "description" in doc.value else ""
-    files = [_display_path(f) or f for f in checker.files]
+    files = list(checker.files)
     patch = doc["cell"].plain() if "cell" in doc.value else {}
-    for n in root.walk():
-        n.file = str(path) if n.file == str(path.resolve()) else (_display_path(n.file) or n.file)
-        n.included_from = _display_path(n.included_from)
     return TaskSpec(name, str(path), desc, values, root, files, patch), []
 
 

@@ -9,12 +9,14 @@ wrong type, missing include) can point at the exact place in the user's file, as
     root.plain()               # the same data without marks
 
 Mapping values are ``dict[str, Node]``, sequences ``list[Node]``, scalars plain Python values
-(str, int, float, bool, None) as YAML's safe schema resolves them. Duplicate keys, non-string keys
+(str, int, float, bool, None) as YAML's safe schema resolves them (plus ``1e-3`` as a float, as in
+YAML 1.2). Duplicate keys, non-string keys
 and syntax errors are reported as :class:`~ksyn_runtime.errors.UserInputError` with their position.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -118,9 +120,19 @@ def yaml_type_name(value: Any) -> str:
     return type(value).__name__
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, plus YAML 1.2 floats: ``1e-3`` is a number, not the string "1e-3"."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
 def loads_marked(text: str, file: str = "<string>") -> Node:
     """Parse YAML ``text`` into a marked :class:`Node` tree; an empty document is ``Node(None)``."""
-    loader = yaml.SafeLoader(text)
+    loader = _Loader(text)
     try:
         root = loader.get_single_node()
         if root is None:
@@ -130,7 +142,10 @@ def loads_marked(text: str, file: str = "<string>") -> Node:
         mark = exc.problem_mark or exc.context_mark
         problem = exc.problem or exc.context or "invalid YAML"
         if exc.context and exc.problem and exc.context not in problem:
-            problem = f"{problem} ({exc.context})"
+            ctx = exc.context_mark
+            opened = f" started at line {ctx.line + 1}" if ctx is not None and mark is not None and \
+                ctx.line != mark.line else ""
+            problem = f"{problem} ({exc.context}{opened})"
         line = mark.line + 1 if mark else None
         col = mark.column + 1 if mark else None
         raise UserInputError(f"YAML syntax error: {problem}", file, line, col) from None

@@ -1,0 +1,6 @@
+root:
+  parallel:
+    policy: success_on_some
+    children:
+      - wait: {seconds: 1}
+      - open_hand: {}

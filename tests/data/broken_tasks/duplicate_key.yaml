@@ -1,0 +1,4 @@
+root:
+  detect:
+    label: bulb
+    label: lemon

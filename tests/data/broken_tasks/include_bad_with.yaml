@@ -1,0 +1,4 @@
+root:
+  include: lib/find.yaml
+  with:
+    lable: bulb

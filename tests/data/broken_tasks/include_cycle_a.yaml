@@ -1,0 +1,3 @@
+# includes include_cycle_b.yaml, which includes this file again
+root:
+  include: include_cycle_b.yaml

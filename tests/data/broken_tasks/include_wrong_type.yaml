@@ -1,0 +1,3 @@
+root:
+  include: lib/find.yaml
+  with: {label: bulb, retries: -1}

@@ -1,0 +1,4 @@
+root:
+  selector:
+    children:
+      - wait: {seconds: 1}

@@ -1,0 +1,2 @@
+root:
+  detect: {label: bulb, min_score: 1.5}

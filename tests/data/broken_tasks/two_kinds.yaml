@@ -1,0 +1,6 @@
+root:
+  sequence:
+    memory: true
+    children:
+      - detect: {label: bulb}
+        wait: {seconds: 1}

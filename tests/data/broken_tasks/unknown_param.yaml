@@ -1,0 +1,2 @@
+root:
+  detect: {label: bulb, retires: 3}

@@ -1,0 +1,4 @@
+params:
+  label: bulb
+root:
+  detect: {label: "${lable}"}

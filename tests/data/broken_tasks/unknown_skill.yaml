@@ -1,0 +1,5 @@
+root:
+  sequence:
+    memory: true
+    children:
+      - detcet: {label: bulb}

@@ -1,0 +1,4 @@
+task: x
+parmas: {label: bulb}
+root:
+  wait: {seconds: 1}
