@@ -160,3 +160,19 @@ def test_refusals(model, tmp_path):
     with pytest.raises(ModelFileError, match="no 'metadata' entry"):
         SynergyModel.load(tmp_path / "empty.npz")
     assert issubclass(ModelFileError, UserInputError)      # the CLI prints it and exits 2
+
+
+def test_plan_grasp_accepts_object_model_and_detection(model):
+    """An ObjectModel (name, extent_m) and a Detection (label, extent_base) plan like a request dict."""
+    from ksyn_runtime.messages import Detection
+    from ksyn_runtime.objects import get_object
+
+    lemon = get_object("lemon")
+    from_model = model.plan_grasp(lemon)
+    det = Detection(label="lemon", score=0.9, centroid_camera=np.zeros(3), extent_camera=np.ones(3),
+                    extent_base=lemon.extent_m)
+    from_det = model.plan_grasp(det)
+    from_dict = model.plan_grasp({"label": "lemon", "extent_m": lemon.extent_m})
+    assert from_model.primitive == from_det.primitive == "tripod"
+    np.testing.assert_allclose(from_model.theta, from_dict.theta)
+    np.testing.assert_allclose(from_det.theta, from_dict.theta)

@@ -33,7 +33,11 @@ Speed: the Cholesky factor of K + λΣ and the weights W = (K + λΣ)⁻¹μ are
 of the reference (lazily, at the next query), so a mean query is k*·W: an exp of N values and an
 (N,)·(N, D) product. :meth:`KMP.predict_mean` with a scalar time reuses a preallocated buffer.
 The covariance uses the explicit inverse of K + λcΣ (from its Cholesky factor, also cached) and
-the Kronecker structure of k* (cost Q·N²·D² for Q queries rather than Q·N²·D³).
+the Kronecker structure of k* (cost Q·N²·D² for Q queries rather than Q·N²·D³). Via-points reuse
+the factor of the reference they were added to (a Schur-complement update, see ``_refresh``).
+
+A KMP is not thread-safe (the scalar path writes a shared buffer): give each thread its own
+:meth:`KMP.copy`, which is cheap because the cached factors are shared read-only.
 """
 
 from __future__ import annotations

@@ -186,6 +186,10 @@ class SynergyModel:
         if self.geometry is None:
             raise ValueError("this model has no hand geometry: give the object an 'end_point'")
         ext = _field(obj, "extent_m")
+        if ext is None:                       # a perception Detection carries its extent per frame
+            ext = _field(obj, "extent_base")
+        if ext is None:
+            ext = _field(obj, "extent_camera")
         if ext is None:
             raise ValueError("object: needs 'extent_m' (3 side lengths, m) or an 'end_point'")
         ext = as_array(ext, "extent_m", ndim=1)
@@ -198,7 +202,7 @@ class SynergyModel:
         if primitive:
             self.primitive(primitive)
             return primitive
-        label = _field(obj, "label")
+        label = _field(obj, "label") or _field(obj, "name")     # Detection.label, ObjectModel.name
         if label:
             from ksyn_runtime.objects import OBJECTS
 
@@ -212,8 +216,9 @@ class SynergyModel:
 
     def plan_grasp(self, obj: Any, primitive: str | None = None, duration_s: float | None = None,
                    dt_s: float = 0.01) -> SynergyTrajectory:
-        """A grasp plan for ``obj`` (dict or object with ``label``, ``extent_m``, optional
-        ``end_point``, ``offset_m``, ``primitive``, ``duration_s``).
+        """A grasp plan for ``obj``: a dict or object with ``label`` (or ``name``), ``extent_m`` (or a
+        Detection's ``extent_base``/``extent_camera``), optional ``end_point``, ``offset_m``,
+        ``primitive``, ``duration_s`` — so a request dict, a ``Detection`` or an ``ObjectModel`` work.
 
         The primitive is ``primitive``, else the object's, else the known object's grasp type, else
         the model's first grasp. The plan's time runs from 0 to ``duration_s`` (default: the
