@@ -1,0 +1,178 @@
+"""Backends served by other processes (``ksyn serve``) on 127.0.0.1, scouting off, used through open_cell.
+
+Two tests: one with the fake backends (always runs; the subprocesses run ``ksyn serve`` through
+``ksyn_runtime.cli.main`` with the fake plugin registered), and the mount_bulb flow with the real
+sim hand and ``ksyn`` perception served by two ``ksyn serve`` processes (skipped when those backends
+are not installed).
+"""
+
+from __future__ import annotations
+
+import os
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import bus_fakes
+import numpy as np
+import pytest
+
+from ksyn_runtime.bus import open_cell
+from ksyn_runtime.cellconfig import load_cell, parse_cell
+from ksyn_runtime.messages import HandCommand, HandGoal
+from ksyn_runtime.registry import get_plugin_manager
+
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+KSYN = [sys.executable, "-m", "ksyn_runtime"]
+#: ``ksyn`` with the fake plugin registered (a test double for an installed third-party plugin).
+KSYN_WITH_FAKES = [sys.executable, "-c", (
+    f"import sys; sys.path.insert(0, {str(TESTS)!r}); import bus_fakes, ksyn_runtime.registry as r; "
+    "r._default = r.get_plugin_manager(extra_plugins=[('fake', bus_fakes.make_plugin())]); "
+    "from ksyn_runtime.cli import main; sys.exit(main(sys.argv[1:]))")]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Served:
+    """A ``ksyn serve`` subprocess: started, waited for READY, stopped with SIGTERM."""
+
+    def __init__(self, argv: list[str], timeout_s: float = 90.0) -> None:
+        self.proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.ready = self._wait_ready(timeout_s)
+
+    def _wait_ready(self, timeout_s: float) -> str:
+        sel = selectors.DefaultSelector()
+        sel.register(self.proc.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if sel.select(timeout=0.5):
+                line = self.proc.stdout.readline()
+                if line.startswith("READY "):
+                    return line.strip()
+                if not line and self.proc.poll() is not None:
+                    break
+        self.stop()
+        raise AssertionError(f"no READY line from {self.proc.args[-8:]}; stderr:\n{self.stderr[-3000:]}")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.stderr = self.proc.stderr.read() if self.proc.stderr else ""
+        return self.proc.returncode
+
+    stderr = ""
+
+
+@pytest.fixture
+def fake_cell_file(tmp_path) -> Path:
+    path = tmp_path / "fake_cell.yaml"
+    path.write_text(bus_fakes.fake_cell_yaml("mp"))
+    return path
+
+
+def test_two_served_fake_backends_answer_through_a_router(fake_cell_file):
+    """perception listens (router), hand connects to it; the cell connects, detects, follows, stops."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    common = ["--cell", str(fake_cell_file)]
+    perception = Served(KSYN_WITH_FAKES + ["serve", "perception", "--plugin", "fake", "--listen", ep, *common])
+    hand = None
+    try:
+        assert perception.ready == "READY ksyn/mp/perception"
+        hand = Served(KSYN_WITH_FAKES + ["serve", "hand", "--plugin", "fake", "--connect", ep, *common])
+        assert hand.ready == "READY ksyn/mp/hand"
+        registry = get_plugin_manager(extra_plugins=[("fake", bus_fakes.make_plugin())], autoload=False)
+        cfg = parse_cell(fake_cell_file.read_text(), ["perception.remote=true", "hand.remote=true"])
+        bus_fakes.CREATED.clear()
+        with open_cell(cfg, registry=registry, connect=ep) as cell:
+            assert cell.remote == ["perception", "hand"]
+            assert set(cell.local) == {"sensor", "synergy", "arm"} and set(bus_fakes.CREATED) == set(cell.local)
+            result = cell.perception.detect("bulb", timeout_s=10.0).result()   # our clouds, their perception
+            assert result.detections[0].label == "bulb" and result.detections[0].n_points == 4
+            plan = cell.synergy.plan_grasp({"end_point": [-0.18, 0.21]}).result()
+            assert cell.hand.follow(HandGoal(goal_id="mp1", t_s=plan.t, position_rad=plan.theta)).result()["ok"]
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:
+                state = cell.hand.state()
+                if state is not None and state.goal_id == "mp1":
+                    break
+                time.sleep(0.02)
+            np.testing.assert_allclose(state.position_rad, plan.theta[-1])
+            cell.hand.command(HandCommand(mode="open"))
+    finally:
+        codes = [s.stop() for s in (hand, perception) if s is not None]
+    assert codes == [0, 0]
+    assert "hand stopped: received" in hand.stderr and "malformed 0" in hand.stderr
+
+
+def _have(*backends: tuple[str, str]) -> bool:
+    from ksyn_runtime.registry import default_registry
+
+    try:
+        names = default_registry().backends()
+    except Exception:
+        return False
+    return all(b in names for b in backends)
+
+
+@pytest.mark.slow
+def test_mount_bulb_detect_and_grasp_with_hand_and_perception_in_two_ksyn_serve_processes(tmp_path):
+    """The real sim hand and ksyn perception served by two ``ksyn serve``; detect the bulb and grasp it."""
+    if not _have(("hand", "sim"), ("perception", "ksyn"), ("synergy", "kernelized"), ("sensor", "sim")):
+        pytest.skip("needs the sim hand/sensor, ksyn perception and kernelized synergy backends")
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    hand = Served(KSYN + ["serve", "hand", "--plugin", "sim", "--listen", ep])
+    perception = None
+    log = tmp_path / "mp.mcap"
+    try:
+        perception = Served(KSYN + ["serve", "perception", "--plugin", "ksyn", "--connect", ep])
+        cfg = load_cell(None, ["hand.remote=true", "perception.remote=true", "sensor.scene=mount_bulb"])
+        with open_cell(cfg, connect=ep, log_path=log) as cell:
+            assert cell.remote == ["perception", "hand"]
+            result = cell.perception.detect("bulb", timeout_s=30.0).result()
+            assert result.detections, result.reason
+            det = result.detections[0]
+            assert det.label == "bulb" and det.centroid_base is not None
+            request = {"primitive": "tripod", "label": det.label, "extent_m": det.extent_base,
+                       "centroid_base": det.centroid_base}
+            plan = cell.synergy.plan_grasp(request, timeout_s=60.0).result()
+            goal = HandGoal(goal_id="bulb-grasp", t_s=plan.t, position_rad=plan.theta, stop_on_contact=True,
+                            object_label=det.label, object_extent_m=det.extent_base)
+            assert cell.hand.follow(goal).result()["ok"]
+            deadline = time.monotonic() + 60
+            state = None
+            while time.monotonic() < deadline:              # feed the hand's watchdog while it closes
+                cell.hand.command(HandCommand(mode="heartbeat"))
+                state = cell.hand.state()
+                if state is not None and state.goal_id == "bulb-grasp" and state.goal_status in (
+                        "done", "contact", "aborted", "watchdog"):
+                    break
+                time.sleep(0.05)
+            assert state is not None and state.goal_status in ("done", "contact"), state
+            assert state.grip_force_n > 0.5
+            cell.set_outcome("SUCCESS")
+    finally:
+        codes = [s.stop() for s in (perception, hand) if s is not None]
+    assert codes == [0, 0], (perception.stderr if perception else "", hand.stderr)
+    from ksyn_runtime.recording import summarize
+
+    info = summarize(log)
+    counts = {c["topic"]: c["count"] for c in info["channels"]}
+    assert info["complete"] and info["outcome"] == "SUCCESS"
+    assert counts["ksyn/sim/hand/state"] > 50 and counts["ksyn/sim/perception/detections"] == 1
