@@ -157,3 +157,24 @@ def test_slerp_is_unit_and_splits_the_angle(q0, q1, s):
     total = rotation_angle_rad(q0, q1)
     assert rotation_angle_rad(q0, q) == pytest.approx(s * total, abs=2e-3)
     assert rotation_angle_rad(q, q1) == pytest.approx((1 - s) * total, abs=2e-3)
+
+
+inside = st.tuples(st.floats(0.2, 0.6), st.floats(-0.4, 0.4), st.floats(0.0, 0.5))
+
+
+@settings(max_examples=60)
+@given(inside, st.floats(0.05, 2.0), st.floats(0.0, 1.0))
+def test_the_tool_stays_on_the_segment_and_never_exceeds_the_speed(xyz, speed, share):
+    clock = ManualClock()
+    arm = SimArm(clock=clock, max_speed_mps=1.0)
+    start = arm.state().pose.position_m
+    arm.move(goal(xyz, speed=speed))
+    length = float(np.linalg.norm(np.subtract(xyz, start)))
+    duration = length / min(speed, 1.0)
+    clock.t = share * duration
+    p = arm.state().pose.position_m
+    travelled = float(np.linalg.norm(p - start))
+    assert travelled <= min(speed, 1.0) * clock.t + 1e-9
+    assert travelled + float(np.linalg.norm(np.subtract(xyz, p))) == pytest.approx(length, abs=1e-9)
+    clock.t = duration + 1e-9
+    assert arm.state().goal_status == "done"

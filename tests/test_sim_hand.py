@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from ksyn_sim import hand_calibration as hc
 from ksyn_sim.hand import HandSim, SimHand
 
@@ -15,7 +17,7 @@ from ksyn_runtime.backends import HandBackend
 from ksyn_runtime.clock import SimClock
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import HandCommand, HandGoal
-from ksyn_runtime.objects import get_object
+from ksyn_runtime.objects import OBJECTS, get_object
 
 TRIPOD = [2, 3, 4]          # middle, index, thumb bend
 
@@ -273,3 +275,18 @@ def test_the_object_table_is_the_truth_and_unknown_objects_use_the_perceived_ext
     state = sim.state()
     assert state.goal_status == "contact"
     np.testing.assert_allclose(state.force_n[:5], hm.GRASP_FORCE_N, atol=1e-6)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.sampled_from(sorted(o for o in OBJECTS if OBJECTS[o].grasp_width_m < hm.MAX_WIDTH_M)),
+       st.floats(min_value=0.15, max_value=0.8))
+def test_any_object_stops_at_the_force_its_current_limit_allows(label, limit_a):
+    sim = HandSim()
+    sim.follow(grasp_goal(label, current_limit_a=np.full(6, limit_a)))
+    sim.advance(4.0)
+    state = sim.state()
+    engaged = hm.engaged_mask(OBJECTS[label].grasp) & hm.CLOSING_MASK
+    expected = min((limit_a - hm.FREE_CURRENT_A[0]) / hm.CURRENT_PER_NEWTON_A[0], sim.safety_force_n)
+    assert state.goal_status == "contact"
+    np.testing.assert_allclose(state.force_n[engaged], expected, atol=1e-6)
+    assert np.all(state.current_a <= limit_a + 1e-9)
