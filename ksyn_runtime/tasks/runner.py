@@ -62,6 +62,27 @@ def _kind_of(tree: BuiltTree, b: Behaviour) -> str:
     return spec.skill if spec.kind == "skill" else spec.kind
 
 
+def preorder(root: Behaviour) -> list[Behaviour]:
+    """Every behaviour, parents before children (py_trees' ``iterate`` yields children first)."""
+    out = [root]
+    for child in root.children:
+        out.extend(preorder(child))
+    return out
+
+
+def raising_node(tree: BuiltTree, exc: BaseException) -> Behaviour:
+    """The deepest behaviour of ``tree`` whose method is on the traceback of ``exc`` (else the tip)."""
+    ids = {b.id for b in tree.root.iterate()}
+    found = None
+    tb = exc.__traceback__
+    while tb is not None:
+        owner = tb.tb_frame.f_locals.get("self")
+        if isinstance(owner, Behaviour) and owner.id in ids:
+            found = owner
+        tb = tb.tb_next
+    return found or tree.root.tip() or tree.root
+
+
 class Snapshots:
     """Builds the per-tick tree snapshot: one entry per node, in depth-first order.
 
@@ -71,7 +92,7 @@ class Snapshots:
 
     def __init__(self, tree: BuiltTree, task: str) -> None:
         self.task = task
-        self.behaviours = list(tree.root.iterate())
+        self.behaviours = preorder(tree.root)
         index = {b.id: i for i, b in enumerate(self.behaviours)}
         self.static = [(b.name, _kind_of(tree, b), index[b.parent.id] if b.parent is not None and
                         b.parent.id in index else -1) for b in self.behaviours]
@@ -89,7 +110,7 @@ class Progress:
     def __init__(self, tree: BuiltTree, stream: TextIO | None) -> None:
         self.stream = stream
         self.tree = tree
-        self.leaves = [b for b in tree.root.iterate() if not b.children]
+        self.leaves = [b for b in preorder(tree.root) if not b.children]
         self.last = {b.id: Status.INVALID for b in self.leaves}
 
     def update(self, t_s: float) -> None:
@@ -158,7 +179,7 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
             except KeyboardInterrupt:
                 raise
             except Exception as exc:
-                running = root.tip() or root
+                running = raising_node(tree, exc)
                 node_name = running.name
                 reason = f"{running.name!r} ({_kind_of(tree, running)}) raised {type(exc).__name__}: {exc}"
                 if progress is not None and not isinstance(exc, KsynError):

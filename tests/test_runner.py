@@ -1,0 +1,187 @@
+"""The runner on the fake cell: outcome, JSON line, failure reasons, snapshots, exit codes of ``ksyn run``."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from ksyn_runtime.cli import main
+from ksyn_runtime.skills import SKILLS
+from ksyn_runtime.tasks.build import build_tree
+from ksyn_runtime.tasks.fake import FakeCell
+from ksyn_runtime.tasks.runner import RunResult, run_tree
+from ksyn_runtime.tasks.validate import load_task
+
+ROOT = Path(__file__).resolve().parents[1]
+MOUNT_BULB = ROOT / "tasks" / "mount_bulb.yaml"
+JSON_KEYS = ["status", "task", "log", "duration_s", "ticks", "failed_node", "reason"]
+
+
+def run_on_fake(task: Path, scene=("bulb",), **kwargs) -> tuple[RunResult, FakeCell]:
+    spec = load_task(task, skills=SKILLS)
+    cell = FakeCell(scene=scene)
+    return run_tree(build_tree(spec, SKILLS), cell, task=spec.name, **kwargs), cell
+
+
+@pytest.mark.parametrize("task, label", [("mount_bulb", "bulb"), ("squeeze_lemon", "lemon"),
+                                         ("spray_cleanser", "spray")])
+def test_paper_task_succeeds_on_the_fake_cell(task, label):
+    result, cell = run_on_fake(ROOT / "tasks" / f"{task}.yaml", scene=(label, "cube"))
+    assert (result.status, result.failed_node, result.exit_code) == ("SUCCESS", None, 0)
+    assert result.ticks == len(cell.snapshots)
+    assert result.duration_s == pytest.approx((result.ticks - 1) * 0.02, abs=0.03)
+    assert cell.outcome == ("SUCCESS", "done", "")
+    manip = cell.synergy.calls[-1][1]
+    assert manip["via_points"][0]["t"] == 0.0 and len(manip["via_points"]) == 2
+    assert [c[0] for c in cell.arm.calls] == ["move"] * 3     # approach, lift, carry
+
+
+def test_paper_via_points_reach_the_synergy_backend():
+    """mount_bulb asks for the paper's rotation through e_m1 -0.19 -> -0.05, e_m2 0.21 -> 0.37."""
+    _, cell = run_on_fake(MOUNT_BULB)
+    grasp = next(c[1] for c in cell.synergy.calls if c[0] == "plan_grasp" and "end_point" in c[1])
+    manip = next(c[1] for c in cell.synergy.calls if c[0] == "plan_manipulation")
+    assert grasp["end_point"] == [-0.18, 0.21] and grasp["primitive"] == "tripod"
+    assert [v["e"] for v in manip["via_points"]] == [[-0.19, 0.21], [-0.05, 0.37]]
+    assert manip["primitive"] == "rotation"
+
+
+def test_spray_priorities_are_half_each():
+    _, cell = run_on_fake(ROOT / "tasks" / "spray_cleanser.yaml", scene=("spray",))
+    manip = next(c[1] for c in cell.synergy.calls if c[0] == "plan_manipulation")
+    assert [p["weight"] for p in manip["priorities"]] == [0.5, 0.5]
+    assert sorted(j for p in manip["priorities"] for j in p["joints"]) == sorted(
+        ["thumb_bend", "thumb_rotation", "little", "ring", "index", "middle"])
+
+
+def test_scene_without_target_fails_and_names_the_node():
+    result, cell = run_on_fake(MOUNT_BULB, scene=("cube", "coke_can"))
+    assert (result.status, result.exit_code, result.failed_node) == ("FAILURE", 1, "find bulb")
+    assert result.reason.startswith("'find bulb' (detect at ")
+    assert "lib/pick.yaml:17:9" in result.reason
+    assert "no 'bulb' with score >= 0.5 after 3 attempt(s): saw cube 0.90, coke_can 0.90" in result.reason
+    assert cell.perception.names() == ["detect"] * 3
+    assert cell.outcome == ("FAILURE", result.reason, "find bulb")
+    assert cell.snapshots[-1]["status"] == "FAILURE"
+
+
+def test_snapshot_lists_every_node_with_parent_and_status():
+    _, cell = run_on_fake(MOUNT_BULB)
+    snap = cell.snapshots[10]
+    assert snap["task"] == "mount_bulb" and snap["tick"] == 11 and snap["status"] == "RUNNING"
+    names = [n["name"] for n in snap["nodes"]]
+    assert names[:4] == ["mount bulb", "open_hand", "pick bulb", "find bulb"]
+    assert [n["parent"] for n in snap["nodes"]][:5] == [-1, 0, 0, 2, 2]
+    kinds = {n["name"]: n["kind"] for n in snap["nodes"]}
+    assert kinds["approach bulb"] == "pre_grasp" and kinds["pick bulb"] == "sequence"
+    running = [n["name"] for n in snap["nodes"] if n["status"] == "RUNNING"]
+    assert running == ["mount bulb", "pick bulb", "approach bulb"]
+    json.dumps(cell.snapshots[-1])
+
+
+def test_progress_lines_on_the_stream():
+    stream = io.StringIO()
+    run_on_fake(MOUNT_BULB, progress=stream)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].endswith("> open_hand [open_hand]")
+    assert any("+ find bulb: found 'bulb' (score 0.90)" in line for line in lines)
+    assert lines[-1].endswith("+ screw bulb in: rotation done, grip force 2.38 -> 3.57 N")
+
+
+def test_max_duration_fails_the_run():
+    result, _ = run_on_fake(MOUNT_BULB, max_duration_s=0.5)
+    assert result.status == "FAILURE" and result.failed_node == "approach bulb"
+    assert result.reason.startswith("task did not finish within 0.5 s of cell time (still running 'approach bulb'")
+
+
+def test_exception_in_a_skill_is_a_failure_of_that_node():
+    spec = load_task(MOUNT_BULB, skills=SKILLS)
+    cell = FakeCell(scene=("bulb",))
+
+    def broken(*args, **kwargs):
+        raise ConnectionError("bus closed")
+
+    cell.synergy.plan_grasp = broken
+    stream = io.StringIO()
+    result = run_tree(build_tree(spec, SKILLS), cell, task=spec.name, progress=stream)
+    assert (result.status, result.failed_node) == ("FAILURE", "approach bulb")
+    assert result.reason == "'approach bulb' (pre_grasp) raised ConnectionError: bus closed"
+    assert "Traceback" in stream.getvalue()
+    assert cell.hand.names()[-1] == "stop" or cell.arm.names()[-1] == "stop"
+
+
+def test_result_json_has_the_contract_keys():
+    result, _ = run_on_fake(MOUNT_BULB)
+    data = json.loads(result.to_json())
+    assert list(data) == JSON_KEYS
+    assert data["status"] == "SUCCESS" and data["task"] == "mount_bulb" and isinstance(data["ticks"], int)
+
+
+# -- ksyn run ------------------------------------------------------------------------------------------
+@pytest.fixture
+def fake_bus(monkeypatch):
+    """``ksyn run`` with ``open_cell`` replaced by a FakeCell; records what the runner passed."""
+    import ksyn_runtime.bus
+
+    seen: dict = {}
+
+    @contextlib.contextmanager
+    def open_cell(cfg, connect=None, log_path=None, attachments=None, metadata=None):
+        labels = {"mount_bulb": ("bulb", "socket"), "empty_table": ("cube",)}
+        scene = cfg.backends["sensor"].params.get("scene")
+        seen.update(cfg=cfg, connect=connect, log_path=log_path, attachments=attachments, metadata=metadata)
+        cell = FakeCell(scene=labels.get(scene, ("lemon",)))
+        seen["cell"] = cell
+        yield cell
+
+    monkeypatch.setattr(ksyn_runtime.bus, "open_cell", open_cell)
+    return seen
+
+
+def test_cli_run_json_success(fake_bus, capsys, tmp_path):
+    code = main(["run", str(MOUNT_BULB), "--json", "--quiet", "--log-dir", str(tmp_path), "--seed", "7",
+                 "--rate", "4"])
+    out = capsys.readouterr()
+    assert code == 0 and out.err == ""
+    data = json.loads(out.out.strip().splitlines()[-1])
+    assert list(data) == JSON_KEYS and data["status"] == "SUCCESS" and data["failed_node"] is None
+    assert data["log"].startswith(str(tmp_path)) and data["log"].endswith("_mount_bulb.mcap")
+    cfg = fake_bus["cfg"]
+    assert cfg.backends["sensor"].params["scene"] == "mount_bulb"      # the task's cell: patch
+    assert cfg.backends["sensor"].params["seed"] == 7 and cfg.clock["rate"] == 4.0
+    assert fake_bus["metadata"]["seed"] == 7 and fake_bus["metadata"]["task"] == "mount_bulb"
+    assert sorted(fake_bus["attachments"]) == sorted(
+        f"task/{f}" for f in load_task(MOUNT_BULB, skills=SKILLS).files)
+
+
+def test_cli_run_failure_exit_1_and_names_the_node(fake_bus, capsys, tmp_path):
+    code = main(["run", str(MOUNT_BULB), "--json", "--log-dir", str(tmp_path), "--set", "sensor.scene=empty_table"])
+    out = capsys.readouterr()
+    assert code == 1
+    data = json.loads(out.out.strip().splitlines()[-1])
+    assert data["status"] == "FAILURE" and data["failed_node"] == "find bulb"
+    assert "no 'bulb'" in data["reason"]
+    assert "x find bulb: no 'bulb'" in out.err and "FAILURE mount_bulb" in out.err
+
+
+def test_cli_run_bad_input_exit_2(fake_bus, capsys, tmp_path):
+    bad = ROOT / "tests" / "data" / "broken_tasks" / "many_errors.yaml"
+    assert main(["run", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("many_errors.yaml:") == 5 and "cell" not in fake_bus
+    assert main(["run", str(MOUNT_BULB), "--set", "hand.rate_hz=fast"]) == 2
+    assert "rate_hz" in capsys.readouterr().err
+    assert main(["run", str(MOUNT_BULB), "--param", "label=5"]) == 2
+    assert "expected a string, got an integer 5" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "missing.yaml")]) == 2
+    assert "file not found" in capsys.readouterr().err
+
+
+def test_cli_run_without_json_prints_a_summary(fake_bus, capsys, tmp_path):
+    assert main(["run", str(MOUNT_BULB), "--quiet", "--log-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1 and out[0].startswith("SUCCESS mount_bulb in ")
