@@ -74,16 +74,14 @@ def encode(value: Any) -> bytes:
     except (TypeError, ValueError) as exc:
         raise CodecError(f"cannot encode {type(value).__name__}: {exc}") from exc
     start = _PREFIX.size + len(header)
-    pad0 = -start % _ALIGN
-    out = bytearray(start + pad0 + offset)
-    _PREFIX.pack_into(out, 0, MAGIC, VERSION, len(header))
-    out[_PREFIX.size:start] = header
-    base = start + pad0
-    view = memoryview(out)
+    parts: list[Any] = [_PREFIX.pack(MAGIC, VERSION, len(header)), header, b"\0" * (-start % _ALIGN)]
+    pos = 0
     for arr, (_, _, off, nbytes) in zip(buffers, specs, strict=True):
-        if nbytes:
-            view[base + off: base + off + nbytes] = arr.reshape(-1).view(np.uint8)
-    return bytes(out)
+        if off > pos:
+            parts.append(b"\0" * (off - pos))
+        parts.append(arr.reshape(-1).view(np.uint8))     # one copy of each buffer, in join
+        pos = off + nbytes
+    return b"".join(parts)
 
 
 def _to_tree(value: Any, buffers: list[np.ndarray]) -> Any:

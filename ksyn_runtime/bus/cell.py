@@ -163,7 +163,12 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
             if kind in handle.remote:
                 continue
             backend = create_backend(cell, kind, registry, clock)
-            backend.connect()
+            try:
+                backend.connect()
+            except BaseException:
+                with contextlib.suppress(Exception):      # disconnect is idempotent: release what it took
+                    backend.disconnect()
+                raise
             handle.local[kind] = backend
             handle.nodes[kind] = serve(backend, kind, session, cell)
         yield handle
