@@ -22,7 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["estimate_normals_knn", "smallest_eigenvectors", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
+__all__ = ["estimate_normals", "estimate_normals_knn", "smallest_eigenvectors", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
 
 
 def neighbour_pairs(points, eps: float) -> np.ndarray:
@@ -107,11 +107,39 @@ def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
     return vec
 
 
+def estimate_normals(points, pairs: np.ndarray, min_neighbours: int = 3) -> np.ndarray:
+    """Unit surface normals from the ε-neighbourhoods given by ``pairs`` (PCA of each neighbourhood).
+
+    Reuses the clustering's pair list, so no second k-d tree query: with A the neighbourhood matrix
+    (itself included), the sums A·p and A·(p pᵀ) give every neighbourhood's mean and covariance in
+    two sparse products. Coordinates are centred on their mean first so that E[p pᵀ] − μ μᵀ loses
+    no precision. Points with fewer than ``min_neighbours`` neighbours get NaN. Sign: towards the
+    sensor origin.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = len(p)
+    if n == 0:
+        return np.zeros((0, 3))
+    q = p - p.mean(axis=0)
+    rows = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
+    cols = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
+    adjacency = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
+    count = np.asarray(adjacency.sum(axis=1)).ravel()
+    outer = (q[:, :, None] * q[:, None, :]).reshape(n, 9)
+    sums = adjacency @ np.concatenate([q, outer], axis=1)
+    mean = sums[:, :3] / count[:, None]
+    cov = sums[:, 3:].reshape(n, 3, 3) / count[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    normals = smallest_eigenvectors(cov)
+    flip = np.einsum("ij,ij->i", normals, p) > 0
+    normals[flip] *= -1
+    normals[count < min_neighbours + 1] = np.nan
+    return normals
+
+
 def estimate_normals_knn(points, k: int = 10) -> np.ndarray:
     """Unit surface normals from each point's ``k`` nearest neighbours (itself included), by PCA.
 
-    Sign: towards the sensor origin. Faster than ``estimate_normals`` on dense voxel grids: one
-    k-d tree query and one batched 3×3 eigen-decomposition.
+    Sign: towards the sensor origin. One k-d tree query and one batched 3×3 eigen-decomposition.
     """
     p = np.asarray(points, dtype=np.float64)
     n = len(p)
@@ -181,14 +209,17 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
     same = (labels[a] == labels[b]) & (labels[a] >= 0)
     cut = np.zeros(len(pairs), dtype=bool)
     if normals is not None and (concave_angle_deg is not None or normal_angle_deg is not None):
-        nm = np.asarray(normals, dtype=np.float64)
+        nm = np.asarray(normals, dtype=np.float32)
         cos = np.einsum("ij,ij->i", nm[a], nm[b])      # NaN compares False below: never cut
         if normal_angle_deg is not None:
             cut |= np.abs(cos) < np.cos(np.radians(normal_angle_deg))
         if concave_angle_deg is not None:
-            p = np.asarray(points, dtype=np.float64)
-            concave = np.einsum("ij,ij->i", nm[a] - nm[b], p[a] - p[b]) < 0
-            cut |= concave & (cos < np.cos(np.radians(concave_angle_deg)))
+            # the convexity test only for the few edges whose normals differ enough
+            folded = np.flatnonzero(cos < np.cos(np.radians(concave_angle_deg)))
+            p = np.asarray(points, dtype=np.float32)
+            fa, fb = a[folded], b[folded]
+            concave = np.einsum("ij,ij->i", nm[fa] - nm[fb], p[fa] - p[fb]) < 0
+            cut[folded[concave]] = True
     if colors is not None and color_threshold is not None:
         c = np.asarray(colors, dtype=np.float32)
         cut |= np.sum((c[a] - c[b]) ** 2, axis=1) > np.float32(color_threshold) ** 2

@@ -12,7 +12,7 @@ Stages (``DetectResult.timing_ms`` keys, plus "total"):
 5. ``cluster``: Euclidean clustering with ε and MinPts (Eq. 5) on the voxels; isolated outliers
    fall into clusters below MinPts and vanish, so no separate outlier filter is needed.
 6. ``refine``: split clusters of touching or stacked objects at concave folds
-   (``clustering.refine_clusters``).
+   (``clustering.refine_clusters``), with normals fitted to the same ε-neighbourhoods.
 7. ``features`` / ``classify``: shape and colour histograms of each cluster's input points and the
    SVM (skipped without a classifier: labels are "unknown").
 8. ``pose``: centroid and oriented extent in the camera frame, and in the base frame (Eq. 6).
@@ -23,6 +23,7 @@ points they were made of). Bad input never raises: the result is empty with a ``
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
@@ -71,20 +72,18 @@ class PipelineParams:
     max_cluster_voxels: int | None = 20000
     #: Split touching or stacked objects at concave folds (``clustering.refine_clusters``).
     refine: bool = True
-    #: Nearest voxels each normal of the refinement is fitted to (12 at 5 mm: a ~1 cm patch).
-    normal_neighbours: int = 12
     concave_angle_deg: float = 30.0
     boundary_fraction: float = 0.08
     #: A refined piece must have this many voxels to become an object of its own.
     refine_min_voxels: int = 50
     #: Features are computed on at most this many of a cluster's points (a seeded random subset:
     #: the histograms are fractions, so they barely change, and the cost drops several-fold).
-    feature_max_points: int = 3000
+    feature_max_points: int = 2000
     #: Detections with a classifier score below this are dropped (0: keep all, "unknown" too).
     min_score: float = 0.0
 
     def __post_init__(self) -> None:
-        positive = ("plane_threshold_m", "voxel_m", "cluster_eps_m", "normal_neighbours", "feature_max_points")
+        positive = ("plane_threshold_m", "voxel_m", "cluster_eps_m", "feature_max_points")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0):
@@ -144,7 +143,35 @@ def detect(cloud: Cloud, label: str | None = None, *, params: PipelineParams | N
     Returns:
         ``DetectResult`` with detections sorted by score, then size; ``reason`` when empty.
     """
-    params = params or PipelineParams()
+    with _one_blas_thread():
+        return _detect(cloud, label, params or PipelineParams(), classifier, transforms)
+
+
+def _one_blas_thread():
+    """Limit BLAS to one thread while detecting (a no-op without threadpoolctl).
+
+    Every matrix product here is small (n × 3 by 3 × k); a second BLAS thread cannot speed it up
+    and, on a loaded 2-core machine, spins against the other processes: measured, it made the
+    plane fit five times slower in CPU time. The limit is process-wide while it lasts.
+    """
+    global _BLAS
+    if _BLAS is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+
+            _BLAS = ThreadpoolController()
+        except ImportError:
+            _BLAS = False
+    if _BLAS is False:
+        return contextlib.nullcontext()
+    return _BLAS.limit(limits=1, user_api="blas")
+
+
+_BLAS: Any = None
+
+
+def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier: Any,
+            transforms: Any) -> DetectResult:
     timer = _Timer()
     cam2base = _cam2base(transforms)
 
@@ -210,7 +237,7 @@ def detect(cloud: Cloud, label: str | None = None, *, params: PipelineParams | N
 
     # 6. split touching objects
     if params.refine:
-        normals = clustering.estimate_normals_knn(centroids, params.normal_neighbours)
+        normals = clustering.estimate_normals(centroids, pairs)
         labels = clustering.refine_clusters(
             centroids, labels, pairs, normals=normals, concave_angle_deg=params.concave_angle_deg,
             boundary_fraction=params.boundary_fraction, min_points=params.refine_min_voxels,
@@ -244,14 +271,14 @@ def detect(cloud: Cloud, label: str | None = None, *, params: PipelineParams | N
     # 8. pose, camera and base frames (Eq. 6)
     up = coefficients[:3]
     detections = []
-    for m, (name, score, probs) in zip(members, predictions, strict=True):
+    for k, (m, (name, score, probs)) in enumerate(zip(members, predictions, strict=True)):
         if label is not None and name != label:
             continue
         if score < params.min_score:
             continue
         pts = obj_pts[m].astype(np.float64)
         c_cam = pts.mean(axis=0)
-        extent, axes = pose.oriented_extent(pts, up)
+        extent, axes = pose.oriented_extent(pts, up, hull_points=centroids[labels == k])
         det = Detection(label=name, score=float(score), centroid_camera=c_cam, extent_camera=extent,
                         axes_camera=axes, n_points=len(m), indices=np.sort(obj_idx[m]),
                         probabilities=dict(probs))

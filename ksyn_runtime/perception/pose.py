@@ -48,7 +48,7 @@ def centroid(points) -> np.ndarray:
     return p.mean(axis=0) if len(p) else np.full(3, np.nan)
 
 
-def oriented_extent(points, up=None) -> tuple[np.ndarray, np.ndarray]:
+def oriented_extent(points, up=None, *, hull_points=None) -> tuple[np.ndarray, np.ndarray]:
     """Side lengths (m) and axes of an oriented box around ``points``.
 
     Args:
@@ -56,6 +56,8 @@ def oriented_extent(points, up=None) -> tuple[np.ndarray, np.ndarray]:
         up: the table normal (3,), pointing up, or None. With it the box's third axis is ``up`` and
             the first two are the sides of the smallest rectangle around the points projected on
             the table; without it all three are the points' principal axes.
+        hull_points: optional fewer points of the same object (e.g. its voxel centroids) to find
+            the rectangle's direction on; the extent is still measured on ``points``.
 
     Returns:
         ``(extent, axes)``: extent shape (3,), the box's side lengths along ``axes`` shape (3, 3)
@@ -75,7 +77,8 @@ def oriented_extent(points, up=None) -> tuple[np.ndarray, np.ndarray]:
         e1 = np.cross(n, helper)
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(n, e1)
-        angle = _min_area_angle(np.stack([q @ e1, q @ e2], axis=1))
+        h = q if hull_points is None else np.asarray(hull_points, dtype=np.float64).reshape(-1, 3) - p.mean(axis=0)
+        angle = _min_area_angle(np.stack([h @ e1, h @ e2], axis=1))
         major = np.cos(angle) * e1 + np.sin(angle) * e2
         axes = np.stack([major, np.cross(n, major), n], axis=1)
     if np.linalg.det(axes) < 0:
