@@ -13,9 +13,11 @@ The cases are the budgets of issue 2, on a reference of N = 200 points over 3 s:
   budget 20 ms. Naive: rebuild and ``np.linalg.inv`` the whole system. ``adapt_cov_ms`` adds the
   covariances (no budget).
 
-BLAS is limited to ``blas_threads`` threads while measuring (default 1): on a shared 2-core machine
-OpenBLAS's worker threads contend with other processes and make a 25-column triangular solve several
-times slower than on one thread. Each fast result is checked against its naive twin (``max_abs_diff``).
+BLAS is limited to ``blas_threads`` threads while measuring (default 1), for the naive code too. The
+KMP limits BLAS to one thread around its own factorisations anyway (``ksyn_runtime.synergy._blas``:
+on a shared 2-core machine OpenBLAS's worker threads contend with other processes and make these
+small solves several times slower). Each fast result is checked against its naive twin
+(``*_max_abs_diff``).
 """
 
 from __future__ import annotations

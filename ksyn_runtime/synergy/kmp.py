@@ -47,6 +47,7 @@ import math
 import numpy as np
 import scipy.linalg as sla
 
+from ksyn_runtime.synergy._blas import blas_threads
 from ksyn_runtime.synergy._validate import (
     as_array,
     check_increasing,
@@ -287,6 +288,10 @@ class KMP:
         self._sorted = None
 
     def _refresh(self) -> None:
+        with blas_threads():
+            self._refresh_weights()
+
+    def _refresh_weights(self) -> None:
         """Weights W = (K + λΣ)⁻¹μ for the current points, in working order.
 
         Without via-points this is one Cholesky solve with the cached base factor. With via-points it
@@ -364,13 +369,18 @@ class KMP:
         if self._dirty:
             self._refresh()
         if self._cov_inv is None:
-            t, _, sig = self._working()
-            c, lower = sla.cho_factor(self._system(t, sig, self.lam_cov), lower=True, check_finite=False)
-            inv, info = sla.lapack.dpotri(c, lower=lower)
-            if info != 0:
-                raise np.linalg.LinAlgError(f"KMP: inverting K + lam_cov*Sigma failed (info={info})")
-            self._cov_inv = np.tril(inv) + np.tril(inv, -1).T
+            with blas_threads():
+                self._cov_inv = self._invert_cov_system()
         return self._cov_inv
+
+    def _invert_cov_system(self) -> np.ndarray:
+        """(K + λcΣ)⁻¹ for the current points in working order, from its Cholesky factor."""
+        t, _, sig = self._working()
+        c, lower = sla.cho_factor(self._system(t, sig, self.lam_cov), lower=True, check_finite=False)
+        inv, info = sla.lapack.dpotri(c, lower=lower)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"KMP: inverting K + lam_cov*Sigma failed (info={info})")
+        return np.tril(inv) + np.tril(inv, -1).T
 
     # ---- prediction -----------------------------------------------------------------------------
     def predict_mean(self, t) -> np.ndarray:
@@ -447,18 +457,23 @@ class KMP:
         mean = self.predict_mean(t)
         inv = self._covariance_inverse()              # in working order, like self._pt
         n, d_full = self._pt.shape[0], self.dim
+        m = inv.reshape(n * self._orders, -1)
+        cov = np.empty((t.shape[0], d_full, d_full))
+        with blas_threads():
+            self._quadratic_forms(t, m, cov, n / self.lam_cov * self.prior_cov())
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        return mean, cov
+
+    def _quadratic_forms(self, t: np.ndarray, m: np.ndarray, cov: np.ndarray, prior: np.ndarray) -> None:
+        """cov[q] = prior − (N/λc)·k*(t_q) (K + λcΣ)⁻¹ k*(t_q)ᵀ, chunked, using k*'s Kronecker structure."""
+        n, d_full = self._pt.shape[0], self.dim
         r = self._orders
         d = d_full // r
-        m = inv.reshape(n * r, d * n * r * d)
-        prior = self.prior_cov()
         scale = n / self.lam_cov
-        cov = np.empty((t.shape[0], d_full, d_full))
         for s in range(0, t.shape[0], _COV_CHUNK):
             tc = t[s:s + _COV_CHUNK]
             q = tc.shape[0]
             phi = self.kernel_blocks(tc, self._pt).reshape(q, r, n * r)
             tmp = (phi.reshape(q * r, n * r) @ m).reshape(q, r, d, n * r, d)
             quad = np.einsum("qraxb,qsx->qrasb", tmp, phi).reshape(q, d_full, d_full)
-            cov[s:s + q] = scale * (prior - quad)
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        return mean, cov
+            cov[s:s + q] = prior - scale * quad

@@ -278,7 +278,8 @@ class SynergyModel:
         for idx, _, k in groups:
             mu, cov = k.predict(t_ref)
             means.append(mu)
-            covs.append(np.linalg.inv(self._group_precision(idx, cov)))
+            c = np.linalg.inv(self._group_precision(idx, cov))
+            covs.append(0.5 * (c + np.swapaxes(c, 1, 2)))
         weights = np.array([w for _, w, _ in groups])
         mean, cov = fuse(np.stack(means), np.stack(covs), weights)
         return self._trajectory((t_ref - p.t[0]) * scale, mean, cov, primitive)
