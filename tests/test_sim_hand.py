@@ -290,3 +290,18 @@ def test_any_object_stops_at_the_force_its_current_limit_allows(label, limit_a):
     assert state.goal_status == "contact"
     np.testing.assert_allclose(state.force_n[engaged], expected, atol=1e-6)
     assert np.all(state.current_a <= limit_a + 1e-9)
+
+
+def test_a_digit_that_lets_go_counts_as_zero_in_the_grip_force():
+    sim = HandSim()
+    sim.follow(grasp_goal("bulb"))
+    sim.advance(3.0)
+    held = sim.state().target_rad
+    opened = held.copy()
+    opened[3] += 0.5                                   # the index lets go, the others keep pressing
+    sim.follow(HandGoal(goal_id="release-index", t_s=np.array([0.0, 0.5]), position_rad=np.vstack([held, opened])))
+    sim.advance(1.0)
+    state = sim.state()
+    assert state.force_n[3] == 0 and state.goal_status == "done"
+    np.testing.assert_allclose(state.force_n[[2, 4]], hm.GRASP_FORCE_N, atol=1e-6)
+    assert state.grip_force_n == pytest.approx(2 * hm.GRASP_FORCE_N / 3)

@@ -23,8 +23,8 @@ The digit's joint angle (the reported position) stops at contact plus the indent
 current while the actuator moves plus a current per newton). Each digit is an independent spring
 against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resolved.
 
-``grip_force_n`` in ``HandState`` is the mean fingertip normal force over the engaged digits in
-contact (0 with no contact).
+``grip_force_n`` in ``HandState`` is the mean fingertip normal force over the grasp's engaged digits
+(a digit that lost contact counts as 0, so the value is continuous; 0 with no contact at all).
 
 Stops. While closing, a digit stops (reference frozen where the threshold is crossed, status
 "contact") when its current reaches ``current_limit_a`` or its force ``force_limit_n`` (the goal's,
@@ -413,8 +413,9 @@ class HandSim:
                 status.append("moving")
             else:
                 status.append("reached")
-        engaged_contact = (force > 0) if self.object is None else (force > 0) & self.object.engaged
-        grip = float(force[engaged_contact].mean()) if np.any(engaged_contact) else 0.0
+        grip = 0.0
+        if self.object is not None and self.object.engaged.any() and (force > 0).any():
+            grip = float(force[self.object.engaged].mean())
         return HandState(stamp_s=self.t if stamp_s is None else stamp_s, position_rad=position,
                          target_rad=self.reference.copy(), force_n=force, current_a=current,
                          finger_status=status, goal_id=self.goal_id, goal_status=self.goal_status,
