@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import struct
 from typing import Any
 
@@ -155,7 +156,7 @@ def _read_array(view: memoryview, base: int, spec: Any, index: int) -> np.ndarra
         raise CodecError(f"malformed buffer spec {index}: {spec!r}") from exc
     if any(s < 0 for s in shape) or offset < 0:
         raise CodecError(f"buffer {index}: negative shape or offset")
-    expected = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    expected = math.prod(shape) * dtype.itemsize
     if expected != nbytes:
         raise CodecError(f"buffer {index}: shape {shape} of {key} needs {expected} bytes, header says {nbytes}")
     if base + offset + nbytes > len(view):

@@ -228,3 +228,14 @@ def test_callbacks_do_not_block_while_a_backend_is_slow(registry):
         assert not pending.done()
         gate.set()
         assert pending.result().detections[0].label == "bulb"
+
+
+def test_bench_bus_reports_ratios(capsys):
+    """``ksyn bench bus`` runs and reports both ratios (no timing asserted: the numbers are for reading)."""
+    from ksyn_runtime.cli import main
+
+    assert main(["bench", "bus", "--repeat", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {"codec_ratio", "query_ratio", "codec_cloud_ms", "query_rtt_us"} <= set(out)
+    assert all(out[k] > 0 for k in ("codec_ratio", "query_ratio"))
+    assert main(["bench", "bus", "--repeat", "1"]) == 2

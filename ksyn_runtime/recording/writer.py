@@ -65,6 +65,7 @@ class Recorder:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._last_cloud_ns = -1
+        self._views: dict[str, str] | None = None
         self._sub: Any = None
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -200,11 +201,13 @@ class Recorder:
             self._add_json(f"{prefix}/{view}", "ksyn.Json", schemas.any_json(value, t_ns), t_ns)
 
     def _view_of(self, key_expr: str) -> str | None:
-        c = self.cell_name
-        return {key(c, "sensor", "cloud"): "cloud", key(c, "perception", "detections"): "detections",
-                key(c, "hand", "state"): "hand_state", key(c, "hand", "command"): "hand_command",
-                key(c, "arm", "state"): "arm_state", key(c, "synergy", "trajectory"): "trajectory",
-                key(c, "tree"): "tree", key(c, "log"): "log"}.get(key_expr)
+        if self._views is None:
+            c = self.cell_name
+            self._views = {key(c, "sensor", "cloud"): "cloud", key(c, "perception", "detections"): "detections",
+                           key(c, "hand", "state"): "hand_state", key(c, "hand", "command"): "hand_command",
+                           key(c, "arm", "state"): "arm_state", key(c, "synergy", "trajectory"): "trajectory",
+                           key(c, "tree"): "tree", key(c, "log"): "log"}
+        return self._views.get(key_expr)
 
     # -- end ----------------------------------------------------------------------------------------
     def close(self, outcome: dict[str, Any] | None = None) -> None:
