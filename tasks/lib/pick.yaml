@@ -6,7 +6,7 @@ params:
   label: {help: "object label to pick, e.g. bulb"}
   primitive: {default: tripod, help: "grasp primitive: power, precision or tripod"}
   grasp_point: {default: null, help: "synergy end-point e_g [e1, e2]; null: from the object (Eq. 7)"}
-  current_threshold_a: {default: 0.6, help: "motor current (A) at which a finger stops closing"}
+  current_threshold_a: {default: 0.288, help: "motor current (A) at which a finger stops closing: 0.288 A is a moving INSPIRE digit pressing 2.38 N, the paper's grasp force"}
   approach_m: {default: [0.0, 0.0, 0.08], help: "pre-grasp position relative to the object (m)"}
   retries: {default: 2, help: "perception queries after the first"}
 root:
