@@ -85,6 +85,8 @@ def test_priorities_fuse_finger_groups(model):
 def test_planning_bad_input(model):
     with pytest.raises(ValueError, match="unknown joint name 'pinky'; valid: little, ring"):
         model.plan_manipulation("rotation", priorities=[{"joints": ["pinky"], "weight": 1.0}])
+    with pytest.raises(ValueError, match=r"priorities\[0\]: 'joints' must be a non-empty list of joint names, got 'index'"):
+        model.plan_manipulation("rotation", priorities=[{"joints": "index", "weight": 1.0}])
     with pytest.raises(ValueError, match="unknown primitive 'twist'; this model has: tripod, power, rotation"):
         model.plan_manipulation("twist")
     with pytest.raises(ValueError, match=r"via_points\[0\]\.e: expected shape \(2\)"):

@@ -261,8 +261,8 @@ class SynergyModel:
         for gi, g in enumerate(priorities):
             where = f"priorities[{gi}]"
             joints = _field(g, "joints")
-            if not joints:
-                raise ValueError(f"{where}: needs a non-empty 'joints' list")
+            if isinstance(joints, str) or not joints:
+                raise ValueError(f"{where}: 'joints' must be a non-empty list of joint names, got {joints!r}")
             idx = self.subspace.joint_index(joints)
             weight = float(_field(g, "weight", 1.0))
             if not np.isfinite(weight) or weight < 0:
