@@ -193,3 +193,11 @@ def test_bad_input():
         kmp.predict([0.1, np.nan])
     with pytest.raises(RuntimeError, match="not fitted"):
         KMP(0.1, 1, 1).add_via_point(0.0, [0, 0], 1)
+
+
+def test_singular_system_is_reported_with_a_fix():
+    """Dense points with vanishing covariances: a ValueError that names λ and what to change."""
+    t = np.linspace(0, 1, 400)
+    kmp = KMP(0.3, 1e-6, 1e-6).fit(t, np.zeros((400, 2)), np.tile(np.eye(2) * 1e-12, (400, 1, 1)))
+    with pytest.raises(ValueError, match=r"K \+ lam\*Sigma is numerically singular \(lam=1e-06\).*increase lam"):
+        kmp.predict_mean(0.5)

@@ -62,6 +62,16 @@ _COV_CHUNK = 256
 _MEAN_CHUNK = 256
 
 
+def _cholesky(A: np.ndarray, name: str, value: float):
+    """cho_factor of K + λΣ, with a ValueError saying what to change when it is singular."""
+    try:
+        return sla.cho_factor(A, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"KMP: K + {name}*Sigma is numerically singular ({name}={value:g}): the "
+                         f"reference covariances are too small for points this close; increase {name}, "
+                         f"the covariances or the spacing of the reference") from None
+
+
 class KMP:
     """A kernelized movement primitive with an RBF kernel.
 
@@ -308,7 +318,7 @@ class KMP:
             self._set_base(*self._current())
         if self._bfactor is None:
             A = self._system(self._bt, self._bsig, self.lam)
-            self._bfactor = sla.cho_factor(A, lower=True, check_finite=False)
+            self._bfactor = _cholesky(A, "lam", self.lam)
             self._bW = sla.cho_solve(self._bfactor, self._bmu.reshape(-1), check_finite=False)
         dd = self.dim
         removed = np.flatnonzero(~self._keep)
@@ -376,7 +386,7 @@ class KMP:
     def _invert_cov_system(self) -> np.ndarray:
         """(K + λcΣ)⁻¹ for the current points in working order, from its Cholesky factor."""
         t, _, sig = self._working()
-        c, lower = sla.cho_factor(self._system(t, sig, self.lam_cov), lower=True, check_finite=False)
+        c, lower = _cholesky(self._system(t, sig, self.lam_cov), "lam_cov", self.lam_cov)
         inv, info = sla.lapack.dpotri(c, lower=lower)
         if info != 0:
             raise np.linalg.LinAlgError(f"KMP: inverting K + lam_cov*Sigma failed (info={info})")
