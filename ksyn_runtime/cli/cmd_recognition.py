@@ -6,8 +6,9 @@ Examples::
     ksyn eval perception models/perception.npz --plot confusion.png
     ksyn eval perception models/perception.npz --json
 
-Training renders every training object alone on the simulated table (``ksyn_sim``), segments it by
-the ray caster's hit ids, computes the shape and colour features and fits the SVM; evaluation
+Training renders every training object alone on the simulated table (``ksyn_sim``), segments it
+with ``detect`` (or by the ray caster's hit ids, ``--segmentation ground-truth``), computes the
+shape and colour features and fits the SVM; evaluation
 renders fresh instances (another seed: other positions, yaws and noise) and prints the accuracy and
 the normalised confusion matrix (the paper's Fig. 9).
 """
@@ -30,24 +31,34 @@ def _progress(quiet: bool):
     return report
 
 
-def _positive_int(text: str) -> int:
-    import argparse
+def _int_at_least(minimum: int):
+    def parse(text: str) -> int:
+        import argparse
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+    return parse
 
 
 def _configure_train(p) -> None:
     p.add_argument("--out", required=True, metavar="FILE", help="where to write the model (.npz, no pickle)")
     p.add_argument("--seed", type=int, default=0, help="seed of positions, yaws and noise (default 0)")
-    p.add_argument("--orientations", type=_positive_int, default=10, metavar="N",
-                   help="instances per object (default 10, as the paper: 24 x 10 = 240)")
+    p.add_argument("--orientations", type=_int_at_least(2), default=10, metavar="N",
+                   help="instances per object, >= 2 (default 10, as the paper: 24 x 10 = 240)")
+    _add_segmentation(p, "how training instances are segmented")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _add_segmentation(p, what: str) -> None:
+    p.add_argument("--segmentation", choices=("pipeline", "ground-truth"), default="pipeline",
+                   help=f"{what}: 'pipeline' (default) runs detect on each render and takes the cluster "
+                        "matching the object, as the runtime sees it; 'ground-truth' takes the ray "
+                        "caster's object pixels (faster)")
 
 
 def _run_train(args) -> int:
@@ -58,7 +69,7 @@ def _run_train(args) -> int:
         raise UserInputError("--out must be a file name, not a directory", str(out))
     t0 = time.perf_counter()
     clf, data = train(n_orientations=args.orientations, seed=args.seed, C=DEFAULT_TRAINING["C"],
-                      progress=_progress(args.quiet))
+                      segmentation=args.segmentation, progress=_progress(args.quiet))
     try:
         clf.save(out)
     except OSError as exc:
@@ -74,8 +85,9 @@ def _configure_eval(p) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the fresh renders (default: the training seed + 1000)")
-    p.add_argument("--orientations", type=_positive_int, default=10, metavar="N",
+    p.add_argument("--orientations", type=_int_at_least(1), default=10, metavar="N",
                    help="fresh instances per object (default 10)")
+    _add_segmentation(p, "how the fresh instances are segmented")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -90,7 +102,11 @@ def _run_eval(args) -> int:
                              "they cannot be rendered", args.model)
     seed = args.seed if args.seed is not None else int(clf.meta.get("training", {}).get("seed", 0)) + EVAL_SEED_OFFSET
     t0 = time.perf_counter()
-    result = evaluate(clf, n_orientations=args.orientations, seed=seed, progress=_progress(args.quiet or args.json))
+    try:
+        result = evaluate(clf, n_orientations=args.orientations, seed=seed, segmentation=args.segmentation,
+                          progress=_progress(args.quiet or args.json))
+    except ValueError as exc:
+        raise UserInputError(str(exc), args.model) from None
     result["seconds"] = round(time.perf_counter() - t0, 2)
     result["model"] = str(args.model)
     if args.plot:
@@ -102,10 +118,14 @@ def _run_eval(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"accuracy {result['accuracy']:.1%} on {result['n']} fresh instances (seed {seed}); "
-          f"top-1 {result['top1_accuracy']:.1%}, unknown {result['unknown_rate']:.1%} "
+    print(f"accuracy {result['accuracy']:.1%} on {result['n']} fresh instances (seed {seed}, {args.segmentation} "
+          f"segmentation); top-1 {result['top1_accuracy']:.1%}, unknown {result['unknown_rate']:.1%} "
           f"(paper: 84% on 240 instances)")
-    worst = sorted(result["per_class_accuracy"].items(), key=lambda kv: kv[1])[:5]
+    if result["missed"]:
+        print(f"segmentation missed {result['missed']} instances ({', '.join(result['missed_objects'])}); "
+              f"they are not in the accuracy; counted as wrong: {result['end_to_end_accuracy']:.1%}")
+    worst = sorted(((k, v) for k, v in result["per_class_accuracy"].items() if v is not None),
+                   key=lambda kv: kv[1])[:5]
     print("lowest per-class accuracy: " + ", ".join(f"{k} {v:.0%}" for k, v in worst))
     for m in result["mistakes"][:20]:
         print(f"  {m['truth']} -> {m['label']} (p = {m['score']:.2f})")

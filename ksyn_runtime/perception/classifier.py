@@ -1,19 +1,31 @@
 """Object recognition: an RBF support-vector machine with calibrated probabilities, saved without pickle.
 
 Training (``Classifier.fit``) uses scikit-learn: ``StandardScaler`` on the features, then
-``CalibratedClassifierCV(SVC(kernel="rbf"), method="sigmoid", ensemble=False)`` (the SVM fit on all
-the data, one-vs-rest sigmoids fit on cross-validated decision values; this replaces
-``SVC(probability=True)``, deprecated in scikit-learn 1.9). Prediction does not use scikit-learn:
-the fitted numbers are copied out into arrays and the decision function is evaluated in numpy,
-exactly as scikit-learn computes it:
+``SVC(kernel="rbf")`` (one-vs-one). Each class's *margin* is its worst duel, ``m_k = min_j d_kj``
+over the one-vs-one decision values: positive only for the class that wins all its duels (the
+vote winner when there is one). Probabilities are ``p = softmax(m / T)`` with one temperature
+``T`` fit by (label-smoothed) maximum likelihood on cross-validated margins, so the most probable
+class is the SVM's answer and a close duel gives a low score. (Per-class Platt sigmoids, as
+``CalibratedClassifierCV`` fits them, were seen to overturn correct SVM answers with only 10
+instances per class; ``SVC(probability=True)`` is deprecated since scikit-learn 1.9.) Prediction does not use
+scikit-learn: the fitted numbers are copied out into arrays and the decision function is evaluated
+in numpy, exactly as scikit-learn computes it:
 
 1. scale ``z = (x - mean) / scale``; kernel ``K(z, s) = exp(-gamma ||z - s||²)`` with each support
    vector ``s``;
 2. one-vs-one decision values (libsvm's layout): for the pair of classes (i, j), the sum of
    ``dual_coef[j-1, s] K`` over the support vectors s of class i, plus ``dual_coef[i, s] K`` over
    those of class j, plus ``intercept[pair]``;
-3. scikit-learn's one-vs-rest aggregation: votes plus the confidences squashed into (-1/3, 1/3);
-4. per class the Platt sigmoid ``p_k = 1 / (1 + exp(a_k f_k + b_k))``, then normalised to sum 1.
+3. margins ``m_k = min_j d_kj`` (with ``d_jk = -d_kj``) and ``p = softmax(m / T)``; the label is
+   the most probable class. (``decision_function`` also gives scikit-learn's one-vs-rest values.)
+
+An SVM always answers with some class, and its probabilities say which known class is likeliest,
+not whether the object is one of them: a cup gets a confident "cream". So the model also keeps its
+training features and answers "unknown" when an object is far from every training instance of the
+class it was given: ``novelty`` = (distance in scaled feature space to the nearest training
+instance of the predicted class) / (that class's radius, the largest leave-one-out nearest-
+neighbour distance inside the class). Known objects score about 0.5 (at most ~1.5 on fresh
+renders), the paper's six test objects 2.2 and more; the limit is ``novelty_limit`` (default 2).
 
 The file is one ``.npz`` holding only numeric arrays plus the metadata as UTF-8 JSON bytes; it is
 read with ``np.load(allow_pickle=False)`` and ``json.loads``, so loading an untrusted file executes no
@@ -37,9 +49,14 @@ FORMAT = "ksyn-perception-svm"
 FORMAT_VERSION = 1
 UNKNOWN = "unknown"
 #: A detection whose best class probability is below this is labelled ``UNKNOWN``.
-DEFAULT_UNKNOWN_THRESHOLD = 0.35
+DEFAULT_UNKNOWN_THRESHOLD = 0.5
+#: Label smoothing of the temperature fit (see ``fit_temperature``).
+LABEL_SMOOTHING = 0.05
+#: ... and so is one whose novelty (see the module docstring) is above this.
+DEFAULT_NOVELTY_LIMIT = 2.0
 
-_ARRAYS = ("mean", "scale", "support_vectors", "dual_coef", "intercept", "n_support", "calib_a", "calib_b")
+_ARRAYS = ("mean", "scale", "support_vectors", "dual_coef", "intercept", "n_support",
+           "train_features", "train_labels", "class_radius")
 
 
 class Classifier:
@@ -53,7 +70,9 @@ class Classifier:
         self.meta = dict(meta)
         self.classes: tuple[str, ...] = tuple(meta["classes"])
         self.gamma = float(meta["gamma"])
+        self.temperature = float(meta["temperature"])
         self.unknown_threshold = float(meta.get("unknown_threshold", DEFAULT_UNKNOWN_THRESHOLD))
+        self.novelty_limit = float(meta.get("novelty_limit", DEFAULT_NOVELTY_LIMIT))
         a = self.arrays
         # which support vectors belong to which class (libsvm keeps them grouped by class)
         bounds = np.concatenate([[0], np.cumsum(a["n_support"])]).astype(int)
@@ -67,10 +86,10 @@ class Classifier:
     # -- fitting (scikit-learn) ---------------------------------------------------------------
     @classmethod
     def fit(cls, X: np.ndarray, y: Sequence[str], *, C: float = 10.0, gamma: float | str = "scale",
-            unknown_threshold: float = DEFAULT_UNKNOWN_THRESHOLD, seed: int = 0, cv: int = 5,
+            unknown_threshold: float = DEFAULT_UNKNOWN_THRESHOLD, novelty_limit: float = DEFAULT_NOVELTY_LIMIT,
+            seed: int = 0, cv: int = 5,
             meta: dict[str, Any] | None = None) -> Classifier:
         """Fit scaler, SVM and calibration on features ``X`` (n, F) with labels ``y``; returns the model."""
-        from sklearn.calibration import CalibratedClassifierCV
         from sklearn.model_selection import StratifiedKFold
         from sklearn.preprocessing import StandardScaler
         from sklearn.svm import SVC
@@ -79,28 +98,37 @@ class Classifier:
         y = np.asarray(y)
         if X.ndim != 2 or len(X) != len(y):
             raise ValueError(f"X must be (n, F) with one label per row; got X {X.shape} and {len(y)} labels")
-        if len(np.unique(y)) < 3:
+        classes, counts = np.unique(y, return_counts=True)
+        if len(classes) < 3:
             raise ValueError("need at least 3 classes to train the recognition model")
+        if counts.min() < 2:
+            raise ValueError(f"need at least 2 instances of every class to calibrate; "
+                             f"{classes[np.argmin(counts)]!r} has {counts.min()}")
         scaler = StandardScaler().fit(X)
         Z = scaler.transform(X)
-        folds = StratifiedKFold(n_splits=cv, shuffle=True, random_state=seed)
-        model = CalibratedClassifierCV(SVC(kernel="rbf", C=C, gamma=gamma, random_state=seed),
-                                       method="sigmoid", cv=folds, ensemble=False).fit(Z, y)
-        calibrated = model.calibrated_classifiers_[0]
-        svc = calibrated.estimator
+        svc = SVC(kernel="rbf", C=C, gamma=gamma).fit(Z, y)
+        # the temperature is fit on margins of instances the fold's SVM did not see
+        folds = StratifiedKFold(n_splits=int(min(cv, counts.min())), shuffle=True, random_state=seed)
+        held_out = np.zeros((len(y), len(classes)))
+        for fit_rows, test_rows in folds.split(Z, y):
+            fold = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(Z[fit_rows], y[fit_rows])
+            held_out[test_rows] = margins_from_ovo(fold.decision_function(Z[test_rows]), len(classes))
+        temperature = fit_temperature(held_out, np.searchsorted(classes, y))
+        labels = np.searchsorted(svc.classes_, y)
         arrays = {
             "mean": scaler.mean_, "scale": scaler.scale_,
             "support_vectors": svc.support_vectors_, "dual_coef": svc._dual_coef_,
             "intercept": svc._intercept_, "n_support": svc._n_support.astype(np.int64),
-            "calib_a": np.array([c.a_ for c in calibrated.calibrators], float),
-            "calib_b": np.array([c.b_ for c in calibrated.calibrators], float),
+            "train_features": Z, "train_labels": labels.astype(np.int64),
+            "class_radius": _class_radii(Z, labels, len(svc.classes_)),
         }
         info = {"format": FORMAT, "version": FORMAT_VERSION, "classes": [str(c) for c in svc.classes_],
-                "gamma": float(svc._gamma), "C": float(C), "kernel": "rbf",
-                "unknown_threshold": float(unknown_threshold), "n_train": int(len(X))}
+                "gamma": float(svc._gamma), "C": float(C), "kernel": "rbf", "temperature": temperature,
+                "unknown_threshold": float(unknown_threshold), "novelty_limit": float(novelty_limit),
+                "n_train": int(len(X))}
         info.update(meta or {})
         out = cls(arrays, info)
-        out.sklearn_model = (scaler, model)   # kept for tests that compare with scikit-learn
+        out.sklearn_model = (scaler, svc)   # kept for tests that compare with scikit-learn
         return out
 
     # -- prediction (numpy only) ---------------------------------------------------------------
@@ -130,6 +158,10 @@ class Classifier:
                 p += 1
         return out
 
+    def margins(self, features: np.ndarray) -> np.ndarray:
+        """Each class's worst one-vs-one decision value, shape (n, k) (see the module docstring)."""
+        return margins_from_ovo(self.decision_function_ovo(features), len(self.classes))
+
     def decision_function(self, features: np.ndarray) -> np.ndarray:
         """scikit-learn's one-vs-rest decision values (votes + squashed confidences), shape (n, k)."""
         dec = self.decision_function_ovo(features)
@@ -148,24 +180,37 @@ class Classifier:
 
     def predict_proba(self, features: np.ndarray) -> np.ndarray:
         """Calibrated class probabilities, shape (n, k), rows summing to 1, columns in ``classes`` order."""
-        f = self.decision_function(features)
-        with np.errstate(over="ignore"):
-            p = 1.0 / (1.0 + np.exp(self.arrays["calib_a"] * f + self.arrays["calib_b"]))
-        total = p.sum(axis=1, keepdims=True)
-        return np.divide(p, total, out=np.full_like(p, 1.0 / p.shape[1]), where=total != 0)
+        return softmax(self.margins(features) / self.temperature)
+
+    def novelty(self, features: np.ndarray, class_index: np.ndarray | None = None) -> np.ndarray:
+        """How far each object is from the training instances of its class (see the module docstring).
+
+        ``class_index`` (n,): the class to measure against; default the most probable one.
+        """
+        a = self.arrays
+        X = self._check(features)
+        if class_index is None:
+            class_index = self.predict_proba(X).argmax(axis=1)
+        Z = (X - a["mean"]) / a["scale"]
+        T = a["train_features"]
+        d2 = np.einsum("ij,ij->i", Z, Z)[:, None] + np.einsum("ij,ij->i", T, T)[None, :] - 2.0 * Z @ T.T
+        d2 = np.where(a["train_labels"][None, :] == np.asarray(class_index)[:, None], d2, np.inf)
+        return np.sqrt(np.maximum(d2.min(axis=1), 0.0)) / a["class_radius"][class_index]
 
     def predict(self, features: np.ndarray) -> list[tuple[str, float, dict[str, float]]]:
         """``(label, score, probabilities)`` per feature vector (one vector (F,) or a batch (n, F)).
 
         ``label`` is the most probable class, or ``"unknown"`` when its probability ``score`` is
-        below ``unknown_threshold``; ``probabilities`` maps every class to its probability.
+        below ``unknown_threshold`` or its ``novelty`` above ``novelty_limit``; ``probabilities``
+        maps every class to its probability.
         """
         P = self.predict_proba(features)
+        best_all = P.argmax(axis=1)
+        novel = self.novelty(features, best_all) > self.novelty_limit
         out = []
-        for row in P:
-            best = int(np.argmax(row))
+        for row, best, is_novel in zip(P, best_all, novel, strict=True):
             score = float(row[best])
-            label = self.classes[best] if score >= self.unknown_threshold else UNKNOWN
+            label = self.classes[best] if score >= self.unknown_threshold and not is_novel else UNKNOWN
             out.append((label, score, {c: float(v) for c, v in zip(self.classes, row, strict=True)}))
         return out
 
@@ -234,9 +279,10 @@ def _check_shapes(d: dict[str, np.ndarray], meta: dict[str, Any], name: str) -> 
     classes = meta.get("classes")
     if not isinstance(classes, list) or len(classes) < 2 or not all(isinstance(c, str) for c in classes):
         raise ModelFileError("metadata 'classes' must be a list of at least 2 names", name)
-    gamma = meta.get("gamma")
-    if not isinstance(gamma, int | float) or not gamma > 0:
-        raise ModelFileError(f"metadata 'gamma' must be a positive number, got {gamma!r}", name)
+    for key in ("gamma", "temperature"):
+        value = meta.get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < float("inf"):
+            raise ModelFileError(f"metadata {key!r} must be a positive number, got {value!r}", name)
     k = len(classes)
     for key in _ARRAYS:
         if d[key].dtype.kind not in "fiu":
@@ -245,23 +291,84 @@ def _check_shapes(d: dict[str, np.ndarray], meta: dict[str, Any], name: str) -> 
             raise ModelFileError(f"array {key!r} holds NaN or infinite values", name)
     F = d["mean"].shape[0] if d["mean"].ndim == 1 else -1
     n_sv = int(d["n_support"].sum()) if d["n_support"].ndim == 1 else -1
+    n_train = d["train_labels"].shape[0] if d["train_labels"].ndim == 1 else -1
     expected = {"mean": (F,), "scale": (F,), "support_vectors": (n_sv, F), "dual_coef": (k - 1, n_sv),
-                "intercept": (k * (k - 1) // 2,), "n_support": (k,), "calib_a": (k,), "calib_b": (k,)}
+                "intercept": (k * (k - 1) // 2,), "n_support": (k,), "train_features": (n_train, F), "train_labels": (n_train,), "class_radius": (k,)}
     for key, shape in expected.items():
-        if F <= 0 or n_sv <= 0 or d[key].shape != shape:
+        if F <= 0 or n_sv <= 0 or n_train <= 0 or d[key].shape != shape:
             raise ModelFileError(f"array {key!r} has shape {d[key].shape}, expected {shape} "
                                  f"for {k} classes and {F} features", name)
-    if np.any(d["scale"] <= 0) or np.any(d["n_support"] < 0):
-        raise ModelFileError("array 'scale' must be positive and 'n_support' non-negative", name)
+    if np.any(d["scale"] <= 0) or np.any(d["n_support"] < 0) or np.any(d["class_radius"] <= 0):
+        raise ModelFileError("arrays 'scale' and 'class_radius' must be positive, 'n_support' non-negative", name)
+    labels = d["train_labels"]
+    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() >= k or len(np.unique(labels)) != k:
+        raise ModelFileError(f"array 'train_labels' must hold every class index 0..{k - 1}", name)
+
+
+def margins_from_ovo(dec: np.ndarray, k: int) -> np.ndarray:
+    """``m_k = min_j d_kj`` from one-vs-one values (n, k(k-1)/2) in libsvm's pair order, shape (n, k)."""
+    i, j = np.triu_indices(k, 1)          # (0,1), (0,2), ..., (k-2,k-1): libsvm's order
+    D = np.full((len(dec), k, k), np.inf)
+    D[:, i, j] = dec
+    D[:, j, i] = -dec
+    return D.min(axis=2)
+
+
+def softmax(f: np.ndarray) -> np.ndarray:
+    """Row-wise softmax, shifted by the row maximum so that exp never overflows."""
+    e = np.exp(f - f.max(axis=1, keepdims=True))
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def fit_temperature(decision: np.ndarray, labels: np.ndarray, smoothing: float = LABEL_SMOOTHING) -> float:
+    """The T > 0 that maximises the likelihood of ``labels`` under softmax(decision / T).
+
+    The targets are smoothed (1 - ``smoothing`` on the label, the rest spread evenly): on cleanly
+    separated training data the plain maximum-likelihood T goes to 0 and every answer would claim
+    certainty; smoothing caps the confidence of a clear answer near 1 - ``smoothing``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    k = decision.shape[1]
+    target = np.full(decision.shape, smoothing / (k - 1))
+    target[np.arange(len(labels)), labels] = 1.0 - smoothing
+
+    def nll(log_t: float) -> float:
+        z = decision / np.exp(log_t)
+        z = z - z.max(axis=1, keepdims=True)
+        log_p = z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+        return float(-np.mean(np.sum(target * log_p, axis=1)))
+
+    # a bounded search over log T: T from 0.01 to 100 decision units
+    res = minimize_scalar(nll, bounds=(np.log(0.01), np.log(100.0)), method="bounded")
+    return float(np.exp(res.x))
+
+
+def _class_radii(Z: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+    """Per class the largest leave-one-out nearest-neighbour distance inside the class (scaled space).
+
+    A class radius of 0 (duplicate instances) would make every new instance infinitely novel: radii
+    are floored at a tenth of the median radius.
+    """
+    radii = np.zeros(k)
+    for c in range(k):
+        Zc = Z[labels == c]
+        d = np.linalg.norm(Zc[:, None, :] - Zc[None, :, :], axis=2)
+        np.fill_diagonal(d, np.inf)
+        radii[c] = d.min(axis=1).max() if len(Zc) > 1 else 0.0
+    floor = 0.1 * np.median(radii[radii > 0]) if np.any(radii > 0) else 1.0
+    return np.maximum(radii, floor)
 
 
 # -- the default model ---------------------------------------------------------------------------
 def default_model_settings() -> dict[str, Any]:
     """The settings of the cached default model (they key its file name)."""
     from ksyn_runtime.perception.features import N_FEATURES
+    from ksyn_runtime.perception.pipeline import PipelineParams
     from ksyn_runtime.perception.training import DEFAULT_TRAINING
 
-    return {**DEFAULT_TRAINING, "n_features": N_FEATURES}
+    # the pipeline's settings shape the training clusters: a change of its defaults retrains
+    return {**DEFAULT_TRAINING, "n_features": N_FEATURES, "pipeline": PipelineParams().to_dict()}
 
 
 def default_model_path() -> Path:
@@ -272,7 +379,7 @@ def default_model_path() -> Path:
 
 
 def ensure_default_model(progress: Callable[[str], None] | None = None) -> Path:
-    """The default model's path, training it first (about half a minute) when it is not cached."""
+    """The default model's path, training it first (20..40 s on 2 cores) when it is not cached."""
     path = default_model_path()
     if path.is_file():
         try:

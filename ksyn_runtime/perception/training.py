@@ -2,13 +2,18 @@
 
 As the paper (Sec. III-B): each of the 24 training objects in 10 orientations, 240 instances. Each
 instance is the object alone on the table at a random position and yaw, rendered by the simulated
-D435 (``ksyn_sim.camera``, with its depth and colour noise), and segmented with the ray caster's
-ground truth: the pixels whose ray hit the object (hit ids), minus the points within
-``TABLE_MARGIN_M`` of the table plane, which plane removal strips from a real cluster too. Features
-are computed with the table plane, as ``detect`` does. Evaluation renders fresh instances: another
-seed, so other positions, orientations and noise.
+D435 (``ksyn_sim.camera``, with its depth and colour noise), and segmented in one of two ways:
 
-The renderer belongs to the ``sim`` plugin; it is imported when data is made, not with this module.
+- ``"ground-truth"`` (default, fast): the pixels whose ray hit the object (the ray caster's hit
+  ids), minus the points less than ``table_margin_m()`` above the table, which ``detect`` strips
+  as table too (its ``PipelineParams.min_height_m``). Only the pixels around the object are cast.
+- ``"pipeline"``: the real ``detect`` (plane, clustering, refinement) on a window of the frame
+  with plenty of table around the object; the cluster overlapping the object's pixels best
+  (IoU >= 0.5) is the instance. Slower; it measures recognition as the runtime sees it.
+
+Features are computed with the table plane, as ``detect`` does. Evaluation renders fresh
+instances: another seed, so other positions, orientations and noise. The renderer belongs to the
+``sim`` plugin; it is imported when data is made, not with this module.
 """
 
 from __future__ import annotations
@@ -22,10 +27,11 @@ import numpy as np
 from ksyn_runtime.errors import PluginError
 from ksyn_runtime.objects import TRAINING_OBJECTS
 from ksyn_runtime.perception.classifier import Classifier
-from ksyn_runtime.perception.features import MIN_POINTS, compute_features
+from ksyn_runtime.perception.features import MIN_POINTS, N_FEATURES, compute_features
 
-#: Points closer than this to the table plane are not part of an object (plane-removal threshold).
-TABLE_MARGIN_M = 0.004
+SEGMENTATIONS = ("ground-truth", "pipeline")
+#: Table pixels around the object in "pipeline" mode, so that the plane fit has enough of the table.
+PIPELINE_MARGIN_PX = 60
 #: Where on the table training objects stand (base frame, metres): the middle of the camera's view.
 X_RANGE_M = (0.32, 0.60)
 Y_RANGE_M = (-0.22, 0.22)
@@ -33,8 +39,8 @@ Y_RANGE_M = (-0.22, 0.22)
 EVAL_SEED_OFFSET = 1000
 
 #: The settings of the default model (also the key of its cache file).
-DEFAULT_TRAINING: dict[str, Any] = {"n_orientations": 10, "seed": 0, "C": 10.0, "segmentation": "ground-truth",
-                                    "table_margin_m": TABLE_MARGIN_M, "data_version": 1}
+DEFAULT_TRAINING: dict[str, Any] = {"n_orientations": 10, "seed": 0, "C": 10.0, "segmentation": "pipeline",
+                                    "data_version": 3}
 
 Progress = Callable[[str], None]
 
@@ -47,6 +53,14 @@ class Dataset:
     y: list[str]
     poses: list[tuple[float, float, float]]
     n_points: list[int]
+    missed: list[str]          # instances segmentation did not find (pipeline mode), by object
+
+
+def table_margin_m() -> float:
+    """Object points start this high above the table: ``detect``'s ``min_height_m``."""
+    from ksyn_runtime.perception.pipeline import PipelineParams
+
+    return float(PipelineParams().min_height_m)
 
 
 def table_plane_camera(cam2base: np.ndarray, table_z_m: float) -> np.ndarray:
@@ -68,77 +82,132 @@ def _sim():
     return camera, scene
 
 
-def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int) -> tuple[np.ndarray, np.ndarray,
-                                                                                         np.ndarray]:
-    """One object alone on the table: its segmented points, colours and the table plane (camera frame)."""
+def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *, pipeline: bool = False
+                    ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """One render of ``name`` alone on the table, segmented by ground truth and (if asked) by ``detect``.
+
+    Returns ``{"ground-truth": (points, colours, plane), "pipeline": (...) or None}`` in the camera
+    frame; the pipeline entry is None when not asked for or when no cluster overlaps the object's
+    pixels at IoU >= 0.5.
+    """
     camera, scene_mod = _sim()
     scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}])
-    window = camera.object_window(scene, 0)
-    renderer = camera.SceneRenderer(scene, window=window)
+    margin = PIPELINE_MARGIN_PX if pipeline else 6
+    renderer = camera.SceneRenderer(scene, window=camera.object_window(scene, 0, margin_px=margin))
     cloud, labels = renderer.frame(np.random.default_rng(seed))
+    truth = labels == 1
     plane = table_plane_camera(scene["cam2base"], scene["table"]["height_m"])
-    mask = labels == 1
-    pts = cloud.points[mask].astype(np.float64)
-    keep = pts @ plane[:3] + plane[3] > TABLE_MARGIN_M
-    return pts[keep], cloud.colors[mask][keep], plane
+    pts = cloud.points[truth].astype(np.float64)
+    keep = pts @ plane[:3] + plane[3] > table_margin_m()
+    out: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray] | None] = {
+        "ground-truth": (pts[keep], cloud.colors[truth][keep], plane), "pipeline": None}
+    if pipeline:
+        from ksyn_runtime.perception.pipeline import detect
+
+        result = detect(cloud)
+        best, best_iou = None, 0.5
+        n_truth = np.count_nonzero(truth)
+        for det in result.detections:
+            inter = np.count_nonzero(truth[det.indices])
+            iou = inter / (len(det.indices) + n_truth - inter)
+            if iou >= best_iou:
+                best, best_iou = det, iou
+        if best is not None and result.plane is not None:
+            out["pipeline"] = (cloud.points[best.indices].astype(np.float64), cloud.colors[best.indices],
+                               np.asarray(result.plane, float))
+    return out
+
+
+def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int,
+                    segmentation: str = "ground-truth") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One object alone on the table: its segmented points, colours and the table plane (camera frame).
+
+    With ``segmentation="pipeline"``: ``detect``'s best-matching cluster, or 0 points when it
+    found none.
+    """
+    if segmentation not in SEGMENTATIONS:
+        raise ValueError(f"unknown segmentation {segmentation!r}; use one of {', '.join(SEGMENTATIONS)}")
+    seg = render_segments(name, x, y, yaw_rad, seed, pipeline=segmentation == "pipeline")[segmentation]
+    return seg if seg is not None else (np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(4))
 
 
 def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int = 10, seed: int = 0,
-                 progress: Progress | None = None) -> Dataset:
+                 progress: Progress | None = None, segmentation: str = "ground-truth",
+                 fallback: bool = False) -> Dataset:
     """Render ``n_orientations`` instances of each object and compute their features.
 
     Yaws are spread over the full turn (one per sector of 2π/n, at a random place in it); positions
-    are uniform in ``X_RANGE_M`` × ``Y_RANGE_M``; every instance has its own noise.
+    are uniform in ``X_RANGE_M`` × ``Y_RANGE_M``; every instance has its own noise. With
+    ``fallback``, an instance the pipeline misses is taken with its ground-truth segment instead
+    (and still listed in ``missed``), so that every object keeps its training instances.
     """
+    if segmentation not in SEGMENTATIONS:
+        raise ValueError(f"unknown segmentation {segmentation!r}; use one of {', '.join(SEGMENTATIONS)}")
     rng = np.random.default_rng(seed)
-    X, y, poses, counts = [], [], [], []
+    X, y, poses, counts, missed = [], [], [], [], []
     total = len(objects) * n_orientations
     for i, name in enumerate(objects):
         for k in range(n_orientations):
             yaw = 2 * np.pi * (k + rng.random()) / n_orientations
             px, py = rng.uniform(*X_RANGE_M), rng.uniform(*Y_RANGE_M)
-            pts, cols, plane = render_instance(name, px, py, yaw, int(rng.integers(2**31)))
-            if len(pts) < MIN_POINTS:
-                continue
+            segs = render_segments(name, px, py, yaw, int(rng.integers(2**31)), pipeline=segmentation == "pipeline")
+            done = i * n_orientations + k + 1
+            seg = segs[segmentation]
+            if seg is None or len(seg[0]) < MIN_POINTS:
+                missed.append(name)
+                seg = segs["ground-truth"] if fallback else None
+                if seg is None or len(seg[0]) < MIN_POINTS:
+                    continue
+            pts, cols, plane = seg
             X.append(compute_features(pts, cols, plane))
             y.append(name)
             poses.append((float(px), float(py), float(yaw)))
             counts.append(len(pts))
-            done = i * n_orientations + k + 1
             if progress and (done % 24 == 0 or done == total):
                 progress(f"rendered {done}/{total} instances")
-    return Dataset(np.asarray(X), y, poses, counts)
+    return Dataset(np.asarray(X).reshape(-1, N_FEATURES), y, poses, counts, missed)
 
 
 def train(*, n_orientations: int = 10, seed: int = 0, C: float = 10.0, objects: Sequence[str] = TRAINING_OBJECTS,
-          progress: Progress | None = None) -> tuple[Classifier, Dataset]:
+          segmentation: str = "pipeline", progress: Progress | None = None) -> tuple[Classifier, Dataset]:
     """Render the training set and fit the recognition model; returns the model and its data."""
-    data = make_dataset(objects, n_orientations, seed, progress)
+    # the pipeline misses some thin objects (a 10 mm phone against its 1 cm table band): fall back
+    data = make_dataset(objects, n_orientations, seed, progress, segmentation, fallback=True)
+    if progress and data.missed:
+        progress(f"the pipeline missed {len(data.missed)} instances ({', '.join(sorted(set(data.missed)))}); "
+                 "using their ground-truth segments")
     if progress:
         progress(f"fitting the SVM on {len(data.y)} instances of {len(set(data.y))} objects")
     meta = {"training": {"n_orientations": n_orientations, "seed": seed, "objects": list(objects),
-                         "segmentation": DEFAULT_TRAINING["segmentation"], "table_margin_m": TABLE_MARGIN_M}}
+                         "segmentation": segmentation, "table_margin_m": table_margin_m(),
+                         "missed": data.missed}}
     return Classifier.fit(data.X, data.y, C=C, seed=seed, meta=meta), data
 
 
 def train_default(progress: Progress | None = None) -> tuple[Classifier, Dataset]:
     """The default model (``DEFAULT_TRAINING``)."""
     s = DEFAULT_TRAINING
-    return train(n_orientations=s["n_orientations"], seed=s["seed"], C=s["C"], progress=progress)
+    return train(n_orientations=s["n_orientations"], seed=s["seed"], C=s["C"], segmentation=s["segmentation"],
+                 progress=progress)
 
 
 def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SEED_OFFSET,
-             objects: Sequence[str] | None = None, progress: Progress | None = None) -> dict[str, Any]:
+             objects: Sequence[str] | None = None, segmentation: str = "pipeline",
+             progress: Progress | None = None) -> dict[str, Any]:
     """Accuracy and the row-normalised confusion matrix of ``model`` on freshly rendered instances.
 
     ``accuracy`` counts an "unknown" answer as wrong; ``top1_accuracy`` takes the most probable class
-    regardless of the unknown threshold. ``confusion[i][j]``: the fraction of class i labelled j
-    (columns: ``classes`` then "unknown").
+    regardless of the unknown threshold; ``end_to_end_accuracy`` also counts the instances the
+    segmentation missed as wrong. ``confusion[i][j]``: the fraction of class i labelled j
+    (columns: ``classes`` then "unknown"). Instances the segmentation missed (pipeline mode) are
+    counted in ``missed`` and left out of the accuracy.
     """
     from ksyn_runtime.perception.classifier import UNKNOWN
 
     objects = list(objects) if objects is not None else list(model.classes)
-    data = make_dataset(objects, n_orientations, seed, progress)
+    data = make_dataset(objects, n_orientations, seed, progress, segmentation)
+    if not data.y:
+        raise ValueError("evaluation found no instance to classify (segmentation missed every object)")
     results = model.predict(data.X)
     labels = [r[0] for r in results]
     top1 = [model.classes[int(np.argmax([r[2][c] for c in model.classes]))] for r in results]
@@ -155,9 +224,13 @@ def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SE
                 for t, p, r in zip(data.y, labels, results, strict=True) if t != p]
     return {"accuracy": float(correct.mean()), "top1_accuracy": float(correct1.mean()), "n": len(data.y),
             "unknown_rate": float(np.mean([p == UNKNOWN for p in labels])), "seed": seed,
+            "segmentation": segmentation, "missed": len(data.missed), "missed_objects": sorted(set(data.missed)),
             "n_orientations": n_orientations, "rows": rows, "columns": columns,
             "confusion": confusion.round(4).tolist(),
-            "per_class_accuracy": {r: float(confusion[i, col[r]]) if r in col else 0.0 for i, r in enumerate(rows)},
+            # classes with no segmented instance (all missed) have no accuracy: None
+            "per_class_accuracy": {r: (float(confusion[i, col[r]]) if r in col else 0.0) if counts[i].sum() else None
+                                   for i, r in enumerate(rows)},
+            "end_to_end_accuracy": float(correct.sum() / (len(data.y) + len(data.missed))),
             "mistakes": mistakes}
 
 
@@ -169,7 +242,8 @@ def plot_confusion(result: dict[str, Any], path: str, title: str = "") -> None:
     import matplotlib.pyplot as plt
 
     M = np.asarray(result["confusion"])
-    rows, cols = result["rows"], result["columns"]
+    cols = result["columns"]
+    rows = [r if result["per_class_accuracy"].get(r) is not None else f"{r} (not segmented)" for r in result["rows"]]
     if not any(M[:, -1]):       # no "unknown" answers: drop the empty column
         M, cols = M[:, :-1], cols[:-1]
     fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3, 0.42 * len(rows) + 2.5))

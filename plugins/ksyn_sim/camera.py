@@ -119,44 +119,47 @@ class SceneRenderer:
         for m in meshes:
             rc.add_triangles(o3d.core.Tensor(m.vertices), o3d.core.Tensor(m.triangles))
         fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
-        uu, vv = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
+        h, w = v1 - v0, u1 - u0
+        n_px = h * w
         # ray directions with unit z in the camera frame, so the hit distance is the depth z
-        dirs_cam = np.stack([(uu - cx) / fx, (vv - cy) / fy, np.ones_like(uu)], axis=-1).reshape(-1, 3)
-        dirs = dirs_cam @ R.T
-        rays = np.hstack([np.broadcast_to(origin, dirs.shape), dirs]).astype(np.float32)
+        dirs_cam = np.empty((h, w, 3), np.float32)
+        dirs_cam[..., 0] = ((np.arange(u0, u1) - cx) / fx)[None, :]
+        dirs_cam[..., 1] = ((np.arange(v0, v1) - cy) / fy)[:, None]
+        dirs_cam[..., 2] = 1.0
+        dirs_cam = dirs_cam.reshape(-1, 3)
+        rays = np.empty((n_px, 6), np.float32)
+        rays[:, :3] = origin
+        rays[:, 3:] = dirs_cam @ R.T.astype(np.float32)
         hit = rc.cast_rays(o3d.core.Tensor(rays))
-        z = hit["t_hit"].numpy().astype(np.float64)
-        gid = hit["geometry_ids"].numpy().astype(np.int64)
-        normals = hit["primitive_normals"].numpy().astype(np.float64)
+        z = hit["t_hit"].numpy()
         valid = np.isfinite(z)
-        gid = np.where(valid, gid, -1)
-        lab = np.full(z.shape, LABEL_NONE, np.int32)
-        colors = np.zeros((z.size, 3))
-        label_of = np.asarray(labels, np.int32)
-        color_of = np.asarray([m.color for m in meshes], float)
-        lab[valid] = label_of[gid[valid]]
+        vi = np.flatnonzero(valid)
+        gid = hit["geometry_ids"].numpy()[vi].astype(np.int64)
+        normals = hit["primitive_normals"].numpy()[vi]
+        lab = np.full(n_px, LABEL_NONE, np.int32)
+        lab[vi] = np.asarray(labels, np.int32)[gid]
         # Lambert shading: overhead light (from +z, slightly forward) plus a head light along the view
-        light = np.array([-0.3, 0.0, 1.0]) / np.linalg.norm([-0.3, 0.0, 1.0])
-        view = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        n = normals[valid]
-        shade = 0.30 + 0.50 * np.abs(n @ light) + 0.25 * np.abs(np.sum(n * view[valid], axis=1))
-        colors[valid] = color_of[gid[valid]] * np.clip(shade, 0.0, 1.05)[:, None]
+        light = (np.array([-0.3, 0.0, 1.0]) / np.linalg.norm([-0.3, 0.0, 1.0])).astype(np.float32)
+        d_valid = rays[vi, 3:]
+        view_cos = np.abs(np.einsum("ij,ij->i", normals, d_valid)) / np.linalg.norm(d_valid, axis=1)
+        shade = np.clip(0.30 + 0.50 * np.abs(normals @ light) + 0.25 * view_cos, 0.0, 1.05)
+        color_of = np.asarray([m.color for m in meshes], np.float32)
+        srgb = np.zeros((n_px, 3), np.float32)
+        srgb[vi] = _srgb(color_of[gid] * shade[:, None])
 
         # stereo shadow: the segment from the hit point to the second imager must be free
-        shadow = np.zeros(z.size, bool)
-        if valid.any():
-            pts = origin + dirs[valid] * z[valid, None]
-            second = origin + R[:, 0] * BASELINE_M
-            to_second = second - pts
+        shadow = np.zeros(n_px, bool)
+        if len(vi):
+            pts = origin + d_valid * z[vi, None]
+            to_second = (origin + R[:, 0] * BASELINE_M) - pts
             dist = np.linalg.norm(to_second, axis=1)
-            start = pts + to_second / dist[:, None] * 1e-4
-            srays = np.hstack([start, to_second / dist[:, None]]).astype(np.float32)
+            srays = np.empty((len(vi), 6), np.float32)
+            srays[:, 3:] = to_second / dist[:, None]
+            srays[:, :3] = pts + srays[:, 3:] * 1e-4
             t2 = rc.cast_rays(o3d.core.Tensor(srays))["t_hit"].numpy()
-            shadow[np.flatnonzero(valid)] = t2 < dist - 2e-3
-        h, w = v1 - v0, u1 - u0
-        zi = z.reshape(h, w)
-        far_edge, near_edge = self._edges(zi)
-        return {"z": z, "dirs_cam": dirs_cam, "labels": lab, "srgb": _srgb(colors),
+            shadow[vi] = t2 < dist - 2e-3
+        far_edge, near_edge = self._edges(z.reshape(h, w))
+        return {"z": z, "dirs_cam": dirs_cam, "labels": lab, "srgb": srgb,
                 "fixed_invalid": (~valid) | shadow | far_edge.ravel(), "near_edge": near_edge.ravel()}
 
     def _edges(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -192,16 +195,16 @@ class SceneRenderer:
         z_true = s["z"]
         n = z_true.size
         with np.errstate(invalid="ignore"):
-            z = z_true + self.noise.k_per_m * z_true * z_true * rng.standard_normal(n)
+            z = z_true + np.float32(self.noise.k_per_m) * z_true * z_true * rng.standard_normal(n, dtype=np.float32)
             invalid = s["fixed_invalid"] | (z < RANGE_M[0]) | (z > RANGE_M[1])
-        invalid |= s["near_edge"] & (rng.random(n) < self.noise.edge_dropout)
+        invalid |= s["near_edge"] & (rng.random(n, dtype=np.float32) < self.noise.edge_dropout)
         z[invalid] = np.nan
         pts = s["dirs_cam"] * z[:, None]
-        col = s["srgb"] + self.noise.color_noise * rng.standard_normal((n, 3))
+        col = s["srgb"] + np.float32(self.noise.color_noise) * rng.standard_normal((n, 3), dtype=np.float32)
         colors = np.clip(np.rint(col), 0, 255).astype(np.uint8)
         u0, v0, u1, v1 = self.window
         labels = np.where(invalid, LABEL_NONE, s["labels"]).astype(np.int32)
-        cloud = Cloud(points=pts.astype(np.float32), colors=colors, frame_id="camera", stamp_s=stamp_s,
+        cloud = Cloud(points=pts, colors=colors, frame_id="camera", stamp_s=stamp_s,
                       width=u1 - u0, height=v1 - v0, seq=seq)
         return cloud, labels
 
