@@ -18,6 +18,8 @@ from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 from ksyn_runtime.registry import get_plugin_manager
 
 INDEX = 3
+#: Reply deadline: generous, so a loaded machine never turns into a link fault the test did not ask for.
+TIMEOUT_S = 0.3
 #: The index finger meets the virtual object at vendor angle 600; 3 g per unit of further closing.
 CONTACT = (None, None, None, 600, None, None)
 
@@ -54,7 +56,7 @@ def emu() -> Iterator[RH56Emulator]:
 
 @pytest.fixture
 def hand(emu: RH56Emulator) -> Iterator[InspireHand]:
-    h = InspireHand(port=emu.port, fault_retry_s=0.05)
+    h = InspireHand(port=emu.port, fault_retry_s=0.05, timeout_s=TIMEOUT_S)
     h.connect()
     try:
         yield h
@@ -113,7 +115,7 @@ def test_follow_stops_index_on_force_threshold(hand: InspireHand, emu: RH56Emula
 def test_software_current_stop_ends_contact_goal(emu: RH56Emulator) -> None:
     """With the hand's force threshold out of the way (9.8 N), the software current threshold stops the
     index: the goal (stop_on_contact) ends 'contact', well below the hand's own threshold."""
-    hand = InspireHand(port=emu.port, speed=0.25)
+    hand = InspireHand(port=emu.port, speed=0.25, timeout_s=TIMEOUT_S)
     hand.connect()
     try:
         goal = close_goal("pinch", fingers=(INDEX,), force_limit_n=np.full(6, 9.8),

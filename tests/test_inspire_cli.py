@@ -29,7 +29,11 @@ def emu() -> Iterator[RH56Emulator]:
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
+    """``ksyn *argv`` in process; a generous reply deadline unless the test gives one."""
+    argv_list = list(argv)
+    if argv_list[0] == "hand" and argv_list[1] != "scan" and "--timeout-ms" not in argv_list:
+        argv_list += ["--timeout-ms", "300"]
+    code = main(argv_list)
     out, err = capsys.readouterr()
     return code, out, err
 
@@ -106,7 +110,7 @@ def test_set_new_id_with_yes(emu: RH56Emulator, capsys: pytest.CaptureFixture[st
 
 def test_scan_lists_answering_ids(emu: RH56Emulator, capsys: pytest.CaptureFixture[str]) -> None:
     """Hands 1 and 3 share the bus: scan finds exactly those; an empty range exits 1 with a hint."""
-    code, out, _ = run(capsys, "hand", "scan", "--port", emu.port, "--ids", "1-4", "--timeout-ms", "15")
+    code, out, _ = run(capsys, "hand", "scan", "--port", emu.port, "--ids", "1-4", "--timeout-ms", "100")
     assert code == 0
     assert out.splitlines() == [f"hand 1 answers on {emu.port}", f"hand 3 answers on {emu.port}"]
     code, out, err = run(capsys, "hand", "scan", "--port", emu.port, "--ids", "5,6", "--timeout-ms", "10")
@@ -169,7 +173,7 @@ def test_emulate_prints_pty_first_and_stops_on_sigterm() -> None:
         first = proc.stdout.readline().strip()
         assert first.startswith("PTY /dev/")
         port = first.split(" ", 1)[1]
-        assert main(["hand", "status", "--port", port, "--json"]) == 0
+        assert main(["hand", "status", "--port", port, "--json", "--timeout-ms", "300"]) == 0
         proc.send_signal(signal.SIGTERM)
         t0 = time.monotonic()
         assert proc.wait(timeout=10) == 0

@@ -15,8 +15,10 @@ from ksyn_inspire.registers import REGISTERS
 
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
 
+#: Reply deadline in these tests: generous, so a loaded machine never causes a retry the test did not ask for.
+TIMEOUT_S = 0.25
 #: Upper bound for any failing call in these tests: far above the driver's own deadlines, far below a hang.
-BOUND_S = 3.0
+BOUND_S = 5.0
 
 
 @pytest.fixture
@@ -27,7 +29,7 @@ def emu() -> Iterator[RH56Emulator]:
 
 @pytest.fixture
 def hand(emu: RH56Emulator) -> Iterator[InspireDriver]:
-    with InspireDriver(emu.port, timeout_s=0.05, retries=2) as d:
+    with InspireDriver(emu.port, timeout_s=TIMEOUT_S, retries=2) as d:
         yield d
 
 
@@ -81,7 +83,7 @@ def test_confirmation_guards_identity_and_flash(hand: InspireDriver, emu: RH56Em
     assert emu.write_count() == 0
     emu.sim.config.save_delay_s = 0.05
     hand.set_hand_id(2, confirm=True)
-    with InspireDriver(emu.port, hand_id=2) as two:
+    with InspireDriver(emu.port, hand_id=2, timeout_s=TIMEOUT_S) as two:
         assert two.read_register("HAND_ID") == [2]
         assert two.save(confirm=True) is True
     assert not hand.ping()
@@ -89,7 +91,7 @@ def test_confirmation_guards_identity_and_flash(hand: InspireDriver, emu: RH56Em
 
 def test_echo_is_skipped() -> None:
     """An adapter echoing the request: the driver skips ``EB 90 ...`` and reads the reply, no retry."""
-    with RH56Emulator(EmulatorConfig(echo=True, latency_s=0.001)) as e, InspireDriver(e.port) as d:
+    with RH56Emulator(EmulatorConfig(echo=True, latency_s=0.001)) as e, InspireDriver(e.port, timeout_s=TIMEOUT_S) as d:
         assert d.read_state().status == [255] * 6
         d.set_angles([500] * 6)
         assert d.retried == 0
@@ -149,11 +151,12 @@ def test_not_connected() -> None:
 def test_bad_frames_get_silence(emu: RH56Emulator) -> None:
     """Bad checksum, wrong ID, wrong header, unknown command: the emulator answers nothing;
     a good frame right after is answered byte-exactly (frame D -> ACK F of §3)."""
-    with serial.Serial(emu.port, 115200, timeout=0.05) as raw:
+    with serial.Serial(emu.port, 115200, timeout=0.05) as raw:   # a silence check waits 50 ms
         for bad in ("EB 90 01 04 11 0A 06 0C 33", "EB 90 02 04 11 0A 06 0C 32",
                     "EB 91 01 04 11 0A 06 0C 32", "EB 90 01 04 13 0A 06 0C 34"):
             raw.write(bytes.fromhex(bad))
             assert raw.read(20) == b"", bad
+        raw.timeout = 2.0                                          # answers return as soon as complete
         raw.write(bytes.fromhex("EB 90 01 0F 12 CE 05 E8 03 E8 03 E8 03 E8 03 E8 03 E8 03 77"))
         assert raw.read(9) == bytes.fromhex("90 EB 01 04 12 CE 05 01 EB")
         raw.write(bytes.fromhex("EB 90 01 04 11 0A 06 0C 32"))
@@ -162,7 +165,7 @@ def test_bad_frames_get_silence(emu: RH56Emulator) -> None:
 
 def test_partial_request_is_dropped(emu: RH56Emulator) -> None:
     """Half a request, then a pause: the emulator drops it and answers the next whole frame."""
-    with serial.Serial(emu.port, 115200, timeout=0.1) as raw:
+    with serial.Serial(emu.port, 115200, timeout=2.0) as raw:
         req = p.build_read(1, REGISTERS["TEMP"].address, 6)
         raw.write(req[:5])
         time.sleep(0.05)
@@ -173,7 +176,8 @@ def test_partial_request_is_dropped(emu: RH56Emulator) -> None:
 def test_two_hands_one_bus_share_port_and_lock() -> None:
     """Hands 1 and 3 on one port: one serial object, one lock; parallel threads never collide."""
     with RH56Emulator(EmulatorConfig(latency_s=0.001), extra_hand_ids=(3,)) as e, \
-            InspireDriver(e.port, hand_id=1) as one, InspireDriver(e.port, hand_id=3) as three:
+            InspireDriver(e.port, hand_id=1, timeout_s=TIMEOUT_S) as one, \
+            InspireDriver(e.port, hand_id=3, timeout_s=TIMEOUT_S) as three:
         assert one._shared is three._shared
         errors: list[Exception] = []
 

@@ -56,9 +56,10 @@ _MAX_FORCE_G = REGISTERS["FORCE_SET"].hi
 class InspireHand:
     """INSPIRE RH56 hand backend (kind ``hand``, name ``inspire``).
 
-    Parameters (cell ``hand.params``): ``port`` (required), ``hand_id`` (1), ``baudrate`` (115200),
-    ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.2), ``force_limit_n`` (default
-    per-finger force threshold, 8 N), ``current_limit_a`` (default software current threshold, 1 A),
+    Parameters (cell ``hand.params``, see ``InspireHandConfig``): ``port`` (required), ``hand_id`` (1),
+    ``baudrate`` (115200), ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.2),
+    ``force_limit_n`` (default per-finger force threshold, 8 N), ``current_limit_a`` (default software
+    current threshold, 1 A), ``contact_current_a`` (that of a stop_on_contact goal, 0.288 A),
     ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1). ``clock`` and ``cell`` come
     from the runtime.
     """
@@ -76,8 +77,6 @@ class InspireHand:
         if "port" not in params:
             raise UserInputError("hand inspire: parameter 'port' is required, e.g. --set hand.port=/dev/ttyUSB0 "
                                  "(or the PTY path printed by 'ksyn hand emulate')")
-        params.setdefault("force_limit_n", 8.0)
-        params.setdefault("current_limit_a", 1.0)
         try:
             self.config = InspireHandConfig(**params)
         except (TypeError, ValueError) as exc:
@@ -181,8 +180,10 @@ class InspireHand:
             self.stop_on_contact = bool(goal.stop_on_contact)
             self.force_limit = (np.full(hm.N_JOINTS, self.config.force_limit_n) if force_limit is None
                                 else force_limit)
-            self.current_limit = (np.full(hm.N_JOINTS, self.config.current_limit_a) if current_limit is None
-                                  else current_limit)
+            if current_limit is None:
+                current_limit = np.full(hm.N_JOINTS, self.config.contact_current_a if goal.stop_on_contact
+                                        else self.config.current_limit_a)
+            self.current_limit = current_limit
             self._set_register("FORCE_SET", self._force_grams(self.force_limit))
             self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * hm.N_JOINTS)
             self._start_motion("goal")

@@ -232,7 +232,7 @@ def _configure_scan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", required=True, help="serial device or PTY")
     p.add_argument("--ids", default="1-10", help="IDs to try: 1-10 (default), or 1,2,5")
     p.add_argument("--baud", type=int, default=115200, help="line rate in bit/s (default 115200)")
-    p.add_argument("--timeout-ms", type=float, default=20.0, help="deadline per ID (default 20)")
+    p.add_argument("--timeout-ms", type=float, default=20.0, help="deadline per attempt, 2 per ID (default 20)")
 
 
 def _run_scan(args: argparse.Namespace) -> int:
@@ -243,8 +243,8 @@ def _run_scan(args: argparse.Namespace) -> int:
     first = _driver(argparse.Namespace(port=args.port, hand_id=ids[0], baud=args.baud, timeout_ms=args.timeout_ms))
     with first:                                  # keeps the port open while each ID is tried
         for hid in ids:
-            with InspireDriver(args.port, hand_id=hid, baudrate=args.baud) as probe:
-                if probe.ping(timeout_s=args.timeout_ms / 1e3):
+            with InspireDriver(args.port, hand_id=hid, baudrate=args.baud, retries=1) as probe:
+                if probe.ping(timeout_s=args.timeout_ms / 1e3, retries=1):
                     found.append(hid)
                     print(f"hand {hid} answers on {args.port}")
     if not found:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ksyn_inspire.registers import BAUD_CODES
+from ksyn_runtime import hand_model as hm
 
 
 @dataclass(kw_only=True)
@@ -36,8 +37,11 @@ class InspireHandConfig(InspireDriverConfig):
     """The hand backend: the link plus the safety settings of its control loop."""
 
     watchdog_s: float = 0.2             # hold the posture when no command came for this long (wall time)
-    force_limit_n: float = 4.9          # default per-finger force threshold (FORCE_SET, 500 g)
-    current_limit_a: float = 0.6        # default per-finger software current threshold
+    force_limit_n: float = 8.0          # default per-finger force threshold (FORCE_SET, 816 g)
+    current_limit_a: float = 1.0        # default per-finger software current threshold (safety)
+    #: Current threshold of a stop_on_contact goal that names none: the grasp stop of the paper (the
+    #: shared hand model's current of a moving digit pressing with 2.38 N), as the simulated hand uses.
+    contact_current_a: float = float(hm.GRASP_CURRENT_THRESHOLD_A[0])
     speed: float = 1.0                  # SPEED_SET as a fraction of full speed, written on connect
     idle_period_s: float = 0.02         # state-read period while no goal is active
     fault_retry_s: float = 0.1          # period of reconnection reads after a link fault
@@ -48,7 +52,8 @@ class InspireHandConfig(InspireDriverConfig):
             raise ValueError(f"watchdog_s must be > 0, got {self.watchdog_s}")
         if not 0 < self.force_limit_n <= 9.80665:
             raise ValueError(f"force_limit_n must be in (0, 9.81] N (1000 g), got {self.force_limit_n}")
-        if not 0 < self.current_limit_a <= 1.5:
-            raise ValueError(f"current_limit_a must be in (0, 1.5] A, got {self.current_limit_a}")
+        for name in ("current_limit_a", "contact_current_a"):
+            if not 0 < getattr(self, name) <= 1.5:
+                raise ValueError(f"{name} must be in (0, 1.5] A, got {getattr(self, name)}")
         if not 0 < self.speed <= 1:
             raise ValueError(f"speed must be in (0, 1], got {self.speed}")

@@ -163,7 +163,8 @@ class InspireDriver:
                                           f"call connect() first")
         retries = self.config.retries if retries is None else retries
         timeout_s = self.config.timeout_s if timeout_s is None else timeout_s
-        budget = timeout_s + p.wire_time_s(len(request) + p.reply_length(request), self.config.baudrate)
+        wire_s = p.wire_time_s(len(request) + p.reply_length(request), self.config.baudrate)
+        budget = timeout_s + wire_s
         problems: list[str] = []
         for attempt in range(retries + 1):
             if attempt:
@@ -173,7 +174,12 @@ class InspireDriver:
                 try:
                     ser.reset_input_buffer()
                     ser.write(request)
-                    frame = self._read_reply(ser, request, time.monotonic() + budget, problems)
+                    sent = time.monotonic()
+                    # The reply cannot be complete before both frames crossed the wire: sleep that long
+                    # instead of waking for every chunk of bytes (fewer wake-ups, fewer GIL hand-overs
+                    # when another thread of the process computes).
+                    time.sleep(wire_s)
+                    frame = self._read_reply(ser, request, sent + budget, problems)
                 except _Timeout as exc:
                     problems.append(str(exc))
                     continue
@@ -332,10 +338,10 @@ class InspireDriver:
         """RESET_PARA: restore the factory parameters; needs ``confirm``."""
         self.write_register("RESET_PARA", [1], confirm=confirm)
 
-    def ping(self, timeout_s: float = 0.02) -> bool:
-        """Whether the hand answers a HAND_ID read within ``timeout_s`` (one attempt)."""
+    def ping(self, timeout_s: float = 0.02, retries: int = 0) -> bool:
+        """Whether the hand answers a HAND_ID read within ``timeout_s`` (1 + ``retries`` attempts)."""
         try:
-            self.transact(p.build_read(self.hand_id, REGISTERS["HAND_ID"].address, 1), retries=0,
+            self.transact(p.build_read(self.hand_id, REGISTERS["HAND_ID"].address, 1), retries=retries,
                           timeout_s=timeout_s)
         except NoReplyError:
             return False
