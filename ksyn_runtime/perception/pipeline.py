@@ -62,12 +62,13 @@ class PipelineParams:
     min_height_m: float = 0.01
     #: ... and no higher than this (things above are not on the table).
     max_height_m: float = 0.5
-    #: Voxel grid leaf for clustering.
-    voxel_m: float = 0.005
+    #: Voxel grid leaf for clustering (7.5 mm: the same mOSD F1 and bench clusters as 5 mm, with
+    #: a third of the voxels to cluster and refine).
+    voxel_m: float = 0.0075
     #: ε of Eq. 5, the neighbour radius between voxels.
-    cluster_eps_m: float = 0.015
+    cluster_eps_m: float = 0.02
     #: MinPts: the fewest voxels a cluster may have.
-    min_cluster_voxels: int = 20
+    min_cluster_voxels: int = 10
     #: The most voxels a cluster may have (larger ones are not objects); None: no limit.
     max_cluster_voxels: int | None = 20000
     #: Split touching or stacked objects at concave folds (``clustering.refine_clusters``).
@@ -75,10 +76,10 @@ class PipelineParams:
     concave_angle_deg: float = 30.0
     boundary_fraction: float = 0.08
     #: A refined piece must have this many voxels to become an object of its own.
-    refine_min_voxels: int = 50
+    refine_min_voxels: int = 25
     #: Features are computed on at most this many of a cluster's points (a seeded random subset:
     #: the histograms are fractions, so they barely change, and the cost drops several-fold).
-    feature_max_points: int = 2000
+    feature_max_points: int = 1500
     #: Detections with a classifier score below this are dropped (0: keep all, "unknown" too).
     min_score: float = 0.0
 
