@@ -204,9 +204,9 @@ def test_cli_train_and_eval(tmp_path, capsys):
     from ksyn_runtime.cli import main
 
     out = tmp_path / "model.npz"
-    assert main(["train", "perception", "--out", str(out), "--orientations", "3", "--quiet",
+    assert main(["train", "perception", "--out", str(out), "--orientations", "2", "--quiet",
                  "--segmentation", "ground-truth"]) == 0
-    assert "trained on 72 instances of 24 objects" in capsys.readouterr().out
+    assert "trained on 48 instances of 24 objects" in capsys.readouterr().out
     png = tmp_path / "confusion.png"
     assert main(["eval", "perception", str(out), "--orientations", "1", "--json", "--plot", str(png),
                  "--segmentation", "ground-truth"]) == 0

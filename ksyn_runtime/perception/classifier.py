@@ -106,7 +106,12 @@ class Classifier:
                              f"{classes[np.argmin(counts)]!r} has {counts.min()}")
         scaler = StandardScaler().fit(X)
         Z = scaler.transform(X)
-        svc = SVC(kernel="rbf", C=C, gamma=gamma).fit(Z, y)
+        import warnings
+
+        with warnings.catch_warnings():
+            # 24 classes of 2 instances each trip scikit-learn's "is this regression?" heuristic
+            warnings.filterwarnings("ignore", message="The number of unique classes is greater than 50%")
+            svc = SVC(kernel="rbf", C=C, gamma=gamma).fit(Z, y)
         # the temperature is fit on margins of instances the fold's SVM did not see
         folds = StratifiedKFold(n_splits=int(min(cv, counts.min())), shuffle=True, random_state=seed)
         held_out = np.zeros((len(y), len(classes)))
