@@ -292,6 +292,15 @@ class KMP:
         A[idx[:, :, None], idx[:, None, :]] += lam * sigma
         return A
 
+    def _apply_system(self, t: np.ndarray, sigma: np.ndarray, lam: float, w: np.ndarray) -> np.ndarray:
+        """(K + lam·Σ) w without forming the (N·D)² matrix: Φ (N·R)² times w as (N·R, d), plus the
+        block-diagonal Σ part."""
+        n, r = t.shape[0], self._orders
+        phi = self.kernel_blocks(t, t).reshape(n * r, n * r)
+        kw = (phi @ w.reshape(n * r, -1)).reshape(-1)
+        sw = np.einsum("nij,nj->ni", sigma, w.reshape(n, -1)).reshape(-1)
+        return kw + lam * sw
+
     def _invalidate(self) -> None:
         self._dirty = True
         self._cov_inv = None
@@ -336,44 +345,57 @@ class KMP:
         self._dirty = False
 
     def _schur_solve(self, removed: np.ndarray, dd: int) -> np.ndarray:
+        """Solve the current system with the base factor (see ``_refresh``), plus one step of
+        iterative refinement against the explicit current matrix: eliminating a replaced point
+        amplifies rounding by the conditioning of its neighbourhood (relative residuals of 1e-7 were
+        seen with derivative kernels), and one refinement brings it back to a direct solve's ~1e-11."""
         n_base = self._bt.shape[0]
         rows_r = (removed[:, None] * dd + np.arange(dd)[None, :]).reshape(-1)
         keep_rows = np.ones(n_base * dd, dtype=bool)
         keep_rows[rows_r] = False
-        mu_s = np.where(keep_rows, self._bmu.reshape(-1), 0.0)
-        cols = [mu_s[:, None]]
-        if rows_r.size:
-            er = np.zeros((n_base * dd, rows_r.size))
-            er[rows_r, np.arange(rows_r.size)] = 1.0
+        nr = rows_r.size
+        cols = [np.where(keep_rows, self._bmu.reshape(-1), 0.0)[:, None]]
+        if nr:
+            er = np.zeros((n_base * dd, nr))
+            er[rows_r, np.arange(nr)] = 1.0
             cols.append(er)
         if self._vias:
             vt = np.array([v[0] for v in self._vias])
             B = self._kernel(self._bt, vt)                          # (N·D, V·D)
             B[rows_r] = 0.0
             cols.append(B)
-        rhs = np.concatenate(cols, axis=1)
-        sol = sla.cho_solve(self._bfactor, rhs, check_finite=False)
-        nr = rows_r.size
+        sol = sla.cho_solve(self._bfactor, np.concatenate(cols, axis=1), check_finite=False)
+        if nr:
+            Z = sol[:, 1:1 + nr]
+            Z_lu = sla.lu_factor(Z[rows_r], check_finite=False)
 
         def restrict(x: np.ndarray) -> np.ndarray:
-            """A_SS⁻¹ applied (base-embedded) given x = A⁻¹ b for b supported on S."""
-            if not nr:
-                return x
-            Z = sol[:, 1:1 + nr]
-            return x - Z @ np.linalg.solve(Z[rows_r], x[rows_r])
+            """A_SS⁻¹ b (base-embedded) from x = A⁻¹ b, b supported on S: x − Z (Z_R)⁻¹ x_R."""
+            return x - Z @ sla.lu_solve(Z_lu, x[rows_r], check_finite=False) if nr else x
 
-        y = restrict(sol[:, :1])[:, 0]
-        if not self._vias:
-            return y[keep_rows]
-        Bs = B[keep_rows]
-        X = restrict(sol[:, 1 + nr:])[keep_rows]                   # A_SS⁻¹ B
-        vmu = np.concatenate([v[1] for v in self._vias])
-        vsig = [v[2] for v in self._vias]
-        C = self._kernel(vt, vt) + self.lam * sla.block_diag(*vsig)
-        Sc = C - Bs.T @ X
-        w_v = np.linalg.solve(Sc, vmu - Bs.T @ y[keep_rows])
-        w_s = y[keep_rows] - X @ w_v
-        return np.concatenate([w_s, w_v])
+        if self._vias:
+            Bs = B[keep_rows]
+            X = restrict(sol[:, 1 + nr:])[keep_rows]               # A_SS⁻¹ B
+            C = self._kernel(vt, vt) + self.lam * sla.block_diag(*[v[2] for v in self._vias])
+            Sc_lu = sla.lu_factor(C - Bs.T @ X, check_finite=False)
+
+        def solve(x_s: np.ndarray, b_v: np.ndarray | None) -> np.ndarray:
+            """[w_S, w_V] for the right-hand side [b_S, b_V], given x_s = A⁻¹ [b_S; 0]."""
+            y = restrict(x_s)[keep_rows]
+            if not self._vias:
+                return y
+            w_v = sla.lu_solve(Sc_lu, b_v - Bs.T @ y, check_finite=False)
+            return np.concatenate([y - X @ w_v, w_v])
+
+        vmu = np.concatenate([v[1] for v in self._vias]) if self._vias else None
+        w = solve(sol[:, 0], vmu)
+        t, mu, sig = self._working()
+        res = mu.reshape(-1) - self._apply_system(t, sig, self.lam, w)
+        n_s = int(keep_rows.sum())
+        r_s = np.zeros(n_base * dd)
+        r_s[keep_rows] = res[:n_s]
+        x_s = sla.cho_solve(self._bfactor, r_s, check_finite=False)
+        return w + solve(x_s, res[n_s:] if self._vias else None)
 
     def _covariance_inverse(self) -> np.ndarray:
         if self._dirty:
