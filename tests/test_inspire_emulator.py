@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 from ksyn_inspire import protocol as p
-from ksyn_inspire.emulator import EmulatorConfig, HandSim, _StreamParser
+from ksyn_inspire.emulator import EmulatorConfig, HandSim, _StreamParser, contact_angles_for
 from ksyn_inspire.registers import ERROR_OVER_CURRENT, ERROR_OVER_TEMPERATURE, REGISTERS
 
 
@@ -137,3 +137,13 @@ def test_bad_frames_do_not_parse(bad: bytes) -> None:
     """What the emulator answers with silence fails the frame checks."""
     with pytest.raises(p.FrameError):
         p.parse_frame(bad, reply=False)
+
+
+def test_contact_angles_from_object_table() -> None:
+    """A tripod object (bulb) is touched by middle, index and thumb bend only, where the hand model's
+    contact posture puts them; an unknown label names the known ones."""
+    angles = contact_angles_for("bulb")
+    assert [a is not None for a in angles] == [False, False, True, True, True, False]
+    assert angles[2:5] == (730, 730, 667)
+    with pytest.raises(ValueError, match="known"):
+        contact_angles_for("unicorn")

@@ -45,6 +45,8 @@ log = logging.getLogger("ksyn.inspire.hand")
 
 #: Tolerance for "reached" and "still closing", radians (a vendor unit is 1.2..2.7 mrad).
 REACHED_TOL_RAD = 0.02
+#: A finger pressing with more than this (N) touches the object (unloaded sensors read up to ~0.3 N).
+TOUCH_FORCE_N = 0.5
 #: A goal whose fingers still move this long after its last sample is aborted.
 SETTLE_TIMEOUT_S = 2.0
 _MOVING = (0, 1)
@@ -172,7 +174,7 @@ class InspireHand:
         if synergy is not None and (synergy.ndim != 2 or synergy.shape[0] != t_s.size):
             synergy = None
         with self._lock:
-            holding = self.stopped | np.isin(self.status, _CONTACT)
+            holding = self.stopped | np.isin(self.status, _CONTACT) | (self.force > TOUCH_FORCE_N)
             self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s - t_s[0], position_rad=pos,
                                  stop_on_contact=goal.stop_on_contact, synergy=synergy)
             self.goal_id, self.goal_status, self.goal_t0 = goal.goal_id, "active", self.clock.now()

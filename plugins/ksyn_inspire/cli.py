@@ -3,6 +3,7 @@
 Examples::
 
     ksyn hand emulate --latency-ms 2            # prints "PTY /dev/pts/N", serves until Ctrl-C
+    ksyn hand emulate --object bulb             # ... with a virtual bulb between the tripod's digits
     ksyn hand status --port /dev/pts/N --json
     ksyn hand set --port /dev/pts/N --angle -1,-1,-1,500,-1,-1 --speed 500
     ksyn hand scan --port /dev/ttyUSB0 --ids 1-10
@@ -94,6 +95,9 @@ def _configure_emulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--contact", default=None, metavar="ANGLES",
                    help="vendor angle at which each finger meets a virtual object: one value or six, "
                         "-1 = no object for that finger (default: no object)")
+    p.add_argument("--object", default=None, metavar="LABEL",
+                   help="place a virtual object from the object table (e.g. bulb) where its grasp's digits "
+                        "touch it; overrides --contact")
     p.add_argument("--extra-ids", default="", help="more hands on the same bus, e.g. 2,3")
     _accept_negative_lists(p)
 
@@ -102,10 +106,15 @@ def _run_emulate(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from ksyn_inspire.emulator import EmulatorConfig, RH56Emulator
+    from ksyn_inspire.emulator import EmulatorConfig, RH56Emulator, contact_angles_for
 
     contact: tuple[int | None, ...] = (None,) * 6
-    if args.contact is not None:
+    if args.object is not None:
+        try:
+            contact = contact_angles_for(args.object)
+        except ValueError as exc:
+            raise UserInputError(f"--object: {exc}") from None
+    elif args.contact is not None:
         values = _six("--contact", args.contact, "ANGLE_SET")
         assert values is not None
         contact = tuple(None if v == -1 else v for v in values)
@@ -124,8 +133,10 @@ def _run_emulate(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         print(f"PTY {emu.port}", flush=True)
+        where = ", ".join(f"{INSPIRE_JOINTS[i]} at {a}" for i, a in enumerate(contact) if a is not None)
         print(f"emulating INSPIRE RH56 hand {args.hand_id} at {args.wire_baud} baud, latency {args.latency_ms:g} ms"
-              f"{', echo on' if args.echo else ''}; Ctrl-C to stop", file=sys.stderr, flush=True)
+              f"{', echo on' if args.echo else ''}; virtual object: {where or 'none'}; Ctrl-C to stop",
+              file=sys.stderr, flush=True)
         emu.serve_forever(stop)
     finally:
         for s, handler in previous.items():

@@ -81,6 +81,19 @@ class EmulatorConfig:
             raise ValueError("contact_angle and force_offset_g need 6 entries (one per actuator)")
 
 
+def contact_angles_for(label: str) -> tuple[int | None, ...]:
+    """Vendor angles at which the digits that grasp object ``label`` touch it (None for the others).
+
+    From the shared hand model: the object's grasp width and grasp type give the contact posture.
+    """
+    from ksyn_runtime.objects import get_object
+
+    obj = get_object(label)
+    raw = hm.raw_from_rad(hm.contact_posture(obj.grasp_width_m, obj.grasp))
+    engaged = hm.engaged_mask(obj.grasp) & hm.CLOSING_MASK
+    return tuple(int(round(r)) if e else None for r, e in zip(raw, engaged, strict=True))
+
+
 def _shorts(mem: bytearray, name: str) -> list[int]:
     reg = _R[name]
     return p.unpack_register(reg, bytes(mem[reg.address:reg.end]))
