@@ -305,3 +305,33 @@ def test_a_digit_that_lets_go_counts_as_zero_in_the_grip_force():
     assert state.force_n[3] == 0 and state.goal_status == "done"
     np.testing.assert_allclose(state.force_n[[2, 4]], hm.GRASP_FORCE_N, atol=1e-6)
     assert state.grip_force_n == pytest.approx(2 * hm.GRASP_FORCE_N / 3)
+
+
+def _wait_for(hand: SimHand, goal_id: str, timeout_s: float = 10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        state = hand.state()
+        if state.goal_id == goal_id and state.goal_status != "active":
+            return state
+        hand.command(HandCommand(mode="heartbeat"))
+        time.sleep(0.005)
+    raise AssertionError(f"goal {goal_id} still active after {timeout_s} s")
+
+
+@pytest.mark.parametrize("name", list(hc.PAPER_TASKS))
+def test_the_threaded_backend_on_a_fast_clock_gives_the_same_bands(name, synergies):
+    task, E = hc.PAPER_TASKS[name], synergies
+    hand = SimHand(clock=SimClock(rate=20.0), cell={})
+    hand.connect()
+    try:
+        hand.follow(grasp_goal(name))
+        grasped = _wait_for(hand, f"grasp-{name}")
+        theta0 = grasped.target_rad - E @ np.asarray(task.start)
+        t, s = min_jerk(41, 2.0)
+        e = np.asarray(task.start) + s[:, None] * task.delta_e
+        hand.follow(HandGoal(goal_id="manipulate", t_s=t, position_rad=e @ E.T + theta0, synergy=e))
+        final = _wait_for(hand, "manipulate")
+    finally:
+        hand.disconnect()
+    assert grasped.goal_status == "contact" and abs(grasped.grip_force_n - task.grip_start_n) <= 0.3
+    assert final.goal_status == "done" and abs(final.grip_force_n - task.grip_end_n) <= 0.4
