@@ -23,7 +23,7 @@ root:
         with: {position_m: "${board_m}"}
       - name: press spray
         manipulate:
-          primitive: translation
+          primitive: press
           via_points:
             - {t: 0.0, e: [-0.10, 0.39]}
             - {t: 2.0, e: [0.14, 0.48]}

@@ -185,3 +185,19 @@ def test_cli_run_without_json_prints_a_summary(fake_bus, capsys, tmp_path):
     assert main(["run", str(MOUNT_BULB), "--quiet", "--log-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith("SUCCESS mount_bulb in ")
+
+
+def test_cli_run_backend_that_cannot_start_is_a_failure(monkeypatch, capsys, tmp_path):
+    """A backend raising in connect() fails the run (exit 1, JSON line), it is not a user mistake."""
+    import ksyn_runtime.bus
+
+    @contextlib.contextmanager
+    def open_cell(cfg, **kwargs):
+        raise ConnectionError("sim camera: scene renderer crashed")
+        yield  # pragma: no cover
+
+    monkeypatch.setattr(ksyn_runtime.bus, "open_cell", open_cell)
+    assert main(["run", str(MOUNT_BULB), "--json", "--quiet", "--log-dir", str(tmp_path)]) == 1
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert data["status"] == "FAILURE" and data["ticks"] == 0 and data["failed_node"] is None
+    assert data["reason"] == "cell 'sim' could not be opened: ConnectionError: sim camera: scene renderer crashed"

@@ -234,7 +234,7 @@ def test_manipulate_requests_via_points_and_priorities():
     status, ticks = rig.run()
     assert status == S and ticks == pytest.approx(101, abs=3)   # 2 s of plan
     req = rig.cell.synergy.calls[0][1]
-    assert req["via_points"] == VIA and req["duration_s"] == 2.0 and req["start"] == [-0.18, 0.21]
+    assert req["via_points"] == VIA and req["duration_s"] == 2.0 and "start" not in req   # via[0] at t=0
     assert req["priorities"] == [{"joints": ["thumb_bend", "little"], "weight": 0.5},
                                  {"joints": ["index", "middle"], "weight": 0.5}]
     plan_goal = [c[1] for c in rig.cell.hand.calls if c[0] == "follow"][0]
@@ -303,3 +303,12 @@ def test_open_hand_and_wait_on_the_cell_clock():
     # open: settles after 0.1 s (tick 6); wait: 0.5 s more (26 ticks, the first in the same tick)
     assert status == S and ticks == 31
     assert rig.cell.hand.names()[0] == "open"
+
+
+def test_manipulate_starts_at_the_grasp_when_no_via_point_at_zero():
+    rig = Rig(skill("manipulate", primitive="press", via_points=[{"t": 1.0, "e": [0.14, 0.48]}]),
+              blackboard={"grasp": grasp_result((-0.11, 0.38))})
+    rig.cell.hand.held = True
+    assert rig.run()[0] == S
+    req = rig.cell.synergy.calls[0][1]
+    assert req["start"] == [-0.11, 0.38] and req["duration_s"] == 1.0

@@ -1,7 +1,7 @@
 """``manipulate``: in-hand manipulation through via-points in synergy space, with priorities (Eq. 3).
 
-The skill asks the synergy backend for a plan that starts at the grasp's synergy values and passes
-the task's via-points (KMP via-points, Eq. 2). Finger groups may carry priorities Υ: the backend fuses
+The skill asks the synergy backend for a plan through the task's via-points (KMP via-points, Eq. 2);
+a plan whose first via-point is not at t = 0 starts at the grasp's synergy values. Finger groups may carry priorities Υ: the backend fuses
 the groups' sub-plans as a product of Gaussians whose covariances are divided by Υ (Eq. 3). The hand
 follows the plan; the skill watches the grip force stay inside the task's band and stops the hand
 (FAILURE) if it leaves the band for longer than ``band_grace_s``.
@@ -76,8 +76,9 @@ class ManipulateInSynergySpace(HandGoalWatcher):
                 item["via_points"] = [{"t": v["t"], "e": list(v["e"])} for v in group["via_points"]]
             priorities.append(item)
         req: dict[str, Any] = {"primitive": p["primitive"], "via_points": via, "priorities": priorities,
-                               "start": np.asarray(grasp["synergy"], float).tolist(),
                                "duration_s": p["duration_s"] if p["duration_s"] is not None else via[-1]["t"]}
+        if via[0]["t"] > 0.0:      # a via-point at t = 0 is the start; else start where the grasp ended
+            req["start"] = np.asarray(grasp["synergy"], float).tolist()
         plan = grasp.get("plan")
         if plan is not None and plan.primitive:
             req["grasp_primitive"] = plan.primitive

@@ -14,6 +14,7 @@ as one line per skill that starts or ends. A failed run names the deepest failed
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -266,7 +267,17 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
                 "period_s": period_s}
     if open_cell is None:
         from ksyn_runtime.bus import open_cell
-    with open_cell(cfg, connect=connect, log_path=log, attachments=attachments, metadata=metadata) as cell:
+    with contextlib.ExitStack() as stack:
+        try:
+            cell = stack.enter_context(open_cell(cfg, connect=connect, log_path=log, attachments=attachments,
+                                                 metadata=metadata))
+        except UserInputError:
+            raise
+        except Exception as exc:  # a backend that cannot start fails the run, it is no user mistake
+            if progress is not None and not isinstance(exc, KsynError):
+                traceback.print_exc(file=progress)
+            return RunResult("FAILURE", task.name, None, 0.0, 0, None,
+                             f"cell {cfg.name!r} could not be opened: {type(exc).__name__}: {exc}")
         if progress is not None:
             print(f"ksyn: running {task.name} on cell {cfg.name!r} (log {log})", file=progress, flush=True)
         return run_tree(tree, cell, task=task.name, log=str(log), period_s=period_s,
