@@ -77,11 +77,21 @@ def test_extent_and_centroid_of_a_box_in_camera_frame():
     """A lone box: extent ~ its sides (largest horizontal first, then height), centroid on its faces."""
     (cx, cz), (sx, sh, sz) = BOX_B
     cloud, truth = scene([box_surface(*BOX_B)], seed=1)
-    det = detect(cloud).detections[0]
+    det = detect(cloud, params=PipelineParams(min_height_m=0.01)).detections[0]
     # min_height_m drops the lowest centimetre of the sides, so the height is 1 cm short
     np.testing.assert_allclose(det.extent_camera, [sx, sz, sh - 0.01], atol=0.006)
     np.testing.assert_allclose(det.axes_camera[:, 2], [0, -1, 0], atol=0.01)
     assert abs(det.centroid_camera[0] - cx) < 0.03 and det.centroid_camera[1] < TABLE_Y
+
+
+def test_automatic_min_height_keeps_a_one_centimetre_object_on_a_quiet_table():
+    """With 1 mm sensor noise the height cut is ~6 mm, so a 1 cm thin box (a phone) is still found."""
+    phone = box_surface((0.0, 0.8), (0.15, 0.01, 0.075))
+    cloud, truth = scene([phone], seed=6)
+    result = detect(cloud)
+    assert len(result.detections) == 1
+    assert np.mean(truth[result.detections[0].indices] == 0) > 0.95
+    assert detect(cloud, params=PipelineParams(min_height_m=0.012)).detections == []
 
 
 def test_eq6_base_frame_pose():

@@ -59,7 +59,9 @@ class PipelineParams:
     #: Fewest table inliers for a plane to count as the table.
     min_plane_points: int = 500
     #: Object points lie this high above the table (lower ones are the table's noise) ...
-    min_height_m: float = 0.01
+    #: None: six times the table's noise (robust σ of its inliers' distances), clipped to
+    #: [4 mm, 15 mm]: 4 mm on the simulated D435 (a 1 cm phone stays visible), ~1 cm on a Kinect.
+    min_height_m: float | None = None
     #: ... and no higher than this (things above are not on the table).
     max_height_m: float = 0.5
     #: Voxel grid leaf for clustering (7.5 mm: the same mOSD F1 and bench clusters as 5 mm, with
@@ -216,7 +218,12 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
 
     # 3. points above the table
     height = plane_mod.signed_distance(finite, coefficients)
-    above = np.flatnonzero((height > params.min_height_m) & (height < params.max_height_m))
+    min_height = params.min_height_m
+    if min_height is None:
+        sample = height[fit.inliers[::max(1, len(fit.inliers) // 20000)]]
+        sigma = 1.4826 * float(np.median(np.abs(sample - np.median(sample))))
+        min_height = float(np.clip(6.0 * sigma, 0.004, 0.015))
+    above = np.flatnonzero((height > min_height) & (height < params.max_height_m))
     timer.lap("select")
     if len(above) < params.min_cluster_voxels:
         return empty(f"no clusters: only {len(above)} points above the table", coefficients)
