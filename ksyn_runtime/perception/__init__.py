@@ -15,34 +15,45 @@ Heavy optional dependencies (Open3D for PLY files, scikit-learn for training) ar
 by the functions that need them.
 """
 
-from ksyn_runtime.messages import Cloud, Detection, DetectResult
-from ksyn_runtime.perception.clustering import (
-    estimate_normals_knn,
-    euclidean_clusters,
-    neighbour_pairs,
-    refine_clusters,
-    smallest_eigenvectors,
-)
-from ksyn_runtime.perception.evaluation import SegmentationScore, mosd_objects, segmentation_score
-from ksyn_runtime.perception.filters import (
-    crop_box,
-    finite_indices,
-    finite_mask,
-    pass_through,
-    radius_outlier_removal,
-    statistical_outlier_removal,
-    voxel_downsample,
-)
-from ksyn_runtime.perception.io import load_cloud, read_cloud, read_pcd, read_ply, write_pcd
-from ksyn_runtime.perception.pipeline import PipelineParams, detect
-from ksyn_runtime.perception.plane import PlaneFit, fit_plane, fit_plane_ransac, signed_distance
-from ksyn_runtime.perception.pose import (
-    cam2base_from_transforms,
-    centroid,
-    oriented_extent,
-    transform_from_spec,
-    transform_points,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Where each public name lives; imported on first use (PEP 562), so that importing one module of
+#: this package (the backend, say) does not load SciPy and the whole pipeline with it.
+_EXPORTS: dict[str, str] = {
+    "Cloud": "ksyn_runtime.messages",
+    "Detection": "ksyn_runtime.messages",
+    "DetectResult": "ksyn_runtime.messages",
+    **dict.fromkeys(["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "neighbour_pairs",
+                     "refine_clusters", "smallest_eigenvectors"], "ksyn_runtime.perception.clustering"),
+    **dict.fromkeys(["SegmentationScore", "mosd_objects", "segmentation_score"],
+                    "ksyn_runtime.perception.evaluation"),
+    **dict.fromkeys(["crop_box", "finite_indices", "finite_mask", "pass_through", "radius_outlier_removal",
+                     "statistical_outlier_removal", "voxel_downsample"], "ksyn_runtime.perception.filters"),
+    **dict.fromkeys(["load_cloud", "read_cloud", "read_pcd", "read_ply", "write_pcd"],
+                    "ksyn_runtime.perception.io"),
+    **dict.fromkeys(["PipelineParams", "detect"], "ksyn_runtime.perception.pipeline"),
+    **dict.fromkeys(["PlaneFit", "fit_plane", "fit_plane_ransac", "signed_distance"],
+                    "ksyn_runtime.perception.plane"),
+    **dict.fromkeys(["cam2base_from_transforms", "centroid", "oriented_extent", "transform_from_spec",
+                     "transform_points"], "ksyn_runtime.perception.pose"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ksyn_runtime.perception' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "Cloud",
@@ -55,6 +66,7 @@ __all__ = [
     "centroid",
     "crop_box",
     "detect",
+    "estimate_normals",
     "estimate_normals_knn",
     "euclidean_clusters",
     "finite_indices",

@@ -25,17 +25,11 @@ import threading
 from dataclasses import fields
 from typing import Any
 
-import numpy as np
-
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import BackendSpec
 from ksyn_runtime.messages import Cloud, DetectResult
-from ksyn_runtime.perception.pipeline import PipelineParams, detect
-from ksyn_runtime.perception.pose import cam2base_from_transforms
 
 __all__ = ["BACKENDS", "KsynPerception", "load_classifier"]
-
-_PIPELINE_KEYS = frozenset(f.name for f in fields(PipelineParams))
 
 
 def load_classifier(model: str | None, progress=None) -> Any:
@@ -65,10 +59,16 @@ class KsynPerception:
 
     def __init__(self, model: str | None = None, pipeline: dict[str, Any] | None = None,
                  transforms: Any = None, *, clock: Any = None, cell: Any = None, **params: Any) -> None:
-        unknown = set(params) - _PIPELINE_KEYS
+        import numpy as np
+
+        from ksyn_runtime.perception.pipeline import PipelineParams
+        from ksyn_runtime.perception.pose import cam2base_from_transforms
+
+        pipeline_keys = frozenset(f.name for f in fields(PipelineParams))
+        unknown = set(params) - pipeline_keys
         if unknown:
             raise UserInputError(f"perception ksyn: unknown parameter(s) {', '.join(sorted(unknown))}; "
-                                 f"known: model, pipeline, transforms, {', '.join(sorted(_PIPELINE_KEYS))}")
+                                 f"known: model, pipeline, transforms, {', '.join(sorted(pipeline_keys))}")
         try:
             self.params = PipelineParams.from_dict({**(pipeline or {}), **params})
         except (TypeError, ValueError) as exc:
@@ -96,6 +96,8 @@ class KsynPerception:
 
     def detect(self, cloud: Cloud, label: str | None = None) -> DetectResult:
         """Algorithm 1 on ``cloud``: detections best first (only ``label``'s if given)."""
+        from ksyn_runtime.perception.pipeline import detect
+
         if not self._connected:
             self.connect()
         return detect(cloud, label, params=self.params, classifier=self.classifier, transforms=self.cam2base)
