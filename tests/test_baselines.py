@@ -122,13 +122,18 @@ def test_predicting_the_mean_has_nse_one(k, d, seed):
 def test_compare_runs_every_method(train, test_demos, tmp_path):
     """The comparison reports NSE and PA per method and component count, and plots them."""
     r = compare(train, test_demos, components=(1, 2, 7))
-    assert set(r["methods"]) == {"kernelized", "manipulation", "complex"}
+    assert set(r["methods"]) == {"kernelized", "manipulation", "complex", "kernelized_eq7"}
     assert r["test_objects"] == ["cup", "tic_tac"]
     for out in r["methods"].values():
         assert len(out["nse"]) == len(out["pa"]) == 3
         assert all(0 <= pa <= 1 for pa in out["pa"]) and all(nse >= 0 for nse in out["nse"])
         assert set(out["tasks"]) == {"precision", "rotation"}
     assert r["methods"]["kernelized"]["effective_components"] == [1, 2, 6]
+    # the demonstrator's own variation bounds every method
+    assert 0 < r["ceiling"]["nse"] < 1 and 0 < r["ceiling"]["pa"] <= 1
+    best = min(min(out["nse"]) for out in r["methods"].values())
+    assert best > 0.5 * r["ceiling"]["nse"]
+    assert r["summary"]["manipulation"]["nse_at_2_vs_manipulation"] == pytest.approx(1.0)
     assert r["methods"]["complex"]["effective_components"] == [1, 2, 7]
     # more components never make the full-rank baselines worse than one
     nse = r["methods"]["manipulation"]["nse"]

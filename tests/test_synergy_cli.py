@@ -115,7 +115,8 @@ def test_bench_synergies_json_and_plot(tmp_path, capsys):
                  "--components", "1", "2"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["components"] == [1, 2]
-    assert set(result["methods"]) == {"kernelized", "manipulation", "complex"}
+    assert {"kernelized", "manipulation", "complex"} <= set(result["methods"])
+    assert "nse_at_2" in result["summary"]["kernelized"]
     assert len(result["train_objects"]) == 24 and len(result["test_objects"]) == 6
     assert all(len(m["nse"]) == 2 for m in result["methods"].values())
     assert png.read_bytes()[:4] == b"\x89PNG"

@@ -13,7 +13,9 @@ Protocol (``compare``):
   width (the smaller horizontal side of its box, metres) — and plans a joint trajectory; θ̂ is that
   plan at the same phases. Kernelized synergies (``KernelizedSynergies``): one shared PCA subspace,
   GMR references and a KMP adapted to the via-points that the learned width → synergy map gives
-  (``training.fit_via_maps``). The baselines are in ``ksyn_baselines.methods``.
+  (``training.fit_via_maps``). The baselines are in ``ksyn_baselines.methods``. A fourth line,
+  ``kernelized_eq7``, plans as the runtime does when a task gives no end point: the grasp's end point
+  from the virtual-object mapping (Eq. 7) alone, manipulations unadapted but for their start.
 * **Components** n = 1..8. The hand has 6 joints, so a PCA has at most 6 components: kernelized and
   manipulation synergies use min(n, 6) (their curves are flat from 6 on; ``effective_components`` in
   the result says so); complex synergies split n into grasp and corrective components (⌈n/2⌉ and
@@ -26,7 +28,9 @@ Metrics, over all test configurations θ_k of a task (K of them) and the predict
 
 (PA: the share of test configurations with every joint within 5 % of its range.) The overall
 figures pool both tasks: NSE sums numerators and denominators (each task centred on its own mean),
-PA counts configurations. Both are reported as fractions (0..1).
+PA counts configurations. Both are reported as fractions (0..1). ``ceiling`` is the score of a
+predictor that knows each test object perfectly (the leave-one-out mean of the same object's other
+test demonstrations): the demonstrator's own trial-to-trial variation, which bounds every method.
 
 The paper reports manipulation synergies reaching 15 % NSE and 85 % PA with about 8 components and
 kernelized synergies doing better with 2; ``PAPER`` holds those figures for the report.
@@ -52,7 +56,7 @@ from ksyn_runtime.synergy.training import (
 )
 
 TASKS: tuple[str, ...] = ("precision", "rotation")
-METHODS: tuple[str, ...] = ("kernelized", "manipulation", "complex")
+METHODS: tuple[str, ...] = ("kernelized", "manipulation", "complex", "kernelized_eq7")
 COMPONENTS: tuple[int, ...] = tuple(range(1, 9))
 PA_TOLERANCE = 0.05
 #: What the paper reports (Sec. III): manipulation synergies at 15 % NSE / 85 % PA with about 8
@@ -94,12 +98,35 @@ class KernelizedSynergies:
                                             dt_s=duration / (n_steps - 1))
 
 
+class KernelizedEq7(KernelizedSynergies):
+    """Kernelized synergies planning as the runtime does without a given end point: Eq. 7 only.
+
+    A grasp is ``SynergyModel.plan_grasp`` (end point from the virtual-object mapping, Eq. 7, with
+    the hand geometry ``training.fit_geometry`` calibrated on all grasp demonstrations); a
+    manipulation starts from the Eq. 7 end point of the precision grasp and is otherwise the
+    unadapted reference. Reported beside ``kernelized`` to show what the learned width maps add.
+    """
+
+    name = "kernelized_eq7"
+
+    def plan(self, primitive: str, width_m: float | None = None, duration_s: float | None = None,
+             n_steps: int = 100) -> SynergyTrajectory:
+        p = self.model.primitive(primitive)
+        duration = duration_s or p.duration_s
+        dt = duration / (n_steps - 1)
+        obj = {"extent_m": [width_m] * 3} if width_m is not None else None
+        if p.kind == "grasp":
+            return self.model.plan_grasp(obj or {}, primitive=primitive, duration_s=duration, dt_s=dt)
+        start = self.model.grasp_end_point(obj) if obj is not None else None
+        return self.model.plan_manipulation(primitive, start=start, duration_s=duration, dt_s=dt)
+
+
 def method_factories() -> dict[str, Callable[[int], object]]:
     """Name → ``factory(n_components)`` of each compared method (the baselines from their plugin)."""
     from ksyn_baselines.methods import ComplexSynergies, ManipulationSynergies
 
     return {"kernelized": KernelizedSynergies, "manipulation": ManipulationSynergies,
-            "complex": ComplexSynergies}
+            "complex": ComplexSynergies, "kernelized_eq7": KernelizedEq7}
 
 
 def effective_components(method: str, n: int, n_joints: int) -> int:
@@ -212,7 +239,51 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
             out["fit_s"].append(t1 - t0)
             out["plan_ms"].append(1e3 * (t2 - t1) / max(n_plans, 1))
         result["methods"][method] = out
+    result["ceiling"] = _ceiling(truth, joint_range)
+    result["summary"] = _summary(result)
     return result
+
+
+def _ceiling(truth: dict[str, list[tuple[Demonstration, np.ndarray]]], joint_range: np.ndarray) -> dict:
+    """What a predictor that knows each test object perfectly would score: for every test demonstration,
+    the mean of the *other* demonstrations of the same object (leave one out). Only the demonstrator's
+    trial-to-trial variation remains, so no method can be expected to do better."""
+    out: dict = {"tasks": {}}
+    total: Scores | None = None
+    for task, rows in truth.items():
+        preds, gts = [], []
+        for i, (demo, gt) in enumerate(rows):
+            others = [g for j, (d, g) in enumerate(rows) if j != i and d.object == demo.object]
+            if others:
+                preds.append(np.mean(others, axis=0))
+                gts.append(gt)
+        if not preds:
+            continue
+        s = score(np.concatenate(preds), np.concatenate(gts), joint_range)
+        out["tasks"][task] = {"nse": s.nse, "pa": s.pa}
+        total = s if total is None else total + s
+    if total is not None:
+        out["nse"], out["pa"] = total.nse, total.pa
+    return out
+
+
+def _summary(result: dict) -> dict:
+    """Headline numbers: each method at 2 components, its best NSE and PA, ratios to manipulation synergies."""
+    comps = result["components"]
+    out: dict = {}
+    for method, m in result["methods"].items():
+        i_nse, i_pa = int(np.argmin(m["nse"])), int(np.argmax(m["pa"]))
+        entry = {"best_nse": m["nse"][i_nse], "best_nse_components": comps[i_nse],
+                 "best_pa": m["pa"][i_pa], "best_pa_components": comps[i_pa]}
+        if 2 in comps:
+            entry["nse_at_2"], entry["pa_at_2"] = m["nse"][comps.index(2)], m["pa"][comps.index(2)]
+        out[method] = entry
+    base = out.get("manipulation")
+    if base is not None and "nse_at_2" in base:
+        for entry in out.values():
+            if "nse_at_2" in entry and base["nse_at_2"] > 0:
+                entry["nse_at_2_vs_manipulation"] = entry["nse_at_2"] / base["nse_at_2"]
+    return out
 
 
 def default_comparison_demos(per_object: int = 5, train_seed: int = 0, test_seed: int = 1,
@@ -238,10 +309,15 @@ def format_table(result: dict) -> str:
     for method, out in result["methods"].items():
         cells = "".join(f"{100 * nse:>7.1f}/{100 * pa:<6.1f}" for nse, pa in zip(out["nse"], out["pa"], strict=True))
         lines.append(f"{method:<14}{cells}")
+    short = {"kernelized": "kern", "manipulation": "manip", "complex": "compl", "kernelized_eq7": "eq7"}
     for method, out in result["methods"].items():
         for task, vals in out["tasks"].items():
             cells = "".join(f"{100 * a:>7.1f}/{100 * b:<6.1f}" for a, b in zip(vals["nse"], vals["pa"], strict=True))
-            lines.append(f"  {method[:5]}:{task:<7}" + cells)
+            lines.append(f"{'  ' + short.get(method, method[:5]) + ' ' + task:<14}" + cells)
+    ceiling = result.get("ceiling") or {}
+    if "nse" in ceiling:
+        lines.append(f"noise ceiling (leave-one-out mean of the same object's test demos): "
+                     f"{100 * ceiling['nse']:.1f}/{100 * ceiling['pa']:.1f}")
     eff = {m: o["effective_components"] for m, o in result["methods"].items()}
     lines.append("effective components: " + "; ".join(f"{m} {v}" for m, v in eff.items()))
     lines.append("paper: manipulation synergies 15 % NSE / 85 % PA with ~8 components; "
@@ -258,9 +334,9 @@ def plot(result: dict, path: str) -> None:
 
     comps = result["components"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
-    styles = {"kernelized": "o-", "manipulation": "s--", "complex": "^-."}
+    styles = {"kernelized": "o-", "manipulation": "s--", "complex": "^-.", "kernelized_eq7": "o:"}
     labels = {"kernelized": "kernelized synergies", "manipulation": "manipulation synergies [16]",
-              "complex": "complex synergies [17]"}
+              "complex": "complex synergies [17]", "kernelized_eq7": "kernelized, Eq. 7 end point only"}
     for method, out in result["methods"].items():
         axes[0].plot(comps, 100 * np.asarray(out["nse"]), styles.get(method, "o-"), label=labels.get(method, method))
         axes[1].plot(comps, 100 * np.asarray(out["pa"]), styles.get(method, "o-"), label=labels.get(method, method))
@@ -271,6 +347,10 @@ def plot(result: dict, path: str) -> None:
         ax.set_xticks(comps)
         ax.grid(alpha=0.3)
         ax.set_title(f"({tag})", loc="left")
+    ceiling = result.get("ceiling") or {}
+    if "pa" in ceiling:
+        axes[0].axhline(100 * ceiling["nse"], color="grey", lw=0.8, ls=":", label="demonstrator noise")
+        axes[1].axhline(100 * ceiling["pa"], color="grey", lw=0.8, ls=":", label="demonstrator noise")
     axes[1].set_ylim(0, 100)
     axes[1].legend(fontsize=8, loc="lower right")
     fig.suptitle("Precision grasp + rotation on the 6 test objects (simulated demonstrations)", fontsize=9)
