@@ -50,26 +50,32 @@ N_FEATURES: int = sum(n for _, n in FEATURE_BLOCKS)
 MIN_POINTS = 10
 
 
-def _hist(values: np.ndarray, edges: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Fractions per bin; values beyond the last edge count in the last bin."""
+def _hist(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Fractions per bin of uniform ``edges`` starting at 0; values beyond the last edge count in the
+    last bin (and below the first, in the first)."""
     n_bins = len(edges) - 1
-    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, n_bins - 1)
-    h = np.bincount(idx, weights=weights, minlength=n_bins).astype(np.float64)
-    total = h.sum()
-    return h / total if total > 0 else h
+    idx = (values * (n_bins / edges[-1])).astype(np.int64)
+    np.clip(idx, 0, n_bins - 1, out=idx)
+    return np.bincount(idx, minlength=n_bins) / max(len(values), 1)
+
+
+def _order_stats(values: np.ndarray, fractions: tuple[float, ...]) -> np.ndarray:
+    """Order statistics at ``fractions`` of the sorted ``values`` along axis 0 (one partition)."""
+    n = len(values)
+    ks = sorted({min(n - 1, int(round(f * (n - 1)))) for f in fractions})
+    part = np.partition(values, ks, axis=0)
+    return np.stack([part[min(n - 1, int(round(f * (n - 1))))] for f in fractions])
 
 
 def rgb_to_hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hue (0..1, a full turn), saturation and value (0..1) of RGB colours in 0..1, shape (n, 3)."""
     r, g, b = rgb[:, 0], rgb[:, 1], rgb[:, 2]
     mx = rgb.max(axis=1)
-    mn = rgb.min(axis=1)
-    d = mx - mn
+    d = mx - rgb.min(axis=1)
     safe = np.where(d > 0, d, 1.0)
-    h = np.where(mx == r, ((g - b) / safe) % 6.0,
-                 np.where(mx == g, (b - r) / safe + 2.0, (r - g) / safe + 4.0)) / 6.0
-    h = np.where(d > 0, h, 0.0)
-    s = np.where(mx > 0, d / np.where(mx > 0, mx, 1.0), 0.0)
+    h = np.where(mx == r, (g - b) / safe, np.where(mx == g, (b - r) / safe + 2.0, (r - g) / safe + 4.0))
+    h = np.where(d > 0, (h / 6.0) % 1.0, 0.0)
+    s = d / np.where(mx > 0, mx, 1.0)
     return h, s, mx
 
 
@@ -109,34 +115,33 @@ def compute_features(points: np.ndarray, colors: np.ndarray | None, plane: np.nd
     out = np.zeros(N_FEATURES)
     if len(p) < 3:
         return out
-    c = p.mean(axis=0)
-    q = p - c
+    q = p - p.mean(axis=0)
     blocks: list[np.ndarray] = []
 
-    # principal extents, robust to stray points
+    # principal extents, robust to stray points (2nd..98th percentile along each axis)
     _, vecs = np.linalg.eigh(q.T @ q)
-    proj = q @ vecs
-    lo, hi = np.percentile(proj, [2.0, 98.0], axis=0)
+    lo, hi = _order_stats(q @ vecs, (0.02, 0.98))
     blocks.append(np.sort(hi - lo)[::-1])
-    blocks.append(_hist(np.linalg.norm(q, axis=1), RADIAL_BINS_M))
+    blocks.append(_hist(np.sqrt(np.einsum("ij,ij->i", q, q)), RADIAL_BINS_M))
 
     up = _up_vector(q, None if plane is None else np.asarray(plane, float))
     h = q @ up
-    h -= np.percentile(h, 1.0)
-    blocks.append(np.append(_hist(h, HEIGHT_BINS_M), np.percentile(h, 98.0)))
-    horizontal = q - np.outer(q @ up, up)
-    blocks.append(_hist(np.linalg.norm(horizontal, axis=1), SPREAD_BINS_M))
+    h_lo, h_hi = _order_stats(h, (0.01, 0.98))
+    blocks.append(np.append(_hist(h - h_lo, HEIGHT_BINS_M), h_hi - h_lo))
+    horizontal = q - np.outer(h, up)
+    blocks.append(_hist(np.sqrt(np.einsum("ij,ij->i", horizontal, horizontal)), SPREAD_BINS_M))
 
     if colors is not None:
         rgb = np.asarray(colors).reshape(-1, 3)[keep]
         rgb = rgb.astype(np.float64) / 255.0 if rgb.dtype == np.uint8 or rgb.max() > 1.0 else rgb.astype(np.float64)
         hue, sat, val = rgb_to_hsv(rgb)
         coloured = sat >= GREY_SATURATION
-        hue_hist = np.bincount(np.minimum((hue[coloured] * HUE_BINS).astype(int), HUE_BINS - 1),
+        hue_hist = np.bincount(np.minimum((hue[coloured] * HUE_BINS).astype(np.int64), HUE_BINS - 1),
                                weights=sat[coloured], minlength=HUE_BINS)
         total = hue_hist.sum()
-        hue_hist = hue_hist / total if total > 0 else hue_hist
-        blocks.append(np.append(hue_hist * coloured.mean(), 1.0 - coloured.mean()))
+        frac = coloured.mean()
+        hue_hist = hue_hist * (frac / total) if total > 0 else hue_hist
+        blocks.append(np.append(hue_hist, 1.0 - frac))
         blocks.append(_hist(sat, SAT_BINS))
         blocks.append(_hist(val, VAL_BINS))
         blocks.append(rgb.mean(axis=0))

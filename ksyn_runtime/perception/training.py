@@ -4,12 +4,14 @@ As the paper (Sec. III-B): each of the 24 training objects in 10 orientations, 2
 instance is the object alone on the table at a random position and yaw, rendered by the simulated
 D435 (``ksyn_sim.camera``, with its depth and colour noise), and segmented in one of two ways:
 
-- ``"ground-truth"`` (default, fast): the pixels whose ray hit the object (the ray caster's hit
-  ids), minus the points less than ``table_margin_m()`` above the table, which ``detect`` strips
-  as table too (its ``PipelineParams.min_height_m``). Only the pixels around the object are cast.
-- ``"pipeline"``: the real ``detect`` (plane, clustering, refinement) on a window of the frame
-  with plenty of table around the object; the cluster overlapping the object's pixels best
-  (IoU >= 0.5) is the instance. Slower; it measures recognition as the runtime sees it.
+- ``"pipeline"`` (default): the real ``detect`` (plane, clustering, refinement, feature
+  subsampling) on a window of the frame with plenty of table around the object; the cluster
+  overlapping the object's pixels best (IoU >= 0.5) is the instance, and its features are the ones
+  ``detect`` computed (a stand-in classifier taps them). The model learns what the runtime sees.
+- ``"ground-truth"`` (fast, for tests): the pixels whose ray hit the object (the ray caster's hit
+  ids), minus the points no higher above the table than ``detect``'s object band starts
+  (``_table_margin_m``), subsampled as ``detect`` subsamples. Only the pixels around the object
+  are cast.
 
 Features are computed with the table plane, as ``detect`` does. Evaluation renders fresh
 instances: another seed, so other positions, orientations and noise. The renderer belongs to the
@@ -56,13 +58,6 @@ class Dataset:
     missed: list[str]          # instances segmentation did not find (pipeline mode), by object
 
 
-def table_margin_m() -> float:
-    """Object points start this high above the table: ``detect``'s ``min_height_m``."""
-    from ksyn_runtime.perception.pipeline import PipelineParams
-
-    return float(PipelineParams().min_height_m)
-
-
 def table_plane_camera(cam2base: np.ndarray, table_z_m: float) -> np.ndarray:
     """The table plane (a, b, c, d) in the camera frame, normal up, camera on the positive side."""
     T = np.asarray(cam2base, float)
@@ -82,13 +77,44 @@ def _sim():
     return camera, scene
 
 
+def _table_margin_m(table_heights: np.ndarray) -> float:
+    """How high above the table ``detect`` starts taking points as objects.
+
+    ``PipelineParams.min_height_m``, or when that is None (adaptive) the rule ``detect`` applies:
+    six robust standard deviations of the table's heights, clipped to 4..15 mm.
+    """
+    from ksyn_runtime.perception.pipeline import PipelineParams
+
+    fixed = PipelineParams().min_height_m
+    if fixed is not None:
+        return float(fixed)
+    sigma = 1.4826 * float(np.median(np.abs(table_heights - np.median(table_heights)))) if len(table_heights) else 0
+    return float(np.clip(6.0 * sigma, 0.004, 0.015))
+
+
+class _FeatureTap:
+    """A stand-in classifier for ``detect``: keeps the feature rows it is given and labels each
+    cluster with its row number, so the features of a detection are exactly the runtime's."""
+
+    def __init__(self) -> None:
+        self.features = np.zeros((0, N_FEATURES))
+
+    def predict(self, features: np.ndarray) -> list[tuple[str, float, dict[str, float]]]:
+        self.features = np.asarray(features).reshape(-1, N_FEATURES)
+        return [(str(i), 1.0, {}) for i in range(len(self.features))]
+
+
+Segment = tuple[np.ndarray, np.ndarray, np.ndarray]      # points (n, 3), colours (n, 3), plane (4,)
+
+
 def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *, pipeline: bool = False
-                    ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+                    ) -> dict[str, Any]:
     """One render of ``name`` alone on the table, segmented by ground truth and (if asked) by ``detect``.
 
-    Returns ``{"ground-truth": (points, colours, plane), "pipeline": (...) or None}`` in the camera
-    frame; the pipeline entry is None when not asked for or when no cluster overlaps the object's
-    pixels at IoU >= 0.5.
+    Returns ``{"ground-truth": (points, colours, plane), "pipeline": (points, colours, plane) or
+    None, "pipeline_features": (F,) or None}`` in the camera frame. The pipeline entries are None
+    when not asked for or when no cluster overlaps the object's pixels at IoU >= 0.5;
+    ``pipeline_features`` are the very features ``detect`` computed for that cluster.
     """
     camera, scene_mod = _sim()
     scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}])
@@ -98,13 +124,15 @@ def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *,
     truth = labels == 1
     plane = table_plane_camera(scene["cam2base"], scene["table"]["height_m"])
     pts = cloud.points[truth].astype(np.float64)
-    keep = pts @ plane[:3] + plane[3] > table_margin_m()
-    out: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray] | None] = {
-        "ground-truth": (pts[keep], cloud.colors[truth][keep], plane), "pipeline": None}
+    table = cloud.points[labels == 0].astype(np.float64)
+    keep = pts @ plane[:3] + plane[3] > _table_margin_m(table @ plane[:3] + plane[3])
+    out: dict[str, Any] = {"ground-truth": (pts[keep], cloud.colors[truth][keep], plane),
+                           "pipeline": None, "pipeline_features": None}
     if pipeline:
         from ksyn_runtime.perception.pipeline import detect
 
-        result = detect(cloud)
+        tap = _FeatureTap()
+        result = detect(cloud, classifier=tap)
         best, best_iou = None, 0.5
         n_truth = np.count_nonzero(truth)
         for det in result.detections:
@@ -115,11 +143,12 @@ def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *,
         if best is not None and result.plane is not None:
             out["pipeline"] = (cloud.points[best.indices].astype(np.float64), cloud.colors[best.indices],
                                np.asarray(result.plane, float))
+            out["pipeline_features"] = tap.features[int(best.label)]
     return out
 
 
 def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int,
-                    segmentation: str = "ground-truth") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    segmentation: str = "ground-truth") -> Segment:
     """One object alone on the table: its segmented points, colours and the table plane (camera frame).
 
     With ``segmentation="pipeline"``: ``detect``'s best-matching cluster, or 0 points when it
@@ -129,6 +158,18 @@ def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int,
         raise ValueError(f"unknown segmentation {segmentation!r}; use one of {', '.join(SEGMENTATIONS)}")
     seg = render_segments(name, x, y, yaw_rad, seed, pipeline=segmentation == "pipeline")[segmentation]
     return seg if seg is not None else (np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(4))
+
+
+def ground_truth_features(segment: Segment, seed: int = 0) -> np.ndarray:
+    """Features of a ground-truth segment, subsampled as ``detect`` subsamples a cluster."""
+    from ksyn_runtime.perception.pipeline import PipelineParams
+
+    pts, cols, plane = segment
+    n_max = PipelineParams().feature_max_points
+    if len(pts) > n_max:
+        rows = np.sort(np.random.default_rng(seed).choice(len(pts), n_max, replace=False))
+        pts, cols = pts[rows], cols[rows]
+    return compute_features(pts, cols, plane)
 
 
 def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int = 10, seed: int = 0,
@@ -153,16 +194,18 @@ def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int 
             segs = render_segments(name, px, py, yaw, int(rng.integers(2**31)), pipeline=segmentation == "pipeline")
             done = i * n_orientations + k + 1
             seg = segs[segmentation]
-            if seg is None or len(seg[0]) < MIN_POINTS:
+            if seg is not None and len(seg[0]) >= MIN_POINTS:
+                feats = segs["pipeline_features"] if segmentation == "pipeline" else ground_truth_features(seg)
+            else:
                 missed.append(name)
                 seg = segs["ground-truth"] if fallback else None
                 if seg is None or len(seg[0]) < MIN_POINTS:
                     continue
-            pts, cols, plane = seg
-            X.append(compute_features(pts, cols, plane))
+                feats = ground_truth_features(seg)
+            X.append(feats)
             y.append(name)
             poses.append((float(px), float(py), float(yaw)))
-            counts.append(len(pts))
+            counts.append(len(seg[0]))
             if progress and (done % 24 == 0 or done == total):
                 progress(f"rendered {done}/{total} instances")
     return Dataset(np.asarray(X).reshape(-1, N_FEATURES), y, poses, counts, missed)
@@ -179,8 +222,7 @@ def train(*, n_orientations: int = 10, seed: int = 0, C: float = 10.0, objects: 
     if progress:
         progress(f"fitting the SVM on {len(data.y)} instances of {len(set(data.y))} objects")
     meta = {"training": {"n_orientations": n_orientations, "seed": seed, "objects": list(objects),
-                         "segmentation": segmentation, "table_margin_m": table_margin_m(),
-                         "missed": data.missed}}
+                         "segmentation": segmentation, "missed": data.missed}}
     return Classifier.fit(data.X, data.y, C=C, seed=seed, meta=meta), data
 
 
