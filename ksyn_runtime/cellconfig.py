@@ -5,7 +5,7 @@ A cell file (default ``tasks/cells/sim.yaml``)::
     name: sim
     clock: {type: sim, rate: 1.0}          # or {type: wall}
     zenoh: {listen: [], connect: []}       # see ksyn_runtime.bus.session
-    sensor:     {plugin: sim, params: {scene: mount_bulb}, rate_hz: 2}
+    sensor:     {plugin: sim, params: {scene: mount_bulb}, rate_hz: 1}
     perception: {plugin: ksyn}
     synergy:    {plugin: kernelized}
     hand:       {plugin: sim, rate_hz: 100, remote: false}
@@ -50,7 +50,7 @@ TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
               "query_timeout_s", "config")
 #: Default publish rate of each kind's node (Hz); the hand's must be >= 50 (DESIGN.md §4).
-DEFAULT_RATE_HZ = {"sensor": 2.0, "perception": 0.0, "synergy": 0.0, "hand": 100.0, "arm": 50.0}
+DEFAULT_RATE_HZ = {"sensor": 1.0, "perception": 0.0, "synergy": 0.0, "hand": 100.0, "arm": 50.0}
 
 
 @dataclass

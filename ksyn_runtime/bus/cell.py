@@ -170,7 +170,9 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
                     backend.disconnect()
                 raise
             handle.local[kind] = backend
-            handle.nodes[kind] = serve(backend, kind, session, cell)
+        for kind in CONNECT_ORDER:         # serve once all are connected: a slow connect records nothing
+            if kind in handle.local:
+                handle.nodes[kind] = serve(handle.local[kind], kind, session, cell)
         yield handle
     finally:
         if handle is not None:

@@ -12,7 +12,7 @@ zenoh:                                 # in-process by default: no sockets, no s
 sensor:
   plugin: sim
   params: {scene: mount_bulb}          # a scene of plugins/ksyn_sim/scenes/
-  rate_hz: 2                           # frames published per second (wall time)
+  rate_hz: 1                           # frames published per second (wall time); each is 4.6 MB in the log
 perception:
   plugin: ksyn
 synergy:
