@@ -228,3 +228,16 @@ def test_pipeline_segment_matches_the_object():
     np.testing.assert_allclose(pts.mean(axis=0), gt_pts.mean(axis=0), atol=0.005)
     assert np.degrees(np.arccos(min(1.0, abs(plane[:3] @ gt_plane[:3])))) < 1.0
     assert (cols[:, 0] > 2 * cols[:, 1]).mean() > 0.9     # the red can
+
+
+def test_detect_finds_each_task_target_in_its_scene(small_model):
+    from ksyn_sim.camera import render_scene
+
+    from ksyn_runtime.perception.pipeline import detect
+
+    clf, _ = small_model
+    for scene, target in (("mount_bulb", "bulb"), ("squeeze_lemon", "lemon"), ("spray_cleanser", "spray")):
+        labels = [d.label for d in detect(render_scene(scene, seed=2), classifier=clf).detections]
+        assert labels.count(target) == 1, (scene, labels)
+    labels = {d.label for d in detect(render_scene("empty_table", seed=2), classifier=clf).detections}
+    assert labels == {"cube", "mouse", "eraser"}

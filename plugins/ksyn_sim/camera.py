@@ -31,6 +31,7 @@ The static part (ray hits, shading, masks) is cached per scene: a frame only add
 
 from __future__ import annotations
 
+import functools
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +43,7 @@ import open3d as o3d
 from ksyn_runtime.messages import Cloud
 from ksyn_runtime.perception.pacing import FramePacer
 from ksyn_sim.models import PartMesh, object_part_meshes, table_mesh
-from ksyn_sim.scene import load_scene
+from ksyn_sim.scene import load_scene, resolve_scene_path
 
 #: Colour-camera intrinsics of a RealSense D435 at 640×480 (pixels); see the module docstring.
 D435_INTRINSICS = {"width": 640, "height": 480, "fx": 615.0, "fy": 615.0, "cx": 320.0, "cy": 240.0}
@@ -212,7 +213,8 @@ class SceneRenderer:
 def render_scene(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: int = 640, height: int = 480) -> Cloud:
     """One organized frame (``width``×``height``, NaN where invalid) of ``scene``, camera optical frame.
 
-    ``scene`` is a dict from ``load_scene``/``make_scene``, a shipped scene's name or a file path.
+    ``scene`` is a dict from ``load_scene``/``make_scene``, a shipped scene's name or a file path
+    (the ray casting of a named or file scene is cached: a repeated call only draws new noise).
     """
     cloud, _ = render_labelled(scene, seed, width=width, height=height)
     return cloud
@@ -221,8 +223,20 @@ def render_scene(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: in
 def render_labelled(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: int = 640, height: int = 480,
                     window: tuple[int, int, int, int] | None = None) -> tuple[Cloud, np.ndarray]:
     """Like ``render_scene``, plus each pixel's ground-truth label (-1 none/invalid, 0 table, i + 1 object i)."""
-    renderer = SceneRenderer(scene, width=width, height=height, window=window)
+    if isinstance(scene, dict):
+        renderer = SceneRenderer(scene, width=width, height=height, window=window)
+    else:   # a scene file: reuse its cast rays while the file is unchanged
+        path = resolve_scene_path(scene).resolve()
+        renderer = _file_renderer(str(path), path.stat().st_mtime_ns, width, height, window)
     return renderer.frame(np.random.default_rng(seed))
+
+
+@functools.lru_cache(maxsize=8)
+def _file_renderer(path: str, mtime_ns: int, width: int, height: int,
+                   window: tuple[int, int, int, int] | None) -> SceneRenderer:
+    renderer = SceneRenderer(load_scene(path), width=width, height=height, window=window)
+    _ = renderer.static
+    return renderer
 
 
 def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
