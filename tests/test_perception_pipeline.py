@@ -64,6 +64,19 @@ def test_refinement_is_what_separates_the_stacked_boxes():
     assert {1, 2} <= set(_composition(merged, truth))
 
 
+def test_colour_refinement_splits_touching_boxes_of_equal_height():
+    """Two equal boxes 1.5 cm apart (< ε) make no fold; their colours (red, green) tell them apart."""
+    left = box_surface((-0.0575, 0.8), (0.1, 0.08, 0.08))
+    right = box_surface((0.0575, 0.8), (0.1, 0.08, 0.08))
+    cloud, truth = scene([left, right], seed=8)
+    assert len(detect(cloud).detections) == 1
+    split = detect(cloud, params=PipelineParams(refine_color_threshold=60.0))
+    assert len(split.detections) == 2
+    for det in split.detections:
+        comp = _composition(det, truth)
+        assert max(comp.values()) / det.n_points > 0.98
+
+
 def test_refinement_leaves_single_boxes_alone():
     """Lone boxes of several sizes stay one detection each (their own edges fold outwards)."""
     objects = [box_surface((-0.2, 0.75), (0.06, 0.20, 0.06)), box_surface((0.0, 0.9), (0.2, 0.05, 0.1)),

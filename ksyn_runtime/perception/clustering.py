@@ -248,7 +248,7 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
         for k, piece in enumerate(big):
             new[solid & (pieces[members] == piece)] = next_label + k
         next_label += len(big)
-        out[members] = _grow(members, new, pairs[same], n)
+        out[members] = _grow(members, new, [pairs[same & ~cut], pairs[same]], n)
     return _renumber(out)
 
 
@@ -275,22 +275,25 @@ def _drop_dependent(points: np.ndarray, members: np.ndarray, solid: np.ndarray, 
     return np.asarray([k for k in order if k in standing])
 
 
-def _grow(members: np.ndarray, new: np.ndarray, pairs: np.ndarray, n: int) -> np.ndarray:
+def _grow(members: np.ndarray, new: np.ndarray, edge_sets: list[np.ndarray], n: int) -> np.ndarray:
     """Give unlabelled members the label of a labelled ε-neighbour, one ring per pass.
 
-    The members form one connected component of ``pairs``, so every member is reached.
+    ``edge_sets`` are tried in order: first the continuous edges (so a boundary point joins the
+    piece it is smooth and alike with), then all of them. The members form one connected component
+    of the last set, so every member is reached.
     """
     label = np.full(n, -1, dtype=np.int64)
     label[members] = new
     inside = np.zeros(n, dtype=bool)
     inside[members] = True
-    edges = pairs[inside[pairs[:, 0]] & inside[pairs[:, 1]]]
-    edges = np.concatenate([edges, edges[:, ::-1]])
-    while True:
-        open_ = (label[edges[:, 0]] < 0) & (label[edges[:, 1]] >= 0)
-        if not open_.any():
-            break
-        label[edges[open_, 0]] = label[edges[open_, 1]]
+    for pairs in edge_sets:
+        edges = pairs[inside[pairs[:, 0]] & inside[pairs[:, 1]]]
+        edges = np.concatenate([edges, edges[:, ::-1]])
+        while True:
+            open_ = (label[edges[:, 0]] < 0) & (label[edges[:, 1]] >= 0)
+            if not open_.any():
+                break
+            label[edges[open_, 0]] = label[edges[open_, 1]]
     return label[members]
 
 

@@ -76,6 +76,9 @@ class PipelineParams:
     #: Split touching or stacked objects at concave folds (``clustering.refine_clusters``).
     refine: bool = True
     concave_angle_deg: float = 30.0
+    #: Also split where the mean colours of neighbouring voxels differ by more than this RGB
+    #: distance (0..441); None: off, as printed packaging has colour edges of its own.
+    refine_color_threshold: float | None = None
     boundary_fraction: float = 0.08
     #: A refined piece must have this many voxels to become an object of its own.
     refine_min_voxels: int = 25
@@ -231,7 +234,9 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     obj_idx = idx[above]
 
     # 4. voxel grid over them only
-    centroids, _, voxel_of = filters.voxel_downsample(obj_pts, params.voxel_m)
+    use_color = params.refine and params.refine_color_threshold is not None and colors is not None
+    centroids, voxel_colors, voxel_of = filters.voxel_downsample(
+        obj_pts, params.voxel_m, colors=colors[obj_idx] if use_color else None)
     timer.lap("voxel")
 
     # 5. Euclidean clustering (Eq. 5)
@@ -249,7 +254,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
         labels = clustering.refine_clusters(
             centroids, labels, pairs, normals=normals, concave_angle_deg=params.concave_angle_deg,
             boundary_fraction=params.boundary_fraction, min_points=params.refine_min_voxels,
-            plane=coefficients)
+            plane=coefficients, colors=voxel_colors, color_threshold=params.refine_color_threshold)
         timer.lap("refine")
 
     point_label = labels[voxel_of]
