@@ -207,7 +207,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     timer.lap("finite")
     if len(idx) == 0:
         return empty("no valid points: every point is NaN or outside the workspace")
-    finite = points[idx]
+    finite = np.take(points, idx, axis=0)     # take: ~3x faster than fancy indexing of rows
 
     # 2. the table plane on the full cloud
     fit = plane_mod.fit_plane_ransac(finite, params.plane_threshold_m, n_hypotheses=params.plane_hypotheses,
@@ -230,13 +230,13 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     timer.lap("select")
     if len(above) < params.min_cluster_voxels:
         return empty(f"no clusters: only {len(above)} points above the table", coefficients)
-    obj_pts = finite[above]
+    obj_pts = np.take(finite, above, axis=0)
     obj_idx = idx[above]
 
     # 4. voxel grid over them only
     use_color = params.refine and params.refine_color_threshold is not None and colors is not None
     centroids, voxel_colors, voxel_of = filters.voxel_downsample(
-        obj_pts, params.voxel_m, colors=colors[obj_idx] if use_color else None)
+        obj_pts, params.voxel_m, colors=np.take(colors, obj_idx, axis=0) if use_color else None)
     timer.lap("voxel")
 
     # 5. Euclidean clustering (Eq. 5)
@@ -269,11 +269,12 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     if classifier is not None:
         from ksyn_runtime.perception.features import compute_features
 
-        obj_cols = colors[obj_idx] if colors is not None else None
+        obj_cols = np.take(colors, obj_idx, axis=0) if colors is not None else None
         gen = np.random.default_rng(params.seed)
         sampled = [m if len(m) <= params.feature_max_points
                    else np.sort(gen.choice(m, params.feature_max_points, replace=False)) for m in members]
-        feats = np.stack([compute_features(obj_pts[m], None if obj_cols is None else obj_cols[m],
+        feats = np.stack([compute_features(np.take(obj_pts, m, axis=0),
+                                           None if obj_cols is None else np.take(obj_cols, m, axis=0),
                                            coefficients) for m in sampled])
         timer.lap("features")
         predictions = list(classifier.predict(feats))
@@ -289,11 +290,12 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
             continue
         if score < params.min_score:
             continue
-        pts = obj_pts[m].astype(np.float64)
+        pts = np.take(obj_pts, m, axis=0).astype(np.float64)
         c_cam = pts.mean(axis=0)
         extent, axes = pose.oriented_extent(pts, up, hull_points=centroids[labels == k])
+        # members are in row order (stable sort) and obj_idx is increasing: indices come sorted
         det = Detection(label=name, score=float(score), centroid_camera=c_cam, extent_camera=extent,
-                        axes_camera=axes, n_points=len(m), indices=np.sort(obj_idx[m]),
+                        axes_camera=axes, n_points=len(m), indices=obj_idx[m],
                         probabilities=dict(probs))
         if cam2base is not None:
             det.centroid_base = pose.transform_points(cam2base, c_cam)

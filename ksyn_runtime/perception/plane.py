@@ -94,14 +94,14 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
         return None
     normals = normals[ok] / norms[ok, None]
     offsets = -np.einsum("ij,ij->i", normals, samples[ok, 0])
-    score_pts = p if n <= n_score else p[gen.integers(0, n, size=n_score)]
+    score_pts = p if n <= n_score else np.take(p, gen.integers(0, n, size=n_score), axis=0)
     dist = np.abs(score_pts.astype(np.float32) @ normals.T.astype(np.float32) + offsets.astype(np.float32))
     best = int(np.argmax((dist <= threshold).sum(axis=0)))
     coefficients = _oriented(np.append(normals[best], offsets[best]))
     band = threshold if refit_threshold is None else refit_threshold
     # Refits select their band on a fixed random subset: a full pass over every point per refit
     # costs more than the whole hypothesis search.
-    sub = p if n <= n_refit else p[gen.integers(0, n, size=n_refit)]
+    sub = p if n <= n_refit else np.take(p, gen.integers(0, n, size=n_refit), axis=0)
     for _ in range(n_refits):
         core = sub[_inliers(sub, coefficients, band)]
         if len(core) < 3:
