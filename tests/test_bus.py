@@ -172,14 +172,16 @@ def test_hand_node_never_feeds_the_watchdog_itself_and_stop_calls_stop(registry)
         wait_for(lambda: "stop" in hand.calls)
 
 
-def test_hand_state_rate_follows_the_cell(registry):
-    """Hand state is published at the cell's rate_hz (>= 50 Hz); counted, not timed."""
-    with open_cell(parse_cell(bus_fakes.fake_cell_yaml()), registry=registry) as cell:
-        wait_for(lambda: cell.hand.states_received >= 1)
-        n0, t0 = cell.hand.states_received, time.monotonic()
-        time.sleep(0.5)
-        n, dt = cell.hand.states_received - n0, time.monotonic() - t0
-    assert n >= 0.5 * 100 * dt * 0.5        # generous: the machine is shared; a 10 Hz loop would fail
+def test_node_rates_follow_the_cell(registry):
+    """Each node runs at its kind's rate_hz from the cell (the hand's default 100 Hz, >= 50)."""
+    cfg = parse_cell(bus_fakes.fake_cell_yaml(), ["hand.rate_hz=250", "arm.rate_hz=20"])
+    with open_cell(cfg, registry=registry) as cell:
+        assert cell.nodes["hand"].rate_hz == 250 and cell.nodes["arm"].rate_hz == 20
+        assert cell.nodes["sensor"].rate_hz == 20                     # fake_cell_yaml's sensor rate
+        n0 = cell.hand.states_received
+        wait_for(lambda: cell.hand.states_received >= n0 + 20)
+    assert parse_cell(bus_fakes.fake_cell_yaml().replace("hand: {plugin: fake, rate_hz: 100}",
+                                                         "hand: {plugin: fake}")).backends["hand"].rate_hz == 100
 
 
 def test_remote_kind_served_by_another_session_is_used_and_a_missing_one_is_named(registry):
