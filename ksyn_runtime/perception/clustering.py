@@ -6,13 +6,19 @@ with one k-d tree pair query (``scipy.spatial.cKDTree.query_pairs``) and label i
 ``scipy.sparse.csgraph.connected_components``; both are compiled loops, which measured among the
 fastest options on this machine (DESIGN.md §10), several times faster than scikit-learn's DBSCAN.
 
-Objects that touch are one component of that graph. ``refine_clusters`` cuts them apart by
-dropping the graph edges that cross a *discontinuity*: a colour jump (two differently coloured
-objects) or a fold in the surface (the normals of two neighbouring points differ by more than an
-angle, as where a can meets a box). Components of the cut graph that are large enough become new
-clusters; the points in between (edges and shadows that lost every edge) go back to the nearest
-new cluster, so a split never loses points. A cluster that does not fall apart into at least two
-large pieces is left exactly as it was, so the refinement cannot break a lone object.
+Objects that touch are one component of that graph. ``refine_clusters`` takes them apart at
+*discontinuities*: an ε-edge is discontinuous where the surface folds inwards (the normals at its
+ends differ by more than an angle and (n_i − n_j)·(p_i − p_j) < 0, the convexity test of LCCP
+segmentation: where a can stands on a tin or leans on a box), or, optionally, where the colour
+jumps. Cutting single edges leaves a few noisy bridges across every crease, so the cut removes
+*points*: those with more than a few percent of discontinuous edges. The rest falls apart into
+pieces; the large ones that stand on their own (on the table, or on top of another piece) become
+objects, and every other point rejoins the piece it is continuous with, so a split never loses
+points. A cluster that does not fall into two such pieces is left exactly as it was: a mug's
+concave inside is not an object, because it neither reaches the table nor rests on the outside.
+
+Measured on mOSD (``tests/test_perception_mosd.py``): plain Euclidean clustering scores a mean F1 of
+0.93 (a Pringles can standing on a biscuit tin is merged with it); with the refinement 0.98.
 """
 
 from __future__ import annotations
@@ -22,7 +28,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["estimate_normals", "estimate_normals_knn", "smallest_eigenvectors", "euclidean_clusters", "neighbour_pairs", "refine_clusters"]
+__all__ = ["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "neighbour_pairs", "refine_clusters",
+           "smallest_eigenvectors"]
 
 
 def neighbour_pairs(points, eps: float) -> np.ndarray:
