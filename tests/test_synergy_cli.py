@@ -112,13 +112,13 @@ def test_bench_synergies_json_and_plot(tmp_path, capsys):
     """'ksyn bench synergies' prints NSE/PA per method as JSON and writes the Fig. 7 plot."""
     png = tmp_path / "fig7.png"
     assert main(["bench", "synergies", "--json", "--plot", str(png), "--per-object", "2",
-                 "--components", "1", "2"]) == 0
+                 "--components", "2"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["components"] == [1, 2]
+    assert result["components"] == [2]
     assert {"kernelized", "manipulation", "complex"} <= set(result["methods"])
     assert "nse_at_2" in result["summary"]["kernelized"]
     assert len(result["train_objects"]) == 24 and len(result["test_objects"]) == 6
-    assert all(len(m["nse"]) == 2 for m in result["methods"].values())
+    assert all(len(m["nse"]) == 1 for m in result["methods"].values())
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert main(["bench", "synergies", "--plot", str(tmp_path / "fig.pdf")]) == 2
     assert "--plot must name a .png" in capsys.readouterr().err

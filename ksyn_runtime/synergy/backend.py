@@ -8,6 +8,8 @@ Cell config example::
 
 Without ``model`` the backend uses ``training.default_model()`` (built from simulated demonstrations
 on first use and cached, < 20 s). Requests are the dicts documented in ``ksyn_runtime.backends``.
+Planning runs with BLAS limited to one thread (``training.single_blas_thread``): the matrices are
+small and a multi-threaded OpenBLAS on a busy machine is many times slower on them.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
 from ksyn_runtime.hookspecs import BackendSpec
 from ksyn_runtime.messages import SynergyTrajectory
+from ksyn_runtime.synergy.training import single_blas_thread
 
 
 def width_from_extent(extent_m: Any) -> float:
@@ -71,8 +74,9 @@ class KernelizedSynergyBackend:
         model = self._loaded()
         obj = {k: request.get(k) for k in ("label", "extent_m", "end_point", "offset_m")}
         try:
-            return model.plan_grasp(obj, primitive=request.get("primitive"), duration_s=request.get("duration_s"),
-                                    dt_s=self.dt_s)
+            with single_blas_thread():
+                    return model.plan_grasp(obj, primitive=request.get("primitive"),
+                                        duration_s=request.get("duration_s"), dt_s=self.dt_s)
         except ValueError as exc:
             raise UserInputError(f"grasp request: {exc}") from exc
 
@@ -80,9 +84,10 @@ class KernelizedSynergyBackend:
         """A manipulation plan: ``primitive``, ``via_points``, ``priorities``, ``start``, ``duration_s``."""
         model = self._loaded()
         try:
-            return model.plan_manipulation(request["primitive"], via_points=request.get("via_points") or (),
-                                           priorities=request.get("priorities"), start=request.get("start"),
-                                           duration_s=request.get("duration_s"), dt_s=self.dt_s)
+            with single_blas_thread():
+                return model.plan_manipulation(request["primitive"], via_points=request.get("via_points") or (),
+                                               priorities=request.get("priorities"), start=request.get("start"),
+                                               duration_s=request.get("duration_s"), dt_s=self.dt_s)
         except KeyError as exc:
             raise UserInputError(f"manipulation request: missing {exc}") from exc
         except ValueError as exc:

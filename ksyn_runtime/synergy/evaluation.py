@@ -51,6 +51,7 @@ from ksyn_runtime.synergy.training import (
     DEFAULT_SETTINGS,
     TrainingSettings,
     phase_resample,
+    single_blas_thread,
     train_model,
     width_maps,
 )
@@ -59,6 +60,7 @@ TASKS: tuple[str, ...] = ("precision", "rotation")
 METHODS: tuple[str, ...] = ("kernelized", "manipulation", "complex", "kernelized_eq7")
 COMPONENTS: tuple[int, ...] = tuple(range(1, 9))
 PA_TOLERANCE = 0.05
+_KERNELIZED = ("kernelized", "kernelized_eq7")
 #: What the paper reports (Sec. III): manipulation synergies at 15 % NSE / 85 % PA with about 8
 #: components; kernelized synergies better than both with 2.
 PAPER = {"manipulation": {"nse": 0.15, "pa": 0.85, "components": 8},
@@ -183,6 +185,11 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
             tasks: Sequence[str] = TASKS, n_phase: int = 50,
             progress: Callable[[str], None] | None = None) -> dict:
     """Run the comparison; returns a JSON-ready dict (see the module docstring and ``format_table``)."""
+    with single_blas_thread():
+        return _compare(train, test, components, methods, tasks, n_phase, progress)
+
+
+def _compare(train, test, components, methods, tasks, n_phase, progress) -> dict:
     factories = method_factories()
     unknown = [m for m in methods if m not in factories]
     if unknown:
@@ -206,6 +213,7 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
         "methods": {},
         "paper": PAPER,
     }
+    fitted: dict = {}
     for method in methods:
         out = {"effective_components": [], "nse": [], "pa": [], "tasks": {t: {"nse": [], "pa": []} for t in tasks},
                "fit_s": [], "plan_ms": []}
@@ -213,7 +221,17 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
             if progress is not None:
                 progress(f"{method}: {n} component(s)")
             t0 = time.perf_counter()
-            model = factories[method](n).fit(train)
+            n_eff = effective_components(method, n, n_joints)
+            if method in _KERNELIZED and ("kernelized", n_eff) in fitted:
+                model = factories[method](n)          # same trained model, another way of planning
+                model.model, model.via_maps = fitted[("kernelized", n_eff)]
+            elif (method, n_eff) in fitted:
+                model = fitted[(method, n_eff)]       # more components than joints: the same fit
+            else:
+                model = factories[method](n).fit(train)
+                fitted[(method, n_eff)] = model
+                if method in _KERNELIZED:
+                    fitted[("kernelized", n_eff)] = (model.model, model.via_maps)
             t1 = time.perf_counter()
             total: Scores | None = None
             n_plans = 0
@@ -233,7 +251,7 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
                 total = s if total is None else total + s
             t2 = time.perf_counter()
             assert total is not None
-            out["effective_components"].append(effective_components(method, n, n_joints))
+            out["effective_components"].append(n_eff)
             out["nse"].append(total.nse)
             out["pa"].append(total.pa)
             out["fit_s"].append(t1 - t0)

@@ -23,6 +23,7 @@ version, so ``ksyn run`` works on a fresh machine without a manual training step
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -68,6 +69,17 @@ class Reference:
     @property
     def duration_s(self) -> float:
         return float(self.t[-1])
+
+
+def single_blas_thread() -> contextlib.AbstractContextManager:
+    """Limit BLAS to one thread while training: every matrix here is tiny (at most 7×7 in GMR's EM),
+    and a multi-threaded OpenBLAS on a busy 2-core machine was measured spending ~850 µs instead of
+    15 µs on each 3×3 triangular solve (GMR fits 50× slower)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:          # scikit-learn depends on threadpoolctl; be safe without it
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -278,7 +290,8 @@ def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEF
 
     check_demos(demos)
     subspace = fit_subspace(demos, settings.n_components)
-    refs = fit_references(subspace, demos, settings)
+    with single_blas_thread():
+        refs = fit_references(subspace, demos, settings)
     prims = [Primitive(name=name, kind="grasp" if name in GRASPS else "manipulation", t=r.t, mean=r.mean,
                        cov=r.cov) for name, r in refs.items()]
     maps = fit_via_maps(subspace, demos)
