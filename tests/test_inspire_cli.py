@@ -143,10 +143,11 @@ def test_device_errors_exit_1(emu: RH56Emulator, capsys: pytest.CaptureFixture[s
 def test_bench_hand_json(capsys: pytest.CaptureFixture[str]) -> None:
     """Without --port the bench runs an in-process emulator and reports the contract keys; the wire
     limit is the issue's figure for 136 bytes at 115200 baud plus two 2 ms latencies."""
-    code, out, _ = run(capsys, "bench", "hand", "--seconds", "0.6", "--json")
+    code, out, _ = run(capsys, "bench", "hand", "--seconds", "0.8", "--json")
     assert code == 0
     r = json.loads(out)
-    for key in ("state_hz", "cycle_hz", "legacy_cycle_hz", "wire_limit_hz", "ratio_to_limit", "ratio_to_legacy"):
+    for key in ("state_hz", "cycle_hz", "legacy_cycle_hz", "wire_limit_hz", "ratio_to_limit", "ratio_to_legacy",
+                "backend_cycle_hz"):
         assert r[key] > 0, key
     assert r["cycle_bytes"] == 136 and r["cycle_requests"] == 2 and r["legacy_cycle_bytes"] == 214
     assert r["wire_limit_hz"] == pytest.approx(63.27, abs=0.01)

@@ -1,10 +1,12 @@
 """``ksyn bench hand``: how close the driver's control cycle comes to what the serial wire allows.
 
-Three loops in one run on one link: the single-request state read alone; the control cycle (state
-read + one 6-angle write, what the hand backend does each cycle); and the same cycle with the
-feedback read one register group at a time (7 requests), as common drivers do: the baseline. The
+Four loops in one run on one link: the single-request state read alone; the control cycle (state
+read + one 6-angle write, what the hand backend does each cycle); the same cycle with the feedback
+read one register group at a time (7 requests), as common drivers do: the baseline; and the hand
+backend's own loop holding its posture under a goal (``backend_cycle_hz``). The
 wire limit is computed from the bytes each loop moves (10 bits a byte) plus one reply latency per
-request. The angle written is the angle just read, so a real hand holds still.
+request. The angle written is the angle just read (the backend's goal is the posture it found), so a real
+hand holds still.
 """
 
 from __future__ import annotations
@@ -41,6 +43,27 @@ def _rate(step: Callable[[], Any], seconds: float) -> float:
     return n / dt
 
 
+def _backend_rate(port: str, hand_id: int, baudrate: int, timeout_s: float, seconds: float) -> float:
+    """Control-loop cycles per second of the ``inspire`` hand backend holding its posture under a goal."""
+    import numpy as np
+
+    from ksyn_inspire.backend import InspireHand
+    from ksyn_runtime.messages import HandCommand, HandGoal
+
+    hand = InspireHand(port=port, hand_id=hand_id, baudrate=baudrate, timeout_s=timeout_s)
+    hand.connect()
+    try:
+        here = hand.state().position_rad
+        hand.follow(HandGoal(goal_id="bench", t_s=np.array([0.0, seconds + 1.0]), position_rad=np.stack([here, here])))
+        c0, t0 = hand.cycles, time.perf_counter()
+        while (dt := time.perf_counter() - t0) < seconds:
+            hand.command(HandCommand(mode="heartbeat"))
+            time.sleep(0.05)
+        return (hand.cycles - c0) / dt
+    finally:
+        hand.disconnect()
+
+
 def bench_hand(*, port: str | None = None, hand_id: int = 1, baudrate: int = 115200, seconds: float = 3.0,
                latency_s: float = 0.002, timeout_s: float = 0.05) -> dict[str, Any]:
     """Measure state, cycle and legacy-cycle rates; with ``port=None`` against an in-process emulator."""
@@ -60,11 +83,12 @@ def bench_hand(*, port: str | None = None, hand_id: int = 1, baudrate: int = 115
             def legacy_cycle() -> None:
                 hand.set_angles(hand.read_state_legacy().angle)
 
-            part = seconds / 3
+            part = seconds / 4
             state_hz = _rate(hand.read_state, part)
             cycle_hz = _rate(cycle, part)
             legacy_hz = _rate(legacy_cycle, part)
             retries = hand.retried
+        backend_hz = _backend_rate(port, hand_id, baudrate, timeout_s, part)
     finally:
         if emulator is not None:
             emulator.stop()
@@ -81,6 +105,7 @@ def bench_hand(*, port: str | None = None, hand_id: int = 1, baudrate: int = 115
         "legacy_limit_hz": round(legacy_limit, 2),
         "ratio_to_limit": round(cycle_hz / wire_limit, 3),
         "ratio_to_legacy": round(cycle_hz / legacy_hz, 3) if legacy_hz > 0 else None,
+        "backend_cycle_hz": round(backend_hz, 2),
         "cycle_bytes": n_bytes,
         "cycle_requests": n_req,
         "legacy_cycle_bytes": cycle_bytes(legacy=True)[0],

@@ -287,7 +287,7 @@ def _run_clear(args: argparse.Namespace) -> int:
 # -- ksyn bench hand --------------------------------------------------------------------------
 def _configure_bench(p: argparse.ArgumentParser) -> None:
     _add_link(p, port_required=False)
-    p.add_argument("--seconds", type=float, default=3.0, help="total measuring time, split over the 3 loops")
+    p.add_argument("--seconds", type=float, default=3.0, help="total measuring time, split over the 4 loops")
     p.add_argument("--latency-ms", type=float, default=2.0,
                    help="the hand's reply latency, for the wire-limit figure (and the in-process emulator's)")
     p.add_argument("--json", action="store_true", help="one JSON object")
@@ -310,6 +310,7 @@ def _run_bench(args: argparse.Namespace) -> int:
               f"   {100 * result['ratio_to_limit']:.0f} % of the wire limit")
         print(f"  legacy cycle (7 reads + write)     {result['legacy_cycle_hz']:7.1f} Hz   limit "
               f"{result['legacy_limit_hz']:.1f}   ours is {result['ratio_to_legacy']:.2f}x")
+        print(f"  hand backend loop (holding a goal)  {result['backend_cycle_hz']:7.1f} Hz")
         print(f"  retries {result['retries']}")
     return 0
 
