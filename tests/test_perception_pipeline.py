@@ -271,3 +271,31 @@ def test_backend_uses_cell_transforms_and_checks_its_parameters():
         KsynPerception(model="none", voxel=0.01)
     with pytest.raises(UserInputError, match="voxel_m must be a positive number"):
         KsynPerception(model="none", pipeline={"voxel_m": -1})
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(0, 300), st.just(3)),
+              elements=st.one_of(st.floats(-2, 2, width=32), st.just(np.nan), st.just(np.inf))),
+       st.booleans())
+def test_detect_never_raises_on_arbitrary_points(pts, with_colors):
+    """Random points, NaN and inf included, with or without colours: a result, never an exception."""
+    colors = np.zeros((len(pts), 3), np.uint8) if with_colors else None
+    result = detect(Cloud(points=pts, colors=colors))
+    assert isinstance(result.detections, list) and "total" in result.timing_ms
+    if not result.detections:
+        assert result.reason
+
+
+def test_rendered_bench_frame_gives_its_five_objects():
+    """On the sim camera's 640x480 bench frame each of the 5 objects is one detection (IoU > 0.8)."""
+    camera = pytest.importorskip("ksyn_sim.camera", reason="the sim plugin renders the bench frame")
+    cloud, labels = camera.render_labelled("bench_5_objects", seed=0)
+    result = detect(cloud)
+    assert len(result.detections) == 5
+    for det in result.detections:
+        ids, counts = np.unique(labels[det.indices], return_counts=True)
+        obj = ids[np.argmax(counts)]
+        assert obj >= 1
+        truth = np.flatnonzero(labels == obj)
+        inter = np.intersect1d(truth, det.indices).size
+        assert inter / (truth.size + det.indices.size - inter) > 0.8
