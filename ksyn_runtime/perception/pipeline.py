@@ -34,7 +34,7 @@ from ksyn_runtime.messages import Cloud, Detection, DetectResult
 from ksyn_runtime.perception import clustering, filters, pose
 from ksyn_runtime.perception import plane as plane_mod
 
-__all__ = ["PipelineParams", "detect"]
+__all__ = ["PipelineParams", "detect", "min_object_height"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -221,11 +221,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
 
     # 3. points above the table
     height = plane_mod.signed_distance(finite, coefficients)
-    min_height = params.min_height_m
-    if min_height is None:
-        sample = height[fit.inliers[::max(1, len(fit.inliers) // 20000)]]
-        sigma = 1.4826 * float(np.median(np.abs(sample - np.median(sample))))
-        min_height = float(np.clip(6.0 * sigma, 0.004, 0.015))
+    min_height = min_object_height(height[fit.inliers[::max(1, len(fit.inliers) // 20000)]], params)
     above = np.flatnonzero((height > min_height) & (height < params.max_height_m))
     timer.lap("select")
     if len(above) < params.min_cluster_voxels:
@@ -308,6 +304,24 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     if not detections:
         reason = f"no object labelled {label!r}" if label is not None else "no detection passed min_score"
     return DetectResult(detections=detections, plane=coefficients, timing_ms=timer.total(), reason=reason)
+
+
+def min_object_height(table_heights: np.ndarray, params: PipelineParams | None = None) -> float:
+    """How high above the table (m) ``detect`` starts taking points as objects.
+
+    ``params.min_height_m`` when set; otherwise six robust standard deviations (1.4826 × the median
+    absolute deviation) of ``table_heights``, the signed distances of (a sample of) the table's
+    inliers, clipped to [4 mm, 15 mm]. Training uses the same rule, so that it sees what ``detect``
+    sees.
+    """
+    params = params or PipelineParams()
+    if params.min_height_m is not None:
+        return float(params.min_height_m)
+    h = np.asarray(table_heights, dtype=np.float64).reshape(-1)
+    if len(h) == 0:
+        return 0.015
+    sigma = 1.4826 * float(np.median(np.abs(h - np.median(h))))
+    return float(np.clip(6.0 * sigma, 0.004, 0.015))
 
 
 def _cam2base(transforms: Any) -> np.ndarray | None:
