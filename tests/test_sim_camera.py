@@ -13,10 +13,11 @@ from ksyn_sim.camera import (
     render_labelled,
     render_scene,
 )
+from ksyn_sim.models import object_mesh
 from ksyn_sim.scene import DEFAULT_CAM2BASE, cam2base_look_at, load_scene, make_scene, scene_names
 
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
-from ksyn_runtime.objects import get_object
+from ksyn_runtime.objects import OBJECTS, get_object
 
 
 def _project(scene: dict, xyz_base: np.ndarray) -> tuple[int, int]:
@@ -180,3 +181,31 @@ def test_bad_scene_files_name_file_and_line(tmp_path, text, message, line):
 def test_unknown_scene_name_lists_the_shipped_ones():
     with pytest.raises(UserInputError, match="unknown scene 'kitchen'; shipped scenes: bench_5_objects"):
         load_scene("kitchen")
+
+
+@pytest.mark.parametrize("name", sorted(OBJECTS))
+def test_meshes_fill_the_object_table_bounds(name):
+    mesh = object_mesh(name)
+    lo, hi = get_object(name).bounds_m
+    np.testing.assert_allclose(mesh.get_min_bound(), lo, atol=2e-4)
+    np.testing.assert_allclose(mesh.get_max_bound(), hi, atol=2e-4)
+    assert mesh.has_vertex_colors()
+    turned = object_mesh(name, x=0.5, y=-0.1, yaw_rad=np.pi / 2, z0=0.7)
+    np.testing.assert_allclose(turned.get_min_bound()[2], 0.7 + lo[2], atol=2e-4)
+    np.testing.assert_allclose(np.asarray(turned.get_axis_aligned_bounding_box().get_extent())[[1, 0, 2]],
+                               hi - lo, atol=2e-4)
+
+
+def test_sim_camera_from_the_registry_checks_its_scene():
+    from ksyn_sim import plugin
+
+    from ksyn_runtime.registry import get_plugin_manager
+
+    registry = get_plugin_manager(extra_plugins=[("sim", plugin)], autoload=False)
+    cam = registry.create("sensor", "sim", scene="squeeze_lemon", clock=ManualClock(), cell={})
+    assert [o["name"] for o in cam.scene["objects"]][:2] == ["lemon", "glass"]
+    np.testing.assert_allclose(cam.cam2base, DEFAULT_CAM2BASE)
+    with pytest.raises(UserInputError, match="unknown scene 'kitchen'"):
+        registry.create("sensor", "sim", scene="kitchen")
+    with pytest.raises(UserInputError, match="rate_hz must be a positive number"):
+        registry.create("sensor", "sim", scene="squeeze_lemon", rate_hz=0)
