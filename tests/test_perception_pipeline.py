@@ -299,3 +299,24 @@ def test_rendered_bench_frame_gives_its_five_objects():
         truth = np.flatnonzero(labels == obj)
         inter = np.intersect1d(truth, det.indices).size
         assert inter / (truth.size + det.indices.size - inter) > 0.8
+
+
+def test_public_api_resolves_every_name():
+    """Every name in ksyn_runtime.perception.__all__ imports (the package exports lazily)."""
+    import ksyn_runtime.perception as perception
+
+    for name in perception.__all__:
+        assert getattr(perception, name) is not None
+    with pytest.raises(AttributeError):
+        perception.no_such_name  # noqa: B018
+
+
+def test_min_object_height_follows_table_noise():
+    """Six robust sigmas of the table heights, clipped to 4..15 mm; a fixed min_height_m wins."""
+    from ksyn_runtime.perception import min_object_height
+
+    rng = np.random.default_rng(0)
+    assert min_object_height(rng.normal(0, 0.0015, 20000)) == pytest.approx(0.009, abs=3e-4)
+    assert min_object_height(rng.normal(0, 0.0001, 20000)) == 0.004
+    assert min_object_height(rng.normal(0, 0.01, 20000)) == 0.015
+    assert min_object_height(np.zeros(10), PipelineParams(min_height_m=0.02)) == 0.02
