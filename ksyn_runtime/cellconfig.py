@@ -48,7 +48,7 @@ KIND_KEYS = ("plugin", "params", "rate_hz", "remote")
 TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", *BACKEND_KINDS)
 TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
-              "query_timeout_s", "config")
+              "query_timeout_s", "connect_timeout_s", "config")
 #: Default publish rate of each kind's node (Hz); the hand's must be >= 50 (DESIGN.md §4).
 DEFAULT_RATE_HZ = {"sensor": 1.0, "perception": 0.0, "synergy": 0.0, "hand": 100.0, "arm": 50.0}
 
@@ -358,10 +358,11 @@ def _zenoh(value: Any, marks: _Marks) -> dict[str, Any]:
         if not isinstance(flag, bool):
             raise marks.error(f"zenoh: '{key}' must be true or false, got {flag!r}", ("zenoh", key))
         out[key] = flag
-    timeout = value.get("query_timeout_s", 10.0)
-    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not timeout > 0:
-        raise marks.error(f"zenoh: 'query_timeout_s' must be > 0, got {timeout!r}", ("zenoh", "query_timeout_s"))
-    out["query_timeout_s"] = float(timeout)
+    for key in ("query_timeout_s", "connect_timeout_s"):
+        timeout = value.get(key, 10.0)
+        if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not timeout > 0:
+            raise marks.error(f"zenoh: '{key}' must be a number of seconds > 0, got {timeout!r}", ("zenoh", key))
+        out[key] = float(timeout)
     out["config"] = _mapping(value.get("config") or {}, "zenoh", marks)
     return out
 

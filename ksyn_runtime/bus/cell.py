@@ -173,6 +173,11 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
         for kind in CONNECT_ORDER:         # serve once all are connected: a slow connect records nothing
             if kind in handle.local:
                 handle.nodes[kind] = serve(handle.local[kind], kind, session, cell)
+        if connect:
+            where = (f"served by other processes: {', '.join(handle.remote) or 'none'}; "
+                     f"in this process: {', '.join(k for k in BACKEND_KINDS if k in handle.local) or 'none'}")
+            log.info("cell %s: %s", cell.name, where)
+            handle.log("info", f"backends {where}", node="open_cell")
         yield handle
     finally:
         if handle is not None:

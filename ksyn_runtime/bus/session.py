@@ -68,6 +68,8 @@ def config_dict(settings: dict[str, Any] | None = None, listen: str | list[str] 
         "scouting/multicast/enabled": bool(settings.get("multicast_scouting", False)),
         "scouting/gossip/enabled": bool(settings.get("gossip_scouting", False)),
     }
+    if connect_eps:             # wait for a listener that is still starting (a client fails at once)
+        out["connect/timeout_ms"] = int(1000 * float(settings.get("connect_timeout_s", 10.0)))
     for path, value in (settings.get("config") or {}).items():
         out[str(path)] = value
     return out
@@ -116,7 +118,10 @@ def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[s
         except UserInputError:
             raise
         except Exception as exc:
-            raise BusError(f"could not open the zenoh session ({key}): {exc}") from exc
+            hint = ""
+            if connect or (settings or {}).get("connect"):
+                hint = " (is a 'ksyn serve ... --listen' process running at that endpoint?)"
+            raise BusError(f"could not open the zenoh session{hint}: {exc}; settings {key}") from exc
         _session_key = key
         _users = 1
         return _session

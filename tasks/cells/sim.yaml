@@ -8,7 +8,8 @@ zenoh:                                 # in-process by default: no sockets, no s
   connect: []
   multicast_scouting: false
   gossip_scouting: false
-  query_timeout_s: 10.0
+  query_timeout_s: 10.0                # how long a detect or plan query may take
+  connect_timeout_s: 10.0              # with --connect: how long to wait for the listener
 sensor:
   plugin: sim
   params: {scene: mount_bulb}          # a scene of plugins/ksyn_sim/scenes/
