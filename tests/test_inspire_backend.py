@@ -139,6 +139,18 @@ def test_software_current_stop_ends_contact_goal(emu: RH56Emulator) -> None:
     assert emu.snapshot()["ANGLE_ACT"][INDEX] == snap["ANGLE_SET"][INDEX]
 
 
+def test_current_stop_while_tracking_a_slow_reference(hand: InspireHand, emu: RH56Emulator) -> None:
+    """A reference slower than the finger: the finger sits at it at every read, yet the current
+    threshold still stops it (regression: the check once required a target still ahead)."""
+    goal = close_goal("slow pinch", duration_s=3.0, fingers=(INDEX,), force_limit_n=np.full(6, 9.8),
+                      current_limit_a=np.full(6, 0.25), stop_on_contact=True)
+    hand.follow(goal)
+    state = wait_for(hand, lambda s: s.goal_status != "active", timeout_s=6.0)
+    assert state.goal_status == "contact"
+    assert 1.9 < state.force_n[INDEX] < 4.0            # far below the hand's own 9.8 N stop
+    assert emu.snapshot()["STATUS"][INDEX] != 3
+
+
 def test_watchdog_holds_posture(hand: InspireHand, emu: RH56Emulator) -> None:
     """A slow goal without heartbeats: after 0.2 s the hand holds where it is, goal 'watchdog'."""
     hand.follow(close_goal("slow", duration_s=3.0, fingers=(0,)))

@@ -92,6 +92,7 @@ class InspireHand:
         self._fb: p.Feedback | None = None
         self._stamp = 0.0
         self.position = hm.OPEN_POSTURE_RAD.copy()
+        self.previous = self.position.copy()
         self.reference = hm.OPEN_POSTURE_RAD.copy()
         self.force = np.zeros(hm.N_JOINTS)
         self.current = np.zeros(hm.N_JOINTS)
@@ -275,6 +276,7 @@ class InspireHand:
         """Take one feedback block into SI units."""
         self._fb = fb
         self._stamp = now
+        self.previous = self.position
         self.position = p.rad_from_angle(fb.angle)
         self.force = np.maximum(p.newtons_from_grams(fb.force), 0.0)   # unloaded sensors read slightly < 0
         self.current = p.amperes_from_ma(fb.current)
@@ -294,7 +296,9 @@ class InspireHand:
                 self._hold("aborted")
             return
         if self.drive in ("goal", "command") and fresh:
-            closing = self.reference < self.position - REACHED_TOL_RAD
+            # closing: still short of a closer target, or closed further since the last read (a finger
+            # tracking a slowly moving reference sits at it whenever it is read)
+            closing = (self.reference < self.position - REACHED_TOL_RAD) | (self.position < self.previous)
             by_hand = np.isin(self.status, _CONTACT)
             by_current = (self.current >= self.current_limit) & closing & hm.CLOSING_MASK
             newly = (by_hand | by_current) & ~self.stopped
