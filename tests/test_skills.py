@@ -252,10 +252,12 @@ def test_manipulate_force_leaving_the_band_stops_the_hand():
     status, ticks = rig.run()
     assert status == F
     msg = rig.root.children[0].feedback_message
-    assert msg.startswith("grip force 3.") and "left the band [1, 3] N for more than 0.1 s" in msg
+    assert "left the band [1, 3] N for more than 0.1 s" in msg
     assert rig.cell.hand.names()[-1] == "stop"
-    # 3.0 N is passed at 53 % of the 2 s plan (1.06 s), plus the 0.1 s grace: ~58 ticks
-    assert 55 <= ticks <= 62
+    # the fake raises 2.38 -> 3.57 N in 8 steps: 3.12 N > 3 N from step 5 (t = 1.25 s, seen at the tick of
+    # 1.26 s); failing needs more than the 0.1 s grace: the tick of t = 1.38 s, the 70th (±1 for rounding)
+    assert ticks == pytest.approx(70, abs=1)
+    assert msg.startswith("grip force 3.12 N")
 
 
 def test_manipulate_validation_of_band_and_times_and_groups():

@@ -11,8 +11,9 @@ Both trees run in this process, on the same inputs, interleaved round by round:
 * **bare**: the same composites and decorators, each skill replaced by py_trees' ``TickCounter`` that
   stays RUNNING for exactly as many ticks as the skill did in a warm-up cycle.
 
-The ratio (goal <= 1.5) is the best round's per-tick time of ksyn over the best round of bare (the
-minimum, as ``timeit`` advises: other processes only ever add time). The runner's own per-tick work
+Each round ticks whole task cycles of each tree, alternating, so both go through the same phases. The
+ratio (goal <= 1.5) is the best round's per-tick time of ksyn over the best round of bare (the minimum,
+as ``timeit`` advises: other processes only ever add time); the ratio of the medians is shown too. The runner's own per-tick work
 (snapshot for the bus, live progress) is reported apart.
 """
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -32,8 +34,8 @@ DEFAULT_TASK = Path(__file__).resolve().parents[2] / "tasks" / "mount_bulb.yaml"
 
 def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default=str(DEFAULT_TASK), help="task file (default tasks/mount_bulb.yaml)")
-    p.add_argument("--ticks", type=int, default=3000, help="ticks per round (default 3000)")
-    p.add_argument("--rounds", type=int, default=5, help="rounds, alternating the two trees (default 5)")
+    p.add_argument("--cycles", type=int, default=1, help="task cycles per round (default 1)")
+    p.add_argument("--rounds", type=int, default=40, help="rounds, alternating the two trees (default 40)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
 
 
@@ -81,24 +83,20 @@ def bare_copy(node: Any, running: dict[Any, int]) -> Any:
 
 
 def _time_ticks(root: Any, n: int, clock: Any, period_s: float) -> float:
-    tick = root.tick_once
-    advance = clock.advance if clock is not None else None
+    """Seconds per tick of ``root``, each tick followed by ``clock.advance`` as the runner's sleep."""
+    tick, advance = root.tick_once, clock.advance
     t0 = time.perf_counter()
-    if advance is None:
-        for _ in range(n):
-            tick()
-    else:
-        for _ in range(n):
-            tick()
-            advance(period_s)
+    for _ in range(n):
+        tick()
+        advance(period_s)
     return (time.perf_counter() - t0) / n
 
 
-def bench(task_path: str | Path, ticks: int = 3000, rounds: int = 5, period_s: float = 0.02) -> dict[str, Any]:
+def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: float = 0.02) -> dict[str, Any]:
     """Run the benchmark; the result's keys are those ``--json`` prints."""
     from ksyn_runtime.registry import default_registry
     from ksyn_runtime.tasks.build import build_tree
-    from ksyn_runtime.tasks.fake import FakeCell
+    from ksyn_runtime.tasks.fake import FakeCell, ManualClock
     from ksyn_runtime.tasks.runner import Progress, Snapshots
     from ksyn_runtime.tasks.validate import load_task
 
@@ -112,10 +110,12 @@ def bench(task_path: str | Path, ticks: int = 3000, rounds: int = 5, period_s: f
     running, cycle = _cycle_profile(tree, cell, period_s)
     bare = bare_copy(tree.root, running)
     bare.setup_with_descendants()
+    bare_clock = ManualClock()      # the same loop for both trees: tick, then advance a clock
+    ticks = cycles * cycle           # whole task cycles: both trees go through the same phases
     ksyn_us, bare_us = [], []
     for _ in range(rounds):
         ksyn_us.append(_time_ticks(tree.root, ticks, cell.clock, period_s) * 1e6)
-        bare_us.append(_time_ticks(bare, ticks, None, period_s) * 1e6)
+        bare_us.append(_time_ticks(bare, ticks, bare_clock, period_s) * 1e6)
     snaps, live = Snapshots(tree, task.name), Progress(tree, None)
     t0 = time.perf_counter()
     for i in range(ticks):
@@ -128,15 +128,15 @@ def bench(task_path: str | Path, ticks: int = 3000, rounds: int = 5, period_s: f
             "ticks": ticks * rounds, "ksyn_tick_us": round(k, 2), "bare_tick_us": round(b, 2),
             "ratio": round(k / b, 3), "goal": GOAL_RATIO, "ok": k / b <= GOAL_RATIO,
             "runner_snapshot_us": round(runner_us, 2),
-            "rounds_ksyn_us": [round(x, 2) for x in ksyn_us], "rounds_bare_us": [round(x, 2) for x in bare_us]}
+            "median_ratio": round(statistics.median(ksyn_us) / statistics.median(bare_us), 3)}
 
 
 def _run(args: argparse.Namespace) -> int:
     from ksyn_runtime.errors import UserInputError
 
-    if args.ticks < 1 or args.rounds < 1:
-        raise UserInputError("--ticks and --rounds must be >= 1")
-    r = bench(args.task, args.ticks, args.rounds)
+    if args.cycles < 1 or args.rounds < 1:
+        raise UserInputError("--cycles and --rounds must be >= 1")
+    r = bench(args.task, args.cycles, args.rounds)
     if args.json:
         print(json.dumps(r))
     else:
@@ -144,7 +144,8 @@ def _run(args: argparse.Namespace) -> int:
               f"{r['ticks']} ticks per tree")
         print(f"  ksyn tree (fake instant clients): {r['ksyn_tick_us']:8.2f} us/tick")
         print(f"  bare py_trees tree, same shape:   {r['bare_tick_us']:8.2f} us/tick")
-        print(f"  ratio {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}")
+        print(f"  ratio {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}; "
+              f"ratio of medians {r['median_ratio']:.2f}")
         print(f"  runner per tick (snapshot + progress, not in the ratio): {r['runner_snapshot_us']:.2f} us")
     return 0
 

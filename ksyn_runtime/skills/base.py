@@ -33,6 +33,8 @@ from ksyn_runtime.skills.params import Param, check_plain_params
 
 #: Wall-time period between heartbeats to the hand's watchdog (its default timeout is 0.2 s).
 HEARTBEAT_PERIOD_S = 0.05
+#: The heartbeat command (never modified, so one instance serves every skill).
+HEARTBEAT = HandCommand(mode="heartbeat")
 
 _goal_ids = itertools.count(1)
 
@@ -89,9 +91,11 @@ class Skill(py_trees.behaviour.Behaviour):
     # -- helpers for subclasses -----------------------------------------------------------------
     def read(self, key_param: str) -> Any:
         """The blackboard value named by parameter ``key_param``, or None if not written yet."""
-        key = self.params[key_param]
         assert self.blackboard is not None, "setup() first"
-        return self.blackboard.get(key) if self.blackboard.exists(key) else None
+        try:
+            return self.blackboard.get(self.params[key_param])
+        except KeyError:            # registered but not written yet
+            return None
 
     def write(self, key_param: str, value: Any) -> None:
         assert self.blackboard is not None, "setup() first"
@@ -118,7 +122,7 @@ class Skill(py_trees.behaviour.Behaviour):
         now = time.monotonic()
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat = now
-            self.cell.hand.command(HandCommand(mode="heartbeat"))
+            self.cell.hand.command(HEARTBEAT)
 
     @staticmethod
     def cancel(pending: Any) -> None:

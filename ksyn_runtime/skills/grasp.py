@@ -10,13 +10,14 @@ blackboard for ``manipulate``.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 from py_trees.common import Status
 
 from ksyn_runtime.messages import HandGoal, SynergyTrajectory
-from ksyn_runtime.skills.base import Skill, new_goal_id
+from ksyn_runtime.skills.base import HEARTBEAT, HEARTBEAT_PERIOD_S, Skill, new_goal_id
 from ksyn_runtime.skills.motion import ArmGoalWatcher, detection_position
 from ksyn_runtime.skills.params import Float, OneOf, Param, Str, Vector
 
@@ -27,10 +28,9 @@ GRASP_PRIMITIVES = ("power", "precision", "tripod")
 def detection_request(detection: Any) -> dict[str, Any]:
     """The object part of a synergy plan request, from a ``Detection``."""
     extent = detection.extent_base if detection.extent_base is not None else detection.extent_camera
-    req: dict[str, Any] = {"label": detection.label, "extent_m": np.asarray(extent, float).tolist()}
-    centroid = detection_position(detection)
-    if centroid is not None:
-        req["centroid_base"] = centroid.tolist()
+    req: dict[str, Any] = {"label": detection.label, "extent_m": [float(x) for x in extent]}
+    if detection.centroid_base is not None:
+        req["centroid_base"] = [float(x) for x in detection.centroid_base]
     return req
 
 
@@ -38,10 +38,13 @@ class HandGoalWatcher(Skill):
     """Shared by skills that stream a synergy plan to the hand as one ``HandGoal``."""
 
     hand_goal_id = ""
+    _seen_state: Any = None
+    _seen_status = "pending"
 
     def send_plan(self, plan: SynergyTrajectory, detection: Any | None, **limits: Any) -> None:
         self.hand_goal_id = new_goal_id(self.SKILL_NAME or "hand")
         self.hand_refusal = ""
+        self._seen_state = None
         extent = None
         if detection is not None:
             extent = detection.extent_base if detection.extent_base is not None else detection.extent_camera
@@ -54,9 +57,21 @@ class HandGoalWatcher(Skill):
     def hand_goal_state(self) -> tuple[str, Any]:
         """(goal status, state) of our goal; status is "pending" until the hand reports our goal id.
 
+        Called every tick while the goal runs, it also feeds the hand's watchdog (``feed_watchdog``).
         A goal the hand refused (its ack is an error) is "aborted", and ``self.hand_refusal`` says why.
         """
+        now = time.monotonic()
+        if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:      # feed_watchdog, inlined: every tick
+            self._last_heartbeat = now
+            self.cell.hand.command(HEARTBEAT)
         state = self.cell.hand.state()
+        if state is self._seen_state and state is not None:   # no news since the last tick
+            return self._seen_status, state
+        self._seen_state = state
+        self._seen_status = self._goal_status(state)
+        return self._seen_status, state
+
+    def _goal_status(self, state: Any) -> str:
         if state is None or state.goal_id != self.hand_goal_id:
             ack = getattr(self, "hand_ack", None)
             if ack is not None and ack.done():
@@ -64,9 +79,9 @@ class HandGoalWatcher(Skill):
                     ack.result()
                 except Exception as exc:  # the hand's node refused the goal: say why
                     self.hand_refusal = f"hand refused the goal: {exc}"
-                    return "aborted", state
-            return "pending", state
-        return state.goal_status, state
+                    return "aborted"
+            return "pending"
+        return state.goal_status
 
     def hand_fault(self, state: Any) -> str:
         return getattr(self, "hand_refusal", "") or getattr(state, "fault", "") or "no reason given"
@@ -131,11 +146,11 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                 raise ValueError(f"preshape has {e.size} synergy values, the model has {E.shape[1]}")
             target = E @ e + np.asarray(plan.theta0, float)      # Eq. 8
         state = self.cell.hand.state()
-        start = theta[0] if state is None else np.asarray(state.position_rad, float)
+        start = theta[0] if state is None else state.position_rad
         n = mean.shape[1]
-        return SynergyTrajectory(t=np.array([0.0, self.params["preshape_s"]]), mean=np.vstack([mean[0], e]),
+        return SynergyTrajectory(t=np.array([0.0, self.params["preshape_s"]]), mean=np.array([mean[0], e]),
                                  cov=np.zeros((2, n, n)), E=plan.E, theta0=plan.theta0,
-                                 theta=np.vstack([start, target]), primitive=plan.primitive)
+                                 theta=np.array([start, target], dtype=float), primitive=plan.primitive)
 
     def update(self) -> Status:
         if self.problem:
@@ -151,7 +166,6 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                 return self.fail(f"cannot preshape: {exc}")
             finally:
                 self.pending = None
-        self.feed_watchdog()
         arm, fault = self.arm_status()
         hand, state = self.hand_goal_state()
         if arm == "aborted":
@@ -245,8 +259,10 @@ class CloseHandOnSynergy(HandGoalWatcher):
             finally:
                 self.pending = None
             self.send_plan(self.plan, self.detection, **self.limits(np.asarray(self.plan.theta).shape[1]))
-        self.feed_watchdog()
+        seen = self._seen_state
         status, state = self.hand_goal_state()
+        if state is seen and status == "active" and self.clock.now() <= self.deadline:
+            return Status.RUNNING              # no news from the hand: nothing to re-evaluate
         force = 0.0 if state is None else float(state.grip_force_n)
         if status == "contact" or (status == "done" and force > 0.0):
             synergy = state.synergy if state.synergy is not None else self.plan.mean[-1]

@@ -108,9 +108,11 @@ class ManipulateInSynergySpace(HandGoalWatcher):
     def update(self) -> Status:
         if self.pending is not None or self.problem:
             return self.start()
-        self.feed_watchdog()
+        seen = self._seen_state
         status, state = self.hand_goal_state()
         now = self.clock.now()
+        if state is seen and status == "active" and self.out_since is None and now <= self.deadline:
+            return Status.RUNNING              # no news from the hand, force in band: nothing to re-evaluate
         if state is not None and status != "pending":
             force = state.grip_force_n
             if self.f_first is None:

@@ -16,6 +16,7 @@ from ksyn_runtime.skills.base import Skill, new_goal_id
 from ksyn_runtime.skills.params import Float, Param, Str, Vector
 
 IDENTITY_QUATERNION = (1.0, 0.0, 0.0, 0.0)
+_STILL = frozenset(("reached", "idle"))
 
 
 def detection_position(detection: Any) -> np.ndarray | None:
@@ -152,7 +153,7 @@ class OpenHand(Skill):
         state = self.cell.hand.state()
         if state is not None and state.fault:
             return self.fail(f"hand fault: {state.fault}")
-        still = state is not None and all(s in ("reached", "idle") for s in state.finger_status)
+        still = state is not None and set(state.finger_status) <= _STILL
         if still and elapsed >= self.params["settle_s"]:
             return self.succeed("hand open")
         if elapsed > self.params["timeout_s"]:

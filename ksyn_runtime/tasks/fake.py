@@ -12,6 +12,7 @@ microseconds and deterministically.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -165,28 +166,31 @@ _REACHED = ["reached"] * 6
 class FakeHand(_Recorder):
     """Goals finish after their last time stamp; grasp goals end in "contact" at ``grip_n``.
 
-    A manipulation goal (no ``stop_on_contact``) raises the grip force linearly to ``final_grip_n``.
-    ``outcome`` forces a goal status ("aborted", "done" without contact, ...) for failure tests.
+    The state moves in ``steps`` equal steps of the goal's duration (an instant client changes only
+    when there is news): a manipulation goal (no ``stop_on_contact``) raises the grip force by steps
+    to ``final_grip_n``. ``outcome`` forces a goal status ("aborted", "done" without contact, ...).
     """
 
     joint_names = INSPIRE_JOINTS
 
     def __init__(self, clock: Any, grip_n: float = 2.38, final_grip_n: float = 3.57,
-                 outcome: str | None = None) -> None:
+                 outcome: str | None = None, steps: int = 8) -> None:
         super().__init__()
         self.clock = clock
         self.grip_n = grip_n
         self.final_grip_n = final_grip_n
         self.outcome = outcome
+        self.steps = steps
         self.goal: HandGoal | None = None
         self.t_goal = 0.0
+        self.t_end = 1.0
         self.held = False
         self.position = np.zeros(6)
         self.status = "none"
         self.force = 0.0
-        self._key: tuple = ()
         self._state: HandState | None = None
         self._next_change = 0.0
+        self._manual = isinstance(clock, ManualClock)
 
     def follow(self, goal: HandGoal) -> None:
         self.record("follow", goal)
@@ -207,38 +211,37 @@ class FakeHand(_Recorder):
             self.status = "aborted"
 
     def state(self) -> HandState:
+        now = self.clock.t if self._manual else self.clock.now()
+        if now < self._next_change:
+            return self._state             # nothing changed since the last call: as cheap as a cache read
         g = self.goal
-        if self._state is not None and self.clock.now() < self._next_change:
-            return self._state             # nothing moved since the last call: as cheap as a cache read
         i = 0
+        self._next_change = float("inf")
         if g is not None:
             n = len(g.t_s)
-            frac = min(1.0, (self.clock.now() - self.t_goal) / self.t_end)
+            step = min(self.steps, int((now - self.t_goal) / self.t_end * self.steps))
+            frac = step / self.steps
             i = int(frac * (n - 1) + 0.5)
             if self.status == "active":
                 self.position = g.position_rad[i]
-                if self.held and not g.stop_on_contact:   # force steps with the plan's samples
-                    self.force = self.grip_n + i / max(n - 1, 1) * (self.final_grip_n - self.grip_n)
-                if frac >= 1.0:
+                if self.held and not g.stop_on_contact:
+                    self.force = self.grip_n + frac * (self.final_grip_n - self.grip_n)
+                if step >= self.steps:
                     if self.outcome:
                         self.status = self.outcome
                     elif g.stop_on_contact:
                         self.status, self.held, self.force = "contact", True, self.grip_n
                     else:
                         self.status = "done"
-        self._next_change = float("inf")
-        if g is not None and self.status == "active":    # the next plan sample starts at this time
-            self._next_change = self.t_goal + (i + 0.5) / max(len(g.t_s) - 1, 1) * self.t_end
-        key = (id(g), i, self.status, self.force, self.held)
-        if key != self._key:          # a new state only when something changed: "instant" clients
-            self._key = key
-            self._state = HandState(
-                stamp_s=self.clock.now(), position_rad=self.position, target_rad=self.position,
-                force_n=_FORCE_SHARE * self.force, current_a=_CURRENT,
-                finger_status=_CONTACT if self.held else _REACHED,
-                goal_id="" if g is None else g.goal_id, goal_status=self.status, grip_force_n=self.force,
-                synergy=None if g is None or g.synergy is None else g.synergy[i],
-                fault="simulated fault" if self.status == "aborted" else "")
+                else:                                 # the time of the next step
+                    self._next_change = self.t_goal + (step + 1) / self.steps * self.t_end
+        self._state = HandState(
+            stamp_s=now, position_rad=self.position, target_rad=self.position,
+            force_n=_FORCE_SHARE * self.force, current_a=_CURRENT,
+            finger_status=_CONTACT if self.held else _REACHED,
+            goal_id="" if g is None else g.goal_id, goal_status=self.status, grip_force_n=self.force,
+            synergy=None if g is None or g.synergy is None else g.synergy[i],
+            fault="simulated fault" if self.status == "aborted" else "")
         return self._state
 
 
@@ -258,7 +261,7 @@ class FakeArm(_Recorder):
 
     def move(self, goal: ArmGoal) -> None:
         self.record("move", goal)
-        dist = float(np.linalg.norm(np.asarray(goal.pose.position_m) - self.pose.position_m))
+        dist = math.dist(goal.pose.position_m, self.pose.position_m)
         self.goal, self.status = goal, "active"
         self.t_done = self.clock.now() + dist / goal.speed_mps
 
@@ -268,7 +271,10 @@ class FakeArm(_Recorder):
             self.status = "aborted"
 
     def state(self) -> ArmState:
-        if self.goal is not None and self.status == "active" and self.clock.now() >= self.t_done:
+        if self._state is not None and (self.status != "active" or self.clock.now() < self.t_done) \
+                and self._key[0] == id(self.goal):
+            return self._state             # unchanged: as cheap as a cache read
+        if self.status == "active" and self.clock.now() >= self.t_done:
             self.status = self.outcome or "done"
             if self.status == "done":
                 self.pose = Pose(position_m=np.asarray(self.goal.pose.position_m, float),
