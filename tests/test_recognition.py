@@ -241,3 +241,30 @@ def test_detect_finds_each_task_target_in_its_scene(small_model):
         assert labels.count(target) == 1, (scene, labels)
     labels = {d.label for d in detect(render_scene("empty_table", seed=2), classifier=clf).detections}
     assert labels == {"cube", "mouse", "eraser"}
+
+
+@settings(max_examples=30, deadline=None)
+@given(n_support=st.lists(st.integers(0, 4), min_size=3, max_size=6), seed=st.integers(0, 1000))
+def test_vectorised_decision_equals_libsvm_loop(n_support, seed):
+    if sum(n_support) == 0:
+        n_support[0] = 1
+    rng = np.random.default_rng(seed)
+    k, F, n_sv = len(n_support), 4, sum(n_support)
+    arrays = {"mean": rng.normal(size=F), "scale": rng.uniform(0.5, 2, F),
+              "support_vectors": rng.normal(size=(n_sv, F)), "dual_coef": rng.normal(size=(k - 1, n_sv)),
+              "intercept": rng.normal(size=k * (k - 1) // 2), "n_support": np.array(n_support),
+              "train_features": rng.normal(size=(k, F)), "train_labels": np.arange(k), "class_radius": np.ones(k)}
+    clf = Classifier(arrays, {"classes": [f"c{i}" for i in range(k)], "gamma": 0.3, "temperature": 1.0})
+    X = rng.normal(size=(3, F))
+    Z = (X - arrays["mean"]) / arrays["scale"]
+    K = np.exp(-0.3 * ((Z[:, None, :] - arrays["support_vectors"][None]) ** 2).sum(-1))
+    start = np.concatenate([[0], np.cumsum(n_support)])
+    expected, p = [], 0
+    for i in range(k):
+        for j in range(i + 1, k):
+            si, sj = slice(start[i], start[i + 1]), slice(start[j], start[j + 1])
+            expected.append(K[:, si] @ arrays["dual_coef"][j - 1, si] + K[:, sj] @ arrays["dual_coef"][i, sj]
+                            + arrays["intercept"][p])
+            p += 1
+    np.testing.assert_allclose(clf.decision_function_ovo(X), np.stack(expected, axis=1), atol=1e-12)
+    np.testing.assert_allclose(clf.predict_proba(X).sum(axis=1), 1.0)

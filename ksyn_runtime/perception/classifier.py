@@ -76,7 +76,9 @@ class Classifier:
         a = self.arrays
         # which support vectors belong to which class (libsvm keeps them grouped by class)
         bounds = np.concatenate([[0], np.cumsum(a["n_support"])]).astype(int)
-        self._sv_slices = [slice(bounds[i], bounds[i + 1]) for i in range(len(self.classes))]
+        self._sv_starts = bounds[:-1]
+        self._no_sv = np.flatnonzero(a["n_support"] == 0)
+        self._pairs = np.triu_indices(len(self.classes), 1)      # (0,1), (0,2), ...: libsvm's order
         self._sv_sq = np.einsum("ij,ij->i", a["support_vectors"], a["support_vectors"])
 
     @property
@@ -151,17 +153,15 @@ class Classifier:
         Z = (self._check(features) - a["mean"]) / a["scale"]
         d2 = np.einsum("ij,ij->i", Z, Z)[:, None] + self._sv_sq[None, :] - 2.0 * Z @ a["support_vectors"].T
         K = np.exp(-self.gamma * np.maximum(d2, 0.0))
-        coef = a["dual_coef"]
-        k = len(self.classes)
-        out = np.empty((len(Z), k * (k - 1) // 2))
-        p = 0
-        for i in range(k):
-            si = self._sv_slices[i]
-            for j in range(i + 1, k):
-                sj = self._sv_slices[j]
-                out[:, p] = K[:, si] @ coef[j - 1, si] + K[:, sj] @ coef[i, sj] + a["intercept"][p]
-                p += 1
-        return out
+        # per class c and coefficient row r: the sum over c's support vectors of coef[r] * K, (n, k-1, k).
+        # One zero column at the end keeps every segment start a valid index for reduceat, and
+        # classes without support vectors (reduceat does not sum empty segments to 0) are zeroed.
+        terms = np.zeros((len(Z), a["dual_coef"].shape[0], K.shape[1] + 1))
+        terms[:, :, :-1] = K[:, None, :] * a["dual_coef"][None, :, :]
+        per_class = np.add.reduceat(terms, self._sv_starts, axis=2)
+        per_class[:, :, self._no_sv] = 0.0
+        i, j = self._pairs
+        return per_class[:, j - 1, i] + per_class[:, i, j] + a["intercept"]
 
     def margins(self, features: np.ndarray) -> np.ndarray:
         """Each class's worst one-vs-one decision value, shape (n, k) (see the module docstring)."""
