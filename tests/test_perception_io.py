@@ -194,3 +194,19 @@ def test_ply_round_trip_through_open3d(tmp_path):
     cloud, _ = read_cloud(path)
     np.testing.assert_allclose(cloud.points, pts.astype(np.float32), rtol=1e-6)
     np.testing.assert_array_equal(cloud.colors, np.rint(cols * 255).astype(np.uint8))
+
+
+@pytest.mark.parametrize("ascii_format", [False, True])
+def test_truncated_ply_is_a_user_error(tmp_path, ascii_format):
+    """Open3D pads a short PLY with zeros; the reader checks the size against the header."""
+    o3d = pytest.importorskip("open3d")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.random.default_rng(2).normal(size=(40, 3))))
+    path = tmp_path / "c.ply"
+    o3d.io.write_point_cloud(str(path), pcd, write_ascii=ascii_format)
+    raw = path.read_bytes()
+    cut = tmp_path / "cut.ply"
+    cut.write_bytes(raw[:len(raw) - 100])
+    with pytest.raises(UserInputError, match="truncated") as info:
+        read_cloud(cut)
+    assert str(cut) in str(info.value)
+    assert read_cloud(path)[0].points.shape == (40, 3)

@@ -165,6 +165,14 @@ def test_bad_input_gives_an_empty_result_with_a_reason(cloud, reason):
     assert "total" in result.timing_ms
 
 
+def test_specks_with_few_points_are_not_objects():
+    """A cluster with fewer input points than min_cluster_points is dropped."""
+    speck = box_surface((0.2, 0.7), (0.02, 0.02, 0.02), step=0.004)
+    cloud, _ = scene([box_surface(*BOX_A), speck], seed=9)
+    assert len(detect(cloud, params=PipelineParams(min_cluster_points=10)).detections) == 2
+    assert len(detect(cloud, params=PipelineParams(min_cluster_points=len(speck) + 1)).detections) == 1
+
+
 def test_an_empty_table_has_no_clusters_but_a_plane():
     """Only the table: the plane is found, no clusters, and the reason says so."""
     cloud, _ = scene([], seed=3)

@@ -389,6 +389,7 @@ def read_ply(path: str | Path) -> tuple[Cloud, dict[str, np.ndarray]]:
         raise UserInputError(f"cannot read: {exc.strerror or exc}", path_s) from exc
     if magic[:3] != b"ply":
         raise UserInputError("not a PLY file (it does not start with 'ply')", path_s)
+    _check_ply(p, path_s)
     import open3d as o3d
 
     pcd = o3d.t.io.read_point_cloud(path_s)
@@ -408,6 +409,55 @@ def read_ply(path: str | Path) -> tuple[Cloud, dict[str, np.ndarray]]:
         else:
             fields[key] = value[:, 0] if value.ndim == 2 and value.shape[1] == 1 else value
     return Cloud(points=points, colors=colors), fields
+
+
+_PLY_SIZES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2,
+              "uint16": 2, "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4,
+              "double": 8, "float64": 8}
+
+
+def _check_ply(path: Path, path_s: str) -> None:
+    """Check that a PLY file holds all the vertices its header declares.
+
+    Open3D returns a cloud of the declared size even when the file is cut short (the missing rows
+    are zeros), so the size is checked here: for binary files, the header plus N fixed-size vertex
+    records (when the vertex element comes first and has no list property); for ASCII files, N
+    data lines.
+    """
+    raw = path.read_bytes()
+    end = raw.find(b"end_header")
+    if end < 0:
+        raise UserInputError("the PLY header has no end_header line (truncated or not a PLY file)", path_s)
+    body_start = raw.find(b"\n", end) + 1
+    lines = raw[:end].decode("ascii", errors="replace").splitlines()
+    fmt, elements = "", []
+    for line in lines:
+        words = line.split()
+        if words[:1] == ["format"] and len(words) > 1:
+            fmt = words[1]
+        elif words[:1] == ["element"] and len(words) == 3:
+            try:
+                elements.append([words[1], int(words[2]), 0, False])
+            except ValueError:
+                raise UserInputError(f"bad PLY element line {line!r}", path_s) from None
+        elif words[:1] == ["property"] and elements:
+            if words[1] == "list":
+                elements[-1][3] = True
+            else:
+                elements[-1][2] += _PLY_SIZES.get(words[1], 0)
+    vertex = next((e for e in elements if e[0] == "vertex"), None)
+    if vertex is None:
+        raise UserInputError("the PLY header declares no 'element vertex N'", path_s)
+    n = vertex[1]
+    if fmt == "ascii":
+        rows = sum(1 for ln in raw[body_start:].splitlines() if ln.strip())
+        if rows < n:
+            raise UserInputError(f"truncated: {rows} data lines, the header declares {n} vertices", path_s)
+    elif elements[0][0] == "vertex" and not vertex[3]:
+        need = body_start + n * vertex[2]
+        if len(raw) < need:
+            raise UserInputError(f"truncated: {len(raw)} bytes, {n} vertices of {vertex[2]} bytes need "
+                                 f"{need}", path_s)
 
 
 def read_cloud(path: str | Path, *, strict: bool = True) -> tuple[Cloud, dict[str, np.ndarray]]:

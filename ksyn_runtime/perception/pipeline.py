@@ -71,6 +71,8 @@ class PipelineParams:
     cluster_eps_m: float = 0.02
     #: MinPts: the fewest voxels a cluster may have.
     min_cluster_voxels: int = 10
+    #: The fewest input points a cluster may have (far-away specks have enough voxels but few points).
+    min_cluster_points: int = 50
     #: The most voxels a cluster may have (larger ones are not objects); None: no limit.
     max_cluster_voxels: int | None = 20000
     #: Split touching or stacked objects at concave folds (``clustering.refine_clusters``).
@@ -259,6 +261,11 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     n_clusters = int(labels.max()) + 1
     bounds = np.searchsorted(sorted_labels, np.arange(-1, n_clusters + 1))
     members = [order[bounds[k + 1]:bounds[k + 2]] for k in range(n_clusters)]   # rows of obj_pts
+    cluster_ids = [k for k in range(n_clusters) if len(members[k]) >= params.min_cluster_points]
+    members = [members[k] for k in cluster_ids]
+    if not members:
+        return empty(f"no clusters: none of {n_clusters} cluster(s) has {params.min_cluster_points} points",
+                     coefficients)
 
     # 7. features and classification
     predictions: list[tuple[str, float, dict[str, float]]]
@@ -281,7 +288,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     # 8. pose, camera and base frames (Eq. 6)
     up = coefficients[:3]
     detections = []
-    for k, (m, (name, score, probs)) in enumerate(zip(members, predictions, strict=True)):
+    for k, m, (name, score, probs) in zip(cluster_ids, members, predictions, strict=True):
         if label is not None and name != label:
             continue
         if score < params.min_score:
