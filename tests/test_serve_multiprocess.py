@@ -176,3 +176,75 @@ def test_mount_bulb_detect_and_grasp_with_hand_and_perception_in_two_ksyn_serve_
     counts = {c["topic"]: c["count"] for c in info["channels"]}
     assert info["complete"] and info["outcome"] == "SUCCESS"
     assert counts["ksyn/sim/hand/state"] > 50 and counts["ksyn/sim/perception/detections"] == 1
+
+
+RUNNER_THEN_DIE = """
+import sys, time
+import numpy as np
+from ksyn_runtime.bus import acquire_session
+from ksyn_runtime.bus.clients import HandClient
+from ksyn_runtime.messages import HandCommand, HandGoal
+session = acquire_session({}, connect=sys.argv[1])
+hand = HandClient(session, "sim")
+from ksyn_runtime import hand_model as hm
+t = np.linspace(0.0, 8.0, 81)
+mid = (hm.LOWER_RAD + hm.UPPER_RAD) / 2                  # a slow 8 s close from open to half way
+closing = hm.OPEN_POSTURE_RAD + np.outer(t / t[-1], mid - hm.OPEN_POSTURE_RAD)
+assert hand.follow(HandGoal(goal_id="long", t_s=t, position_rad=closing)).result()["ok"]
+print("FOLLOWING", flush=True)
+while True:
+    hand.command(HandCommand(mode="heartbeat"))
+    time.sleep(0.05)
+"""
+
+
+@pytest.mark.slow
+def test_served_sim_hand_holds_by_its_own_watchdog_when_the_runner_is_killed():
+    """SIGKILL the process driving the hand mid-goal: the served hand stops with goal status 'watchdog'."""
+    if not _have(("hand", "sim")):
+        pytest.skip("needs the sim hand backend")
+    from ksyn_runtime.bus import acquire_session, release_session
+    from ksyn_runtime.bus.clients import HandClient
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hand = Served(KSYN + ["serve", "hand", "--plugin", "sim", "--listen", ep])
+    runner = subprocess.Popen([sys.executable, "-c", RUNNER_THEN_DIE, ep], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    session = None
+    try:
+        assert runner.stdout.readline().strip() == "FOLLOWING"
+        session = acquire_session({}, connect=ep)
+        watcher = HandClient(session, "sim")
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            state = watcher.state()
+            if state is not None and state.goal_id == "long" and state.goal_status == "active":
+                break
+            time.sleep(0.02)
+        assert state.goal_status == "active", state          # alive while the heartbeats come
+        time.sleep(1.0)
+        assert watcher.state().goal_status == "active"        # the heartbeats keep the watchdog fed
+        os.kill(runner.pid, signal.SIGKILL)
+        runner.wait(timeout=10)
+        while time.monotonic() < deadline:
+            state = watcher.state()
+            if state.goal_status != "active":
+                break
+            time.sleep(0.02)
+        assert state.goal_status == "watchdog", state
+        from ksyn_runtime import hand_model as hm
+
+        held = state.position_rad.copy()
+        mid = (hm.LOWER_RAD + hm.UPPER_RAD) / 2
+        assert np.all(held > mid + 0.05)                    # stopped well before the goal's end ...
+        assert np.all(held[:4] < hm.OPEN_POSTURE_RAD[:4] - 0.01)   # ... after the fingers had moved
+        time.sleep(0.5)
+        np.testing.assert_allclose(watcher.state().position_rad, held, atol=0.02)   # and stays there
+        watcher.close()
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+            runner.wait()
+        if session is not None:
+            release_session()
+        code = hand.stop()
+    assert code == 0
