@@ -408,7 +408,8 @@ class InspireHand:
             s = self.status[i]
             if self.error[i] or s in _FAULT or self.fault.startswith("link:"):
                 out.append("fault")
-            elif self.stopped[i] or (self.commanded and s in _CONTACT):
+            elif self.stopped[i] or (self.commanded and s in _CONTACT) or (
+                    self.force[i] > TOUCH_FORCE_N and s not in _MOVING):
                 out.append("contact")
             elif s in _MOVING:
                 out.append("moving")
@@ -419,7 +420,8 @@ class InspireHand:
         return out
 
     def _grip_force(self) -> float:
-        contact = (self.stopped | np.isin(self.status, _CONTACT)) & (self.force > 0) & hm.CLOSING_MASK
+        """Mean normal force of the closing digits touching the object (0 with no contact)."""
+        contact = (self.force > TOUCH_FORCE_N) & hm.CLOSING_MASK
         return float(self.force[contact].mean()) if np.any(contact) else 0.0
 
     def _synergy(self) -> np.ndarray | None:
