@@ -8,9 +8,9 @@ Examples::
 
 Training renders every training object alone on the simulated table (``ksyn_sim``), segments it
 with ``detect`` (or by the ray caster's hit ids, ``--segmentation ground-truth``), computes the
-shape and colour features and fits the SVM; evaluation
-renders fresh instances (another seed: other positions, yaws and noise) and prints the accuracy and
-the normalised confusion matrix (the paper's Fig. 9).
+shape and colour features and fits the SVM; evaluation renders fresh instances (another seed:
+other positions, yaws and noise) and prints the accuracy and the normalised confusion matrix
+(the paper's Fig. 9).
 """
 
 from __future__ import annotations

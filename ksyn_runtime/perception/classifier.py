@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import io
 import json
+import warnings
 import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -108,18 +109,17 @@ class Classifier:
                              f"{classes[np.argmin(counts)]!r} has {counts.min()}")
         scaler = StandardScaler().fit(X)
         Z = scaler.transform(X)
-        import warnings
-
+        # the temperature is fit on margins of instances the fold's SVM did not see
+        folds = StratifiedKFold(n_splits=int(min(cv, counts.min())), shuffle=True, random_state=seed)
+        held_out = np.zeros((len(y), len(classes)))
         with warnings.catch_warnings():
             # 24 classes of 2 instances each trip scikit-learn's "is this regression?" heuristic
             warnings.filterwarnings("ignore", message="The number of unique classes is greater than 50%")
             svc = SVC(kernel="rbf", C=C, gamma=gamma).fit(Z, y)
-        # the temperature is fit on margins of instances the fold's SVM did not see
-        folds = StratifiedKFold(n_splits=int(min(cv, counts.min())), shuffle=True, random_state=seed)
-        held_out = np.zeros((len(y), len(classes)))
-        for fit_rows, test_rows in folds.split(Z, y):
-            fold = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(Z[fit_rows], y[fit_rows])
-            held_out[test_rows] = margins_from_ovo(fold.decision_function(Z[test_rows]), len(classes))
+            for fit_rows, test_rows in folds.split(Z, y):
+                fold = SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovo").fit(Z[fit_rows],
+                                                                                             y[fit_rows])
+                held_out[test_rows] = margins_from_ovo(fold.decision_function(Z[test_rows]), len(classes))
         temperature = fit_temperature(held_out, np.searchsorted(classes, y))
         labels = np.searchsorted(svc.classes_, y)
         arrays = {
