@@ -63,7 +63,10 @@ def _dtype_key(dtype: np.dtype) -> str:
 def encode(value: Any) -> bytes:
     """Encode a message (or dict/list/scalar tree containing messages and arrays) to bytes."""
     buffers: list[np.ndarray] = []
-    tree = _to_tree(value, buffers)
+    try:
+        tree = _to_tree(value, buffers)
+    except RecursionError:
+        raise CodecError(f"cannot encode {type(value).__name__}: nested too deeply") from None
     specs = []
     offset = 0
     for arr in buffers:
@@ -137,13 +140,16 @@ def decode(data: bytes | bytearray | memoryview) -> Any:
     try:
         header = json.loads(bytes(view[_PREFIX.size:start]))
         tree, specs = header["v"], header["b"]
-    except (ValueError, KeyError, TypeError) as exc:
-        raise CodecError(f"malformed header: {exc}") from exc
+    except (ValueError, KeyError, TypeError, RecursionError) as exc:
+        raise CodecError(f"malformed header: {type(exc).__name__}: {exc}") from None
     if not isinstance(specs, list):
         raise CodecError("malformed header: 'b' is not a list")
     base = start + (-start % _ALIGN)
     arrays = [_read_array(view, base, spec, i) for i, spec in enumerate(specs)]
-    return _from_tree(tree, arrays)
+    try:
+        return _from_tree(tree, arrays)
+    except RecursionError:
+        raise CodecError("malformed header: nested too deeply") from None
 
 
 def _read_array(view: memoryview, base: int, spec: Any, index: int) -> np.ndarray:

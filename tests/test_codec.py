@@ -176,6 +176,18 @@ def test_header_lies_are_refused():
         codec.decode(forge('{"v":{"$nd":5},"b":[]}'))
 
 
+def test_deeply_nested_headers_are_codec_errors_not_recursion_errors():
+    deep = "[" * 100_000 + "]" * 100_000
+    h = ('{"v":' + deep + ',"b":[]}').encode()
+    payload = struct.pack("<4sBI", b"KSYN", 1, len(h)) + h
+    with pytest.raises(codec.CodecError, match="malformed header"):
+        codec.decode(payload)
+    nested = '{"v":' + '{"a":' * 5000 + "1" + "}" * 5000 + ',"b":[]}'
+    h = nested.encode()
+    with pytest.raises(codec.CodecError):
+        codec.decode(struct.pack("<4sBI", b"KSYN", 1, len(h)) + h)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.data())
 def test_corrupted_payloads_decode_or_raise_codec_error_only(data):
