@@ -57,7 +57,8 @@ class Node:
         self.stats = NodeStats()
         self._queue: queue.Queue = queue.Queue(maxsize=self.queue_size)
         self._closing = threading.Event()
-        self._declared: list[Any] = []
+        self._declared: list[Any] = []     # publishers: undeclared after the threads stopped
+        self._inputs: list[Any] = []       # subscribers, queryables, the liveliness token: undeclared first
         self._threads: list[threading.Thread] = []
         self._log_pub = session.declare_publisher(key(cell, "log"))
         self._declared.append(self._log_pub)
@@ -161,7 +162,7 @@ class Node:
         self._declare()
         self._thread(self._work, "worker")
         token = self.session.liveliness().declare_token(alive_key(self.cell, self.kind))
-        self._declared.append(token)
+        self._inputs.append(token)
         return self
 
     def _declare(self) -> None:
@@ -171,6 +172,12 @@ class Node:
         """Stop threads and undeclare; does not disconnect the backend (its owner does)."""
         if self._closing.is_set():
             return
+        for d in self._inputs:             # no new work once closing
+            try:
+                d.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._inputs.clear()
         self._closing.set()
         try:
             self._queue.put_nowait(None)
@@ -234,8 +241,8 @@ class PerceptionNode(Node):
         self._latest_cond = threading.Condition()
 
     def _declare(self) -> None:
-        self._declared.append(self.session.declare_subscriber(key(self.cell, "sensor", "cloud"), self._on_cloud))
-        self._declared.append(self.session.declare_queryable(self.key("detect"), self._on_query))
+        self._inputs.append(self.session.declare_subscriber(key(self.cell, "sensor", "cloud"), self._on_cloud))
+        self._inputs.append(self.session.declare_queryable(self.key("detect"), self._on_query))
         self._pub = self.session.declare_publisher(self.key("detections"))
         self._declared.append(self._pub)
 
@@ -286,7 +293,7 @@ class SynergyNode(Node):
     kind = "synergy"
 
     def _declare(self) -> None:
-        self._declared.append(self.session.declare_queryable(self.key("plan"), self._on_query))
+        self._inputs.append(self.session.declare_queryable(self.key("plan"), self._on_query))
         self._pub = self.session.declare_publisher(self.key("trajectory"))
         self._declared.append(self._pub)
 
@@ -313,8 +320,8 @@ class _MotionNode(Node):
         self._stop_requested = threading.Event()
 
     def _declare(self) -> None:
-        self._declared.append(self.session.declare_queryable(self.key("goal"), self._on_goal))
-        self._declared.append(self.session.declare_subscriber(self.key("stop"), self._on_stop))
+        self._inputs.append(self.session.declare_queryable(self.key("goal"), self._on_goal))
+        self._inputs.append(self.session.declare_subscriber(self.key("stop"), self._on_stop))
         self._accepted = self.session.declare_publisher(self.key("goal", "accepted"))
         self._state_pub = self.session.declare_publisher(self.key("state"))
         self._declared += [self._accepted, self._state_pub]
@@ -374,7 +381,7 @@ class HandNode(_MotionNode):
 
     def _declare(self) -> None:
         super()._declare()
-        self._declared.append(self.session.declare_subscriber(self.key("command"), self._on_command))
+        self._inputs.append(self.session.declare_subscriber(self.key("command"), self._on_command))
 
     def _on_command(self, sample: Any) -> None:
         payload = sample.payload.to_bytes()
