@@ -201,3 +201,30 @@ def test_cli_run_backend_that_cannot_start_is_a_failure(monkeypatch, capsys, tmp
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert data["status"] == "FAILURE" and data["ticks"] == 0 and data["failed_node"] is None
     assert data["reason"] == "cell 'sim' could not be opened: ConnectionError: sim camera: scene renderer crashed"
+
+
+# -- on the simulated cell (every backend real, in one process) ---------------------------------------
+@pytest.mark.slow
+def test_mount_bulb_succeeds_on_the_simulated_cell(capsys, tmp_path):
+    """The whole chain: sim camera -> perception -> synergy plans -> sim hand and arm, logged to MCAP."""
+    from ksyn_runtime.recording import iter_samples, summarize
+
+    code = main(["run", str(MOUNT_BULB), "--rate", "8", "--json", "--quiet", "--log-dir", str(tmp_path)])
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0, data["reason"]
+    assert data["status"] == "SUCCESS" and data["failed_node"] is None
+    summary = summarize(data["log"])
+    assert summary["outcome"] == "SUCCESS" and summary["complete"]
+    snaps = [s for _, s in iter_samples(data["log"], "ksyn/sim/tree")]
+    assert len(snaps) == data["ticks"] and snaps[-1]["status"] == "SUCCESS"
+    names = [a["name"] for a in summary["attachments"]]
+    assert "cell.yaml" in names and any(n.endswith("tasks/lib/pick.yaml") for n in names)
+
+
+@pytest.mark.slow
+def test_scene_without_the_target_fails_on_the_simulated_cell(capsys, tmp_path):
+    code = main(["run", str(MOUNT_BULB), "--rate", "8", "--json", "--quiet", "--log-dir", str(tmp_path),
+                 "--set", "sensor.scene=empty_table"])
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 1 and data["status"] == "FAILURE" and data["failed_node"] == "find bulb"
+    assert "no 'bulb' with score >= 0.5 after 3 attempt(s)" in data["reason"]
