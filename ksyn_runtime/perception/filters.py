@@ -127,12 +127,14 @@ def voxel_downsample(points, leaf: float | tuple[float, float, float], *,
         colors: optional uint8, shape (n_points, 3); averaged per voxel like the coordinates.
 
     Returns:
-        ``(centroids, colors, voxel_of)``: centroids float64 shape (n_voxels, 3) in PCL's leaf order; their mean colours (uint8) or None; ``voxel_of`` shape (n_points,), the row of
+        ``(centroids, colors, voxel_of)``: centroids float64 shape (n_voxels, 3) in PCL's leaf
+        order; their mean colours (uint8) or None; ``voxel_of`` shape (n_points,), the row of
         ``centroids`` each input point went into (how voxel results map back to input points).
     """
     p = _as_points(points)
     if len(p) == 0:
-        return np.zeros((0, 3)), None if colors is None else np.zeros((0, 3), np.uint8), np.zeros(0, np.int64)
+        empty_colors = None if colors is None else np.zeros((0, 3), np.uint8)
+        return np.zeros((0, 3)), empty_colors, np.zeros(0, np.int64)
     leaf_arr = np.broadcast_to(np.asarray(leaf, dtype=np.float32), (3,))
     if np.any(leaf_arr <= 0):
         raise ValueError(f"leaf size must be positive, got {leaf!r}")
