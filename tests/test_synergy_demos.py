@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from ksyn_sim.demos import demonstrate, generate_demos, plan_for, write_demos
 
 from ksyn_runtime import hand_model as hm
@@ -163,3 +165,18 @@ def test_time_is_warped_but_increasing():
     assert len(durations) > 2
     assert all(np.all(np.diff(d.t) > 0) for d in demos)
     assert isinstance(demos[0], Demonstration)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 30), st.integers(0, 2 ** 31), st.sampled_from(["power", "rotation", "press"]))
+def test_any_valid_demo_round_trips(n, seed, primitive):
+    """Any demonstration inside the joint limits with increasing time survives format -> parse."""
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.001, 0.1, n))
+    theta = rng.uniform(hm.LOWER_RAD, hm.UPPER_RAD, (n, 6))
+    demo = Demonstration(t=t, theta=theta, object="cup", primitive=primitive,
+                         grasp=None if primitive == "power" else "precision", meta={"note": "x"})
+    back = parse_demo(format_demo(demo))
+    np.testing.assert_allclose(back.theta, theta, atol=1e-6)
+    np.testing.assert_allclose(back.t, t, atol=1e-6)
+    assert (back.primitive, back.grasp, back.meta) == (primitive, demo.grasp, {"note": "x"})
