@@ -248,3 +248,17 @@ def test_served_sim_hand_holds_by_its_own_watchdog_when_the_runner_is_killed():
             release_session()
         code = hand.stop()
     assert code == 0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["serve", "hand", "--plugin", "sim"], "needs --listen EP or --connect EP"),
+    (["serve", "hand", "--plugin", "sim", "--listen", "tcp/10.1.2.3:7447"], "only loopback hosts"),
+    (["serve", "hand", "--plugin", "no_such_hand", "--listen", "tcp/127.0.0.1:0"], "no hand backend named 'no_such_hand'"),
+    (["serve", "hand", "--set", "hand.rate_hz=5", "--listen", "tcp/127.0.0.1:0"], "must be >= 50"),
+    (["serve", "hand", "--cell", "/nonexistent/cell.yaml", "--listen", "tcp/127.0.0.1:0"], "cell file not found"),
+])
+def test_serve_refuses_bad_input_with_exit_2(argv, message, capsys):
+    from ksyn_runtime.cli import main
+
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
