@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ksyn_runtime.errors import UserInputError, ValidationErrors
-from ksyn_runtime.skills.params import Bool, Float, Int, check_params
+from ksyn_runtime.skills.params import Bool, Float, Int, Str, check_params
 from ksyn_runtime.tasks.spec import (
     BUILTIN_KINDS,
     COMPOSITES,
@@ -299,8 +299,6 @@ class _Checker:
             return None
         params: dict[str, Any] = {}
         if kind == "parallel":
-            from ksyn_runtime.skills.params import Str
-
             params["policy"] = self.scalar(body, "policy", Str(PARALLEL_POLICIES), kind, scope)
             params["synchronise"] = bool(self.scalar(body, "synchronise", Bool(), kind, scope))
         else:
