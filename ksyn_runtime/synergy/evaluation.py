@@ -351,7 +351,7 @@ def plot(result: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     comps = result["components"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2))
     styles = {"kernelized": "o-", "manipulation": "s--", "complex": "^-.", "kernelized_eq7": "o:"}
     labels = {"kernelized": "kernelized synergies", "manipulation": "manipulation synergies [16]",
               "complex": "complex synergies [17]", "kernelized_eq7": "kernelized, Eq. 7 end point only"}
@@ -370,8 +370,9 @@ def plot(result: dict, path: str) -> None:
         axes[0].axhline(100 * ceiling["nse"], color="grey", lw=0.8, ls=":", label="demonstrator noise")
         axes[1].axhline(100 * ceiling["pa"], color="grey", lw=0.8, ls=":", label="demonstrator noise")
     axes[1].set_ylim(0, 100)
-    axes[1].legend(fontsize=8, loc="lower right")
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=3, frameon=False)
     fig.suptitle("Precision grasp + rotation on the 6 test objects (simulated demonstrations)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
