@@ -268,3 +268,21 @@ def test_vectorised_decision_equals_libsvm_loop(n_support, seed):
             p += 1
     np.testing.assert_allclose(clf.decision_function_ovo(X), np.stack(expected, axis=1), atol=1e-12)
     np.testing.assert_allclose(clf.predict_proba(X).sum(axis=1), 1.0)
+
+
+def test_random_viewpoints_stay_in_their_ranges():
+    from ksyn_runtime.perception import training
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        T = training.random_cam2base(rng)
+        R = T[:3, :3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        view = R[:, 2]                                    # optical axis, base frame
+        elevation = np.degrees(np.arcsin(-view[2]))
+        assert training.ELEVATION_DEG[0] - 1e-9 <= elevation <= training.ELEVATION_DEG[1] + 1e-9
+        t = -T[2, 3] / view[2]                            # where the axis meets the table plane
+        hit = T[:3, 3] + t * view
+        assert np.all(np.abs(hit[:2] - training.TABLE_CENTRE_M) <= training.LOOK_AT_JITTER_M + 1e-9)
+        assert training.DISTANCE_M[0] - 1e-9 <= t <= training.DISTANCE_M[1] + 1e-9
+        assert R[2, 0] == pytest.approx(0.0, abs=1e-12)   # no roll: image x stays horizontal

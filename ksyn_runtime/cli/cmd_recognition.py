@@ -59,6 +59,9 @@ def _add_segmentation(p, what: str) -> None:
                    help=f"{what}: 'pipeline' (default) runs detect on each render and takes the cluster "
                         "matching the object, as the runtime sees it; 'ground-truth' takes the ray "
                         "caster's object pixels (faster)")
+    p.add_argument("--viewpoints", choices=("random", "fixed"), default="random",
+                   help="camera per instance: 'random' (default) around the shipped scenes' camera "
+                        "(35-60 degrees down, +-25 degrees around, 0.65-0.95 m), or 'fixed' at it")
 
 
 def _run_train(args) -> int:
@@ -69,7 +72,7 @@ def _run_train(args) -> int:
         raise UserInputError("--out must be a file name, not a directory", str(out))
     t0 = time.perf_counter()
     clf, data = train(n_orientations=args.orientations, seed=args.seed, C=DEFAULT_TRAINING["C"],
-                      segmentation=args.segmentation, progress=_progress(args.quiet))
+                      segmentation=args.segmentation, viewpoints=args.viewpoints, progress=_progress(args.quiet))
     try:
         clf.save(out)
     except OSError as exc:
@@ -104,7 +107,7 @@ def _run_eval(args) -> int:
     t0 = time.perf_counter()
     try:
         result = evaluate(clf, n_orientations=args.orientations, seed=seed, segmentation=args.segmentation,
-                          progress=_progress(args.quiet or args.json))
+                          viewpoints=args.viewpoints, progress=_progress(args.quiet or args.json))
     except ValueError as exc:
         raise UserInputError(str(exc), args.model) from None
     result["seconds"] = round(time.perf_counter() - t0, 2)
@@ -119,7 +122,7 @@ def _run_eval(args) -> int:
         print(json.dumps(result, indent=2))
         return 0
     print(f"accuracy {result['accuracy']:.1%} on {result['n']} fresh instances (seed {seed}, {args.segmentation} "
-          f"segmentation); top-1 {result['top1_accuracy']:.1%}, unknown {result['unknown_rate']:.1%} "
+          f"segmentation, {args.viewpoints} viewpoints); top-1 {result['top1_accuracy']:.1%}, unknown {result['unknown_rate']:.1%} "
           f"(paper: 84% on 240 instances)")
     if result["missed"]:
         print(f"segmentation missed {result['missed']} instances ({', '.join(result['missed_objects'])}); "

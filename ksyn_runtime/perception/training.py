@@ -39,10 +39,30 @@ X_RANGE_M = (0.32, 0.60)
 Y_RANGE_M = (-0.22, 0.22)
 #: Seed offset of evaluation data, so that it never repeats a training instance.
 EVAL_SEED_OFFSET = 1000
+#: Viewpoints: "fixed" is the shipped scenes' camera (0.78 m from the table centre, 45 degrees
+#: down); "random" draws a camera per instance around it, so that a cell whose camera sits a
+#: little differently still sees familiar objects: elevation, azimuth (about the table's +x
+#: side), distance and the look-at point's jitter below.
+VIEWPOINTS = ("random", "fixed")
+ELEVATION_DEG = (35.0, 60.0)
+AZIMUTH_DEG = (-25.0, 25.0)
+DISTANCE_M = (0.65, 0.95)
+LOOK_AT_JITTER_M = 0.05
+TABLE_CENTRE_M = (0.45, 0.0)
+
+
+def random_cam2base(rng: np.random.Generator) -> np.ndarray:
+    """A camera pose drawn from the "random" viewpoint ranges, looking at the table's middle."""
+    _, scene_mod = _sim()
+    el, az = np.radians(rng.uniform(*ELEVATION_DEG)), np.radians(rng.uniform(*AZIMUTH_DEG))
+    target = np.array([TABLE_CENTRE_M[0], TABLE_CENTRE_M[1], 0.0])
+    target[:2] += rng.uniform(-LOOK_AT_JITTER_M, LOOK_AT_JITTER_M, 2)
+    direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return scene_mod.cam2base_look_at(target + rng.uniform(*DISTANCE_M) * direction, target)
 
 #: The settings of the default model (also the key of its cache file).
 DEFAULT_TRAINING: dict[str, Any] = {"n_orientations": 10, "seed": 0, "C": 10.0, "segmentation": "pipeline",
-                                    "data_version": 3}
+                                    "viewpoints": "random", "data_version": 4}
 
 Progress = Callable[[str], None]
 
@@ -107,17 +127,18 @@ class _FeatureTap:
 Segment = tuple[np.ndarray, np.ndarray, np.ndarray]      # points (n, 3), colours (n, 3), plane (4,)
 
 
-def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *, pipeline: bool = False
-                    ) -> dict[str, Any]:
+def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *, pipeline: bool = False,
+                    cam2base: np.ndarray | None = None) -> dict[str, Any]:
     """One render of ``name`` alone on the table, segmented by ground truth and (if asked) by ``detect``.
 
     Returns ``{"ground-truth": (points, colours, plane), "pipeline": (points, colours, plane) or
     None, "pipeline_features": (F,) or None}`` in the camera frame. The pipeline entries are None
     when not asked for or when no cluster overlaps the object's pixels at IoU >= 0.5;
-    ``pipeline_features`` are the very features ``detect`` computed for that cluster.
+    ``pipeline_features`` are the very features ``detect`` computed for that cluster. ``cam2base``:
+    the camera pose (default: the shipped scenes' camera).
     """
     camera, scene_mod = _sim()
-    scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}])
+    scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}], cam2base=cam2base)
     margin = PIPELINE_MARGIN_PX if pipeline else 6
     renderer = camera.SceneRenderer(scene, window=camera.object_window(scene, 0, margin_px=margin))
     cloud, labels = renderer.frame(np.random.default_rng(seed))
@@ -174,24 +195,34 @@ def ground_truth_features(segment: Segment, seed: int = 0) -> np.ndarray:
 
 def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int = 10, seed: int = 0,
                  progress: Progress | None = None, segmentation: str = "ground-truth",
-                 fallback: bool = False) -> Dataset:
+                 fallback: bool = False, viewpoints: str = "fixed") -> Dataset:
     """Render ``n_orientations`` instances of each object and compute their features.
 
     Yaws are spread over the full turn (one per sector of 2π/n, at a random place in it); positions
-    are uniform in ``X_RANGE_M`` × ``Y_RANGE_M``; every instance has its own noise. With
+    are uniform in ``X_RANGE_M`` × ``Y_RANGE_M`` (redrawn until the object is wholly in view); every
+    instance has its own noise, and with ``viewpoints="random"`` its own camera pose. With
     ``fallback``, an instance the pipeline misses is taken with its ground-truth segment instead
     (and still listed in ``missed``), so that every object keeps its training instances.
     """
     if segmentation not in SEGMENTATIONS:
         raise ValueError(f"unknown segmentation {segmentation!r}; use one of {', '.join(SEGMENTATIONS)}")
+    if viewpoints not in VIEWPOINTS:
+        raise ValueError(f"unknown viewpoints {viewpoints!r}; use one of {', '.join(VIEWPOINTS)}")
+    camera, scene_mod = _sim()
     rng = np.random.default_rng(seed)
     X, y, poses, counts, missed = [], [], [], [], []
     total = len(objects) * n_orientations
     for i, name in enumerate(objects):
         for k in range(n_orientations):
             yaw = 2 * np.pi * (k + rng.random()) / n_orientations
-            px, py = rng.uniform(*X_RANGE_M), rng.uniform(*Y_RANGE_M)
-            segs = render_segments(name, px, py, yaw, int(rng.integers(2**31)), pipeline=segmentation == "pipeline")
+            for _ in range(100):
+                cam2base = random_cam2base(rng) if viewpoints == "random" else scene_mod.DEFAULT_CAM2BASE
+                px, py = rng.uniform(*X_RANGE_M), rng.uniform(*Y_RANGE_M)
+                probe = scene_mod.make_scene([{"name": name, "x": px, "y": py, "yaw_rad": yaw}], cam2base=cam2base)
+                if camera.object_in_view(probe, 0, margin_px=4):
+                    break
+            segs = render_segments(name, px, py, yaw, int(rng.integers(2**31)), pipeline=segmentation == "pipeline",
+                                   cam2base=cam2base)
             done = i * n_orientations + k + 1
             seg = segs[segmentation]
             if seg is not None and len(seg[0]) >= MIN_POINTS:
@@ -212,17 +243,18 @@ def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int 
 
 
 def train(*, n_orientations: int = 10, seed: int = 0, C: float = 10.0, objects: Sequence[str] = TRAINING_OBJECTS,
-          segmentation: str = "pipeline", progress: Progress | None = None) -> tuple[Classifier, Dataset]:
+          segmentation: str = "pipeline", viewpoints: str = "random",
+          progress: Progress | None = None) -> tuple[Classifier, Dataset]:
     """Render the training set and fit the recognition model; returns the model and its data."""
-    # the pipeline misses some thin objects (a 10 mm phone against its 1 cm table band): fall back
-    data = make_dataset(objects, n_orientations, seed, progress, segmentation, fallback=True)
+    # the pipeline may miss a thin object (the 10 mm phone against its table band): fall back
+    data = make_dataset(objects, n_orientations, seed, progress, segmentation, fallback=True, viewpoints=viewpoints)
     if progress and data.missed:
         progress(f"the pipeline missed {len(data.missed)} instances ({', '.join(sorted(set(data.missed)))}); "
                  "using their ground-truth segments")
     if progress:
         progress(f"fitting the SVM on {len(data.y)} instances of {len(set(data.y))} objects")
     meta = {"training": {"n_orientations": n_orientations, "seed": seed, "objects": list(objects),
-                         "segmentation": segmentation, "missed": data.missed}}
+                         "segmentation": segmentation, "viewpoints": viewpoints, "missed": data.missed}}
     return Classifier.fit(data.X, data.y, C=C, seed=seed, meta=meta), data
 
 
@@ -230,11 +262,11 @@ def train_default(progress: Progress | None = None) -> tuple[Classifier, Dataset
     """The default model (``DEFAULT_TRAINING``)."""
     s = DEFAULT_TRAINING
     return train(n_orientations=s["n_orientations"], seed=s["seed"], C=s["C"], segmentation=s["segmentation"],
-                 progress=progress)
+                 viewpoints=s["viewpoints"], progress=progress)
 
 
 def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SEED_OFFSET,
-             objects: Sequence[str] | None = None, segmentation: str = "pipeline",
+             objects: Sequence[str] | None = None, segmentation: str = "pipeline", viewpoints: str = "random",
              progress: Progress | None = None) -> dict[str, Any]:
     """Accuracy and the row-normalised confusion matrix of ``model`` on freshly rendered instances.
 
@@ -247,7 +279,7 @@ def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SE
     from ksyn_runtime.perception.classifier import UNKNOWN
 
     objects = list(objects) if objects is not None else list(model.classes)
-    data = make_dataset(objects, n_orientations, seed, progress, segmentation)
+    data = make_dataset(objects, n_orientations, seed, progress, segmentation, viewpoints=viewpoints)
     if not data.y:
         raise ValueError("evaluation found no instance to classify (segmentation missed every object)")
     results = model.predict(data.X)
@@ -266,7 +298,7 @@ def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SE
                 for t, p, r in zip(data.y, labels, results, strict=True) if t != p]
     return {"accuracy": float(correct.mean()), "top1_accuracy": float(correct1.mean()), "n": len(data.y),
             "unknown_rate": float(np.mean([p == UNKNOWN for p in labels])), "seed": seed,
-            "segmentation": segmentation, "missed": len(data.missed), "missed_objects": sorted(set(data.missed)),
+            "segmentation": segmentation, "viewpoints": viewpoints, "missed": len(data.missed), "missed_objects": sorted(set(data.missed)),
             "n_orientations": n_orientations, "rows": rows, "columns": columns,
             "confusion": confusion.round(4).tolist(),
             # classes with no segmented instance (all missed) have no accuracy: None

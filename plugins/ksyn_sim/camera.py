@@ -239,9 +239,11 @@ def _file_renderer(path: str, mtime_ns: int, width: int, height: int,
     return renderer
 
 
-def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
-                  margin_px: int = 6) -> tuple[int, int, int, int]:
-    """The pixel rectangle (u0, v0, u1, v1) that holds object ``index`` of ``scene`` in the image."""
+def object_pixels(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480) -> np.ndarray:
+    """Image coordinates (u, v) of the 8 corners of object ``index``'s bounding box, shape (8, 2).
+
+    Corners behind the camera get NaN.
+    """
     from ksyn_runtime.objects import get_object
     from ksyn_sim.models import pose_matrix
 
@@ -252,11 +254,28 @@ def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height
     world = corners @ T[:3, :3].T + T[:3, 3]
     cam2base = np.asarray(scene["cam2base"], float)
     cam = (world - cam2base[:3, 3]) @ cam2base[:3, :3]
-    K = intrinsics(width, height)
-    uv = (cam @ K.T)[:, :2] / cam[:, 2:3]
-    u0, v0 = np.floor(uv.min(axis=0)).astype(int) - margin_px
-    u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + margin_px + 1
-    return max(0, u0), max(0, v0), min(width, u1), min(height, v1)
+    uv = (cam @ intrinsics(width, height).T)[:, :2] / cam[:, 2:3]
+    uv[cam[:, 2] <= 0] = np.nan
+    return uv
+
+
+def object_in_view(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
+                   margin_px: int = 0) -> bool:
+    """Whether object ``index`` lies wholly inside the image (with ``margin_px`` to spare)."""
+    uv = object_pixels(scene, index, width=width, height=height)
+    return bool(np.all(np.isfinite(uv)) and uv.min() >= margin_px and uv[:, 0].max() < width - margin_px
+                and uv[:, 1].max() < height - margin_px)
+
+
+def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
+                  margin_px: int = 6) -> tuple[int, int, int, int]:
+    """The pixel rectangle (u0, v0, u1, v1) that holds object ``index`` of ``scene`` in the image."""
+    uv = object_pixels(scene, index, width=width, height=height)
+    if not np.all(np.isfinite(uv)):
+        return 0, 0, width, height
+    u0, v0 = np.floor(np.min(uv, axis=0)).astype(int) - margin_px
+    u1, v1 = np.ceil(np.max(uv, axis=0)).astype(int) + margin_px + 1
+    return int(max(0, u0)), int(max(0, v0)), int(min(width, u1)), int(min(height, v1))
 
 
 class SimCamera:
