@@ -45,7 +45,7 @@ def free_port() -> int:
 class Served:
     """A ``ksyn serve`` subprocess: started, waited for READY, stopped with SIGTERM."""
 
-    def __init__(self, argv: list[str], timeout_s: float = 90.0) -> None:
+    def __init__(self, argv: list[str], timeout_s: float = 300.0) -> None:   # a fresh clone trains models first
         self.proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
         self.ready = self._wait_ready(timeout_s)
