@@ -64,7 +64,7 @@ def run_log(tmp_path_factory) -> Path:
 def test_log_is_valid_for_mcaps_own_reader(run_log):
     """The seeking reader sees the summary; counts agree with our non-seeking scan; values decode."""
     with open(run_log, "rb") as f:
-        reader = make_reader(f, decoder_factories=[KsynDecoderFactory()])
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[KsynDecoderFactory()])
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
         counts = {topics_by_id.topic: n for topics_by_id, n in
