@@ -89,6 +89,16 @@ def test_confirmation_guards_identity_and_flash(hand: InspireDriver, emu: RH56Em
     assert not hand.ping()
 
 
+def test_force_calibration_needs_confirmation(hand: InspireDriver, emu: RH56Emulator) -> None:
+    """GESTURE_FORCE_CLB moves the hand by itself: refused without confirm, then zeroes the offsets."""
+    with pytest.raises(UserInputError, match="confirmation"):
+        hand.calibrate_force()
+    assert emu.write_count() == 0
+    hand.calibrate_force(confirm=True)
+    assert emu.writes == [(1009, b"\x01")]
+    assert hand.read_state().force == [0] * 6
+
+
 def test_echo_is_skipped() -> None:
     """An adapter echoing the request: the driver skips ``EB 90 ...`` and reads the reply, no retry."""
     with RH56Emulator(EmulatorConfig(echo=True, latency_s=0.001)) as e, InspireDriver(e.port, timeout_s=TIMEOUT_S) as d:

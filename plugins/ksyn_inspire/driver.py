@@ -338,6 +338,11 @@ class InspireDriver:
         """RESET_PARA: restore the factory parameters; needs ``confirm``."""
         self.write_register("RESET_PARA", [1], confirm=confirm)
 
+    def calibrate_force(self, *, confirm: bool = False) -> None:
+        """GESTURE_FORCE_CLB: zero the force sensors (hand open and unloaded; it moves by itself for
+        about 6 s, during which nothing else should be sent); needs ``confirm``."""
+        self.write_register("GESTURE_FORCE_CLB", [1], confirm=confirm)
+
     def ping(self, timeout_s: float = 0.02, retries: int = 0) -> bool:
         """Whether the hand answers a HAND_ID read within ``timeout_s`` (1 + ``retries`` attempts)."""
         try:
