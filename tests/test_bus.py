@@ -95,6 +95,7 @@ def test_flow_detect_plan_follow_move_through_clients(registry):
         ack = cell.hand.follow(HandGoal(goal_id="g1", t_s=plan.t, position_rad=plan.theta)).result()
         assert ack == {"ok": True, "goal_id": "g1"}
         state = wait_for(lambda: (s := cell.hand.state()) is not None and s.goal_id == "g1" and s)
+        assert 0 <= cell.hand.state_age_s() < 5.0
         np.testing.assert_allclose(state.position_rad, plan.theta[-1])
         assert state.grip_force_n == pytest.approx(2.38)
         cell.hand.command(HandCommand(mode="position", position_rad=np.full(6, 0.3)))

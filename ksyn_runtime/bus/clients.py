@@ -8,6 +8,7 @@ topics are subscribed; ``state()`` decodes the latest sample (None until the fir
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any, Generic, TypeVar
 
 from ksyn_runtime import codec
@@ -128,15 +129,23 @@ class _Latest:
         self.malformed = 0
         self._raw: bytes | None = None
         self._decoded: Any = None
+        self._t_received: float | None = None
         self._lock = threading.Lock()
         self._sub = session.declare_subscriber(key_expr, self._on_sample)
 
     def _on_sample(self, sample: Any) -> None:
         data = sample.payload.to_bytes()
+        now = time.monotonic()
         with self._lock:
             self._raw = data
             self._decoded = None
+            self._t_received = now
             self.received += 1
+
+    def age_s(self) -> float | None:
+        """Wall seconds since the latest sample arrived (None before the first)."""
+        t = self._t_received
+        return None if t is None else time.monotonic() - t
 
     def get(self) -> Any:
         with self._lock:
@@ -245,6 +254,10 @@ class _MotionClient(_Client):
     @property
     def states_received(self) -> int:
         return self._state.received
+
+    def state_age_s(self) -> float | None:
+        """Wall seconds since the latest state arrived: a large value means the node is gone."""
+        return self._state.age_s()
 
     def close(self) -> None:
         super().close()
