@@ -6,7 +6,8 @@ Which backends run where, with ``connect=EP`` (``ksyn run TASK --connect tcp/127
   ``open_cell`` waits up to ``zenoh.query_timeout_s`` for its liveliness token and fails with a
   ``BusError`` naming the kind if none appears;
 * any other kind is used remotely if a live server for it is seen within about a second of
-  connecting, and created in this process otherwise.
+  connecting, and created in this process otherwise (a server started later is not used: start
+  servers first, or mark their kinds ``remote: true`` / ``--set hand.remote=true``).
 
 Without ``connect`` every backend is created here, on an in-process session with no sockets.
 On exit (normal or not) the hand is stopped first, then the arm; nodes are closed, backends
