@@ -80,6 +80,10 @@ class MoveArm(ArmGoalWatcher):
         "timeout_s": Param(Float(0.0, 600.0, "s", exclusive_lo=True), 30.0, "time allowed for the move"),
     }
 
+    def __init__(self, name: str | None = None, **params: Any) -> None:
+        super().__init__(name, **params)
+        self.offset = None if self.params["offset"] is None else np.array(self.params["offset"], float)
+
     @classmethod
     def check_combination(cls, values: dict[str, Any]) -> list[tuple[str, str]]:
         """Cross-parameter rules: ``[(parameter, message)]``."""
@@ -107,11 +111,12 @@ class MoveArm(ArmGoalWatcher):
             if base is None:
                 self.problem = f"no position to move from: {what} is not available"
                 return
-            target = base + np.asarray(p["offset"], float)
+            target = base + self.offset
         orientation = p["orientation"] if p["orientation"] is not None else self.current_orientation()
         self.send_arm(target, orientation, p["speed_mps"])
         self.target = target
-        self.target_text = f"[{target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}] m"
+        x, y, z = target.tolist()
+        self.target_text = f"[{x:.3f}, {y:.3f}, {z:.3f}] m"
         self.moving_text = f"moving to {self.target_text}"
 
     def update(self) -> Status:

@@ -151,7 +151,7 @@ class FakeSynergy(_Recorder):
         points = [(v["t"], v["e"]) for v in request["via_points"]]
         if len(points) == 1:
             points = [(0.0, request["start"]), points[0]]
-        key = ("manipulation", request.get("primitive", ""), repr(points))
+        key = ("manipulation", request.get("primitive", ""), tuple((t, tuple(e)) for t, e in points))
         if key not in self._plans:
             self._plans[key] = _trajectory(points, key[1])
         return FakePending(self.clock, self._plans[key], self.error, self.latency_s)
