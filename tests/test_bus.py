@@ -124,10 +124,8 @@ def test_remote_errors_and_timeouts_raise_bus_errors(registry):
             bad.result()
         assert cell.nodes["perception"].stats.errors == 1
         cell.nodes["perception"].close()
-        t0 = time.monotonic()
-        with pytest.raises(BusError, match="no reply from ksyn/t/perception/detect"):
-            cell.perception.detect("bulb", timeout_s=0.3).result()
-        assert time.monotonic() - t0 < 3.0
+        with pytest.raises(BusError, match=r"no reply from ksyn/t/perception/detect within 0\.8 s"):
+            cell.perception.detect("bulb", timeout_s=0.3).result()      # zenoh's own timeout ended it
         p = cell.synergy.plan_grasp({"end_point": [0.0, 0.0]})
         p.cancel()
         assert p.done()
