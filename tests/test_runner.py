@@ -228,3 +228,24 @@ def test_scene_without_the_target_fails_on_the_simulated_cell(capsys, tmp_path):
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 1 and data["status"] == "FAILURE" and data["failed_node"] == "find bulb"
     assert "no 'bulb' with score >= 0.5 after 3 attempt(s)" in data["reason"]
+
+
+def test_timeout_failure_names_the_decorator_and_what_was_running(tmp_path):
+    """A timeout around the grasp halts it (the hand stops) and the reason says what was running."""
+    path = tmp_path / "t.yaml"
+    path.write_text(
+        "root:\n"
+        "  sequence:\n"
+        "    memory: true\n"
+        "    children:\n"
+        "      - detect: {label: bulb}\n"
+        "      - name: grasp in time\n"
+        "        timeout:\n"
+        "          seconds: 0.5\n"
+        "          child: {synergy_grasp: {primitive: tripod, duration_s: 2.0}}\n")
+    result, cell = run_on_fake(path)
+    assert (result.status, result.failed_node) == ("FAILURE", "grasp in time")
+    assert result.reason.startswith(f"'grasp in time' (timeout at {path}:7:9): timed out after 0.5 s "
+                                    "(while 'synergy_grasp tripod': closing (grip force 0.00 N))")
+    assert cell.hand.names()[-1] == "stop" and cell.hand.status == "aborted"
+    assert result.duration_s == pytest.approx(0.52, abs=0.021)
