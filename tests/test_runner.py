@@ -249,3 +249,24 @@ def test_timeout_failure_names_the_decorator_and_what_was_running(tmp_path):
                                     "(while 'synergy_grasp tripod': closing (grip force 0.00 N))")
     assert cell.hand.names()[-1] == "stop" and cell.hand.status == "aborted"
     assert result.duration_s == pytest.approx(0.52, abs=0.021)
+
+
+def test_live_line_on_a_terminal(monkeypatch):
+    """On a terminal the running skill's feedback is redrawn in place; event lines clear it first."""
+    from ksyn_runtime.tasks.runner import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(Progress, "LIVE_PERIOD_S", 0.0)          # redraw at every change
+    stream = Tty()
+    run_on_fake(MOUNT_BULB, progress=stream)
+    text = stream.getvalue()
+    assert text.startswith("[    0.00 s] > open_hand [open_hand]\n")   # nothing live to clear yet
+    assert "\r\x1b[K[    1.36 s]   grasp bulb: closing (grip force 0.00 N)\r\x1b[K[    1.38 s]" in text
+    assert "\r\x1b[K[    2.86 s] + grasp bulb: grasped, grip force 2.38 N\n" in text
+    assert text.endswith("\n")
+    stream = io.StringIO()                                          # not a terminal: events only
+    run_on_fake(MOUNT_BULB, progress=stream)
+    assert "\r" not in stream.getvalue()

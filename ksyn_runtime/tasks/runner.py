@@ -106,13 +106,23 @@ class Snapshots:
 
 
 class Progress:
-    """Live progress: a line when a leaf (skill) starts, succeeds or fails."""
+    """Live progress: a line when a leaf (skill) starts, succeeds or fails.
+
+    On a terminal it also keeps one live status line (the running skill's feedback), redrawn at most
+    ``LIVE_PERIOD_S`` of wall time apart; a log file gets the event lines only.
+    """
+
+    LIVE_PERIOD_S = 0.2
 
     def __init__(self, tree: BuiltTree, stream: TextIO | None) -> None:
         self.stream = stream
         self.tree = tree
         self.leaves = [b for b in preorder(tree.root) if not b.children]
         self.last = {b.id: Status.INVALID for b in self.leaves}
+        isatty = getattr(stream, "isatty", None)
+        self.live = bool(isatty and isatty())
+        self.live_shown = ""
+        self.live_at = 0.0
 
     def update(self, t_s: float) -> None:
         if self.stream is None:
@@ -127,9 +137,27 @@ class Progress:
                 self.line(t_s, "+", f"{b.name}: {b.feedback_message}")
             elif b.status is Status.FAILURE:
                 self.line(t_s, "x", f"{b.name}: {b.feedback_message}")
+        if self.live and self.tree.root.status is Status.RUNNING and \
+                time.monotonic() - self.live_at >= self.LIVE_PERIOD_S:
+            tip = self.tree.root.tip()
+            text = f"[{t_s:8.2f} s]   {tip.name}: {tip.feedback_message}" if tip is not None else ""
+            if text != self.live_shown:
+                self.live_at = time.monotonic()
+                self.live_shown = text
+                self.stream.write("\r\033[K" + text[:120])
+                self.stream.flush()
 
     def line(self, t_s: float, mark: str, text: str) -> None:
-        print(f"[{t_s:8.2f} s] {mark} {text}", file=self.stream, flush=True)
+        clear = "\r\033[K" if self.live and self.live_shown else ""
+        self.live_shown = ""
+        print(f"{clear}[{t_s:8.2f} s] {mark} {text}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """End the live line so the next output starts on a fresh line."""
+        if self.live and self.live_shown:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            self.live_shown = ""
 
 
 def failed_node(tree: BuiltTree) -> tuple[Behaviour, str]:
@@ -207,8 +235,10 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
     except KeyboardInterrupt:
         cell.set_outcome("FAILURE", "interrupted", (root.tip() or root).name)
         tree.shutdown()
+        live.close()
         raise
     tree.shutdown()
+    live.close()
     duration = clock.now() - t0
     cell.set_outcome(status, reason, node_name or "")
     return RunResult(status, task, log, round(duration, 4), ticks, node_name, reason)
