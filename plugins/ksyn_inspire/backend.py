@@ -62,8 +62,8 @@ class InspireHand:
     ``baudrate`` (115200), ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.2),
     ``force_limit_n`` (default per-finger force threshold, 8 N), ``current_limit_a`` (default software
     current threshold, 1 A), ``contact_current_a`` (that of a stop_on_contact goal, 0.288 A),
-    ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1). ``clock`` and ``cell`` come
-    from the runtime.
+    ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1), ``protocol`` ("rh56", or
+    "modbus" for Modbus RTU). ``clock`` and ``cell`` come from the runtime.
     """
 
     joint_names = INSPIRE_JOINTS
@@ -84,6 +84,11 @@ class InspireHand:
         except (TypeError, ValueError) as exc:
             raise UserInputError(f"hand inspire: {exc}") from None
         self.clock: Clock = clock or WallClock()
+        if driver is None and self.config.protocol == "modbus":
+            from ksyn_inspire.modbus import ModbusRtuDriver
+
+            c = self.config
+            driver = ModbusRtuDriver(c.port, c.hand_id, c.baudrate, c.timeout_s, c.retries)
         self.driver = driver or InspireDriver.from_config(self.config)
         self._lock = threading.Lock()
         self._running = threading.Event()

@@ -34,15 +34,18 @@ def _add_link(parser: argparse.ArgumentParser, port_required: bool = True) -> No
     parser.add_argument("--id", type=int, default=1, dest="hand_id", help="hand ID on the bus (default 1)")
     parser.add_argument("--baud", type=int, default=115200, help="line rate in bit/s (default 115200)")
     parser.add_argument("--timeout-ms", type=float, default=50.0, help="reply deadline per attempt (default 50)")
+    parser.add_argument("--modbus", action="store_true",
+                        help="speak Modbus RTU (RH56DFTP, Modbus-only units) instead of the EB 90 protocol")
 
 
 def _driver(args: argparse.Namespace, **overrides: Any):
     from ksyn_inspire.driver import InspireDriver
+    from ksyn_inspire.modbus import ModbusRtuDriver
 
     kw = {"port": args.port, "hand_id": args.hand_id, "baudrate": args.baud, "timeout_s": args.timeout_ms / 1e3}
     kw.update(overrides)
     try:
-        return InspireDriver(**kw)
+        return (ModbusRtuDriver if getattr(args, "modbus", False) else InspireDriver)(**kw)
     except ValueError as exc:
         raise UserInputError(str(exc)) from None
 
@@ -92,6 +95,7 @@ def _configure_emulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wire-baud", type=int, default=115200, help="paced line rate, bit/s (default 115200)")
     p.add_argument("--latency-ms", type=float, default=2.0, help="reply latency after a request (default 2)")
     p.add_argument("--echo", action="store_true", help="echo every request first, like an adapter with RE enabled")
+    p.add_argument("--modbus", action="store_true", help="answer Modbus RTU only (EB 90 frames get no reply)")
     p.add_argument("--contact", default=None, metavar="ANGLES",
                    help="vendor angle at which each finger meets a virtual object: one value or six, "
                         "-1 = no object for that finger (default: no object)")
@@ -121,7 +125,8 @@ def _run_emulate(args: argparse.Namespace) -> int:
     extra = _id_range(args.extra_ids) if args.extra_ids else []
     try:
         config = EmulatorConfig(hand_id=args.hand_id, wire_baud=args.wire_baud, latency_s=args.latency_ms / 1e3,
-                                echo=args.echo, contact_angle=contact)
+                                echo=args.echo, contact_angle=contact,
+                                protocol="modbus" if args.modbus else "rh56")
     except ValueError as exc:
         raise UserInputError(str(exc)) from None
     emu = RH56Emulator(config, extra_hand_ids=extra)
@@ -134,7 +139,8 @@ def _run_emulate(args: argparse.Namespace) -> int:
     try:
         print(f"PTY {emu.port}", flush=True)
         where = ", ".join(f"{INSPIRE_JOINTS[i]} at {a}" for i, a in enumerate(contact) if a is not None)
-        print(f"emulating INSPIRE RH56 hand {args.hand_id} at {args.wire_baud} baud, latency {args.latency_ms:g} ms"
+        print(f"emulating INSPIRE RH56 hand {args.hand_id} ({'Modbus RTU' if args.modbus else 'EB 90 protocol'}) "
+              f"at {args.wire_baud} baud, latency {args.latency_ms:g} ms"
               f"{', echo on' if args.echo else ''}; virtual object: {where or 'none'}; Ctrl-C to stop",
               file=sys.stderr, flush=True)
         emu.serve_forever(stop)
@@ -200,6 +206,8 @@ def _run_set(args: argparse.Namespace) -> int:
     angle = _six("--angle", args.angle, "ANGLE_SET")
     guarded = [name for name, on in (("--new-id", args.new_id is not None), ("--new-baud", args.new_baud is not None),
                                      ("--save", args.save), ("--reset-params", args.reset_params)) if on]
+    if guarded and args.modbus:
+        raise UserInputError(f"{', '.join(guarded)}: not available over Modbus here; use the EB 90 protocol")
     if guarded and not args.yes:
         raise UserInputError(f"{', '.join(guarded)} change(s) the hand's identity or flash; add --yes to confirm")
     if args.new_id is not None and not 1 <= args.new_id <= 254:
@@ -295,6 +303,9 @@ def _configure_bench(p: argparse.ArgumentParser) -> None:
 
 def _run_bench(args: argparse.Namespace) -> int:
     from ksyn_inspire.bench import bench_hand
+
+    if args.modbus:
+        raise UserInputError("ksyn bench hand measures the EB 90 protocol; --modbus is not supported here")
 
     if not args.seconds > 0:
         raise UserInputError(f"--seconds must be > 0, got {args.seconds}")

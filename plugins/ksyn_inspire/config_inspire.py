@@ -45,6 +45,7 @@ class InspireHandConfig(InspireDriverConfig):
     speed: float = 1.0                  # SPEED_SET as a fraction of full speed, written on connect
     idle_period_s: float = 0.02         # state-read period while no goal is active
     fault_retry_s: float = 0.1          # period of reconnection reads after a link fault
+    protocol: str = "rh56"              # "rh56" (EB 90 frames) or "modbus" (Modbus RTU, RH56DFTP)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -55,5 +56,7 @@ class InspireHandConfig(InspireDriverConfig):
         for name in ("current_limit_a", "contact_current_a"):
             if not 0 < getattr(self, name) <= 1.5:
                 raise ValueError(f"{name} must be in (0, 1.5] A, got {getattr(self, name)}")
+        if self.protocol not in ("rh56", "modbus"):
+            raise ValueError(f"protocol must be 'rh56' or 'modbus', got {self.protocol!r}")
         if not 0 < self.speed <= 1:
             raise ValueError(f"speed must be in (0, 1], got {self.speed}")

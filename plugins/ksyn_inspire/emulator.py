@@ -69,6 +69,9 @@ class EmulatorConfig:
     default_force_g: int = 500             # DEFAULT_FORCE_SET at power-up
     current_limit_ma: int = 1000           # CURRENT_LIMIT at power-up
     reject_feedback_writes: bool = True    # writes into 1534..1623: RR = 00 (False: ACK, not stored)
+    #: "rh56": the EB 90 serial protocol; "modbus": Modbus RTU only (EB 90 frames get no answer, as
+    #: reported for some RH56DFQ units), see ``ksyn_inspire.modbus``.
+    protocol: str = "rh56"
 
     def __post_init__(self) -> None:
         if not 1 <= self.hand_id <= 254:
@@ -77,6 +80,8 @@ class EmulatorConfig:
             raise ValueError(f"wire_baud must be > 0, got {self.wire_baud}")
         if self.latency_s < 0:
             raise ValueError(f"latency_s must be >= 0, got {self.latency_s}")
+        if self.protocol not in ("rh56", "modbus"):
+            raise ValueError(f"protocol must be 'rh56' or 'modbus', got {self.protocol!r}")
         if len(self.contact_angle) != 6 or len(self.force_offset_g) != 6:
             raise ValueError("contact_angle and force_offset_g need 6 entries (one per actuator)")
 
@@ -236,6 +241,11 @@ class HandSim:
         replies = [(p.build_write_ack(hid, frame.address, p.ACK_OK if ok else 0), 0.0)]
         return replies + extra
 
+    def write_bytes(self, address: int, data: bytes) -> bool:
+        """Apply a write of ``data`` at ``address`` now (side effects included); False if refused."""
+        ok, _ = self._write(address, data, self.t)
+        return ok
+
     def _write(self, address: int, data: bytes, now: float) -> tuple[bool, list[tuple[bytes, float]]]:
         end = address + len(data)
         if end > len(self.mem):
@@ -338,6 +348,28 @@ class _StreamParser:
             self.first_t = now
 
 
+class _ModbusParser(_StreamParser):
+    """Splits a Modbus RTU request stream by function code; an unknown code drops a byte (resync)."""
+
+    def frames(self, now: float) -> list[tuple[bytes, float]]:
+        from ksyn_inspire.modbus import request_length
+
+        out: list[tuple[bytes, float]] = []
+        while self.buf:
+            n = request_length(bytes(self.buf))
+            if n == 0:
+                del self.buf[:1]
+                continue
+            if n is None or len(self.buf) < n:
+                if now - self.last_t > self.timeout:
+                    self.buf.clear()                        # stale partial frame
+                return out
+            out.append((bytes(self.buf[:n]), self.first_t))
+            del self.buf[:n]
+            self.first_t = now
+        return out
+
+
 @dataclass
 class Faults:
     """Counters of replies to spoil (each decremented as used), for fault tests."""
@@ -386,7 +418,8 @@ class RH56Emulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._scheduled: list[tuple[float, bytes]] = []
-        self._parser = _StreamParser(self.config.inter_byte_timeout_s)
+        parser = _ModbusParser if self.config.protocol == "modbus" else _StreamParser
+        self._parser = parser(self.config.inter_byte_timeout_s)
         self._byte_s = p.wire_time_s(1, self.config.wire_baud)
 
     # -- life cycle ---------------------------------------------------------------------------
@@ -442,6 +475,9 @@ class RH56Emulator:
     # -- serving ------------------------------------------------------------------------------
     def _serve_frame(self, raw: bytes, first_t: float) -> None:
         rx_done = first_t + len(raw) * self._byte_s        # the request's own wire time
+        if self.config.protocol == "modbus":
+            self._serve_modbus(raw, rx_done)
+            return
         try:
             frame = p.parse_frame(raw, reply=False)
         except p.FrameError:
@@ -476,6 +512,24 @@ class RH56Emulator:
                     if faults.take("garbage"):
                         reply = bytes((0x90, 0x00, 0xEB, 0x55)) + reply
                 reply_t = self._send_at(reply, reply_t)
+
+    def _serve_modbus(self, raw: bytes, rx_done: float) -> None:
+        from ksyn_inspire.modbus import WRITE_MULTIPLE, WRITE_SINGLE, serve_modbus
+
+        with self.lock:
+            for sim in self.sims:
+                sim.advance(rx_done)
+                reply = serve_modbus(sim, raw)
+                if reply is not None:
+                    break
+            else:
+                return
+            if raw[1] in (WRITE_SINGLE, WRITE_MULTIPLE):
+                self.writes.append((int.from_bytes(raw[2:4], "big"), raw))
+            self.requests += 1
+            if self.faults.take("silence"):
+                return
+            self._send_at(reply, rx_done + self.config.latency_s)
 
     def _send_scheduled(self) -> None:
         now = self.clock()
