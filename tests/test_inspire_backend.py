@@ -218,3 +218,24 @@ def test_connect_without_hand_is_a_clear_error(emu: RH56Emulator) -> None:
     with pytest.raises(HardwareError, match=f"no reply from hand 9 on {emu.port}"):
         h.connect()
     assert not h.driver.is_connected
+
+
+def test_internal_error_holds_and_keeps_looping(hand: InspireHand, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An unexpected exception in the loop aborts the goal with a named fault; the loop survives."""
+    real = hand.driver.read_state
+    calls = {"n": 0}
+
+    def flaky():
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise ValueError("decoder bug")
+        return real()
+
+    monkeypatch.setattr(hand.driver, "read_state", flaky)
+    hand.follow(close_goal("bug", duration_s=2.0))
+    state = wait_for(hand, lambda s: s.goal_status != "active")
+    assert state.goal_status == "aborted"
+    assert state.fault == "internal error: ValueError: decoder bug"
+    before = hand.cycles
+    wait_for(hand, lambda s: hand.cycles > before + 3)
+    assert hand.state().finger_status != ["fault"] * 6

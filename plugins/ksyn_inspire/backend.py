@@ -119,6 +119,7 @@ class InspireHand:
         self.force_limit = np.full(hm.N_JOINTS, self.config.force_limit_n)
         self.current_limit = np.full(hm.N_JOINTS, self.config.current_limit_a)
         self.fault = ""
+        self.link_down = False          # the last cycle failed on the link (every finger "fault")
         self._pending: dict[str, list[int]] = {}
         self._written: dict[str, list[int]] = {}
         self.cycles = 0
@@ -252,30 +253,36 @@ class InspireHand:
     def _run(self) -> None:
         while self._running.is_set():
             try:
-                fb = self.driver.read_state()
+                idle = self._cycle()
             except HardwareError as exc:
                 self._link_fault(exc)
                 time.sleep(self.config.fault_retry_s)
                 continue
-            with self._lock:
-                self._absorb(fb, self.clock.now())
-                self._control()
-                angles = p.angle_from_rad(self.reference).tolist() if self.drive else None
-                if angles is not None:
-                    self.writes_since_command += 1
-                if self.drive == "hold":
-                    self.drive = None
-            try:
-                self._flush_registers()
-                if angles is not None:
-                    self.driver.set_angles(angles)
-            except HardwareError as exc:
-                self._link_fault(exc)
+            except Exception as exc:  # a bug must not leave the hand moving unsupervised
+                log.exception("hand inspire: control loop error")
+                self._link_fault(exc, what="internal error")
                 time.sleep(self.config.fault_retry_s)
                 continue
             self.cycles += 1
-            if angles is None:
+            if idle:
                 time.sleep(self.config.idle_period_s)
+
+    def _cycle(self) -> bool:
+        """One state read and, while driving, one ANGLE_SET write; True when nothing was written."""
+        fb = self.driver.read_state()
+        with self._lock:
+            self.link_down = False
+            self._absorb(fb, self.clock.now())
+            self._control()
+            angles = p.angle_from_rad(self.reference).tolist() if self.drive else None
+            if angles is not None:
+                self.writes_since_command += 1
+            if self.drive == "hold":
+                self.drive = None
+        self._flush_registers()
+        if angles is not None:
+            self.driver.set_angles(angles)
+        return angles is None
 
     def _absorb(self, fb: p.Feedback, now: float) -> None:
         """Take one feedback block into SI units."""
@@ -376,10 +383,12 @@ class InspireHand:
             self.goal_status = status
             self.goal_end_t = self.clock.now()
 
-    def _link_fault(self, exc: Exception) -> None:
+    def _link_fault(self, exc: Exception, what: str = "link") -> None:
+        """Abort, report ``fault`` (kept until the next goal or command) and try to write a hold."""
         with self._lock:
-            first = not self.fault.startswith("link:")
-            self.fault = f"link: {exc}"
+            first = not self.link_down
+            self.link_down = True
+            self.fault = f"link: {exc}" if what == "link" else f"{what}: {type(exc).__name__}: {exc}"
             self._end_goal("aborted")
             self.reference = self.position.copy()
             self.drive = None
@@ -411,7 +420,7 @@ class InspireHand:
         out = []
         for i in range(hm.N_JOINTS):
             s = self.status[i]
-            if self.error[i] or s in _FAULT or self.fault.startswith("link:"):
+            if self.error[i] or s in _FAULT or self.link_down:
                 out.append("fault")
             elif self.stopped[i] or (self.commanded and s in _CONTACT) or (
                     self.force[i] > TOUCH_FORCE_N and s not in _MOVING):
