@@ -7,7 +7,8 @@ adapter. Two parts:
   ``inspire-protocol.md`` §2, power-up values of §2.5 (STATUS 255, ANGLE_SET -1), motion at SPEED_SET
   (1000 = full range in 0.8 s), a virtual object that each finger may meet at some angle (force rises
   with further closing, the finger stops at FORCE_SET with STATUS 3; current rises with load and
-  CURRENT_LIMIT stops it with STATUS 5 and the over-current bit), CLEAR_ERROR, SAVE (ACK, then a
+  CURRENT_LIMIT stops it with STATUS 5), injected faults (ERROR bits, STATUS 7), CLEAR_ERROR (all but
+  over-temperature), SAVE (ACK, then a
   result frame ``90 EB ID 04 12 ED 03 00 CS`` about 1 s later, the §1.4 suggestion), RESET_PARA,
   force calibration, HAND_ID (takes effect at once; the ACK still carries the old ID).
 - ``RH56Emulator``: the serial side. It resynchronises on ``EB 90``, drops partial frames after an
@@ -15,7 +16,9 @@ adapter. Two parts:
   exists). A pty is instant, so it paces everything at ``wire_baud`` (10 bits per byte): a request
   counts as received one wire time after its first byte appeared, the reply starts ``latency_s``
   later and its bytes leave at wire speed. Fault injection (echo, silence, corrupt checksum, partial
-  reply, wrong ID, garbage before the reply) serves the driver's tests.
+  reply, wrong ID, garbage before the reply) serves the driver's tests. With
+  ``protocol="modbus"`` it answers Modbus RTU instead (``ksyn_inspire.modbus``), and EB 90 frames
+  get silence, as reported for a Modbus-only RH56DFQ.
 
 Choices where the sources are silent ([?] in the notes), each a field of ``EmulatorConfig``:
 writes into the read-only feedback block are answered ``RR = 00`` and not stored; a new baud rate is
