@@ -314,3 +314,23 @@ def test_manipulate_starts_at_the_grasp_when_no_via_point_at_zero():
     assert rig.run()[0] == S
     req = rig.cell.synergy.calls[0][1]
     assert req["start"] == [-0.11, 0.38] and req["duration_s"] == 1.0
+
+
+def test_refusal_that_arrives_late_is_still_seen():
+    """The hand's ack comes after the first polls, while its state does not change: still FAILURE."""
+    class LateRefusal:
+        def __init__(self):
+            self.polls = 0
+
+        def done(self):
+            self.polls += 1
+            return self.polls > 3
+
+        def result(self):
+            raise RuntimeError("ksyn/fake/hand/goal: goal rejected")
+
+    rig = Rig(skill("synergy_grasp", primitive="tripod"), blackboard={"detection": fake_detection("bulb")})
+    rig.cell.hand.follow = lambda goal: LateRefusal()
+    status, ticks = rig.run()
+    assert status == F and ticks == 4
+    assert "hand refused the goal: ksyn/fake/hand/goal: goal rejected" in rig.root.children[0].feedback_message

@@ -65,8 +65,8 @@ class HandGoalWatcher(Skill):
             self._last_heartbeat = now
             self.cell.hand.command(HEARTBEAT)
         state = self.cell.hand.state()
-        if state is self._seen_state and state is not None:   # no news since the last tick
-            return self._seen_status, state
+        if state is self._seen_state and state is not None and self._seen_status != "pending":
+            return self._seen_status, state                        # no news since the last tick
         self._seen_state = state
         self._seen_status = self._goal_status(state)
         return self._seen_status, state
