@@ -297,6 +297,9 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
                 "period_s": period_s}
     if open_cell is None:
         from ksyn_runtime.bus import open_cell
+    if progress is not None:      # backends may load (or first train) their models: say what is slow
+        kinds = ", ".join(f"{k} {b.plugin}" for k, b in cfg.backends.items())
+        print(f"ksyn: opening cell {cfg.name!r} ({kinds})", file=progress, flush=True)
     with contextlib.ExitStack() as stack:
         try:
             cell = stack.enter_context(open_cell(cfg, connect=connect, log_path=log, attachments=attachments,
