@@ -13,7 +13,7 @@ from ksyn_inspire.driver import InspireDriver, NoReplyError, acquire_port, relea
 from ksyn_inspire.emulator import EmulatorConfig, RH56Emulator
 from ksyn_inspire.registers import REGISTERS
 
-from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
+from ksyn_runtime.errors import DeviceNotConnectedError, HardwareError, UserInputError
 
 #: Reply deadline in these tests: generous, so a loaded machine never causes a retry the test did not ask for.
 TIMEOUT_S = 0.25
@@ -218,3 +218,20 @@ def test_port_registry_refcount(emu: RH56Emulator) -> None:
     assert a.serial.is_open
     release_port(b)
     assert not a.serial.is_open
+
+
+def test_io_error_reopens_the_port(hand: InspireDriver, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An OSError (adapter unplugged) is a HardwareError; the next request reopens the port and works."""
+    shared = hand._shared
+    assert shared is not None
+    first = shared.serial
+
+    def unplugged(*args: object) -> None:
+        raise serial.SerialException("device reports readiness to read but returned no data")
+
+    monkeypatch.setattr(first, "reset_input_buffer", unplugged)
+    with pytest.raises(HardwareError, match="serial I/O on .* failed for hand 1.*reopened"):
+        hand.read_state()
+    assert shared.broken
+    assert hand.read_state().angle == [1000] * 6
+    assert shared.serial is not first and not shared.broken and not first.is_open

@@ -55,6 +55,17 @@ class SharedPort:
     baudrate: int
     lock: threading.RLock = field(default_factory=threading.RLock)
     users: int = 0
+    broken: bool = False        # an I/O error happened: reopen before the next transaction
+    opener: Callable[[str, int], Any] | None = None
+
+    def reopen(self) -> None:
+        """Close and open the device again (after a USB adapter was unplugged and came back)."""
+        try:
+            self.serial.close()
+        except OSError:
+            pass
+        self.serial = (self.opener or _open_serial)(self.path, self.baudrate)
+        self.broken = False
 
 
 _PORTS: dict[str, SharedPort] = {}
@@ -82,7 +93,7 @@ def acquire_port(port: str, baudrate: int, opener: Callable[[str, int], Any] = _
     with _PORTS_LOCK:
         shared = _PORTS.get(key)
         if shared is None:
-            shared = _PORTS[key] = SharedPort(port, opener(port, baudrate), baudrate)
+            shared = _PORTS[key] = SharedPort(port, opener(port, baudrate), baudrate, opener=opener)
         elif shared.baudrate != baudrate:
             raise HardwareError(f"{port} is already open at {shared.baudrate} baud; every hand on one bus "
                                 f"must use the same rate (asked for {baudrate})")
@@ -170,6 +181,8 @@ class InspireDriver:
             if attempt:
                 self.retried += 1
             with self._shared.lock:
+                if self._shared.broken:
+                    self._shared.reopen()                   # raises HardwareError while it is gone
                 ser = self._shared.serial
                 try:
                     ser.reset_input_buffer()
@@ -184,7 +197,9 @@ class InspireDriver:
                     problems.append(str(exc))
                     continue
                 except OSError as exc:
-                    raise HardwareError(f"serial I/O on {self.port} failed for hand {self.hand_id}: {exc}") from exc
+                    self._shared.broken = True
+                    raise HardwareError(f"serial I/O on {self.port} failed for hand {self.hand_id}: {exc}; "
+                                        f"the port is reopened on the next request") from exc
             self.transactions += 1
             return frame
         what = f"{'read' if request[4] == p.CMD_READ else 'write'} at {request[5] | request[6] << 8}"

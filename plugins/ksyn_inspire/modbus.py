@@ -29,7 +29,7 @@ from ksyn_inspire.driver import (
     release_port,
 )
 from ksyn_inspire.registers import FEEDBACK_N_BYTES, FEEDBACK_START, REGISTERS
-from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
+from ksyn_runtime.errors import DeviceNotConnectedError, HardwareError, UserInputError
 
 READ_HOLDING = 0x03
 WRITE_SINGLE = 0x06
@@ -170,20 +170,14 @@ class ModbusRtuDriver:
             if attempt:
                 self.retried += 1
             with self._shared.lock:
-                ser = self._shared.serial
-                ser.reset_input_buffer()
-                ser.write(request)
-                deadline = time.monotonic() + budget
-                time.sleep(wire_s)
-                buf = bytearray()
-                while len(buf) < expected:
-                    if len(buf) >= 5 and buf[1] == request[1] | 0x80:
-                        break                                   # exception reply: 5 bytes
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0:
-                        break
-                    _set_read_timeout(ser, remaining)
-                    buf += ser.read((5 if len(buf) < 5 else expected) - len(buf))
+                if self._shared.broken:
+                    self._shared.reopen()
+                try:
+                    buf = self._exchange(self._shared.serial, request, expected, wire_s, budget)
+                except OSError as exc:
+                    self._shared.broken = True
+                    raise HardwareError(f"serial I/O on {self.port} failed for hand {self.hand_id}: {exc}; "
+                                        f"the port is reopened on the next request") from exc
             if len(buf) >= 5 and buf[0] == request[0] and buf[1] == request[1] | 0x80:
                 try:
                     body = check_crc(bytes(buf[:5]))
@@ -207,6 +201,24 @@ class ModbusRtuDriver:
             return body
         raise NoReplyError(f"no valid Modbus reply from hand {self.hand_id} on {self.port} within "
                            f"{budget * 1e3:.0f} ms ({retries + 1} attempts): {'; '.join(dict.fromkeys(problems))}")
+
+    @staticmethod
+    def _exchange(ser: Any, request: bytes, expected: int, wire_s: float, budget: float) -> bytearray:
+        """Send ``request``; read until ``expected`` bytes, a 5-byte exception reply, or the deadline."""
+        ser.reset_input_buffer()
+        ser.write(request)
+        deadline = time.monotonic() + budget
+        time.sleep(wire_s)
+        buf = bytearray()
+        while len(buf) < expected:
+            if len(buf) >= 5 and buf[1] == request[1] | 0x80:
+                break                                   # exception reply: 5 bytes
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            _set_read_timeout(ser, remaining)
+            buf += ser.read((5 if len(buf) < 5 else expected) - len(buf))
+        return buf
 
     # -- registers ----------------------------------------------------------------------------
     def read(self, address: int, n_bytes: int) -> bytes:
