@@ -270,3 +270,11 @@ def test_live_line_on_a_terminal(monkeypatch):
     stream = io.StringIO()                                          # not a terminal: events only
     run_on_fake(MOUNT_BULB, progress=stream)
     assert "\r" not in stream.getvalue()
+
+
+def test_cell_errors_mention_the_tasks_cell_settings(fake_bus, capsys, tmp_path):
+    path = tmp_path / "t.yaml"
+    path.write_text("cell: {sensor: {rate_hz: fast}}\nroot: {wait: {seconds: 0.1}}\n")
+    assert main(["run", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "rate_hz" in err and f"(cell with the settings of {path}: cell: " in err

@@ -61,6 +61,8 @@ CATALOGUE: dict[str, list[tuple[str, int, int, tuple[str, ...]]]] = {
         ("not_a_node.yaml", 6, 9, ("node has no kind key",))],
     "unknown_task_key.yaml": [("unknown_task_key.yaml", 2, 1, ("unknown task key 'parmas'", "did you mean 'params'"))],
     "duplicate_key.yaml": [("duplicate_key.yaml", 4, 5, ("duplicate key 'label'", "first given on line 3"))],
+    "bad_cell_kind.yaml": [("bad_cell_kind.yaml", 2, 3, ("cell: unknown backend kind 'sensr'",
+                                                         "did you mean 'sensor'"))],
 }
 
 

@@ -250,12 +250,23 @@ def default_log_path(log_dir: Path | str, task: str) -> Path:
     return Path(log_dir) / f"{stamp}_{task}.mcap"
 
 
+def _noting_patch(exc: UserInputError, task: TaskSpec) -> UserInputError:
+    """``exc``, saying that the task's ``cell:`` settings were applied (they may be the cause)."""
+    if not task.cell_patch:
+        return exc
+    return UserInputError(f"{exc.message} (cell with the settings of {task.file}: "
+                          f"cell: {json.dumps(task.cell_patch)})", exc.path, exc.line, exc.col)
+
+
 def prepare_cell(task: TaskSpec, cell_path: str | Path | None, overrides: list[str], seed: int | None,
                  rate: float | None) -> Any:
     """The cell config for ``task``: its ``cell:`` patch, then ``--set`` overrides, seed and rate."""
     from ksyn_runtime.cellconfig import load_cell
 
-    cfg = load_cell(cell_path, list(overrides), task.cell_patch or None)
+    try:
+        cfg = load_cell(cell_path, list(overrides), task.cell_patch or None)
+    except UserInputError as exc:
+        raise _noting_patch(exc, task) from None
     if rate is not None:
         if not rate > 0:
             raise UserInputError(f"--rate must be > 0, got {rate:g}")
@@ -304,8 +315,8 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
         try:
             cell = stack.enter_context(open_cell(cfg, connect=connect, log_path=log, attachments=attachments,
                                                  metadata=metadata))
-        except UserInputError:
-            raise
+        except UserInputError as exc:
+            raise _noting_patch(exc, task) from None
         except Exception as exc:  # a backend that cannot start fails the run, it is no user mistake
             if progress is not None and not isinstance(exc, KsynError):
                 traceback.print_exc(file=progress)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ksyn_runtime.errors import UserInputError, ValidationErrors
+from ksyn_runtime.hookspecs import BACKEND_KINDS
 from ksyn_runtime.skills.params import Bool, Float, Int, Str, check_params
 from ksyn_runtime.tasks.spec import (
     BUILTIN_KINDS,
@@ -109,6 +110,12 @@ class _Checker:
             elif not cell.is_mapping or not all(v.is_mapping for v in cell.value.values()):
                 self.err(cell.error("'cell' must map a backend kind to its settings, e.g. "
                                     "{sensor: {scene: mount_bulb}}"))
+            else:
+                for kind in cell.value:
+                    if kind not in BACKEND_KINDS:
+                        self.err(cell.key_error(kind, f"cell: unknown backend kind {kind!r}"
+                                                      f"{_suggest(kind, BACKEND_KINDS)} (kinds: "
+                                                      f"{', '.join(BACKEND_KINDS)})"))
         scope = self.scope(doc, given or {}, site, path)
         if "root" not in doc.value:
             self.err(doc.error("missing key 'root' (the tree's top node)"))
