@@ -5,11 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ksyn_runtime.cli import main
-from ksyn_runtime.errors import ValidationErrors
+from ksyn_runtime.errors import UserInputError, ValidationErrors
 from ksyn_runtime.skills import SKILLS
+from ksyn_runtime.skills.params import Float, Int, Str, Vector
 from ksyn_runtime.tasks.validate import check_task, load_task
+from ksyn_runtime.tasks.yamlmarks import Node
 
 ROOT = Path(__file__).resolve().parents[1]
 BROKEN = Path(__file__).resolve().parent / "data" / "broken_tasks"
@@ -130,3 +134,50 @@ def test_param_override_is_checked(capsys):
     _, errors = check_task(ROOT / "tasks" / "mount_bulb.yaml", {"socket_m": [0.1, 0.2]}, skills=SKILLS)
     assert len(errors) == 1 and "expected 3 numbers, got 2" in errors[0].message
     assert errors[0].path == "--param socket_m" and "via ${position_m}" in errors[0].message
+
+
+# -- parameter types: properties -------------------------------------------------------------------------
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+
+
+@given(finite, finite, finite, st.booleans())
+def test_float_accepts_exactly_its_range(a, b, v, open_lo):
+    lo, hi = min(a, b), max(a, b)
+    t = Float(lo, hi, exclusive_lo=open_lo)
+    inside = (lo < v if open_lo else lo <= v) and v <= hi
+    try:
+        got = t.check(Node(v, "f.yaml", 3, 7))
+    except UserInputError as exc:
+        assert not inside and (exc.line, exc.col) == (3, 7) and "out of range" in exc.message
+    else:
+        assert inside and got == v and isinstance(got, float)
+
+
+@given(st.integers(-1000, 1000), st.integers(-1000, 1000), st.integers(-2000, 2000))
+def test_int_accepts_exactly_its_range_and_no_bools_or_floats(a, b, v):
+    lo, hi = min(a, b), max(a, b)
+    t = Int(lo, hi)
+    if lo <= v <= hi:
+        assert t.check(Node(v)) == v
+    else:
+        with pytest.raises(UserInputError, match="out of range"):
+            t.check(Node(v))
+    for bad in (True, float(v), str(v)):
+        with pytest.raises(UserInputError, match="expected an integer"):
+            t.check(Node(bad))
+
+
+@given(st.integers(1, 5), st.lists(finite, max_size=7))
+def test_vector_needs_exactly_n_numbers(n, values):
+    t = Vector(n)
+    if len(values) == n:
+        assert t.check(Node.from_plain(values)) == values
+    else:
+        with pytest.raises(UserInputError, match=f"expected {n} numbers, got {len(values)}"):
+            t.check(Node.from_plain(values))
+
+
+def test_string_choice_suggests_the_closest():
+    with pytest.raises(UserInputError, match=r"unknown value 'tripd'; expected one of power, precision, "
+                                             r"tripod \(did you mean 'tripod'\?\)"):
+        Str(("power", "precision", "tripod")).check(Node("tripd"))
