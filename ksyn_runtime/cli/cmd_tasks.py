@@ -144,7 +144,10 @@ def _run_run(args: argparse.Namespace) -> int:
 
 COMMANDS: list[CommandSpec] = [
     CommandSpec(path=("run",), help="run a task on a cell", configure=_configure_run, run=_run_run,
-                description=__doc__.split("\n\n")[0]),
+                description="Run a task on a cell (default: the simulated cell), log it to MCAP.\n\n"
+                            "  ksyn run tasks/mount_bulb.yaml --json --rate 4\n"
+                            "  ksyn run tasks/mount_bulb.yaml --set hand=inspire --set hand.port=/dev/ttyUSB0\n\n"
+                            "Exit codes: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags)."),
     CommandSpec(path=("validate",), help="check task files (file:line:col errors)",
                 configure=_configure_validate, run=_run_validate),
     CommandSpec(path=("show",), help="print a task's tree (--dot for Graphviz)", configure=_configure_show,
