@@ -7,6 +7,7 @@ import io
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ksyn_runtime.cli import main
@@ -204,12 +205,19 @@ def test_cli_run_backend_that_cannot_start_is_a_failure(monkeypatch, capsys, tmp
 
 
 # -- on the simulated cell (every backend real, in one process) ---------------------------------------
+#: The paper's manipulation via-points (Sec. IV): first and last synergy values of each task.
+PAPER_VIA = {"mount_bulb": ((-0.19, 0.21), (-0.05, 0.37)), "squeeze_lemon": ((0.13, 0.33), (0.26, 0.47)),
+             "spray_cleanser": ((-0.10, 0.39), (0.14, 0.48))}
+
+
 @pytest.mark.slow
-def test_mount_bulb_succeeds_on_the_simulated_cell(capsys, tmp_path):
-    """The whole chain: sim camera -> perception -> synergy plans -> sim hand and arm, logged to MCAP."""
+@pytest.mark.parametrize("task", sorted(PAPER_VIA))
+def test_paper_task_succeeds_on_the_simulated_cell(task, capsys, tmp_path):
+    """The whole chain on the simulated cell, logged to MCAP: the plan passes the paper's via-points."""
     from ksyn_runtime.recording import iter_samples, summarize
 
-    code = main(["run", str(MOUNT_BULB), "--rate", "8", "--json", "--quiet", "--log-dir", str(tmp_path)])
+    path = ROOT / "tasks" / f"{task}.yaml"
+    code = main(["run", str(path), "--rate", "8", "--json", "--quiet", "--log-dir", str(tmp_path)])
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 0, data["reason"]
     assert data["status"] == "SUCCESS" and data["failed_node"] is None
@@ -219,6 +227,13 @@ def test_mount_bulb_succeeds_on_the_simulated_cell(capsys, tmp_path):
     assert len(snaps) == data["ticks"] and snaps[-1]["status"] == "SUCCESS"
     names = [a["name"] for a in summary["attachments"]]
     assert "cell.yaml" in names and any(n.endswith("tasks/lib/pick.yaml") for n in names)
+    plan = [m for _, m in iter_samples(data["log"], "ksyn/sim/synergy/trajectory")][-1]
+    first, last = PAPER_VIA[task]
+    assert plan.t[0] == 0.0 and plan.t[-1] == pytest.approx(2.0)
+    np.testing.assert_allclose(plan.mean[0], first, atol=0.01)
+    np.testing.assert_allclose(plan.mean[-1], last, atol=0.01)
+    grasp = [s for _, s in iter_samples(data["log"], "ksyn/sim/hand/state") if s.goal_status == "contact"]
+    assert grasp and grasp[0].grip_force_n == pytest.approx(2.38, abs=0.1)     # the paper's grasp force
 
 
 @pytest.mark.slow
