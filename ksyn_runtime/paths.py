@@ -27,9 +27,30 @@ def cache_dir() -> Path:
     return path
 
 
-def cache_key(kind: str, settings: dict[str, Any]) -> str:
-    """A short stable key for a cached artefact made with ``settings``."""
-    blob = json.dumps({"kind": kind, "version": __version__, "settings": settings},
+def source_fingerprint(modules: tuple[str, ...]) -> str:
+    """A hash of the source files of ``modules`` (dotted names), for cache keys.
+
+    A cached model depends on the code that made it (the demonstrator, the hand model, the
+    renderer), not only on its settings; hashing that code means an edited trainer never serves a
+    stale model, even between releases.
+    """
+    import importlib.util
+
+    h = hashlib.sha256()
+    for name in modules:
+        spec = importlib.util.find_spec(name)
+        origin = getattr(spec, "origin", None) if spec is not None else None
+        h.update(name.encode())
+        if origin and os.path.isfile(origin):
+            with open(origin, "rb") as f:
+                h.update(f.read())
+    return h.hexdigest()[:16]
+
+
+def cache_key(kind: str, settings: dict[str, Any], sources: tuple[str, ...] = ()) -> str:
+    """A short stable key for a cached artefact made with ``settings`` by the code in ``sources``."""
+    blob = json.dumps({"kind": kind, "version": __version__, "settings": settings,
+                       "sources": source_fingerprint(sources) if sources else ""},
                       sort_keys=True, default=str)
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
 

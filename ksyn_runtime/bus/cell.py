@@ -36,7 +36,9 @@ from ksyn_runtime.hookspecs import BACKEND_KINDS
 log = logging.getLogger("ksyn.bus")
 
 #: Order backends are connected in; they are made safe in the reverse order, hand first of all.
-CONNECT_ORDER = ("sensor", "perception", "synergy", "arm", "hand")
+#: Models first (the default ones may be trained on first use), then the devices: a camera that
+#: already streams, or a hand loop that already runs, would only compete with that training.
+CONNECT_ORDER = ("perception", "synergy", "sensor", "arm", "hand")
 PROBE_S = 1.0
 
 

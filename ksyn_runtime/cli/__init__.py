@@ -14,6 +14,7 @@ User mistakes exit 2 with one line naming the file and the problem; a failed tas
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 
@@ -81,8 +82,21 @@ def build_parser(registry=None) -> argparse.ArgumentParser:
     return parser
 
 
+def configure_logging(level: int = logging.INFO) -> None:
+    """Send ksyn's log records (progress of long work, device warnings) to stderr as ``ksyn: ...``."""
+    logger = logging.getLogger("ksyn")
+    if not any(getattr(h, "_ksyn", False) for h in logger.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("ksyn: %(message)s"))
+        handler._ksyn = True  # type: ignore[attr-defined]
+        logger.addHandler(handler)
+        logger.propagate = False
+    logger.setLevel(level)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ksyn`` console script; returns the exit code."""
+    configure_logging()
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from typing import Any
 
@@ -123,6 +124,8 @@ def _run_run(args: argparse.Namespace) -> int:
 
     if not args.period_ms > 0:
         raise UserInputError(f"--period-ms must be > 0, got {args.period_ms:g}")
+    if args.quiet:        # progress of model training and device notes too; warnings still show
+        logging.getLogger("ksyn").setLevel(logging.WARNING)
     try:
         result = run_task(args.task, cell_path=args.cell, overrides=args.overrides,
                           params=parse_params(args.param), connect=args.connect, log_dir=args.log_dir,

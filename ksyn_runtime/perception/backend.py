@@ -21,6 +21,7 @@ cell's section is used otherwise.
 
 from __future__ import annotations
 
+import logging
 import threading
 from dataclasses import fields
 from typing import Any
@@ -28,6 +29,8 @@ from typing import Any
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import BackendSpec
 from ksyn_runtime.messages import Cloud, DetectResult
+
+log = logging.getLogger("ksyn.perception")
 
 __all__ = ["BACKENDS", "KsynPerception", "load_classifier"]
 
@@ -87,7 +90,7 @@ class KsynPerception:
     def connect(self) -> None:
         with self._lock:
             if not self._connected:
-                self.classifier = load_classifier(self.model)
+                self.classifier = load_classifier(self.model, progress=log.info)
                 self._connected = True
 
     def disconnect(self) -> None:

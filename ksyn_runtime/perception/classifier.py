@@ -366,6 +366,15 @@ def _class_radii(Z: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
 
 
 # -- the default model ---------------------------------------------------------------------------
+#: The code the default model depends on; its source is part of the cache key.
+MODEL_SOURCES: tuple[str, ...] = (
+    "ksyn_runtime.perception.classifier", "ksyn_runtime.perception.features",
+    "ksyn_runtime.perception.training", "ksyn_runtime.perception.pipeline",
+    "ksyn_runtime.perception.clustering", "ksyn_runtime.objects", "ksyn_sim.camera", "ksyn_sim.models",
+    "ksyn_sim.scene",
+)
+
+
 def default_model_settings() -> dict[str, Any]:
     """The settings of the cached default model (they key its file name)."""
     from ksyn_runtime.perception.features import N_FEATURES
@@ -380,7 +389,7 @@ def default_model_path() -> Path:
     """Where the default perception model is cached (``ksyn_runtime.paths.cache_dir()``)."""
     from ksyn_runtime.paths import cache_dir, cache_key
 
-    return cache_dir() / f"{cache_key('perception-svm', default_model_settings())}.npz"
+    return cache_dir() / f"{cache_key('perception-svm', default_model_settings(), MODEL_SOURCES)}.npz"
 
 
 def ensure_default_model(progress: Callable[[str], None] | None = None) -> Path:

@@ -114,7 +114,9 @@ class Recorder:
         last_flush = time.monotonic()
         dirty = False
         while True:
-            timeout = max(0.0, self.flush_interval_s - (time.monotonic() - last_flush))
+            # Block without a deadline while nothing waits to be flushed: an idle recorder that
+            # polled with a zero timeout would spin and starve every other thread of the GIL.
+            timeout = max(0.0, self.flush_interval_s - (time.monotonic() - last_flush)) if dirty else None
             try:
                 item = self._queue.get(timeout=timeout)
             except queue.Empty:

@@ -14,6 +14,7 @@ small and a multi-threaded OpenBLAS on a busy machine is many times slower on th
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,8 @@ from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
 from ksyn_runtime.hookspecs import BackendSpec
 from ksyn_runtime.messages import SynergyTrajectory
 from ksyn_runtime.synergy.training import single_blas_thread
+
+log = logging.getLogger("ksyn.synergy")
 
 
 def width_from_extent(extent_m: Any) -> float:
@@ -59,7 +62,7 @@ class KernelizedSynergyBackend:
         else:
             from ksyn_runtime.synergy.training import default_model
 
-            self.model = default_model()
+            self.model = default_model(progress=log.info)
 
     def disconnect(self) -> None:
         self.model = None

@@ -164,11 +164,37 @@ class SynergyModel:
         """A fresh copy of the fitted KMP of primitive ``name`` (the fit is cached)."""
         if name not in self._kmps:
             p = self.primitive(name)
-            ell = self.kmp_settings.get("length_scale") or max(0.05 * p.duration_s, 1e-3)
-            k = KMP(ell, self.kmp_settings["lam"], self.kmp_settings["lam_cov"]).fit(p.t, p.mean, p.cov)
+            k = self._new_kmp(p).fit(p.t, p.mean, p.cov)
             k.predict_mean(float(p.t[0]))          # factorise once; copies share the result
             self._kmps[name] = k
         return self._kmps[name].copy()
+
+    def _new_kmp(self, p: Primitive) -> KMP:
+        ell = self.kmp_settings.get("length_scale") or max(0.05 * p.duration_s, 1e-3)
+        return KMP(ell, self.kmp_settings["lam"], self.kmp_settings["lam_cov"])
+
+    def retargeted_kmp(self, name: str, vias: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> KMP:
+        """The KMP of primitive ``name`` with its reference moved onto ``vias``, then adapted to them.
+
+        A KMP follows a via-point only within about one kernel length scale of it; between two
+        via-points that lie far apart in time it falls back to the learned reference, whose absolute
+        synergy values belong to the demonstrated objects (for the bulb's rotation, e1 swung to
+        −0.66 between via-points at −0.19 and −0.05). So the reference is first shifted by the
+        via-points' offsets from it, interpolated linearly in time and held beyond the first and
+        last via-point: the plan keeps the learned shape of the motion, and the KMP then passes each
+        via-point exactly. Times are on the primitive's reference axis. With no via-points this is
+        ``kmp(name)``.
+        """
+        p = self.primitive(name)
+        if not vias:
+            return self.kmp(name)
+        tv = np.array([float(v[0]) for v in vias])
+        order = np.argsort(tv, kind="stable")
+        dims = range(p.mean.shape[1])
+        ref_at = np.stack([np.interp(tv, p.t, p.mean[:, d]) for d in dims], axis=1)
+        offsets = np.stack([np.asarray(v[1], float) for v in vias]) - ref_at
+        shift = np.stack([np.interp(p.t, tv[order], offsets[order, d]) for d in dims], axis=1)
+        return self._new_kmp(p).fit(p.t, p.mean + shift, p.cov).add_via_points(vias)
 
     # ---- planning -------------------------------------------------------------------------------
     def grasp_end_point(self, obj: Any) -> np.ndarray:
@@ -248,15 +274,15 @@ class SynergyModel:
         """
         p = self.primitive(primitive)
         scale = self._time_scale(p, duration_s)
-        base = self.kmp(primitive)
+        first: list[tuple[float, np.ndarray, np.ndarray]] = []
         if start is not None:
             start = as_array(start, "start", ndim=1)
             check_shape(start, "start", (self.subspace.n_components,))
-            base.add_via_point(float(p.t[0]), start, DEFAULT_VIA_COV)
+            first = [(float(p.t[0]), start, DEFAULT_VIA_COV * np.eye(self.subspace.n_components))]
         shared = [self._via(v, f"via_points[{i}]", p, scale) for i, v in enumerate(via_points)]
         if not priorities:
-            base.add_via_points(shared)
-            return self._sample(base, p, primitive, duration_s, dt_s)
+            return self._sample(self.retargeted_kmp(primitive, first + shared), p, primitive,
+                                duration_s, dt_s)
         groups = []
         for gi, g in enumerate(priorities):
             where = f"priorities[{gi}]"
@@ -270,9 +296,7 @@ class SynergyModel:
             own = _field(g, "via_points")
             vias = shared if own is None else [self._via(v, f"{where}.via_points[{i}]", p, scale, idx)
                                                for i, v in enumerate(own)]
-            k = base.copy()
-            k.add_via_points(vias)
-            groups.append((idx, weight, k))
+            groups.append((idx, weight, self.retargeted_kmp(primitive, first + vias)))
         t_ref = self._grid(p, duration_s, dt_s) / scale + p.t[0]
         means, covs = [], []
         for idx, _, k in groups:

@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ksyn_runtime.errors import PluginError, UserInputError
+from ksyn_runtime.hand_model import closing_oriented
+from ksyn_runtime.messages import INSPIRE_JOINTS
 from ksyn_runtime.objects import OBJECTS, TRAINING_OBJECTS
 from ksyn_runtime.synergy.demos import GRASPS, Demonstration
 from ksyn_runtime.synergy.gmr import GMR
@@ -56,6 +58,13 @@ class TrainingSettings:
 
 
 DEFAULT_SETTINGS = TrainingSettings()
+
+#: The code the default model depends on; its source is part of the cache key.
+MODEL_SOURCES: tuple[str, ...] = (
+    "ksyn_runtime.synergy.training", "ksyn_runtime.synergy.model", "ksyn_runtime.synergy.kmp",
+    "ksyn_runtime.synergy.gmr", "ksyn_runtime.synergy.subspace", "ksyn_runtime.synergy.mapping",
+    "ksyn_runtime.hand_model", "ksyn_runtime.objects", "ksyn_sim.demos",
+)
 
 
 @dataclass(frozen=True)
@@ -136,12 +145,21 @@ def check_demos(demos: Sequence[Demonstration]) -> None:
 # training steps
 # ------------------------------------------------------------------------------------------------
 def fit_subspace(demos: Sequence[Demonstration], n_components: int) -> SynergySubspace:
-    """PCA over every sample of every demonstration (step 1); ``n_components`` ≤ the number of joints."""
+    """PCA over every sample of every demonstration (step 1); ``n_components`` ≤ the number of joints.
+
+    For the INSPIRE hand each synergy's sign is then chosen so that increasing e closes the hand
+    (``hand_model.closing_oriented``): PCA leaves the sign arbitrary, and the paper's manipulation
+    via-points (bulb e_m1 −0.19 → −0.05, ...) squeeze harder as e grows.
+    """
     configs = np.concatenate([d.theta for d in demos])
     n_joints = configs.shape[1]
     if not 1 <= n_components <= n_joints:
         raise UserInputError(f"n_components must be in 1..{n_joints} (the hand's joints), got {n_components}")
-    return SynergySubspace.fit(configs, n_components, joint_names=demos[0].joint_names)
+    sub = SynergySubspace.fit(configs, n_components, joint_names=demos[0].joint_names)
+    if tuple(demos[0].joint_names) == INSPIRE_JOINTS:
+        sub = SynergySubspace(closing_oriented(sub.E), sub.q0, sub.explained_variance_ratio,
+                              joint_names=sub.joint_names)
+    return sub
 
 
 def fit_references(subspace: SynergySubspace, demos: Sequence[Demonstration],
@@ -328,7 +346,7 @@ def default_model(progress: Callable[[str], None] | None = None,
     from ksyn_runtime.paths import cache_dir, cache_key
     from ksyn_runtime.synergy.model import SynergyModel
 
-    path = cache_dir() / f"{cache_key('synergy-model-inspire', settings_dict(settings))}.npz"
+    path = cache_dir() / f"{cache_key('synergy-model-inspire', settings_dict(settings), MODEL_SOURCES)}.npz"
     if path.exists():
         try:
             return SynergyModel.load(path, hand="inspire")
