@@ -208,6 +208,8 @@ def test_cli_run_backend_that_cannot_start_is_a_failure(monkeypatch, capsys, tmp
 #: The paper's manipulation via-points (Sec. IV): first and last synergy values of each task.
 PAPER_VIA = {"mount_bulb": ((-0.19, 0.21), (-0.05, 0.37)), "squeeze_lemon": ((0.13, 0.33), (0.26, 0.47)),
              "spray_cleanser": ((-0.10, 0.39), (0.14, 0.48))}
+#: The grip force the paper reports at the end of each manipulation (it starts at 2.38 N).
+PAPER_FORCE_N = {"mount_bulb": 3.57, "squeeze_lemon": 4.16, "spray_cleanser": 4.76}
 
 
 @pytest.mark.slow
@@ -232,8 +234,17 @@ def test_paper_task_succeeds_on_the_simulated_cell(task, capsys, tmp_path):
     assert plan.t[0] == 0.0 and plan.t[-1] == pytest.approx(2.0)
     np.testing.assert_allclose(plan.mean[0], first, atol=0.01)
     np.testing.assert_allclose(plan.mean[-1], last, atol=0.01)
-    grasp = [s for _, s in iter_samples(data["log"], "ksyn/sim/hand/state") if s.goal_status == "contact"]
+    states = [s for _, s in iter_samples(data["log"], "ksyn/sim/hand/state")]
+    grasp = [s for s in states if s.goal_status == "contact"]
     assert grasp and grasp[0].grip_force_n == pytest.approx(2.38, abs=0.1)     # the paper's grasp force
+    # During manipulation the grip force rises from the grasp force into the paper's band, as the
+    # soft-synergy compliance (Eq. 4) turns the plan's Δe against the held object into force.
+    forces = np.array([s.grip_force_n for s in states if s.goal_id.startswith("manipulate")])
+    assert forces.size > 20
+    assert forces[0] == pytest.approx(2.38, abs=0.15)
+    assert forces[-1] == pytest.approx(PAPER_FORCE_N[task], abs=0.25)
+    assert forces.min() >= 2.38 - 0.3 and forces.max() <= PAPER_FORCE_N[task] + 0.5
+    assert forces[-1] - forces[0] > 0.8 * (PAPER_FORCE_N[task] - 2.38)
 
 
 @pytest.mark.slow

@@ -173,28 +173,28 @@ class SynergyModel:
         ell = self.kmp_settings.get("length_scale") or max(0.05 * p.duration_s, 1e-3)
         return KMP(ell, self.kmp_settings["lam"], self.kmp_settings["lam_cov"])
 
-    def retargeted_kmp(self, name: str, vias: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> KMP:
-        """The KMP of primitive ``name`` with its reference moved onto ``vias``, then adapted to them.
+    def retargeted_kmp(self, name: str, vias: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> Any:
+        """The KMP of primitive ``name`` moved onto ``vias`` and adapted to them.
 
-        A KMP follows a via-point only within about one kernel length scale of it; between two
-        via-points that lie far apart in time it falls back to the learned reference, whose absolute
-        synergy values belong to the demonstrated objects (for the bulb's rotation, e1 swung to
-        −0.66 between via-points at −0.19 and −0.05). So the reference is first shifted by the
-        via-points' offsets from it, interpolated linearly in time and held beyond the first and
-        last via-point: the plan keeps the learned shape of the motion, and the KMP then passes each
-        via-point exactly. Times are on the primitive's reference axis. With no via-points this is
-        ``kmp(name)``.
+        A KMP follows a via-point only within about one kernel length scale of it, and between
+        points it shrinks towards its zero prior wherever the reference's covariance is wide; with
+        the task's two via-points two seconds apart the bulb's plan fell back to the learned
+        reference (e1 swung to −0.66 between −0.19 and −0.05) and the lemon's dipped towards 0.
+        So the plan is the chord through the via-points (piecewise linear in time, held beyond the
+        first and last) plus a KMP of the reference's own deviation from its chord at the same
+        times: the plan keeps the learned shape of the motion, passes each via-point exactly, and
+        the KMP only ever models small residuals. Times are on the primitive's reference axis.
+        With no via-points this is ``kmp(name)``.
         """
         p = self.primitive(name)
         if not vias:
             return self.kmp(name)
-        tv = np.array([float(v[0]) for v in vias])
-        order = np.argsort(tv, kind="stable")
-        dims = range(p.mean.shape[1])
-        ref_at = np.stack([np.interp(tv, p.t, p.mean[:, d]) for d in dims], axis=1)
-        offsets = np.stack([np.asarray(v[1], float) for v in vias]) - ref_at
-        shift = np.stack([np.interp(p.t, tv[order], offsets[order, d]) for d in dims], axis=1)
-        return self._new_kmp(p).fit(p.t, p.mean + shift, p.cov).add_via_points(vias)
+        chord = _Chord([float(v[0]) for v in vias], [np.asarray(v[1], float) for v in vias])
+        reference_chord = _Chord(chord.t, [_interp_rows(p.t, p.mean, t) for t in chord.t])
+        residual = p.mean - reference_chord(p.t)
+        k = self._new_kmp(p).fit(p.t, residual, p.cov)
+        k.add_via_points([(t, np.zeros_like(e), cov) for t, e, cov in vias])
+        return _OnChord(k, chord)
 
     # ---- planning -------------------------------------------------------------------------------
     def grasp_end_point(self, obj: Any) -> np.ndarray:
@@ -511,3 +511,34 @@ class SynergyModel:
         d["explained_variance_ratio"] = self.subspace.explained_variance_ratio.tolist()
         d["explained_variance_ratio_total"] = self.subspace.explained_variance_ratio_total
         return d
+
+
+def _interp_rows(t_grid: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
+    """``rows`` (N, D) sampled at ``t_grid`` (N,), linearly interpolated at ``t``."""
+    return np.array([np.interp(t, t_grid, rows[:, d]) for d in range(rows.shape[1])])
+
+
+class _Chord:
+    """The piecewise-linear path through ``(t_k, e_k)``, held constant before the first and after the last."""
+
+    def __init__(self, t: Sequence[float], e: Sequence[np.ndarray]) -> None:
+        order = np.argsort(np.asarray(t, float), kind="stable")
+        self.t = np.asarray(t, float)[order]
+        self.e = np.stack(e)[order]
+
+    def __call__(self, t) -> np.ndarray:
+        t = np.asarray(t, float)
+        out = np.stack([np.interp(t, self.t, self.e[:, d]) for d in range(self.e.shape[1])], axis=-1)
+        return out
+
+
+class _OnChord:
+    """A KMP of residuals from a chord: predictions are the chord plus the KMP's mean."""
+
+    def __init__(self, kmp: KMP, chord: _Chord) -> None:
+        self.kmp = kmp
+        self.chord = chord
+
+    def predict(self, t) -> tuple[np.ndarray, np.ndarray]:
+        mean, cov = self.kmp.predict(t)
+        return mean + self.chord(t), cov

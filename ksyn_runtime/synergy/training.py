@@ -34,7 +34,7 @@ from ksyn_runtime.errors import PluginError, UserInputError
 from ksyn_runtime.hand_model import closing_oriented
 from ksyn_runtime.messages import INSPIRE_JOINTS
 from ksyn_runtime.objects import OBJECTS, TRAINING_OBJECTS
-from ksyn_runtime.synergy.demos import GRASPS, Demonstration
+from ksyn_runtime.synergy.demos import GRASPS, MANIPULATIONS, Demonstration
 from ksyn_runtime.synergy.gmr import GMR
 from ksyn_runtime.synergy.subspace import SynergySubspace
 
@@ -170,6 +170,12 @@ def fit_references(subspace: SynergySubspace, demos: Sequence[Demonstration],
         duration = nominal_duration(group)
         t_phase = np.linspace(0.0, duration, settings.n_phase)
         e = np.stack([subspace.project(phase_resample(d, settings.n_phase)) for d in group])   # (K, P, n)
+        if primitive in MANIPULATIONS:
+            # A manipulation is a motion relative to the grasp it starts from: align every demo at
+            # the mean start, so the reference's shape and covariance describe the motion and not
+            # the spread of grasp postures over 24 objects (which made the mean wiggle by more
+            # than the motion itself). Plans place it absolutely through their via-points.
+            e = e - e[:, :1, :] + e[:, :1, :].mean(axis=0, keepdims=True)
         t_all = np.tile(t_phase, len(group))
         k = int(min(settings.n_gaussians, max(1, settings.n_phase // 4)))
         gmr = GMR.fit(t_all, e.reshape(-1, e.shape[-1]), k, seed=settings.seed)
