@@ -262,3 +262,34 @@ def test_serve_refuses_bad_input_with_exit_2(argv, message, capsys):
 
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_ksyn_run_mount_bulb_with_hand_and_perception_served_by_two_other_processes(tmp_path):
+    """``ksyn run tasks/mount_bulb.yaml --connect EP`` succeeds with the hand and perception in two ``ksyn serve``."""
+    if not _have(("hand", "sim"), ("perception", "ksyn"), ("synergy", "kernelized"), ("sensor", "sim")):
+        pytest.skip("needs the sim hand/sensor, ksyn perception and kernelized synergy backends")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hand = Served(KSYN + ["serve", "hand", "--plugin", "sim", "--listen", ep])
+    perception = None
+    try:
+        perception = Served(KSYN + ["serve", "perception", "--plugin", "ksyn", "--connect", ep])
+        run = subprocess.run(KSYN + ["run", str(ROOT / "tasks" / "mount_bulb.yaml"), "--connect", ep,
+                                     "--set", "hand.remote=true", "--set", "perception.remote=true",
+                                     "--json", "--quiet", "--log-dir", str(tmp_path)],
+                             cwd=ROOT, capture_output=True, text=True, timeout=600)
+    finally:
+        codes = [s.stop() for s in (perception, hand) if s is not None]
+    assert run.returncode == 0, run.stderr[-3000:]
+    import json
+
+    from ksyn_runtime.recording import iter_samples, summarize
+
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["status"] == "SUCCESS" and result["task"] == "mount_bulb"
+    assert codes == [0, 0]
+    info = summarize(result["log"])
+    counts = {c["topic"]: c["count"] for c in info["channels"]}
+    assert counts["ksyn/sim/perception/detections"] >= 1 and counts["ksyn/sim/hand/state"] > 50
+    forces = [s.grip_force_n for _, s in iter_samples(result["log"], "ksyn/sim/hand/state")
+              if s.goal_id.startswith("manipulate")]
+    assert forces and forces[-1] == pytest.approx(3.57, abs=0.3)     # the served hand's compliance model
