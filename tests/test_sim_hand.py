@@ -288,7 +288,12 @@ def test_any_object_stops_at_the_force_its_current_limit_allows(label, limit_a):
     engaged = hm.engaged_mask(OBJECTS[label].grasp) & hm.CLOSING_MASK
     expected = min((limit_a - hm.FREE_CURRENT_A[0]) / hm.CURRENT_PER_NEWTON_A[0], sim.safety_force_n)
     assert state.goal_status == "contact"
-    np.testing.assert_allclose(state.force_n[engaged], expected, atol=1e-6)
+    # A digit squeezing a thin object hard can bottom out at its joint limit first (eraser, 0.75 A:
+    # the thumb stops at 6.3 N); it then presses less, never more.
+    bottomed = np.isclose(state.position_rad, hm.LOWER_RAD, atol=1e-3)
+    np.testing.assert_allclose(state.force_n[engaged & ~bottomed], expected, atol=1e-6)
+    assert np.all(state.force_n[engaged & bottomed] <= expected + 1e-6)
+    assert np.any(engaged & ~bottomed) or expected > hm.GRASP_FORCE_N
     assert np.all(state.current_a <= limit_a + 1e-9)
 
 

@@ -39,6 +39,7 @@ from ksyn_inspire.registers import REGISTERS, decode_error
 from ksyn_runtime import hand_model as hm
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import HardwareError, UserInputError
+from ksyn_runtime.hand_goals import check_command, check_goal
 from ksyn_runtime.messages import INSPIRE_JOINTS, HandCommand, HandGoal, HandState
 
 log = logging.getLogger("ksyn.inspire.hand")
@@ -165,24 +166,12 @@ class InspireHand:
     # -- HandBackend --------------------------------------------------------------------------
     def follow(self, goal: HandGoal) -> None:
         """Start following ``goal`` now (replaces any active goal)."""
-        t_s = np.asarray(goal.t_s, dtype=float).ravel()
-        pos = np.asarray(goal.position_rad, dtype=float)
-        if pos.ndim != 2 or pos.shape[1] != hm.N_JOINTS or pos.shape[0] != t_s.size or t_s.size < 1:
-            raise ValueError(f"hand goal {goal.goal_id!r}: position_rad must have shape (n_steps, "
-                             f"{hm.N_JOINTS}) matching t_s ({t_s.size},), got {pos.shape}")
-        if not (np.all(np.isfinite(t_s)) and np.all(np.isfinite(pos))):
-            raise ValueError(f"hand goal {goal.goal_id!r}: t_s and position_rad must be finite")
-        if np.any(np.diff(t_s) < 0):
-            raise ValueError(f"hand goal {goal.goal_id!r}: t_s must not decrease")
-        pos = _clamped(pos, f"hand goal {goal.goal_id!r}")
-        force_limit = _limit(goal.force_limit_n, "force_limit_n", goal.goal_id)
-        current_limit = _limit(goal.current_limit_a, "current_limit_a", goal.goal_id)
-        synergy = None if goal.synergy is None else np.asarray(goal.synergy, dtype=float)
-        if synergy is not None and (synergy.ndim != 2 or synergy.shape[0] != t_s.size):
-            synergy = None
+        g = check_goal(goal)
+        t_s, pos, synergy = g.t_s, g.position_rad, g.synergy
+        force_limit, current_limit = g.force_limit_n, g.current_limit_a
         with self._lock:
             holding = self.stopped | np.isin(self.status, _CONTACT) | (self.force > TOUCH_FORCE_N)
-            self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s - t_s[0], position_rad=pos,
+            self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s, position_rad=pos,
                                  stop_on_contact=goal.stop_on_contact, synergy=synergy)
             self.goal_id, self.goal_status, self.goal_t0 = goal.goal_id, "active", self.clock.now()
             self.goal_offset = np.where(holding & (t_s.size > 1), self.position - pos[0], 0.0)
@@ -204,18 +193,8 @@ class InspireHand:
                 self._last_feed = time.monotonic()
                 self._watchdog_tripped = False
             return
-        if cmd.mode not in ("position", "hold", "open"):
-            raise ValueError(f"hand command: unknown mode {cmd.mode!r}; known: position, hold, open, heartbeat")
+        target = check_command(cmd)
         speed = float(cmd.speed)
-        if not (np.isfinite(speed) and speed > 0):
-            raise ValueError(f"hand command: speed must be in (0, 1], got {cmd.speed!r}")
-        if cmd.mode == "position":
-            if cmd.position_rad is None:
-                raise ValueError("hand command 'position' needs position_rad (6 joint angles, rad)")
-            target = np.asarray(cmd.position_rad, dtype=float)
-            if target.shape != (hm.N_JOINTS,) or not np.all(np.isfinite(target)):
-                raise ValueError(f"hand command: position_rad must be 6 finite angles (rad), got {cmd.position_rad!r}")
-            target = _clamped(target, "hand command")
         with self._lock:
             self._end_goal("aborted")
             if cmd.mode == "hold":
@@ -446,20 +425,3 @@ class InspireHand:
         tau = min(end - self.goal_t0, ts[-1])
         return np.array([np.interp(tau, ts, col) for col in self.goal.synergy.T])
 
-
-def _clamped(pos: np.ndarray, what: str) -> np.ndarray:
-    clamped, changed = hm.clamp_posture(pos)
-    if np.any(changed):
-        joints = sorted({hm.JOINT_NAMES[j] for j in np.nonzero(changed)[-1]})
-        worst = float(np.max(np.abs(clamped - pos)))
-        log.warning("%s: clamped %s to the joint limits (up to %.3f rad outside)", what, ", ".join(joints), worst)
-    return clamped
-
-
-def _limit(value: Any, name: str, goal_id: str) -> np.ndarray | None:
-    if value is None:
-        return None
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (hm.N_JOINTS,)).copy()
-    if np.any(np.isnan(arr)) or np.any(arr <= 0):
-        raise ValueError(f"hand goal {goal_id!r}: {name} must be > 0 per joint, got {value!r}")
-    return arr

@@ -1,0 +1,94 @@
+"""Checks every hand backend applies to incoming goals and commands, in one place.
+
+A backend (simulated or real) receives ``HandGoal``/``HandCommand`` messages from the bus; before
+anything moves, shapes, finiteness, time order, per-finger limits and joint limits are checked here,
+so the sim hand and the INSPIRE driver refuse or clamp exactly the same things.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ksyn_runtime import hand_model as hm
+from ksyn_runtime.messages import HandCommand, HandGoal
+
+log = logging.getLogger("ksyn.hand")
+
+COMMAND_MODES: tuple[str, ...] = ("position", "hold", "open", "heartbeat")
+
+
+@dataclass(frozen=True)
+class CheckedGoal:
+    """A validated goal: time from 0 (s), joint targets clamped to the limits (rad), limits per finger."""
+
+    goal_id: str
+    t_s: np.ndarray                      # (n_steps,), starts at 0, non-decreasing
+    position_rad: np.ndarray             # (n_steps, 6), inside the joint limits
+    force_limit_n: np.ndarray | None     # (6,) or None: the backend's default
+    current_limit_a: np.ndarray | None   # (6,) or None: the backend's default
+    synergy: np.ndarray | None           # (n_steps, n_synergies) or None, for the state only
+    stop_on_contact: bool
+
+
+def clamped(pos: np.ndarray, what: str) -> np.ndarray:
+    """``pos`` (…, 6) clamped to the INSPIRE joint limits, logging which joints were outside and by how much."""
+    out, changed = hm.clamp_posture(pos)
+    if np.any(changed):
+        joints = sorted({hm.JOINT_NAMES[j] for j in np.nonzero(changed)[-1]})
+        worst = float(np.max(np.abs(out - pos)))
+        log.warning("%s: clamped %s to the joint limits (up to %.3f rad outside)", what, ", ".join(joints), worst)
+    return out
+
+
+def per_finger_limit(value: Any, name: str, goal_id: str) -> np.ndarray | None:
+    """A positive per-finger limit (6,) from a scalar or a 6-vector; None stays None."""
+    if value is None:
+        return None
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (hm.N_JOINTS,)).copy()
+    if np.any(np.isnan(arr)) or np.any(arr <= 0):
+        raise ValueError(f"hand goal {goal_id!r}: {name} must be > 0 per joint, got {value!r}")
+    return arr
+
+
+def check_goal(goal: HandGoal) -> CheckedGoal:
+    """Validate ``goal``; ValueError names the goal and what is wrong. Out-of-limit targets are clamped."""
+    t_s = np.asarray(goal.t_s, dtype=float).ravel()
+    pos = np.asarray(goal.position_rad, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != hm.N_JOINTS or pos.shape[0] != t_s.size or t_s.size < 1:
+        raise ValueError(f"hand goal {goal.goal_id!r}: position_rad must have shape (n_steps, "
+                         f"{hm.N_JOINTS}) matching t_s ({t_s.size},), got {pos.shape}")
+    if not (np.all(np.isfinite(t_s)) and np.all(np.isfinite(pos))):
+        raise ValueError(f"hand goal {goal.goal_id!r}: t_s and position_rad must be finite")
+    if np.any(np.diff(t_s) < 0):
+        raise ValueError(f"hand goal {goal.goal_id!r}: t_s must not decrease")
+    synergy = None if goal.synergy is None else np.asarray(goal.synergy, dtype=float)
+    if synergy is not None and (synergy.ndim != 2 or synergy.shape[0] != t_s.size):
+        synergy = None                   # for display only: a mismatched one is dropped, not fatal
+    return CheckedGoal(goal_id=goal.goal_id, t_s=t_s - t_s[0],
+                       position_rad=clamped(pos, f"hand goal {goal.goal_id!r}"),
+                       force_limit_n=per_finger_limit(goal.force_limit_n, "force_limit_n", goal.goal_id),
+                       current_limit_a=per_finger_limit(goal.current_limit_a, "current_limit_a", goal.goal_id),
+                       synergy=synergy, stop_on_contact=bool(goal.stop_on_contact))
+
+
+def check_command(cmd: HandCommand) -> np.ndarray | None:
+    """Validate ``cmd``; returns the clamped target (6,) rad of a "position" command, else None."""
+    if cmd.mode not in COMMAND_MODES:
+        raise ValueError(f"hand command: unknown mode {cmd.mode!r}; known: {', '.join(COMMAND_MODES)}")
+    if cmd.mode == "heartbeat":
+        return None
+    speed = float(cmd.speed)
+    if not (np.isfinite(speed) and speed > 0):
+        raise ValueError(f"hand command: speed must be in (0, 1], got {cmd.speed!r}")
+    if cmd.mode != "position":
+        return None
+    if cmd.position_rad is None:
+        raise ValueError("hand command 'position' needs position_rad (6 joint angles, rad)")
+    target = np.asarray(cmd.position_rad, dtype=float)
+    if target.shape != (hm.N_JOINTS,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"hand command: position_rad must be 6 finite angles (rad), got {cmd.position_rad!r}")
+    return clamped(target, "hand command")
