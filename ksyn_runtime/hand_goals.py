@@ -20,6 +20,9 @@ log = logging.getLogger("ksyn.hand")
 
 COMMAND_MODES: tuple[str, ...] = ("position", "hold", "open", "heartbeat")
 
+#: How far outside a joint limit a target may be before clamping it is logged (rad).
+LIMIT_SLACK_RAD = 1e-6
+
 
 @dataclass(frozen=True)
 class CheckedGoal:
@@ -37,6 +40,7 @@ class CheckedGoal:
 def clamped(pos: np.ndarray, what: str) -> np.ndarray:
     """``pos`` (…, 6) clamped to the INSPIRE joint limits, logging which joints were outside and by how much."""
     out, changed = hm.clamp_posture(pos)
+    changed &= np.abs(out - pos) > LIMIT_SLACK_RAD       # rounding at a limit is not worth a warning
     if np.any(changed):
         joints = sorted({hm.JOINT_NAMES[j] for j in np.nonzero(changed)[-1]})
         worst = float(np.max(np.abs(out - pos)))

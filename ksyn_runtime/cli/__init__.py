@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import sys
 from collections.abc import Sequence
 
@@ -43,6 +44,11 @@ GROUP_HELP = {
     "hand": "tools for a real or emulated INSPIRE hand",
     "sim": "simulated-cell tools (demonstrations)",
 }
+
+
+def plain_text(doc: str) -> str:
+    """A docstring as terminal help: reST literals (````x````) as 'x', ``Examples::`` as ``Examples:``."""
+    return re.sub(r"``([^`]+)``", r"'\1'", doc).replace("::\n", ":\n").strip()
 
 
 def build_parser(registry=None) -> argparse.ArgumentParser:
@@ -74,7 +80,7 @@ def build_parser(registry=None) -> argparse.ArgumentParser:
                                                         metavar="COMMAND", required=True)
         parent = subparsers[spec.path[:-1]]
         sub = parent.add_parser(spec.path[-1], help=spec.help,
-                                description=spec.description or spec.help,
+                                description=plain_text(spec.description or spec.help),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
         spec.configure(sub)
         sub.set_defaults(_run=spec.run)
