@@ -24,12 +24,12 @@ Measured on mOSD (``tests/test_perception_mosd.py``): plain Euclidean clustering
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "neighbour_pairs", "refine_clusters",
-           "smallest_eigenvectors"]
+__all__ = ["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "neighbour_graph", "neighbour_pairs",
+           "refine_clusters", "smallest_eigenvectors"]
 
 
 def neighbour_pairs(points, eps: float) -> np.ndarray:
@@ -40,8 +40,26 @@ def neighbour_pairs(points, eps: float) -> np.ndarray:
     return cKDTree(p).query_pairs(eps, output_type="ndarray")
 
 
-def _components(n: int, pairs: np.ndarray) -> np.ndarray:
-    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+def neighbour_graph(n: int, pairs: np.ndarray) -> csr_matrix:
+    """The ε-graph of ``pairs`` as a symmetric n × n CSR matrix of ones, self-loops included.
+
+    Built directly in canonical form (columns sorted in each row) from one sort of the edge keys:
+    scipy's COO to CSR conversion sorts and sums duplicates at several times the cost. Shared by
+    ``euclidean_clusters`` and ``estimate_normals``, so the graph of a frame is built once.
+    """
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    dtype = np.int32 if n * (n + 1) < 2**31 else np.int64
+    a, b = pairs[:, 0].astype(dtype), pairs[:, 1].astype(dtype)
+    key = np.sort(np.concatenate([a * n + b, b * n + a, np.arange(n, dtype=dtype) * (n + 1)]))
+    rows, cols = np.divmod(key, dtype(max(n, 1)))
+    indptr = np.searchsorted(rows, np.arange(n + 1, dtype=dtype))
+    return csr_matrix((np.ones(len(key)), cols, indptr), shape=(n, n))
+
+
+def _components(n: int, pairs: np.ndarray | None = None, graph: csr_matrix | None = None) -> np.ndarray:
+    """Connected-component labels of the graph (``pairs`` or a ``neighbour_graph``), by lowest member."""
+    if graph is None:
+        graph = neighbour_graph(n, pairs)
     return connected_components(graph, directed=False)[1]
 
 
@@ -59,7 +77,7 @@ def _relabel_by_size(raw: np.ndarray, min_points: int, max_points: int | None) -
 
 
 def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int | None = None, *,
-                       pairs: np.ndarray | None = None) -> np.ndarray:
+                       pairs: np.ndarray | None = None, graph: csr_matrix | None = None) -> np.ndarray:
     """Eq. 5: connected components of the ε-graph with at least ``min_points`` points.
 
     Args:
@@ -69,6 +87,7 @@ def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int 
             are labelled -1).
         max_points: the largest cluster kept (None: no limit).
         pairs: the ε-pairs if already computed (``neighbour_pairs``), to share the k-d tree query.
+        graph: their ``neighbour_graph`` if already built (then ``pairs`` is not needed).
 
     Returns:
         Labels, int64 shape (n_points,): 0 for the largest cluster, 1 for the next, ..., -1 noise.
@@ -77,9 +96,9 @@ def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int 
     n = len(p)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    if pairs is None:
-        pairs = neighbour_pairs(p, eps)
-    return _relabel_by_size(_components(n, pairs), min_points, max_points)
+    if graph is None:
+        graph = neighbour_graph(n, neighbour_pairs(p, eps) if pairs is None else pairs)
+    return _relabel_by_size(_components(n, graph=graph), min_points, max_points)
 
 
 def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
@@ -93,45 +112,51 @@ def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
     c = np.asarray(cov, dtype=np.float64)
     a00, a11, a22 = c[:, 0, 0], c[:, 1, 1], c[:, 2, 2]
     a01, a02, a12 = c[:, 0, 1], c[:, 0, 2], c[:, 1, 2]
+    # element-wise on the six entries: no (n, 3, 3) temporaries, no batched LU for the determinant
     q = (a00 + a11 + a22) / 3.0
     p1 = a01 ** 2 + a02 ** 2 + a12 ** 2
     p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
     p = np.sqrt(p2 / 6.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        b = (c - q[:, None, None] * np.eye(3)) / p[:, None, None]
-        r = np.clip(np.linalg.det(b) / 2.0, -1.0, 1.0)
+        d00, d11, d22 = a00 - q, a11 - q, a22 - q
+        det = d00 * (d11 * d22 - a12 * a12) - a01 * (a01 * d22 - a12 * a02) + a02 * (a01 * a12 - d11 * a02)
+        r = np.clip(det / p ** 3 / 2.0, -1.0, 1.0)
         phi = np.arccos(r) / 3.0
         smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-        m = c - smallest[:, None, None] * np.eye(3)
-        crosses = np.stack([np.cross(m[:, 0], m[:, 1]), np.cross(m[:, 0], m[:, 2]),
-                            np.cross(m[:, 1], m[:, 2])], axis=1)
-        norms = np.linalg.norm(crosses, axis=2)
-        best = norms.argmax(axis=1)
-        rows = np.arange(len(c))
-        vec = crosses[rows, best] / norms[rows, best][:, None]
-    bad = ~(norms[rows, best] > 1e-12 * np.maximum(p2, 1e-300))
+        m00, m11, m22 = a00 - smallest, a11 - smallest, a22 - smallest
+        # the cross products of the rows (m00, a01, a02), (a01, m11, a12), (a02, a12, m22)
+        crosses = np.stack([
+            np.stack([a01 * a12 - a02 * m11, a02 * a01 - m00 * a12, m00 * m11 - a01 * a01]),
+            np.stack([a01 * m22 - a02 * a12, a02 * a02 - m00 * m22, m00 * a12 - a01 * a02]),
+            np.stack([m11 * m22 - a12 * a12, a12 * a02 - a01 * m22, a01 * a12 - m11 * a02]),
+        ])                                                    # (3 crosses, 3 components, n)
+        norms = np.sqrt(crosses[:, 0] ** 2 + crosses[:, 1] ** 2 + crosses[:, 2] ** 2)    # (3, n)
+        best = norms.argmax(axis=0)
+        cols = np.arange(len(c))
+        best_norm = norms[best, cols]
+        vec = (crosses[best, :, cols] / best_norm[:, None])
+    bad = ~(best_norm > 1e-12 * np.maximum(p2, 1e-300))
     vec[bad] = np.nan
     return vec
 
 
-def estimate_normals(points, pairs: np.ndarray, min_neighbours: int = 3) -> np.ndarray:
+def estimate_normals(points, pairs: np.ndarray | None, min_neighbours: int = 3, *,
+                     graph: csr_matrix | None = None) -> np.ndarray:
     """Unit surface normals from the ε-neighbourhoods given by ``pairs`` (PCA of each neighbourhood).
 
     Reuses the clustering's pair list, so no second k-d tree query: with A the neighbourhood matrix
     (itself included), the sums A·p and A·(p pᵀ) give every neighbourhood's mean and covariance in
     two sparse products. Coordinates are centred on their mean first so that E[p pᵀ] − μ μᵀ loses
     no precision. Points with fewer than ``min_neighbours`` neighbours get NaN. Sign: towards the
-    sensor origin.
+    sensor origin. ``graph``: the pairs' ``neighbour_graph`` if already built.
     """
     p = np.asarray(points, dtype=np.float64)
     n = len(p)
     if n == 0:
         return np.zeros((0, 3))
     q = p - p.mean(axis=0)
-    rows = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
-    cols = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
-    adjacency = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
-    count = np.asarray(adjacency.sum(axis=1)).ravel()
+    adjacency = neighbour_graph(n, pairs) if graph is None else graph
+    count = np.diff(adjacency.indptr).astype(np.float64)
     outer = (q[:, :, None] * q[:, None, :]).reshape(n, 9)
     sums = adjacency @ np.concatenate([q, outer], axis=1)
     mean = sums[:, :3] / count[:, None]

@@ -70,8 +70,8 @@ def _order_stats(values: np.ndarray, fractions: tuple[float, ...]) -> np.ndarray
 def rgb_to_hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hue (0..1, a full turn), saturation and value (0..1) of RGB colours in 0..1, shape (n, 3)."""
     r, g, b = rgb[:, 0], rgb[:, 1], rgb[:, 2]
-    mx = rgb.max(axis=1)
-    d = mx - rgb.min(axis=1)
+    mx = np.maximum(np.maximum(r, g), b)       # column-wise: ~5x faster than max over axis 1
+    d = mx - np.minimum(np.minimum(r, g), b)
     safe = np.where(d > 0, d, 1.0)
     h = np.where(mx == r, (g - b) / safe, np.where(mx == g, (b - r) / safe + 2.0, (r - g) / safe + 4.0))
     h = np.where(d > 0, (h / 6.0) % 1.0, 0.0)
@@ -110,8 +110,10 @@ def compute_features(points: np.ndarray, colors: np.ndarray | None, plane: np.nd
         array, shape (N_FEATURES,), float64.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    keep = np.isfinite(p).all(axis=1)
-    p = p[keep]
+    keep = np.isfinite(p[:, 0]) & np.isfinite(p[:, 1]) & np.isfinite(p[:, 2])
+    all_finite = bool(keep.all())
+    if not all_finite:
+        p = p[keep]
     out = np.zeros(N_FEATURES)
     if len(p) < 3:
         return out
@@ -132,7 +134,8 @@ def compute_features(points: np.ndarray, colors: np.ndarray | None, plane: np.nd
     blocks.append(_hist(np.sqrt(np.einsum("ij,ij->i", horizontal, horizontal)), SPREAD_BINS_M))
 
     if colors is not None:
-        rgb = np.asarray(colors).reshape(-1, 3)[keep]
+        rgb = np.asarray(colors).reshape(-1, 3)
+        rgb = rgb if all_finite else rgb[keep]
         rgb = rgb.astype(np.float64) / 255.0 if rgb.dtype == np.uint8 or rgb.max() > 1.0 else rgb.astype(np.float64)
         hue, sat, val = rgb_to_hsv(rgb)
         coloured = sat >= GREY_SATURATION

@@ -139,28 +139,44 @@ def voxel_downsample(points, leaf: float | tuple[float, float, float], *,
     if np.any(leaf_arr <= 0):
         raise ValueError(f"leaf size must be positive, got {leaf!r}")
     # PCL multiplies float32 coordinates by the float32 inverse leaf size and floors; doing the
-    # same in float32 reproduces its voxel boundaries bit for bit.
+    # same in float32 reproduces its voxel boundaries bit for bit. Coordinates as rows (3, n):
+    # the reductions then run along contiguous memory (~10x faster than over axis 0 of (n, 3)).
     inverse = (np.float32(1.0) / leaf_arr).astype(np.float32)
-    ijk = np.floor(p.astype(np.float32) * inverse).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    dims = ijk.max(axis=0) + 1
-    key = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
-    _, voxel_of, counts = np.unique(key, return_inverse=True, return_counts=True)
-    voxel_of = voxel_of.reshape(-1)
+    ijk = np.floor(np.array(p.T, dtype=np.float32, order="C") * inverse[:, None]).astype(np.int64)
+    ijk -= ijk.min(axis=1, keepdims=True)
+    dims = ijk.max(axis=1) + 1
+    key = (ijk[2] * dims[1] + ijk[1]) * dims[0] + ijk[0]
+    voxel_of, counts = _dense_ranks(key, int(np.prod(dims, dtype=np.float64)))
     n_vox = len(counts)
     sums = np.zeros((n_vox, 3))
-    _bincount_sum(sums, voxel_of, p.astype(np.float64))
+    _bincount_sum(sums, voxel_of, p)
     centroids = sums / counts[:, None]
     out_colors = None
     if colors is not None:
-        c = np.asarray(colors, dtype=np.float64)
+        c = np.asarray(colors)
         csum = np.zeros((n_vox, 3))
         _bincount_sum(csum, voxel_of, c)
         out_colors = np.clip(np.rint(csum / counts[:, None]), 0, 255).astype(np.uint8)
     return centroids, out_colors, voxel_of
 
 
+def _dense_ranks(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(key, return_inverse=True, return_counts=True)[1:]`` for keys in [0, n_keys).
+
+    When the key range is small next to the number of keys, one bincount over the range replaces
+    the sort (~2x faster on a tabletop's object points); otherwise it is ``np.unique``.
+    """
+    if n_keys <= 16 * len(key) + 65536:
+        counts = np.bincount(key, minlength=n_keys)
+        occupied = np.flatnonzero(counts)
+        rank = np.empty(n_keys, dtype=np.int64)
+        rank[occupied] = np.arange(len(occupied))
+        return rank[key], counts[occupied]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    return inverse.reshape(-1), counts
+
+
 def _bincount_sum(out: np.ndarray, groups: np.ndarray, values: np.ndarray) -> None:
     """``out[g] += values[i]`` per column, with bincount (much faster than ``np.add.at``)."""
     for c in range(out.shape[1]):
-        out[:, c] = np.bincount(groups, weights=values[:, c], minlength=out.shape[0])
+        out[:, c] = np.bincount(groups, weights=values[:, c].astype(np.float64), minlength=out.shape[0])

@@ -197,7 +197,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     if colors is not None and len(colors) != len(points):
         colors = None
 
-    # 1. finite points inside the workspace
+    # 1. finite points inside the workspace: a mask only, no copy of the rows it keeps
     with np.errstate(invalid="ignore"):
         keep = filters.finite_mask(points)
         if params.max_depth_m is not None:
@@ -205,31 +205,32 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
         if params.crop_min_m is not None:
             keep &= (points >= np.asarray(params.crop_min_m)).all(axis=1)
             keep &= (points <= np.asarray(params.crop_max_m)).all(axis=1)
-    idx = np.flatnonzero(keep)
+    n_valid = int(np.count_nonzero(keep))
     timer.lap("finite")
-    if len(idx) == 0:
+    if n_valid == 0:
         return empty("no valid points: every point is NaN or outside the workspace")
-    finite = np.take(points, idx, axis=0)     # take: ~3x faster than fancy indexing of rows
 
     # 2. the table plane on the full cloud
-    fit = plane_mod.fit_plane_ransac(finite, params.plane_threshold_m, n_hypotheses=params.plane_hypotheses,
-                                     n_score=params.plane_score_points, n_refits=params.plane_refits,
-                                     rng=params.seed)
+    with np.errstate(invalid="ignore"):
+        fit = plane_mod.fit_plane_ransac(points, params.plane_threshold_m, n_hypotheses=params.plane_hypotheses,
+                                         n_score=params.plane_score_points, n_refits=params.plane_refits,
+                                         rng=params.seed, valid=keep)
     timer.lap("plane")
-    if fit is None or len(fit.inliers) < min(params.min_plane_points, max(3, len(finite) // 10)):
+    if fit is None or len(fit.inliers) < min(params.min_plane_points, max(3, n_valid // 10)):
         return empty(f"no table plane: fewer than {params.min_plane_points} points within "
                      f"{params.plane_threshold_m} m of any plane")
     coefficients = fit.coefficients
 
-    # 3. points above the table
-    height = plane_mod.signed_distance(finite, coefficients)
+    # 3. points above the table (the fit's distances: NaN rows compare False)
+    height = fit.distance
     min_height = min_object_height(height[fit.inliers[::max(1, len(fit.inliers) // 20000)]], params)
-    above = np.flatnonzero((height > min_height) & (height < params.max_height_m))
+    with np.errstate(invalid="ignore"):
+        is_above = (height > min_height) & (height < params.max_height_m) & keep
+    obj_idx = np.flatnonzero(is_above)
     timer.lap("select")
-    if len(above) < params.min_cluster_voxels:
-        return empty(f"no clusters: only {len(above)} points above the table", coefficients)
-    obj_pts = np.take(finite, above, axis=0)
-    obj_idx = idx[above]
+    if len(obj_idx) < params.min_cluster_voxels:
+        return empty(f"no clusters: only {len(obj_idx)} points above the table", coefficients)
+    obj_pts = np.take(points, obj_idx, axis=0)
 
     # 4. voxel grid over them only
     use_color = params.refine and params.refine_color_threshold is not None and colors is not None
@@ -239,8 +240,9 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
 
     # 5. Euclidean clustering (Eq. 5)
     pairs = clustering.neighbour_pairs(centroids, params.cluster_eps_m)
+    graph = clustering.neighbour_graph(len(centroids), pairs)     # built once, for clusters and normals
     labels = clustering.euclidean_clusters(centroids, params.cluster_eps_m, params.min_cluster_voxels,
-                                           params.max_cluster_voxels, pairs=pairs)
+                                           params.max_cluster_voxels, graph=graph)
     timer.lap("cluster")
     if labels.max(initial=-1) < 0:
         return empty(f"no clusters: no group of {params.min_cluster_voxels} voxels within "
@@ -248,7 +250,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
 
     # 6. split touching objects
     if params.refine:
-        normals = clustering.estimate_normals(centroids, pairs)
+        normals = clustering.estimate_normals(centroids, pairs, graph=graph)
         labels = clustering.refine_clusters(
             centroids, labels, pairs, normals=normals, concave_angle_deg=params.concave_angle_deg,
             boundary_fraction=params.boundary_fraction, min_points=params.refine_min_voxels,
@@ -294,7 +296,7 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
         if score < params.min_score:
             continue
         pts = np.take(obj_pts, m, axis=0).astype(np.float64)
-        c_cam = pts.mean(axis=0)
+        c_cam = np.array(pts.T, order="C").mean(axis=1)     # rows: a contiguous, faster mean
         extent, axes = pose.oriented_extent(pts, up, hull_points=centroids[labels == k])
         # members are in row order (stable sort) and obj_idx is increasing: indices come sorted
         det = Detection(label=name, score=float(score), centroid_camera=c_cam, extent_camera=extent,

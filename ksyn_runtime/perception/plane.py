@@ -27,6 +27,9 @@ class PlaneFit:
     coefficients: np.ndarray
     inliers: np.ndarray
     n_hypotheses: int
+    #: Signed distance (m) of every input point to the plane (NaN rows give NaN), in the points'
+    #: dtype: the pass that found the inliers, kept so that a caller need not compute it again.
+    distance: np.ndarray | None = None
 
 
 def signed_distance(points, coefficients) -> np.ndarray:
@@ -42,12 +45,15 @@ def fit_plane(points) -> np.ndarray:
     The normal is the eigenvector of the smallest eigenvalue of the points' covariance (total
     least squares: it minimises the sum of squared orthogonal distances).
     """
-    p = np.asarray(points, dtype=np.float64)
+    p = np.asarray(points)
     if len(p) < 3:
         raise ValueError(f"a plane needs at least 3 points, got {len(p)}")
-    centroid = p.mean(axis=0)
-    q = p - centroid
-    _, vectors = np.linalg.eigh(q.T @ q)
+    # coordinates as rows (3, n): the mean and the products run along contiguous memory, ~6x
+    # faster than reducing the (n, 3) array over its first axis
+    q = np.array(p.reshape(-1, 3).T, dtype=np.float64, order="C")
+    centroid = q.mean(axis=1)
+    q -= centroid[:, None]
+    _, vectors = np.linalg.eigh(q @ q.T)
     normal = vectors[:, 0]
     return _oriented(np.append(normal, -normal @ centroid))
 
@@ -61,7 +67,7 @@ def _oriented(c: np.ndarray) -> np.ndarray:
 def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_score: int = 4096,
                      n_refits: int = 2, refit_threshold: float | None = None,
                      n_refit: int = 20000, rng: np.random.Generator | int | None = 0,
-                     ) -> PlaneFit | None:
+                     valid: np.ndarray | None = None) -> PlaneFit | None:
     """The plane with the most points within ``threshold`` (m), by batched RANSAC + refits.
 
     Args:
@@ -75,6 +81,9 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
         n_refit: refits use the band's points among at most this many random points (the
             least-squares plane of 20000 points is as good as that of 200000, ten times sooner).
         rng: a ``numpy.random.Generator`` or a seed; the same seed gives the same plane.
+        valid: boolean mask, shape (n_points,): fit only these rows (the others may be NaN). The
+            same as fitting ``points[valid]``, with indices into ``points``, without copying the
+            valid rows out of an organized cloud.
 
     Returns:
         The fit, or None when there are fewer than 3 points or every hypothesis is degenerate.
@@ -82,11 +91,18 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
     p = np.asarray(points)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"points must have shape (n_points, 3), got {p.shape}")
-    n = len(p)
+    rows = None if valid is None else np.flatnonzero(valid)
+    n = len(p) if rows is None else len(rows)
     if n < 3:
         return None
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    samples = p[gen.integers(0, n, size=(n_hypotheses, 3))].astype(np.float64)
+
+    def pick(size) -> np.ndarray:
+        """Random rows among the valid ones."""
+        drawn = gen.integers(0, n, size=size)
+        return drawn if rows is None else rows[drawn]
+
+    samples = p[pick((n_hypotheses, 3))].astype(np.float64)
     normals = np.cross(samples[:, 1] - samples[:, 0], samples[:, 2] - samples[:, 0])
     norms = np.linalg.norm(normals, axis=1)
     ok = norms > 1e-12
@@ -94,21 +110,29 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
         return None
     normals = normals[ok] / norms[ok, None]
     offsets = -np.einsum("ij,ij->i", normals, samples[ok, 0])
-    score_pts = p if n <= n_score else np.take(p, gen.integers(0, n, size=n_score), axis=0)
-    dist = np.abs(score_pts.astype(np.float32) @ normals.T.astype(np.float32) + offsets.astype(np.float32))
-    best = int(np.argmax((dist <= threshold).sum(axis=0)))
+    score_pts = p if rows is None and n <= n_score else np.take(p, pick(n_score) if n > n_score else rows, axis=0)
+    # in place: the (n_score, n_hyp) distance matrix is the largest array of the search
+    dist = score_pts.astype(np.float32) @ normals.T.astype(np.float32)
+    dist += offsets.astype(np.float32)
+    np.abs(dist, out=dist)
+    counts = (dist <= threshold).view(np.uint8).sum(axis=0, dtype=np.int32)     # 3x faster than bool sums
+    best = int(np.argmax(counts))
     coefficients = _oriented(np.append(normals[best], offsets[best]))
     band = threshold if refit_threshold is None else refit_threshold
     # Refits select their band on a fixed random subset: a full pass over every point per refit
     # costs more than the whole hypothesis search.
-    sub = p if n <= n_refit else np.take(p, gen.integers(0, n, size=n_refit), axis=0)
+    sub = p if rows is None and n <= n_refit else np.take(p, pick(n_refit) if n > n_refit else rows, axis=0)
     for _ in range(n_refits):
         core = sub[_inliers(sub, coefficients, band)]
         if len(core) < 3:
             break
         coefficients = fit_plane(core)
-    inliers = _inliers(p, coefficients, threshold)
-    return PlaneFit(coefficients=coefficients, inliers=inliers, n_hypotheses=int(ok.sum()))
+    distance = signed_distance(p, coefficients)
+    near = np.abs(distance) <= threshold
+    if valid is not None:
+        near &= np.asarray(valid, dtype=bool)
+    return PlaneFit(coefficients=coefficients, inliers=np.flatnonzero(near), n_hypotheses=int(ok.sum()),
+                    distance=distance)
 
 
 def _inliers(p: np.ndarray, coefficients: np.ndarray, threshold: float) -> np.ndarray:

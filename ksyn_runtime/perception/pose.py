@@ -66,9 +66,13 @@ def oriented_extent(points, up=None, *, hull_points=None) -> tuple[np.ndarray, n
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(p) == 0:
         return np.zeros(3), np.eye(3)
-    q = p - p.mean(axis=0)
+    # coordinates as rows (3, n): means, products and min/max along contiguous memory, several
+    # times faster than reducing (n, 3) over its first axis
+    q = np.array(p.T, order="C")
+    mean = q.mean(axis=1)
+    q -= mean[:, None]
     if up is None:
-        _, vectors = np.linalg.eigh(q.T @ q)
+        _, vectors = np.linalg.eigh(q @ q.T)
         axes = vectors[:, ::-1].copy()
     else:
         n = np.asarray(up, dtype=np.float64)
@@ -77,14 +81,14 @@ def oriented_extent(points, up=None, *, hull_points=None) -> tuple[np.ndarray, n
         e1 = np.cross(n, helper)
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(n, e1)
-        h = q if hull_points is None else np.asarray(hull_points, dtype=np.float64).reshape(-1, 3) - p.mean(axis=0)
-        angle = _min_area_angle(np.stack([h @ e1, h @ e2], axis=1))
+        h = q if hull_points is None else np.asarray(hull_points, dtype=np.float64).reshape(-1, 3).T - mean[:, None]
+        angle = _min_area_angle((np.stack([e1, e2]) @ h).T)
         major = np.cos(angle) * e1 + np.sin(angle) * e2
         axes = np.stack([major, np.cross(n, major), n], axis=1)
     if np.linalg.det(axes) < 0:
         axes[:, 1] *= -1
-    proj = q @ axes
-    extent = proj.max(axis=0) - proj.min(axis=0)
+    proj = axes.T @ q
+    extent = proj.max(axis=1) - proj.min(axis=1)
     if up is not None and extent[1] > extent[0]:     # longest horizontal side first
         axes = np.stack([axes[:, 1], -axes[:, 0], axes[:, 2]], axis=1)
         extent = extent[[1, 0, 2]]
