@@ -143,9 +143,11 @@ def _run_eval(args) -> int:
 
 def _configure_bench(p) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--repeat", type=int, default=21, metavar="N", help="ksyn detect runs (default 21)")
-    p.add_argument("--baseline-repeat", type=int, default=5, metavar="N",
-                   help="Open3D tutorial pipeline runs (default 5)")
+    p.add_argument("--repeat", type=int, default=35, metavar="N", help="timed ksyn detect runs (default 35)")
+    p.add_argument("--baseline-repeat", type=int, default=7, metavar="N",
+                   help="timed Open3D tutorial pipeline runs (default 7)")
+    p.add_argument("--warmup", type=int, default=3, metavar="N",
+                   help="untimed runs of each pipeline first (imports, caches, allocator; default 3 and 1)")
     p.add_argument("--seed", type=int, default=0, help="noise seed of the rendered frame")
     p.add_argument("--model", metavar="M", help="recognition model (default: the cached default model)")
 
@@ -188,9 +190,47 @@ def same_objects(detections, clusters, tol_m: float = 0.02) -> bool:
     return len(set(nearest.tolist())) == len(a) and bool((dist.min(axis=1) <= tol_m).all())
 
 
-def _run_bench(args) -> int:
+def _time_interleaved(ksyn, baseline, n_ksyn: int, n_base: int, warmup: int):
+    """Wall times (ms) of ``ksyn()`` and ``baseline()``, ksyn's results and the baseline's last.
+
+    Fair on a shared machine: both pipelines get untimed warm-up runs (``warmup`` of ksyn, one of
+    the baseline: a baseline run takes as long as dozens of ksyn runs), and the timed runs are
+    interleaved in rounds (one baseline run, then its share of ksyn runs), so that a burst of load
+    from other processes hits both medians alike instead of only the pipeline that ran during it.
+    The garbage collector is off while timing, for both alike (as ``timeit`` does).
+    """
+    import gc
     import time
 
+    for _ in range(warmup):
+        ksyn()
+    if warmup:
+        baseline()
+    ksyn_ms: list[float] = []
+    base_ms: list[float] = []
+    results: list = []
+    base_result = None
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        for round_ in range(max(n_base, 1)):
+            if round_ < n_base:
+                t0 = time.perf_counter()
+                base_result = baseline()
+                base_ms.append((time.perf_counter() - t0) * 1e3)
+            share = (n_ksyn * (round_ + 1)) // max(n_base, 1) - len(ksyn_ms)
+            for _ in range(share):
+                t0 = time.perf_counter()
+                results.append(ksyn())
+                ksyn_ms.append((time.perf_counter() - t0) * 1e3)
+    finally:
+        if enabled:
+            gc.enable()
+    return ksyn_ms, base_ms, results, base_result
+
+
+def _run_bench(args) -> int:
     import numpy as np
 
     from ksyn_runtime.perception.backend import load_classifier
@@ -205,18 +245,11 @@ def _run_bench(args) -> int:
                              f"render_scene), which is not importable: {exc}") from exc
     cloud = render_scene(BENCH_SCENE, seed=args.seed)
     classifier = load_classifier(args.model, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
-    detect(cloud, classifier=classifier)                  # warm-up: imports, caches
-    ksyn_ms, stages = [], []
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        result = detect(cloud, classifier=classifier)
-        ksyn_ms.append((time.perf_counter() - t0) * 1e3)
-        stages.append(result.timing_ms)
-    base_ms = []
-    for _ in range(args.baseline_repeat):
-        t0 = time.perf_counter()
-        clusters = baseline_clusters(cloud)
-        base_ms.append((time.perf_counter() - t0) * 1e3)
+    ksyn_ms, base_ms, results, clusters = _time_interleaved(
+        lambda: detect(cloud, classifier=classifier), lambda: baseline_clusters(cloud),
+        args.repeat, args.baseline_repeat, max(args.warmup, 0))
+    result = results[-1]
+    stages = [r.timing_ms for r in results]
     k_med, b_med = float(np.median(ksyn_ms)), float(np.median(base_ms))
     doc = {"ksyn_ms_median": round(k_med, 2), "baseline_ms_median": round(b_med, 2),
            "ratio": round(b_med / k_med, 2), "same_objects": same_objects(result.detections, clusters)}

@@ -329,8 +329,22 @@ def min_object_height(table_heights: np.ndarray, params: PipelineParams | None =
     h = np.asarray(table_heights, dtype=np.float64).reshape(-1)
     if len(h) == 0:
         return 0.015
-    sigma = 1.4826 * float(np.median(np.abs(h - np.median(h))))
+    sigma = 1.4826 * _median(np.abs(h - _median(h)))
     return float(np.clip(6.0 * sigma, 0.004, 0.015))
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a 1-D array, bit for bit, from one partition (~6x faster: no NaN scan of
+    a sorted copy); NaN when any value is NaN, as ``np.median``."""
+    n = len(values)
+    k = n // 2
+    if n % 2:
+        part = np.partition(values, k)
+        middle = part[k]
+    else:
+        part = np.partition(values, [k - 1, k])
+        middle = np.mean(part[k - 1:k + 1])
+    return float("nan") if np.isnan(part[-1]) or np.isnan(middle) else float(middle)
 
 
 def _cam2base(transforms: Any) -> np.ndarray | None:
