@@ -2,9 +2,10 @@
 
 Stages (``DetectResult.timing_ms`` keys, plus "total"):
 
-1. ``finite``: drop NaN rows (invalid pixels of an organized cloud) and crop to the workspace.
+1. ``finite``: mask out NaN rows (invalid pixels of an organized cloud) and the points outside the
+   workspace; a mask only, the rows are never copied.
 2. ``plane``: batched RANSAC on the *full* finite cloud (scored on a random subset, refined by least
-   squares): the table. Fitting it before anything else, instead of first running an outlier filter
+   squares; its inlier pass gives every point's height for step 3): the table. Fitting it before anything else, instead of first running an outlier filter
    and a voxel grid over the whole frame as the Open3D tutorial does, is what makes the pipeline
    fast: the table is ~90 % of a tabletop frame, and every later stage only sees the rest.
 3. ``select``: the points between ``min_height_m`` and ``max_height_m`` above the table.
@@ -274,12 +275,11 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
     if classifier is not None:
         from ksyn_runtime.perception.features import compute_features
 
-        obj_cols = np.take(colors, obj_idx, axis=0) if colors is not None else None
         gen = np.random.default_rng(params.seed)
         sampled = [m if len(m) <= params.feature_max_points
                    else np.sort(gen.choice(m, params.feature_max_points, replace=False)) for m in members]
         feats = np.stack([compute_features(np.take(obj_pts, m, axis=0),
-                                           None if obj_cols is None else np.take(obj_cols, m, axis=0),
+                                           None if colors is None else np.take(colors, obj_idx[m], axis=0),
                                            coefficients) for m in sampled])
         timer.lap("features")
         predictions = list(classifier.predict(feats))

@@ -128,7 +128,8 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
             break
         coefficients = fit_plane(core)
     distance = signed_distance(p, coefficients)
-    near = np.abs(distance) <= threshold
+    near = distance <= threshold          # |d| <= t without the |d| temporary (negation is exact)
+    near &= distance >= -threshold
     if valid is not None:
         near &= np.asarray(valid, dtype=bool)
     return PlaneFit(coefficients=coefficients, inliers=np.flatnonzero(near), n_hypotheses=int(ok.sum()),
