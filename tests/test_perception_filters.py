@@ -173,3 +173,38 @@ def test_least_squares_plane_of_exact_points():
     """fit_plane returns the exact plane of exact points, unit normal, origin on the positive side."""
     pts = np.array([[0, 0, 1.0], [1, 0, 1.0], [0, 1, 1.0], [1, 1, 1.0]])
     np.testing.assert_allclose(fit_plane(pts), [0, 0, -1, 1], atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 0.6))
+def test_ransac_on_a_mask_equals_ransac_on_the_masked_rows(seed, nan_share):
+    """``valid=mask`` fits exactly what fitting ``points[mask]`` fits, with indices into ``points``."""
+    rng = np.random.default_rng(seed)
+    pts = np.c_[rng.uniform(-1, 1, (3000, 2)), rng.normal(0, 0.003, 3000)].astype(np.float32)
+    pts[:300, 2] += rng.uniform(0.02, 0.2, 300).astype(np.float32)        # things on the table
+    mask = rng.uniform(size=3000) >= nan_share
+    pts[~mask & (rng.uniform(size=3000) < 0.5)] = np.nan                  # invalid pixels
+    rows = np.flatnonzero(mask)
+    plain = fit_plane_ransac(pts[rows], 0.01, n_score=1000, n_refit=1500, rng=seed)
+    with np.errstate(invalid="ignore"):
+        masked = fit_plane_ransac(pts, 0.01, n_score=1000, n_refit=1500, rng=seed, valid=mask)
+    np.testing.assert_array_equal(masked.coefficients, plain.coefficients)
+    # the full-cloud distance pass may round a row's last float32 bit differently (BLAS blocks)
+    d = signed_distance(pts[rows], plain.coefficients)
+    np.testing.assert_allclose(masked.distance[rows], d, rtol=0, atol=1e-7)
+    differ = np.setxor1d(masked.inliers, rows[plain.inliers])
+    assert np.all(np.abs(np.abs(masked.distance[differ]) - 0.01) < 1e-7)
+    assert np.all(mask[masked.inliers])
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 400), st.just(3)), elements=st.floats(-1, 1)),
+       st.floats(0.01, 0.5))
+def test_voxel_grid_ranks_match_a_sort_of_the_leaf_keys(pts, leaf):
+    """Centroids are the means of the points sharing a leaf, leaves in ascending key order."""
+    cents, _, voxel_of = voxel_downsample(pts, leaf)
+    ijk = np.floor(pts.astype(np.float32) * (np.float32(1) / np.float32(leaf))).astype(np.int64)
+    _, expected = np.unique(ijk[:, ::-1], axis=0, return_inverse=True)     # z, then y, then x
+    np.testing.assert_array_equal(voxel_of, expected.reshape(-1))
+    for v in range(len(cents)):
+        np.testing.assert_allclose(cents[v], pts[voxel_of == v].mean(axis=0), atol=1e-12)

@@ -328,3 +328,26 @@ def test_min_object_height_follows_table_noise():
     assert min_object_height(rng.normal(0, 0.0001, 20000)) == 0.004
     assert min_object_height(rng.normal(0, 0.01, 20000)) == 0.015
     assert min_object_height(np.zeros(10), PipelineParams(min_height_m=0.02)) == 0.02
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(1, 120), st.just(3)), elements=st.floats(0, 0.2)))
+def test_neighbour_graph_is_the_symmetric_eps_graph_with_self_loops(pts):
+    """Row i of the CSR graph lists, sorted, i itself and every point within ε of it."""
+    from ksyn_runtime.perception.clustering import neighbour_graph, neighbour_pairs
+
+    graph = neighbour_graph(len(pts), neighbour_pairs(pts, 0.05))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    for i in range(len(pts)):
+        row = graph.indices[graph.indptr[i]:graph.indptr[i + 1]]
+        np.testing.assert_array_equal(row, np.flatnonzero(d[i] <= 0.05))
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, st.integers(1, 200), elements=st.floats(-0.003, 0.003)))
+def test_min_object_height_uses_the_median_bit_for_bit(heights):
+    """Six robust σ (1.4826 MAD by np.median) of the table heights, clipped to [4, 15] mm."""
+    from ksyn_runtime.perception.pipeline import min_object_height
+
+    sigma = 1.4826 * float(np.median(np.abs(heights - np.median(heights))))
+    assert min_object_height(heights) == float(np.clip(6.0 * sigma, 0.004, 0.015))
