@@ -15,7 +15,11 @@ Subclasses declare::
 
 and get ``self.params`` (checked values with defaults), ``self.cell``, ``self.clock``,
 ``self.read(key_param)`` / ``self.write(key_param, value)`` on a blackboard client in the tree's
-namespace, ``self.fail(why)`` and ``self.feed_watchdog()``.
+namespace, ``self.fail(why)``, ``self.feed_watchdog()`` and ``self.poll_hand()``.
+
+Ticks are the hot path (``ksyn bench tree``): an ``update`` that sees the same feedback object as on
+the tick before, after a look that ended RUNNING, only checks its deadline (``NO_STATE`` marks "not
+seen yet", as None is a valid "no state yet" from a client).
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ HEARTBEAT_PERIOD_S = 0.05
 HEARTBEAT = HandCommand(mode="heartbeat")
 
 _goal_ids = itertools.count(1)
+#: "No feedback looked at yet" (None is a client's "no state yet", so it cannot mark that).
+NO_STATE: Any = object()
 
 
 def new_goal_id(prefix: str) -> str:
@@ -123,6 +129,17 @@ class Skill(py_trees.behaviour.Behaviour):
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat = now
             self.cell.hand.command(HEARTBEAT)
+
+    def poll_hand(self) -> Any:
+        """The hand's latest state, after feeding its watchdog: the one hand call a skill makes per tick.
+
+        ``feed_watchdog`` inlined, as this runs on every tick of every skill that watches the hand.
+        """
+        now = time.monotonic()
+        if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
+            self._last_heartbeat = now
+            self.cell.hand.command(HEARTBEAT)
+        return self.cell.hand.state()
 
     @staticmethod
     def cancel(pending: Any) -> None:

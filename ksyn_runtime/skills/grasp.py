@@ -10,14 +10,13 @@ blackboard for ``manipulate``.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 from py_trees.common import Status
 
 from ksyn_runtime.messages import HandGoal, SynergyTrajectory
-from ksyn_runtime.skills.base import HEARTBEAT, HEARTBEAT_PERIOD_S, Skill, new_goal_id
+from ksyn_runtime.skills.base import NO_STATE, Skill, new_goal_id
 from ksyn_runtime.skills.motion import ArmGoalWatcher, detection_position
 from ksyn_runtime.skills.params import Float, OneOf, Param, Str, Vector
 
@@ -40,11 +39,15 @@ class HandGoalWatcher(Skill):
     hand_goal_id = ""
     _seen_state: Any = None
     _seen_status = "pending"
+    #: The hand state of the last look at our goal that ended RUNNING with nothing left to wait for
+    #: but news (or the deadline): the same state object again means the same answer.
+    _quiet_state: Any = NO_STATE
 
     def send_plan(self, plan: SynergyTrajectory, detection: Any | None, **limits: Any) -> None:
         self.hand_goal_id = new_goal_id(self.SKILL_NAME or "hand")
         self.hand_refusal = ""
         self._seen_state = None
+        self._quiet_state = NO_STATE
         extent = None
         if detection is not None:
             extent = detection.extent_base if detection.extent_base is not None else detection.extent_camera
@@ -57,14 +60,13 @@ class HandGoalWatcher(Skill):
     def hand_goal_state(self) -> tuple[str, Any]:
         """(goal status, state) of our goal; status is "pending" until the hand reports our goal id.
 
-        Called every tick while the goal runs, it also feeds the hand's watchdog (``feed_watchdog``).
+        Called every tick while the goal runs, it also feeds the hand's watchdog (``poll_hand``).
         A goal the hand refused (its ack is an error) is "aborted", and ``self.hand_refusal`` says why.
         """
-        now = time.monotonic()
-        if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:      # feed_watchdog, inlined: every tick
-            self._last_heartbeat = now
-            self.cell.hand.command(HEARTBEAT)
-        state = self.cell.hand.state()
+        return self.goal_status_of(self.poll_hand())
+
+    def goal_status_of(self, state: Any) -> tuple[str, Any]:
+        """``hand_goal_state`` for a ``state`` just polled."""
         if state is self._seen_state and state is not None and self._seen_status != "pending":
             return self._seen_status, state                        # no news since the last tick
         self._seen_state = state
@@ -118,6 +120,7 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
         self.deadline = self.t0 + self.params["timeout_s"]
         self.shown: tuple[str, str] = ("", "")
         self.arm_goal_id = self.hand_goal_id = ""
+        self._quiet_arm = self._quiet_state = NO_STATE
         self.problem = ""
         self.pending: Any = None
         self.detection = self.read("input")
@@ -166,8 +169,13 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                 return self.fail(f"cannot preshape: {exc}")
             finally:
                 self.pending = None
-        arm, fault = self.arm_status()
-        hand, state = self.hand_goal_state()
+        arm_state = self.cell.arm.state()
+        state = self.poll_hand()
+        if arm_state is self._quiet_arm and state is self._quiet_state and self.clock.now() <= self.deadline:
+            return Status.RUNNING              # no news from arm or hand: nothing to re-evaluate
+        self._quiet_arm = self._quiet_state = NO_STATE
+        arm, fault = self.arm_status_of(arm_state)
+        hand, state = self.goal_status_of(state)
         if arm == "aborted":
             self.stop_hand_if_moving()
             return self.fail(f"arm aborted the approach: {fault or 'no reason given'}")
@@ -185,6 +193,8 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
         if (arm, hand) != self.shown:           # format the feedback only when it changes
             self.shown = (arm, hand)
             self.feedback_message = f"approaching (arm {arm}, hand {hand})"
+        if arm_state is not None and arm_state.goal_id == self.arm_goal_id and hand != "pending":
+            self._quiet_arm, self._quiet_state = arm_state, state
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
@@ -259,10 +269,11 @@ class CloseHandOnSynergy(HandGoalWatcher):
             finally:
                 self.pending = None
             self.send_plan(self.plan, self.detection, **self.limits(np.asarray(self.plan.theta).shape[1]))
-        seen = self._seen_state
-        status, state = self.hand_goal_state()
-        if state is seen and status == "active" and self.clock.now() <= self.deadline:
+        state = self.poll_hand()
+        if state is self._quiet_state and self.clock.now() <= self.deadline:
             return Status.RUNNING              # no news from the hand: nothing to re-evaluate
+        self._quiet_state = NO_STATE
+        status, state = self.goal_status_of(state)
         force = 0.0 if state is None else float(state.grip_force_n)
         if status == "contact" or (status == "done" and force > 0.0):
             synergy = state.synergy if state.synergy is not None else self.plan.mean[-1]
@@ -279,6 +290,8 @@ class CloseHandOnSynergy(HandGoalWatcher):
         if force != self.f_shown:             # format the feedback only when it changes
             self.f_shown = force
             self.feedback_message = f"closing (grip force {force:.2f} N)"
+        if status == "active":
+            self._quiet_state = state
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:

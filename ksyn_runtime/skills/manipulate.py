@@ -15,6 +15,7 @@ import numpy as np
 from py_trees.common import Status
 
 from ksyn_runtime.messages import INSPIRE_JOINTS
+from ksyn_runtime.skills.base import NO_STATE
 from ksyn_runtime.skills.grasp import HandGoalWatcher
 from ksyn_runtime.skills.params import Float, ListOf, Param, Record, Str, Vector
 
@@ -108,11 +109,12 @@ class ManipulateInSynergySpace(HandGoalWatcher):
     def update(self) -> Status:
         if self.pending is not None or self.problem:
             return self.start()
-        seen = self._seen_state
-        status, state = self.hand_goal_state()
+        state = self.poll_hand()
         now = self.clock.now()
-        if state is seen and status == "active" and self.out_since is None and now <= self.deadline:
+        if state is self._quiet_state and now <= self.deadline:
             return Status.RUNNING              # no news from the hand, force in band: nothing to re-evaluate
+        self._quiet_state = NO_STATE
+        status, state = self.goal_status_of(state)
         if state is not None and status != "pending":
             force = state.grip_force_n
             if self.f_first is None:
@@ -141,6 +143,8 @@ class ManipulateInSynergySpace(HandGoalWatcher):
         if self.f_last != self.f_shown:       # format the feedback only when it changes
             self.f_shown = self.f_last
             self.feedback_message = f"{self.params['primitive']} (grip force {self.f_last or 0.0:.2f} N)"
+        if status == "active" and self.out_since is None:
+            self._quiet_state = state
         return Status.RUNNING
 
     def start(self) -> Status:

@@ -12,11 +12,13 @@ import numpy as np
 from py_trees.common import Status
 
 from ksyn_runtime.messages import ArmGoal, HandCommand, Pose
-from ksyn_runtime.skills.base import Skill, new_goal_id
+from ksyn_runtime.skills.base import NO_STATE, Skill, new_goal_id
 from ksyn_runtime.skills.params import Float, Param, Str, Vector
 
 IDENTITY_QUATERNION = (1.0, 0.0, 0.0, 0.0)
 _STILL = frozenset(("reached", "idle"))
+#: The open command (never modified, so one instance serves every open_hand).
+OPEN = HandCommand(mode="open")
 
 
 def detection_position(detection: Any) -> np.ndarray | None:
@@ -29,9 +31,13 @@ class ArmGoalWatcher(Skill):
     """Shared by skills that send one ``ArmGoal`` and wait for it (``move_arm``, ``pre_grasp``)."""
 
     arm_goal_id = ""
+    #: The arm state of the last look that ended RUNNING on a status the state itself gave (not the
+    #: ack, which may still change): the same state object again means the same answer.
+    _quiet_arm: Any = NO_STATE
 
     def send_arm(self, position: np.ndarray, orientation: Any, speed_mps: float) -> None:
         self.arm_goal_id = new_goal_id("arm")
+        self._quiet_arm = NO_STATE
         pose = Pose(position_m=np.asarray(position, float),
                     orientation=np.asarray(orientation, float))
         self.arm_ack = self.cell.arm.move(ArmGoal(goal_id=self.arm_goal_id, pose=pose, speed_mps=speed_mps))
@@ -41,7 +47,10 @@ class ArmGoalWatcher(Skill):
 
         A goal the arm refused (its ack is an error, e.g. outside the workspace) is "aborted".
         """
-        state = self.cell.arm.state()
+        return self.arm_status_of(self.cell.arm.state())
+
+    def arm_status_of(self, state: Any) -> tuple[str, str]:
+        """``arm_status`` for a ``state`` just polled."""
         if state is None or state.goal_id != self.arm_goal_id:
             ack = getattr(self, "arm_ack", None)
             if ack is not None and ack.done():
@@ -97,6 +106,7 @@ class MoveArm(ArmGoalWatcher):
         self.t0 = self.clock.now()
         self.deadline = self.t0 + self.params["timeout_s"]
         self.arm_goal_id = ""
+        self._quiet_arm = NO_STATE
         self.problem = ""
         p = self.params
         if p["position"] is not None:
@@ -122,8 +132,12 @@ class MoveArm(ArmGoalWatcher):
     def update(self) -> Status:
         if self.problem:
             return self.fail(self.problem)
+        state = self.cell.arm.state()
+        if state is self._quiet_arm and self.clock.now() <= self.deadline:
+            return Status.RUNNING              # no news from the arm: nothing to re-evaluate
+        self._quiet_arm = NO_STATE
         self.feedback_message = self.moving_text
-        status, fault = self.arm_status()
+        status, fault = self.arm_status_of(state)
         if status == "done":
             return self.succeed(f"reached {self.target_text}")
         if status == "aborted":
@@ -131,6 +145,8 @@ class MoveArm(ArmGoalWatcher):
         if self.clock.now() > self.deadline:
             self.cell.arm.stop()
             return self.fail(f"arm did not reach {self.target_text} within {self.params['timeout_s']:g} s")
+        if state is not None and state.goal_id == self.arm_goal_id:
+            self._quiet_arm = state
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
@@ -150,23 +166,28 @@ class OpenHand(Skill):
 
     def initialise(self) -> None:
         self.t0 = self.clock.now()
-        self.cell.hand.command(HandCommand(mode="open"))
+        self.settle_s, self.timeout_s = self.params["settle_s"], self.params["timeout_s"]
+        self._seen_state: Any = NO_STATE
+        self._still = False
+        self.cell.hand.command(OPEN)
 
     def update(self) -> Status:
-        self.feed_watchdog()
+        state = self.poll_hand()
         elapsed = self.clock.now() - self.t0
-        state = self.cell.hand.state()
-        if state is not None and state.fault:
-            return self.fail(f"hand fault: {state.fault}")
-        still = state is not None and set(state.finger_status) <= _STILL
-        if still and elapsed >= self.params["settle_s"]:
+        if state is not self._seen_state:          # news from the hand: look at it once
+            if state is not None and state.fault:
+                return self.fail(f"hand fault: {state.fault}")
+            self._seen_state = state
+            self._still = state is not None and set(state.finger_status) <= _STILL
+        if self._still and elapsed >= self.settle_s:
             return self.succeed("hand open")
-        if elapsed > self.params["timeout_s"]:
+        if elapsed > self.timeout_s:
             self.cell.hand.stop()
             moving = [] if state is None else [s for s in state.finger_status if s not in ("reached", "idle")]
             return self.fail(f"hand not open after {self.params['timeout_s']:g} s "
                              f"(finger status: {', '.join(moving) or 'no state'})")
-        return self.running("opening")
+        self.feedback_message = "opening"
+        return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:

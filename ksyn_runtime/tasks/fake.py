@@ -191,6 +191,8 @@ class FakeHand(_Recorder):
         self._state: HandState | None = None
         self._next_change = 0.0
         self._manual = isinstance(clock, ManualClock)
+        self._force_of: float | None = None     # the grip force ``_force_n`` was computed for
+        self._force_n = _FORCE_SHARE * 0.0
 
     def follow(self, goal: HandGoal) -> None:
         self.record("follow", goal)
@@ -235,9 +237,11 @@ class FakeHand(_Recorder):
                         self.status = "done"
                 else:                                 # the time of the next step
                     self._next_change = self.t_goal + (step + 1) / self.steps * self.t_end
+        if self.force != self._force_of:       # per-finger forces only when the grip force changed
+            self._force_of, self._force_n = self.force, _FORCE_SHARE * self.force
         self._state = HandState(
             stamp_s=now, position_rad=self.position, target_rad=self.position,
-            force_n=_FORCE_SHARE * self.force, current_a=_CURRENT,
+            force_n=self._force_n, current_a=_CURRENT,
             finger_status=_CONTACT if self.held else _REACHED,
             goal_id="" if g is None else g.goal_id, goal_status=self.status, grip_force_n=self.force,
             synergy=None if g is None or g.synergy is None else g.synergy[i],
@@ -258,22 +262,35 @@ class FakeArm(_Recorder):
         self.status = "none"
         self._key: tuple = ()
         self._state: ArmState | None = None
+        self._manual = isinstance(clock, ManualClock)
+        self._valid_until = -math.inf      # state() may return ``_state`` unlooked-at until then
 
     def move(self, goal: ArmGoal) -> None:
         self.record("move", goal)
-        dist = math.dist(goal.pose.position_m, self.pose.position_m)
+        dist = math.dist(np.asarray(goal.pose.position_m, float).tolist(),
+                         np.asarray(self.pose.position_m, float).tolist())
         self.goal, self.status = goal, "active"
         self.t_done = self.clock.now() + dist / goal.speed_mps
+        self._valid_until = -math.inf
 
     def stop(self) -> None:
         self.record("stop")
+        self._valid_until = -math.inf
         if self.status == "active":
             self.status = "aborted"
 
     def state(self) -> ArmState:
+        now = self.clock.t if self._manual else self.clock.now()
+        if now < self._valid_until:
+            return self._state             # nothing changed since the last call: as cheap as a cache read
+        state = self._look()
+        self._valid_until = self.t_done if self.status == "active" else math.inf
+        return state
+
+    def _look(self) -> ArmState:
         if self._state is not None and (self.status != "active" or self.clock.now() < self.t_done) \
                 and self._key[0] == id(self.goal):
-            return self._state             # unchanged: as cheap as a cache read
+            return self._state             # unchanged since the last look
         if self.status == "active" and self.clock.now() >= self.t_done:
             self.status = self.outcome or "done"
             if self.status == "done":
