@@ -9,12 +9,14 @@ Both trees run in this process, on the same inputs, interleaved round by round:
   skill talking to the fake instant clients of ``ksyn_runtime.tasks.fake`` (a manual clock advanced
   20 ms per tick), so the task runs end to end again and again;
 * **bare**: the same composites and decorators, each skill replaced by py_trees' ``TickCounter`` that
-  stays RUNNING for exactly as many ticks as the skill did in a warm-up cycle.
+  stays RUNNING for exactly as many ticks as the skill did in a steady cycle of the ksyn tree (the
+  second: the first starts from the fakes' initial arm pose and runs longer).
 
-Each round ticks whole task cycles of each tree, alternating, so both go through the same phases. The
-ratio (goal <= 1.5) is the best round's per-tick time of ksyn over the best round of bare (the minimum,
-as ``timeit`` advises: other processes only ever add time); the ratio of the medians is shown too. The runner's own per-tick work
-(snapshot for the bus, live progress) is reported apart.
+Both trees tick one untimed cycle first (warm-up). Each round then ticks whole task cycles of each tree,
+alternating, so both go through the same phases. The ratio (goal <= 1.5) is the median round's
+per-tick time of ksyn over the median round of bare (``ksyn_tick_us``, ``bare_tick_us``); the ratio of
+the best rounds (``min_ratio``, the minimum as ``timeit`` advises) is shown too. The runner's own
+per-tick work (snapshot for the bus, live progress) is reported apart.
 """
 
 from __future__ import annotations
@@ -107,11 +109,13 @@ def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: fl
     cell.keep_snapshots = False
     tree = build_tree(task, skills)
     tree.setup(cell, cell.clock)
+    _cycle_profile(tree, cell, period_s)            # warm-up, from the fakes' initial poses
     running, cycle = _cycle_profile(tree, cell, period_s)
     bare = bare_copy(tree.root, running)
     bare.setup_with_descendants()
     bare_clock = ManualClock()      # the same loop for both trees: tick, then advance a clock
     ticks = cycles * cycle           # whole task cycles: both trees go through the same phases
+    _time_ticks(bare, cycle, bare_clock, period_s)  # warm-up of the bare tree
     ksyn_us, bare_us = [], []
     for _ in range(rounds):
         ksyn_us.append(_time_ticks(tree.root, ticks, cell.clock, period_s) * 1e6)
@@ -123,12 +127,12 @@ def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: fl
         live.update(0.0)
     runner_us = (time.perf_counter() - t0) / ticks * 1e6
     tree.shutdown()
-    k, b = min(ksyn_us), min(bare_us)
+    k, b = statistics.median(ksyn_us), statistics.median(bare_us)
     return {"task": task.name, "nodes": sum(1 for _ in tree.root.iterate()), "ticks_per_cycle": cycle,
             "ticks": ticks * rounds, "ksyn_tick_us": round(k, 2), "bare_tick_us": round(b, 2),
             "ratio": round(k / b, 3), "goal": GOAL_RATIO, "ok": k / b <= GOAL_RATIO,
             "runner_snapshot_us": round(runner_us, 2),
-            "median_ratio": round(statistics.median(ksyn_us) / statistics.median(bare_us), 3)}
+            "median_ratio": round(k / b, 3), "min_ratio": round(min(ksyn_us) / min(bare_us), 3)}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -144,8 +148,8 @@ def _run(args: argparse.Namespace) -> int:
               f"{r['ticks']} ticks per tree")
         print(f"  ksyn tree (fake instant clients): {r['ksyn_tick_us']:8.2f} us/tick")
         print(f"  bare py_trees tree, same shape:   {r['bare_tick_us']:8.2f} us/tick")
-        print(f"  ratio {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}; "
-              f"ratio of medians {r['median_ratio']:.2f}")
+        print(f"  ratio of medians {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}; "
+              f"ratio of best rounds {r['min_ratio']:.2f}")
         print(f"  runner per tick (snapshot + progress, not in the ratio): {r['runner_snapshot_us']:.2f} us")
     return 0
 
