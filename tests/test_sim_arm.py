@@ -139,10 +139,10 @@ def test_thread_starts_and_stops():
     arm = SimArm(clock=SimClock(rate=50.0))
     arm.connect()
     arm.connect()                                  # idempotent
-    assert arm._thread is not None and arm._thread.is_alive()
+    assert arm._loop.started and arm._loop._thread.is_alive()
     arm.disconnect()
     arm.disconnect()
-    assert arm._thread is None
+    assert not arm._loop.started
 
 
 unit_quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).map(np.array).filter(

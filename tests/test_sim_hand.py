@@ -214,7 +214,7 @@ def test_threaded_hand_on_a_fast_clock_matches_the_model():
         hand.disconnect()
     assert state.goal_status == "contact"
     assert state.grip_force_n == pytest.approx(hm.GRASP_FORCE_N, abs=1e-6)
-    assert hand._thread is None
+    assert not hand._loop.started
 
 
 def test_watchdog_holds_the_posture_when_feeding_stops():

@@ -40,6 +40,7 @@ from ksyn_runtime import hand_model as hm
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import HardwareError, UserInputError
 from ksyn_runtime.hand_goals import check_command, check_goal
+from ksyn_runtime.loop import LoopThread
 from ksyn_runtime.messages import INSPIRE_JOINTS, HandCommand, HandGoal, HandState
 
 log = logging.getLogger("ksyn.inspire.hand")
@@ -92,8 +93,7 @@ class InspireHand:
             driver = ModbusRtuDriver(c.port, c.hand_id, c.baudrate, c.timeout_s, c.retries)
         self.driver = driver or InspireDriver.from_config(self.config)
         self._lock = threading.Lock()
-        self._running = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = LoopThread(self._run, f"ksyn-inspire-hand {self.config.port}")
         self._last_feed = time.monotonic()
         self._fb: p.Feedback | None = None
         self._stamp = 0.0
@@ -128,7 +128,7 @@ class InspireHand:
     # -- life cycle ---------------------------------------------------------------------------
     def connect(self) -> None:
         """Open the port, check the hand answers, set speed and force threshold, start the loop."""
-        if self._thread is not None:
+        if self._loop.started:
             return
         self.driver.connect()
         try:
@@ -143,17 +143,11 @@ class InspireHand:
             self._absorb(fb, self.clock.now())
             self.reference = self.position.copy()
         self._last_feed = time.monotonic()
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name=f"ksyn-inspire-hand {self.config.port}",
-                                        daemon=True)
-        self._thread.start()
+        self._loop.start()
 
     def disconnect(self) -> None:
         """Hold the posture, stop the loop and release the port. Idempotent."""
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            self._running.clear()
-            thread.join(timeout=2.0)
+        if self._loop.stop():
             with self._lock:
                 self._hold("aborted")
                 hold = p.angle_from_rad(self.reference).tolist()
@@ -230,7 +224,7 @@ class InspireHand:
 
     # -- the loop -----------------------------------------------------------------------------
     def _run(self) -> None:
-        while self._running.is_set():
+        while self._loop.running.is_set():
             try:
                 idle = self._cycle()
             except HardwareError as exc:

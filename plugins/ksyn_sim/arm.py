@@ -26,6 +26,7 @@ import numpy as np
 
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.loop import LoopThread
 from ksyn_runtime.messages import ArmGoal, ArmState, Pose
 
 
@@ -94,8 +95,7 @@ class SimArm:
         if problem:
             raise UserInputError(f"arm sim: home_m {problem}")
         self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
+        self._loop = LoopThread(self._run, "ksyn-sim-arm")
         # motion segment: from (p0, q0) at t0 to (p1, q1) at t0 + duration
         self._p0, self._q0 = home, home_q
         self._p1, self._q1 = home.copy(), home_q.copy()
@@ -127,21 +127,16 @@ class SimArm:
     # ---- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
         """Start the arm's thread (idempotent)."""
-        if self._thread is not None:
+        if self._loop.started:
             return
         with self._lock:
             now = self.clock.now()
             self._t0 = now           # a segment of zero length: at home, now
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="ksyn-sim-arm", daemon=True)
-        self._thread.start()
+        self._loop.start()
 
     def disconnect(self) -> None:
         """Stop where the arm is and end the thread (idempotent)."""
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            self._running.clear()
-            thread.join(timeout=2.0)
+        self._loop.stop()
         self.stop()
 
     # ---- ArmBackend -----------------------------------------------------------------------------
@@ -228,7 +223,7 @@ class SimArm:
         return v
 
     def _run(self) -> None:
-        while self._running.is_set():
+        while self._loop.running.is_set():
             with self._lock:
                 self._finish(self.clock.now())
             time.sleep(self.poll_s)

@@ -82,6 +82,7 @@ from ksyn_runtime import hand_model as hm
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hand_goals import check_command, check_goal
+from ksyn_runtime.loop import LoopThread
 from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 from ksyn_runtime.objects import OBJECTS
 
@@ -453,28 +454,22 @@ class SimHand:
         self.watchdog_s = float(watchdog_s)
         self.poll_s = float(poll_s)
         self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
+        self._loop = LoopThread(self._run, "ksyn-sim-hand")
         self._last_feed = time.monotonic()
         self._t_origin = 0.0
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
         """Start the simulation thread (idempotent)."""
-        if self._thread is not None:
+        if self._loop.started:
             return
         self._t_origin = self.clock.now() - self.sim.t
         self._last_feed = time.monotonic()
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="ksyn-sim-hand", daemon=True)
-        self._thread.start()
+        self._loop.start()
 
     def disconnect(self) -> None:
         """Hold the posture and stop the thread (idempotent)."""
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            self._running.clear()
-            thread.join(timeout=2.0)
+        self._loop.stop()
         with self._lock:
             self.sim.hold("aborted")
 
@@ -517,7 +512,7 @@ class SimHand:
         return target <= limit
 
     def _run(self) -> None:
-        while self._running.is_set():
+        while self._loop.running.is_set():
             with self._lock:
                 caught_up = self._catch_up()
             if caught_up:
