@@ -117,7 +117,87 @@ class _Timeout(Exception):
     pass
 
 
-class InspireDriver:
+class RH56Port:
+    """What every RH56 transport shares (framed serial, Modbus RTU): joining a shared port, the
+    context manager, checked register writes, the one-request state read and the commands.
+
+    A subclass provides ``port``, ``hand_id``, ``baudrate``, ``read(address, n_bytes)`` and
+    ``_write_checked(register, values)``.
+    """
+
+    port: str
+    hand_id: int
+    baudrate: int
+
+    def __init__(self) -> None:
+        self._shared: SharedPort | None = None
+        self.transactions = 0          # completed request/reply pairs
+        self.retried = 0               # attempts that had to be repeated
+
+    # -- connection ---------------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return self._shared is not None
+
+    def connect(self) -> None:
+        """Open (or join) the port. Sends nothing: use ``ping()`` to see whether the hand answers."""
+        if self._shared is None:
+            self._shared = acquire_port(self.port, self.baudrate)
+
+    def disconnect(self) -> None:
+        """Leave the port (closed when its last hand leaves). Idempotent."""
+        if self._shared is not None:
+            shared, self._shared = self._shared, None
+            release_port(shared)
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    # -- registers ----------------------------------------------------------------------------
+    def read(self, address: int, n_bytes: int) -> bytes:
+        """Raw bytes ``address .. address + n_bytes`` of the hand's register map."""
+        raise NotImplementedError
+
+    def _write_checked(self, reg: Register, values: list[int]) -> None:
+        raise NotImplementedError
+
+    def write_register(self, name: str, values: Sequence[int], *, confirm: bool = False) -> None:
+        """Write register group ``name`` after checking every value; -1 keeps a channel where allowed."""
+        reg = _register(name)
+        if not reg.writable:
+            raise UserInputError(f"register {name} is read-only")
+        if reg.confirm and not confirm:
+            raise UserInputError(f"writing {name} changes the hand's identity or stored parameters; "
+                                 f"it needs an explicit confirmation (confirm=True, CLI --yes)")
+        try:
+            checked = p.check_values(reg, values)
+        except ValueError as exc:
+            raise UserInputError(str(exc)) from None
+        self._write_checked(reg, checked)
+
+    def read_state(self) -> p.Feedback:
+        """POS_ACT, ANGLE_ACT, FORCE_ACT, CURRENT, ERROR, STATUS and TEMP in ONE transaction (90 bytes)."""
+        return p.decode_feedback(self.read(FEEDBACK_START, FEEDBACK_N_BYTES))
+
+    # -- commands -----------------------------------------------------------------------------
+    def set_angles(self, angles: Sequence[int]) -> None:
+        """ANGLE_SET, 0..1000 (1000 = open) per actuator, -1 keeps a channel."""
+        self.write_register("ANGLE_SET", angles)
+
+    def set_speeds(self, speeds: Sequence[int]) -> None:
+        """SPEED_SET, 0..1000 (1000 = full range in about 0.8 s), -1 keeps a channel."""
+        self.write_register("SPEED_SET", speeds)
+
+    def set_forces(self, forces_g: Sequence[int]) -> None:
+        """FORCE_SET, the per-actuator force threshold in grams 0..1000, -1 keeps a channel."""
+        self.write_register("FORCE_SET", forces_g)
+
+
+class InspireDriver(RH56Port):
     """One RH56 hand on a serial port (vendor units: angle 0..1000, grams, mA)."""
 
     config_class = InspireDriverConfig
@@ -125,11 +205,9 @@ class InspireDriver:
 
     def __init__(self, port: str, hand_id: int = 1, baudrate: int = 115200, timeout_s: float = 0.05,
                  retries: int = 2) -> None:
+        super().__init__()
         self.config = InspireDriverConfig(port=port, hand_id=hand_id, baudrate=baudrate, timeout_s=timeout_s,
                                           retries=retries)
-        self._shared: SharedPort | None = None
-        self.transactions = 0          # completed request/reply pairs
-        self.retried = 0               # attempts that had to be repeated
 
     @classmethod
     def from_config(cls, config: InspireDriverConfig) -> InspireDriver:
@@ -143,28 +221,9 @@ class InspireDriver:
     def hand_id(self) -> int:
         return self.config.hand_id
 
-    # -- connection ---------------------------------------------------------------------------
     @property
-    def is_connected(self) -> bool:
-        return self._shared is not None
-
-    def connect(self) -> None:
-        """Open (or join) the port. Sends nothing: use ``ping()`` to see whether the hand answers."""
-        if self._shared is None:
-            self._shared = acquire_port(self.port, self.config.baudrate)
-
-    def disconnect(self) -> None:
-        """Leave the port (closed when its last hand leaves). Idempotent."""
-        if self._shared is not None:
-            shared, self._shared = self._shared, None
-            release_port(shared)
-
-    def __enter__(self) -> InspireDriver:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.disconnect()
+    def baudrate(self) -> int:
+        return self.config.baudrate
 
     # -- transactions -------------------------------------------------------------------------
     def transact(self, request: bytes, *, retries: int | None = None, timeout_s: float | None = None) -> p.Frame:
@@ -275,23 +334,8 @@ class InspireDriver:
         reg = _register(name)
         return p.unpack_register(reg, self.read(reg.address, reg.n_bytes))
 
-    def write_register(self, name: str, values: Sequence[int], *, confirm: bool = False) -> None:
-        """Write register group ``name`` after checking every value; -1 keeps a channel where allowed."""
-        reg = _register(name)
-        if not reg.writable:
-            raise UserInputError(f"register {name} is read-only")
-        if reg.confirm and not confirm:
-            raise UserInputError(f"writing {name} changes the hand's identity or stored parameters; "
-                                 f"it needs an explicit confirmation (confirm=True, CLI --yes)")
-        try:
-            checked = p.check_values(reg, values)
-        except ValueError as exc:
-            raise UserInputError(str(exc)) from None
-        self.write(reg.address, p.pack_values(checked, reg.width))
-
-    def read_state(self) -> p.Feedback:
-        """POS_ACT, ANGLE_ACT, FORCE_ACT, CURRENT, ERROR, STATUS and TEMP in ONE transaction (90 bytes)."""
-        return p.decode_feedback(self.read(FEEDBACK_START, FEEDBACK_N_BYTES))
+    def _write_checked(self, reg: Register, values: list[int]) -> None:
+        self.write(reg.address, p.pack_values(values, reg.width))
 
     def read_state_legacy(self) -> p.Feedback:
         """The same feedback read one group at a time (7 requests), as common drivers do; a baseline."""
@@ -299,18 +343,6 @@ class InspireDriver:
                                 for name in FEEDBACK_GROUPS})
 
     # -- commands -----------------------------------------------------------------------------
-    def set_angles(self, angles: Sequence[int]) -> None:
-        """ANGLE_SET, 0..1000 (1000 = open) per actuator, -1 keeps a channel."""
-        self.write_register("ANGLE_SET", angles)
-
-    def set_speeds(self, speeds: Sequence[int]) -> None:
-        """SPEED_SET, 0..1000 (1000 = full range in about 0.8 s), -1 keeps a channel."""
-        self.write_register("SPEED_SET", speeds)
-
-    def set_forces(self, forces_g: Sequence[int]) -> None:
-        """FORCE_SET, the per-actuator force threshold in grams 0..1000, -1 keeps a channel."""
-        self.write_register("FORCE_SET", forces_g)
-
     def clear_error(self) -> None:
         """CLEAR_ERROR: clears stall, over-current, motor and comm faults (not over-temperature)."""
         self.write(REGISTERS["CLEAR_ERROR"].address, b"\x01")

@@ -23,13 +23,11 @@ from ksyn_inspire import protocol as p
 from ksyn_inspire.driver import (
     BadReplyError,
     NoReplyError,
-    SharedPort,
+    RH56Port,
     _set_read_timeout,
-    acquire_port,
-    release_port,
 )
-from ksyn_inspire.registers import FEEDBACK_N_BYTES, FEEDBACK_START, REGISTERS
-from ksyn_runtime.errors import DeviceNotConnectedError, HardwareError, UserInputError
+from ksyn_inspire.registers import REGISTERS, Register
+from ksyn_runtime.errors import DeviceNotConnectedError, HardwareError
 
 READ_HOLDING = 0x03
 WRITE_SINGLE = 0x06
@@ -121,7 +119,7 @@ def memory_from_words(words: Sequence[int], address: int) -> bytes:
     return bytes(out)
 
 
-class ModbusRtuDriver:
+class ModbusRtuDriver(RH56Port):
     """One RH56 on a Modbus RTU link (unit ID = hand ID), sharing the port lock with other hands."""
 
     name = "inspire-modbus"
@@ -130,31 +128,9 @@ class ModbusRtuDriver:
                  retries: int = 2) -> None:
         if not 1 <= hand_id <= 247:
             raise ValueError(f"Modbus unit ID must be 1..247, got {hand_id}")
+        super().__init__()
         self.port, self.hand_id, self.baudrate = port, hand_id, baudrate
         self.timeout_s, self.retries = timeout_s, retries
-        self._shared: SharedPort | None = None
-        self.transactions = 0
-        self.retried = 0
-
-    @property
-    def is_connected(self) -> bool:
-        return self._shared is not None
-
-    def connect(self) -> None:
-        if self._shared is None:
-            self._shared = acquire_port(self.port, self.baudrate)
-
-    def disconnect(self) -> None:
-        if self._shared is not None:
-            shared, self._shared = self._shared, None
-            release_port(shared)
-
-    def __enter__(self) -> ModbusRtuDriver:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.disconnect()
 
     def transact(self, request: bytes, *, retries: int | None = None, timeout_s: float | None = None) -> bytes:
         """Send ``request``; the checked reply without its CRC. Exceptions from the hand raise."""
@@ -227,36 +203,12 @@ class ModbusRtuDriver:
         words = [int.from_bytes(body[3 + 2 * i:5 + 2 * i], "big") for i in range(body[2] // 2)]
         return memory_from_words(words, address)
 
-    def write_register(self, name: str, values: Sequence[int], *, confirm: bool = False) -> None:
-        """Write register group ``name`` after the same checks as the serial driver."""
-        reg = REGISTERS[name]
-        if not reg.writable:
-            raise UserInputError(f"register {name} is read-only")
-        if reg.confirm and not confirm:
-            raise UserInputError(f"writing {name} changes the hand's identity or stored parameters; "
-                                 f"it needs an explicit confirmation (confirm=True, CLI --yes)")
-        try:
-            checked = p.check_values(reg, values)
-        except ValueError as exc:
-            raise UserInputError(str(exc)) from None
+    def _write_checked(self, reg: Register, values: list[int]) -> None:
         if reg.width == 1:
-            request = build_write_single(self.hand_id, reg.address, checked[0])
+            request = build_write_single(self.hand_id, reg.address, values[0])
         else:
-            request = build_write_multiple(self.hand_id, reg.address, checked)
+            request = build_write_multiple(self.hand_id, reg.address, values)
         self.transact(request)
-
-    def read_state(self) -> p.Feedback:
-        """The whole feedback block (45 registers from 1534) in one request."""
-        return p.decode_feedback(self.read(FEEDBACK_START, FEEDBACK_N_BYTES))
-
-    def set_angles(self, angles: Sequence[int]) -> None:
-        self.write_register("ANGLE_SET", angles)
-
-    def set_speeds(self, speeds: Sequence[int]) -> None:
-        self.write_register("SPEED_SET", speeds)
-
-    def set_forces(self, forces_g: Sequence[int]) -> None:
-        self.write_register("FORCE_SET", forces_g)
 
     def clear_error(self) -> None:
         self.write_register("CLEAR_ERROR", [1])
