@@ -25,7 +25,7 @@ and a joint deflection into an indentation (δ = J Δq).
 Compliance and force (the paper's soft synergies, Eq. 4: Δq = E Δe, Δq = Δq_ref − C_h Δτ): a digit
 pressed into an object of contact stiffness k (N/m) sees the joint compliance ``C_H_RAD_PER_NM`` in
 series with the object's, seen through the lever J, so its normal force grows with the commanded
-closure beyond contact Δq_ref as f = Δq_ref / (C_h J + 1 / (k J)) (``ksyn_sim.hand`` evaluates it
+closure beyond contact Δq_ref as f = Δq_ref / (C_h J + 1 / (k J)) (the sim plugin's hand evaluates it
 with ``ksyn_runtime.synergy.compliance.internal_force_map``).
 The motor current is ``FREE_CURRENT_A`` while the actuator moves plus ``CURRENT_PER_NEWTON_A`` per
 newton of fingertip force (a constant mechanical advantage is assumed), up to ``STALL_CURRENT_A``.
@@ -97,7 +97,7 @@ MAX_WIDTH_M = float(2 * BASE_OFFSET_M[CLOSING_MASK].min())
 # ---- compliance and motor model ----
 #: Joint compliance C_h (diagonal), rad per N·m: 2.38 N at a 4.4 cm lever deflects a finger by
 #: about 3°. Chosen, not measured: small enough that the paper's largest force rise is within reach
-#: of Eq. 4 (see ``ksyn_sim.hand_calibration``), soft enough that objects' stiffness still matters.
+#: of Eq. 4 (see the sim plugin's hand calibration), soft enough that objects' stiffness still matters.
 C_H_RAD_PER_NM = np.full(N_JOINTS, 0.5)
 #: Motor current while the actuator moves unloaded, amperes.
 FREE_CURRENT_A = np.full(N_JOINTS, 0.05)

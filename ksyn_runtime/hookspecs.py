@@ -3,9 +3,16 @@
 A plugin is a module registered under the entry-point group ``ksyn``; it implements any of the hooks
 below with ``@ksyn_runtime.hookimpl``. The built-in backends in ``plugins/`` are registered exactly so.
 
-All hooks are called with keyword arguments and return iterables; the registry gathers every
-plugin's answer (no ``firstresult``: two plugins may both provide backends, and a clash of the same
-kind and name is reported by the registry rather than silently resolved by call order).
+The listing hooks (``ksyn_backends``, ``ksyn_skills``, ``ksyn_commands``) are called with keyword
+arguments and return iterables; the registry gathers every plugin's answer (no ``firstresult``: two
+plugins may both provide backends, and a clash of the same kind and name is reported by the registry
+rather than silently resolved by call order).
+
+The providing hooks (``ksyn_default_model``, ``ksyn_training_data``) are ``firstresult``: the core
+asks one question ("a default synergy model for this hand on this cell?") and the first plugin that
+answers with something other than None is used. A plugin that has no answer returns None. The core
+never imports a plugin to get these things; with no plugin answering it fails with a message naming
+the command that makes what is missing.
 """
 
 from __future__ import annotations
@@ -20,6 +27,9 @@ hookspec = pluggy.HookspecMarker("ksyn")
 
 #: The backend kinds a cell is made of (DESIGN.md §3).
 BACKEND_KINDS: tuple[str, ...] = ("sensor", "perception", "synergy", "hand", "arm")
+
+#: The kinds of model (and of training data) a plugin may provide through the providing hooks.
+MODEL_KINDS: tuple[str, ...] = ("perception", "synergy")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,6 +88,59 @@ def ksyn_skills() -> Iterable[tuple[str, type]]:
 @hookspec
 def ksyn_commands() -> Iterable[CommandSpec]:
     """Return the CLI subcommands this plugin adds (e.g. ``ksyn hand status``)."""
+
+
+@hookspec(firstresult=True)
+def ksyn_default_model(kind: str, hand: str | None, cell: dict[str, Any] | None,
+                       progress: Callable[[str], None] | None) -> Any:
+    """Return the default model of `kind` for `hand` on `cell`, or None when this plugin has none.
+
+    Asked when a cell's perception or synergy backend has no model file configured, and by
+    `ksyn detect --model default`. `kind` is one of `MODEL_KINDS`: for "synergy" the answer is a
+    `ksyn_runtime.synergy.model.SynergyModel` of `hand` (a hand spec name, e.g. "inspire"); for
+    "perception" (`hand` is None) a `ksyn_runtime.perception.classifier.Classifier`. A path of a
+    model file is accepted too and loaded by the core. `cell` is the cell as backends receive it
+    (`CellConfig.to_dict()`), or None outside a cell (a CLI command). The plugin that builds a
+    model owns its cache (`ksyn_runtime.paths.cache_dir()` and `cache_key`); `progress` takes
+    one-line messages while it builds (it may be None).
+
+    Example:
+        A plugin that ships a trained synergy model for its own hand:
+
+            @hookimpl
+            def ksyn_default_model(kind, hand, cell, progress):
+                if kind == "synergy" and hand == "allegro":
+                    return importlib.resources.files("ksyn_allegro") / "allegro.ksyn.npz"
+                return None
+    """
+
+
+@hookspec(firstresult=True)
+def ksyn_training_data(kind: str, hand: str | None, cell: dict[str, Any] | None,
+                       options: dict[str, Any]) -> Any:
+    """Return training (or evaluation) data of `kind`, or None when this plugin has none.
+
+    For "synergy": a list of `ksyn_runtime.synergy.demos.Demonstration` of `hand`. Options the
+    core and the built-in plugins pass: `objects` (names of `ksyn_runtime.objects`), `per_object`
+    (demonstrations per object and primitive), `seed`, `progress` (a callable or None).
+
+    For "perception" (`hand` is None): a `ksyn_runtime.perception.classifier.Dataset` of
+    recognition features, one row per object instance. Options: `objects`, `n_orientations`
+    (instances per object), `seed`, `segmentation` ("pipeline" or "ground-truth"), `viewpoints`
+    ("random" or "fixed"), `fallback` (take a missed instance's ground-truth segment), `progress`.
+
+    A plugin ignores options it does not know and returns None for kinds or hands it cannot
+    provide. `cell` is as in `ksyn_default_model`.
+
+    Example:
+        A plugin that serves recorded demonstrations of its hand:
+
+            @hookimpl
+            def ksyn_training_data(kind, hand, cell, options):
+                if kind == "synergy" and hand == "allegro":
+                    return load_demos([DEMO_DIR])
+                return None
+    """
 
 
 def lazy(target: str) -> Callable[..., Any]:

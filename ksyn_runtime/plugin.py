@@ -18,11 +18,10 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_plugins",      # plugins
     "ksyn_runtime.cli.cmd_serve",        # serve
     "ksyn_runtime.cli.cmd_log",          # log info
-    "ksyn_runtime.cli.cmd_perception",   # detect, eval segmentation, bench perception
+    "ksyn_runtime.cli.cmd_perception",   # detect, eval segmentation
     "ksyn_runtime.cli.cmd_recognition",  # train perception, eval perception
-    "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info, bench synergies
-    "ksyn_runtime.cli.cmd_kmp_bench",    # bench kmp
-    "ksyn_runtime.cli.cmd_bench_tree",   # bench tree
+    "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info
+    "ksyn_runtime.cli.cmd_bench",        # bench kmp, bench tree, bench bus
 )
 
 #: Modules that define ``BACKENDS: list[BackendSpec]`` (core backends: perception, synergy).

@@ -20,7 +20,7 @@ import pluggy
 
 from ksyn_runtime import hookspecs
 from ksyn_runtime.errors import PluginError, UserInputError
-from ksyn_runtime.hookspecs import BACKEND_KINDS, BackendSpec, CommandSpec
+from ksyn_runtime.hookspecs import BACKEND_KINDS, MODEL_KINDS, BackendSpec, CommandSpec
 
 ENTRY_POINT_GROUP = "ksyn"
 
@@ -116,6 +116,22 @@ class Registry:
             out.extend(result or ())
         return out
 
+    # -- what plugins provide on request ------------------------------------------------------
+    def default_model(self, kind: str, hand: str | None = None, cell: dict[str, Any] | None = None,
+                      progress: Any = None) -> Any:
+        """The first plugin's default model of `kind` for `hand` on `cell`, or None (no plugin has one).
+
+        See `hookspecs.ksyn_default_model`. A plugin's error while building the model propagates.
+        """
+        _check_model_kind(kind)
+        return self.pm.hook.ksyn_default_model(kind=kind, hand=hand, cell=cell, progress=progress)
+
+    def training_data(self, kind: str, hand: str | None = None, cell: dict[str, Any] | None = None,
+                      **options: Any) -> Any:
+        """The first plugin's training data of `kind` (see `hookspecs.ksyn_training_data`), or None."""
+        _check_model_kind(kind)
+        return self.pm.hook.ksyn_training_data(kind=kind, hand=hand, cell=cell, options=options)
+
     def _call_each(self, hook: str):
         """Call ``hook`` on each plugin separately, so one broken plugin is named, not fatal."""
         for plugin in self.pm.get_plugins():
@@ -133,6 +149,11 @@ class Registry:
                         for p in self.plugins]
 
 
+def _check_model_kind(kind: str) -> None:
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"unknown model kind {kind!r}; kinds are {', '.join(MODEL_KINDS)}")
+
+
 def _entry_points() -> list[metadata.EntryPoint]:
     return sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda ep: ep.name)
 
@@ -142,7 +163,8 @@ def get_plugin_manager(extra_plugins: list[tuple[str, Any]] | None = None,
     """Build the plugin manager: specs, entry-point plugins, then ``extra_plugins``.
 
     Entry points are loaded in name order; hook calls then run in pluggy's LIFO order, which only
-    matters for the order of listings since no hook is ``firstresult``.
+    matters for the order of listings and for which plugin answers a ``firstresult`` hook first
+    (the one registered last).
     """
     pm = pluggy.PluginManager(ENTRY_POINT_GROUP)
     pm.add_hookspecs(hookspecs)

@@ -8,12 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from ksyn_baselines import plugin
 from ksyn_baselines.backend import ComplexSynergyBackend, ManipulationSynergyBackend
+from ksyn_baselines.comparison import compare, effective_components, format_table, plot, score
 from ksyn_baselines.methods import ComplexSynergies, ManipulationSynergies, split_components
 from ksyn_sim.demos import generate_demos
 
 from ksyn_runtime.errors import DeviceNotConnectedError
 from ksyn_runtime.objects import get_object
-from ksyn_runtime.synergy.evaluation import compare, effective_components, format_table, plot, score
 from ksyn_runtime.synergy.training import phase_resample
 
 TRAIN = ("bulb", "lemon", "coke_can", "eraser", "mobile", "cube", "bottle", "glue")
@@ -80,7 +80,7 @@ def test_plugin_provides_both_backends():
 
 def test_baseline_backend_goes_through_via_points(train, monkeypatch):
     """A baseline backend passes the task's via-points in its own synergy space."""
-    monkeypatch.setattr("ksyn_runtime.synergy.training.default_demos", lambda *a, **k: train)
+    monkeypatch.setattr("ksyn_baselines.comparison.request_demos", lambda *a, **k: train)
     b = ManipulationSynergyBackend(n_components=2, clock=None, cell={})
     with pytest.raises(DeviceNotConnectedError):
         b.plan_grasp({"extent_m": [0.06, 0.06, 0.08]})

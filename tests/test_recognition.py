@@ -10,19 +10,20 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ksyn_sim.scene import DEFAULT_CAM2BASE
-
-from ksyn_runtime.errors import ModelFileError
-from ksyn_runtime.perception.classifier import UNKNOWN, Classifier, default_model_path, ensure_default_model
-from ksyn_runtime.perception.features import FEATURE_BLOCKS, N_FEATURES, compute_features, rgb_to_hsv
-from ksyn_runtime.perception.training import (
-    evaluate,
+from ksyn_sim.recognition import (
+    default_model_path,
+    ensure_default_model,
     make_dataset,
     render_instance,
     render_segments,
     table_plane_camera,
-    train,
 )
+from ksyn_sim.scene import DEFAULT_CAM2BASE
+
+from ksyn_runtime.errors import ModelFileError
+from ksyn_runtime.perception.classifier import UNKNOWN, Classifier
+from ksyn_runtime.perception.features import FEATURE_BLOCKS, N_FEATURES, compute_features, rgb_to_hsv
+from ksyn_runtime.perception.recognition import evaluate, train
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -182,15 +183,15 @@ def test_accuracy_on_fresh_renders(small_model):
 
 def test_default_model_is_trained_once_into_the_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("KSYN_CACHE_DIR", str(tmp_path))
-    import ksyn_runtime.perception.training as training
+    import ksyn_sim.recognition as recognition
 
     calls = []
-    real = training.train
+    real = recognition.make_dataset
 
-    def quick(**kw):
-        calls.append(kw)
-        return real(**{**kw, "n_orientations": 2, "segmentation": "ground-truth"})
-    monkeypatch.setattr(training, "train", quick)
+    def quick(objects, n_orientations, seed, progress, segmentation, **kw):
+        calls.append(n_orientations)
+        return real(objects, 2, seed, progress, "ground-truth", **kw)
+    monkeypatch.setattr(recognition, "make_dataset", quick)
     path = ensure_default_model()
     assert path == default_model_path() and path.parent == tmp_path and path.is_file()
     assert ensure_default_model() == path and len(calls) == 1
@@ -271,7 +272,7 @@ def test_vectorised_decision_equals_libsvm_loop(n_support, seed):
 
 
 def test_random_viewpoints_stay_in_their_ranges():
-    from ksyn_runtime.perception import training
+    from ksyn_sim import recognition as training
 
     rng = np.random.default_rng(1)
     for _ in range(50):

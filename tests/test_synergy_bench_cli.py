@@ -3,8 +3,8 @@ module's figures are consistent (fast equals naive). No timing is asserted here.
 
 import numpy as np
 
+from ksyn_runtime.bench import kmp as bench
 from ksyn_runtime.cli import main
-from ksyn_runtime.synergy import bench
 
 
 def test_bad_repeats_exit_2_without_traceback(capsys):

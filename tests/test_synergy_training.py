@@ -14,7 +14,6 @@ from ksyn_runtime.synergy.model import SynergyModel
 from ksyn_runtime.synergy.training import (
     TrainingSettings,
     check_demos,
-    default_model,
     fit_subspace,
     fit_via_maps,
     phase_resample,
@@ -116,18 +115,22 @@ def test_training_refuses_bad_sets(demos):
 def test_default_model_is_built_once_and_cached(tmp_path, monkeypatch):
     """The default model is trained on first use, then loaded from the cache; a corrupt cache is rebuilt."""
     monkeypatch.setenv("KSYN_CACHE_DIR", str(tmp_path))
-    settings = TrainingSettings(demos_per_object=2)
+    from ksyn_sim.provide import default_synergy_model
+
+    def default_model(progress):
+        return default_synergy_model(progress, per_object=2)
+
     messages: list[str] = []
-    first = default_model(messages.append, settings=settings)
+    first = default_model(messages.append)
     files = list(tmp_path.glob("synergy-model-inspire-*.npz"))
     assert len(files) == 1 and any("building" in m for m in messages)
     assert len(first.objects) == 24 and "glass" not in first.objects
     messages.clear()
-    second = default_model(messages.append, settings=settings)
+    second = default_model(messages.append)
     assert messages == []
     np.testing.assert_array_equal(second.E, first.E)
     files[0].write_bytes(b"not a zip")
-    third = default_model(messages.append, settings=settings)
+    third = default_model(messages.append)
     assert any("unreadable" in m for m in messages)
     np.testing.assert_allclose(third.E, first.E)
 

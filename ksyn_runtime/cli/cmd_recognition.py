@@ -6,11 +6,12 @@ Examples::
     ksyn eval perception models/perception.npz --plot confusion.png
     ksyn eval perception models/perception.npz --json
 
-Training renders every training object alone on the simulated table (``ksyn_sim``), segments it
-with ``detect`` (or by the ray caster's hit ids, ``--segmentation ground-truth``), computes the
-shape and colour features and fits the SVM; evaluation renders fresh instances (another seed:
-other positions, yaws and noise) and prints the accuracy and the normalised confusion matrix
-(the paper's Fig. 9).
+The instances come from the plugin that provides recognition data (`ksyn_training_data`): the
+`sim` plugin renders every training object alone on the simulated table, segments it with
+``detect`` (or by the ray caster's hit ids, ``--segmentation ground-truth``) and computes the shape
+and colour features; training fits the SVM on them, evaluation asks for fresh instances (another
+seed: other positions, yaws and noise) and prints the accuracy and the normalised confusion matrix
+(the paper's Fig. 9). The work is in ``ksyn_runtime.perception.recognition``.
 """
 
 from __future__ import annotations
@@ -65,13 +66,13 @@ def _add_segmentation(p, what: str) -> None:
 
 
 def _run_train(args) -> int:
-    from ksyn_runtime.perception.training import DEFAULT_TRAINING, train
+    from ksyn_runtime.perception.recognition import DEFAULT_C, train
 
     out = Path(args.out)
     if out.is_dir():
         raise UserInputError("--out must be a file name, not a directory", str(out))
     t0 = time.perf_counter()
-    clf, data = train(n_orientations=args.orientations, seed=args.seed, C=DEFAULT_TRAINING["C"],
+    clf, data = train(n_orientations=args.orientations, seed=args.seed, C=DEFAULT_C,
                       segmentation=args.segmentation, viewpoints=args.viewpoints, progress=_progress(args.quiet))
     try:
         clf.save(out)
@@ -96,7 +97,7 @@ def _configure_eval(p) -> None:
 
 def _run_eval(args) -> int:
     from ksyn_runtime.perception.classifier import Classifier
-    from ksyn_runtime.perception.training import EVAL_SEED_OFFSET, evaluate, plot_confusion
+    from ksyn_runtime.perception.recognition import EVAL_SEED_OFFSET, evaluate, plot_confusion
 
     clf = Classifier.load(args.model)
     unknown = [c for c in clf.classes if c not in _known_objects()]

@@ -1,11 +1,12 @@
-"""``ksyn train synergies``, ``ksyn model info`` and ``ksyn bench synergies``.
+"""``ksyn train synergies`` and ``ksyn model info``.
 
 Examples::
 
     ksyn sim demos --out demos/                       # simulated demonstrations (not human data)
     ksyn train synergies demos/train --out inspire.ksyn.npz
     ksyn model info inspire.ksyn.npz [--json]
-    ksyn bench synergies --plot fig7.png [--json]     # the paper's comparison (Fig. 7)
+
+``ksyn bench synergies`` (the paper's comparison, Fig. 7) belongs to the baselines plugin.
 """
 
 from __future__ import annotations
@@ -80,47 +81,9 @@ def _run_info(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---- bench synergies -----------------------------------------------------------------------------
-def _configure_bench(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    p.add_argument("--plot", metavar="FILE.png", help="write a Fig. 7-like plot of NSE and PA")
-    p.add_argument("--per-object", type=int, default=5, metavar="K",
-                   help="simulated demonstrations per object and primitive (default 5)")
-    p.add_argument("--components", type=int, nargs="+", metavar="N", default=list(range(1, 9)),
-                   help="numbers of components to compare (default 1..8)")
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
-
-
-def _run_bench(args: argparse.Namespace) -> int:
-    from ksyn_runtime.synergy import evaluation
-
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise UserInputError(f"--plot must name a .png file, got {args.plot!r}")
-    if args.per_object < 2:
-        raise UserInputError(f"--per-object must be >= 2, got {args.per_object}")
-    bad = [n for n in args.components if n < 1]
-    if bad:
-        raise UserInputError(f"--components must be >= 1, got {bad[0]}")
-    progress = _progress(args.quiet or args.json)
-    train, test = evaluation.default_comparison_demos(args.per_object, progress=progress)
-    result = evaluation.compare(train, test, components=sorted(set(args.components)), progress=progress)
-    if args.plot:
-        evaluation.plot(result, args.plot)
-        result["plot"] = args.plot
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(evaluation.format_table(result))
-        if args.plot:
-            print(f"wrote {args.plot}")
-    return 0
-
-
 COMMANDS = [
     CommandSpec(path=("train", "synergies"), help="train a synergy model from demonstrations",
                 description=__doc__, configure=_configure_train, run=_run_train),
     CommandSpec(path=("model", "info"), help="describe a synergy model file",
                 configure=_configure_info, run=_run_info),
-    CommandSpec(path=("bench", "synergies"), help="NSE/PA of kernelized vs manipulation vs complex synergies",
-                description=__doc__, configure=_configure_bench, run=_run_bench),
 ]

@@ -5,8 +5,9 @@ Cell file (``perception:`` section; every key of ``params`` is optional)::
     perception:
       plugin: ksyn
       params:
-        model: models/perception.npz     # classifier file; default: the cached default model,
-                                         # trained on first use (``ksyn train perception``);
+        model: models/perception.npz     # classifier file (``ksyn train perception``); default:
+                                         # the default model a plugin provides for this cell
+                                         # (the sim plugin's, for a simulated cell);
                                          # "none": no recognition, every label "unknown"
         pipeline: {voxel_m: 0.005, cluster_eps_m: 0.015}   # any PipelineParams field
     transforms:                          # P_o^b = T_m^b T_c^m P_o^c (Eq. 6)
@@ -22,6 +23,7 @@ cell's section is used otherwise.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from dataclasses import fields
 from typing import Any
@@ -35,29 +37,40 @@ log = logging.getLogger("ksyn.perception")
 __all__ = ["BACKENDS", "KsynPerception", "load_classifier"]
 
 
-def load_classifier(model: str | None, progress=None) -> Any:
-    """The classifier for ``model``: a file path, None (the default model) or "none" (no model).
+#: What to do when no recognition model is configured and no plugin provides one.
+NO_MODEL_HINT = ("make one with 'ksyn train perception --out models/perception.npz' and set "
+                 "perception.params.model to it (or 'none': no recognition, every label 'unknown')")
 
-    The default model is trained and cached on first use; when the recognition modules are not
-    importable, ``None`` comes back and detection runs without labels.
+
+def load_classifier(model: str | None, progress=None, cell: dict[str, Any] | None = None,
+                    registry: Any = None) -> Any:
+    """The classifier for `model`: a file path, None (the default model) or "none" (no model).
+
+    The default model is the one a plugin provides for `cell` (`ksyn_default_model`, kind
+    "perception"); with no plugin providing one, `UserInputError` names `ksyn train perception`.
     """
+    from ksyn_runtime.perception.classifier import Classifier
+
     if model is not None and str(model).lower() == "none":
         return None
-    try:
-        from ksyn_runtime.perception.classifier import Classifier, ensure_default_model
-    except ImportError:
-        if model is not None:
-            raise
-        return None
-    path = ensure_default_model(progress) if model is None else model
-    return Classifier.load(path)
+    if model is not None:
+        return Classifier.load(model)
+    if registry is None:
+        from ksyn_runtime.registry import default_registry
+
+        registry = default_registry()
+    found = registry.default_model("perception", None, cell, progress)
+    if found is None:
+        raise UserInputError(f"perception ksyn: no recognition model given and no plugin provides a default "
+                             f"one for this cell; {NO_MODEL_HINT}")
+    return Classifier.load(found) if isinstance(found, str | os.PathLike) else found
 
 
 class KsynPerception:
     """Perception backend: ``detect(cloud, label)`` -> ``DetectResult`` (Algorithm 1 + Eq. 6).
 
     Construction checks the parameters and transforms (``UserInputError`` naming the bad one);
-    ``connect()`` loads the classifier (training the default model on first use).
+    ``connect()`` loads the classifier (a plugin may train its default model on first use).
     """
 
     def __init__(self, model: str | None = None, pipeline: dict[str, Any] | None = None,
@@ -82,6 +95,7 @@ class KsynPerception:
             transforms = {"cam2base": transforms}
         self.cam2base: np.ndarray | None = cam2base_from_transforms(transforms)
         self.model = model
+        self.cell = cell if isinstance(cell, dict) else None
         self.clock = clock
         self.classifier: Any = None
         self._connected = False
@@ -90,7 +104,7 @@ class KsynPerception:
     def connect(self) -> None:
         with self._lock:
             if not self._connected:
-                self.classifier = load_classifier(self.model, progress=log.info)
+                self.classifier = load_classifier(self.model, progress=log.info, cell=self.cell)
                 self._connected = True
 
     def disconnect(self) -> None:

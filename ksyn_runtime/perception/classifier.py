@@ -38,7 +38,7 @@ import io
 import json
 import warnings
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -363,49 +363,3 @@ def _class_radii(Z: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
         radii[c] = d.min(axis=1).max() if len(Zc) > 1 else 0.0
     floor = 0.1 * np.median(radii[radii > 0]) if np.any(radii > 0) else 1.0
     return np.maximum(radii, floor)
-
-
-# -- the default model ---------------------------------------------------------------------------
-#: The code the default model depends on; its source is part of the cache key.
-MODEL_SOURCES: tuple[str, ...] = (
-    "ksyn_runtime.perception.classifier", "ksyn_runtime.perception.features",
-    "ksyn_runtime.perception.training", "ksyn_runtime.perception.pipeline",
-    "ksyn_runtime.perception.clustering", "ksyn_runtime.objects", "ksyn_sim.camera", "ksyn_sim.models",
-    "ksyn_sim.scene",
-)
-
-
-def default_model_settings() -> dict[str, Any]:
-    """The settings of the cached default model (they key its file name)."""
-    from ksyn_runtime.perception.features import N_FEATURES
-    from ksyn_runtime.perception.pipeline import PipelineParams
-    from ksyn_runtime.perception.training import DEFAULT_TRAINING
-
-    # the pipeline's settings shape the training clusters: a change of its defaults retrains
-    return {**DEFAULT_TRAINING, "n_features": N_FEATURES, "pipeline": PipelineParams().to_dict()}
-
-
-def default_model_path() -> Path:
-    """Where the default perception model is cached (``ksyn_runtime.paths.cache_dir()``)."""
-    from ksyn_runtime.paths import cache_dir, cache_key
-
-    return cache_dir() / f"{cache_key('perception-svm', default_model_settings(), MODEL_SOURCES)}.npz"
-
-
-def ensure_default_model(progress: Callable[[str], None] | None = None) -> Path:
-    """The default model's path, training it first (20..40 s on 2 cores) when it is not cached."""
-    path = default_model_path()
-    if path.is_file():
-        try:
-            Classifier.load(path)
-            return path
-        except ModelFileError:
-            if progress:
-                progress(f"cached perception model {path} is unreadable; retraining")
-    from ksyn_runtime.perception.training import train_default
-
-    if progress:
-        progress(f"training the default perception model into {path} (first use only)")
-    clf, _ = train_default(progress=progress)
-    clf.save(path)
-    return path

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SegmentationScore", "mosd_objects", "segmentation_score"]
+__all__ = ["SegmentationScore", "evaluate_files", "mosd_objects", "segmentation_score"]
 
 
 @dataclass(frozen=True)
@@ -77,3 +77,26 @@ def segmentation_score(objects: dict[int, np.ndarray], detections: Sequence[np.n
     f1 = 2 * precision * recall / (precision + recall) if matched else 0.0
     return SegmentationScore(f1, precision, recall, n_obj, n_det, matched,
                              tuple(round(best[o], 4) for o in ids))
+
+
+def evaluate_files(files: list[str]) -> dict:
+    """Per-scene object-level F1 of `detect` on labelled mOSD clouds, and their mean (`ksyn eval segmentation`).
+
+    Raises `UserInputError` for a file without a `label` field.
+    """
+    from ksyn_runtime.errors import UserInputError
+    from ksyn_runtime.perception.io import read_cloud
+    from ksyn_runtime.perception.pipeline import detect
+
+    scenes = []
+    for path in files:
+        cloud, fields = read_cloud(path)
+        if "label" not in fields:
+            raise UserInputError("no 'label' field: not a labelled cloud (mOSD has FIELDS label x y z rgba)", path)
+        result = detect(cloud)
+        score = segmentation_score(mosd_objects(fields["label"]), [d.indices for d in result.detections],
+                                   len(cloud.points))
+        scenes.append({"file": str(path), **score.to_dict(),
+                       "total_ms": round(result.timing_ms.get("total", 0.0), 2)})
+    mean = sum(s["f1"] for s in scenes) / len(scenes)
+    return {"scenes": scenes, "mean_f1": mean}

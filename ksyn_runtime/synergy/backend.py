@@ -4,10 +4,12 @@ Cell config example::
 
     synergy:
       backend: kernelized
-      model: models/inspire.ksyn.npz     # optional; default: the cached default model
+      model: models/inspire.ksyn.npz     # optional; default: a plugin's default model
 
-Without ``model`` the backend uses ``training.default_model()`` (built from simulated demonstrations
-on first use and cached, < 20 s). Requests are the dicts documented in ``ksyn_runtime.backends``.
+Without ``model`` the backend asks the plugins for a default model of its hand on this cell
+(`ksyn_default_model`, kind "synergy"; the sim plugin answers for a simulated cell, training it on
+first use, < 20 s); with no answer `connect()` fails naming `ksyn train synergies`. Requests are
+the dicts documented in ``ksyn_runtime.backends``.
 Planning runs with BLAS limited to one thread (``training.single_blas_thread``): the matrices are
 small and a multi-threaded OpenBLAS on a busy machine is many times slower on them.
 """
@@ -15,6 +17,7 @@ small and a multi-threaded OpenBLAS on a busy machine is many times slower on th
 from __future__ import annotations
 
 import logging
+import os
 from typing import Any
 
 import numpy as np
@@ -35,13 +38,41 @@ def width_from_extent(extent_m: Any) -> float:
     return float(min(ext[0], ext[1]))
 
 
+def default_model(hand: str, cell: dict[str, Any] | None = None, registry: Any = None, progress: Any = None):
+    """The default synergy model of `hand` that a plugin provides for `cell` (`ksyn_default_model`).
+
+    Raises `UserInputError` naming `ksyn train synergies` when no plugin provides one, and
+    `ModelFileError` when the provided model is for another hand.
+    """
+    from ksyn_runtime.errors import ModelFileError
+    from ksyn_runtime.synergy.model import SynergyModel
+
+    if registry is None:
+        from ksyn_runtime.registry import default_registry
+
+        registry = default_registry()
+    found = registry.default_model("synergy", hand, cell, progress)
+    if found is None:
+        raise UserInputError(f"synergy kernelized: no model file given (synergy.params.model) and no plugin "
+                             f"provides a default synergy model for hand {hand!r} on this cell; make one with "
+                             f"'ksyn train synergies DEMOS --out models/{hand}.ksyn.npz' and set "
+                             f"synergy.params.model to it")
+    if isinstance(found, str | os.PathLike):
+        return SynergyModel.load(found, hand=hand)
+    if getattr(found, "hand", hand) != hand:
+        raise ModelFileError(f"the default synergy model a plugin provides is for hand {found.hand!r}, "
+                             f"not {hand!r}", "<default model>")
+    return found
+
+
 class KernelizedSynergyBackend:
     """Plans grasps and manipulations with a kernelized synergy model (KMP over a synergy subspace).
 
     Args:
-        model: path of a model file (``ksyn train synergies``); None = the default model.
+        model: path of a model file (``ksyn train synergies``); None = a plugin's default model.
         hand: the hand the cell uses; a model for another hand is refused.
-        clock, cell: passed by the runtime to every backend; not needed here.
+        clock, cell: passed by the runtime to every backend; `cell` is what a plugin's default
+            model is asked for.
     """
 
     def __init__(self, model: str | None = None, hand: str = "inspire", dt_s: float = 0.01,
@@ -49,10 +80,11 @@ class KernelizedSynergyBackend:
         self.model_path = model
         self.hand = hand
         self.dt_s = float(dt_s)
+        self.cell = cell if isinstance(cell, dict) else None
         self.model = None
 
     def connect(self) -> None:
-        """Load the model file (or the default model)."""
+        """Load the model file, or the default model a plugin provides for this hand and cell."""
         if self.model is not None:
             return
         if self.model_path:
@@ -60,9 +92,7 @@ class KernelizedSynergyBackend:
 
             self.model = SynergyModel.load(self.model_path, hand=self.hand)
         else:
-            from ksyn_runtime.synergy.training import default_model
-
-            self.model = default_model(progress=log.info)
+            self.model = default_model(self.hand, self.cell, progress=log.info)
 
     def disconnect(self) -> None:
         self.model = None

@@ -6,7 +6,7 @@ the synergy subspace (Eq. 1) and the per-primitive references (GMR, KMP). One fi
 demonstration::
 
     # ksyn demonstration v1
-    # source: simulated teleoperation (ksyn_sim.demos), not human data
+    # source: simulated teleoperation (the sim plugin), not human data
     # hand: inspire
     # object: lemon
     # primitive: rotation

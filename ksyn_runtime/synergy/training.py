@@ -1,4 +1,4 @@
-"""Training: demonstrations → a ``SynergyModel`` (the paper's Sec. II-A), and the cached default model.
+"""Training: demonstrations → a ``SynergyModel`` (the paper's Sec. II-A).
 
 Steps, each a function here so that the baselines and the comparison reuse them:
 
@@ -15,25 +15,23 @@ Steps, each a function here so that the baselines and the comparison reuse them:
    [1, w, w²]) — a learned counterpart of the virtual-object mapping (Eq. 7) that turns a perceived
    object size into the via- and end points the KMP is adapted to.
 
-``default_model()`` builds the INSPIRE model from simulated demonstrations of the 24 training
-objects (``ksyn_sim.demos``: the default model is made from a simulator, not from human data) and
-caches it under ``ksyn_runtime.paths.cache_dir()``, keyed by every training setting and the package
-version, so ``ksyn run`` works on a fresh machine without a manual training step.
+The core makes no demonstrations and keeps no default model: a cell's synergy backend without a
+model file asks the plugins (`ksyn_default_model`, kind "synergy"); the built-in `sim` plugin answers
+for a simulated cell with a model it trains on simulated demonstrations and caches.
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ksyn_runtime.errors import PluginError, UserInputError
+from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hand_model import closing_oriented
 from ksyn_runtime.messages import INSPIRE_JOINTS
-from ksyn_runtime.objects import OBJECTS, TRAINING_OBJECTS
+from ksyn_runtime.objects import OBJECTS
 from ksyn_runtime.synergy.demos import GRASPS, MANIPULATIONS, Demonstration
 from ksyn_runtime.synergy.gmr import GMR
 from ksyn_runtime.synergy.subspace import SynergySubspace
@@ -52,20 +50,9 @@ class TrainingSettings:
     n_phase: int = 50             # phase samples per demonstration fed to GMR
     seed: int = 0                 # GMR initialisation
     kmp_length_scale_s: float = 0.3   # RBF length scale of the model's KMPs: via-points bend ~±0.3 s
-    # default model only: the simulated demonstrations it is made from
-    demo_seed: int = 0
-    demos_per_object: int = 5
 
 
 DEFAULT_SETTINGS = TrainingSettings()
-
-#: The code the default model depends on; its source is part of the cache key.
-MODEL_SOURCES: tuple[str, ...] = (
-    "ksyn_runtime.synergy.training", "ksyn_runtime.synergy.model", "ksyn_runtime.synergy.kmp",
-    "ksyn_runtime.synergy.gmr", "ksyn_runtime.synergy.subspace", "ksyn_runtime.synergy.mapping",
-    "ksyn_runtime.hand_model", "ksyn_runtime.objects", "ksyn_sim.demos",
-)
-
 
 @dataclass(frozen=True)
 class Reference:
@@ -256,26 +243,6 @@ def grasp_primitives(demos: Sequence[Demonstration]) -> list[str]:
     return [p for p in by_primitive(demos) if p in GRASPS]
 
 
-# ------------------------------------------------------------------------------------------------
-# default demonstrations
-# ------------------------------------------------------------------------------------------------
-def default_demos(settings: TrainingSettings = DEFAULT_SETTINGS, objects: Sequence[str] = TRAINING_OBJECTS,
-                  progress: Callable[[str], None] | None = None) -> list[Demonstration]:
-    """Simulated demonstrations (``ksyn_sim.demos``) of ``objects`` for the default model.
-
-    The generator lives in the sim plugin; it is imported here only when the default model is
-    (re)built, and its absence is reported as a plugin error naming the way out.
-    """
-    try:
-        sim = importlib.import_module("ksyn_sim.demos")
-    except ImportError as exc:
-        raise PluginError("the default synergy model is trained on simulated demonstrations from the "
-                          "'sim' plugin (ksyn_sim.demos), which failed to import: "
-                          f"{exc}; install it or give the synergy backend a model= file", "sim") from exc
-    return sim.generate_demos(objects, per_object=settings.demos_per_object, seed=settings.demo_seed,
-                              progress=progress)
-
-
 def settings_dict(settings: TrainingSettings) -> dict:
     return asdict(settings)
 
@@ -338,30 +305,3 @@ def width_maps(model) -> dict[str, ViaPointMap]:
         out[name] = ViaPointMap(np.asarray(m["phases"], float), np.asarray(m["coef"], float),
                                 np.asarray(m["cov"], float), tuple(m["width_range"]))
     return out
-
-
-def default_model(progress: Callable[[str], None] | None = None,
-                  settings: TrainingSettings = DEFAULT_SETTINGS):
-    """The default INSPIRE model: trained on simulated demonstrations of the 24 training objects, cached.
-
-    The file is ``cache_dir()/<cache_key>.npz``; the key covers every training setting and the package
-    version, so a changed trainer never serves a stale model. A cached file that fails to load is
-    rebuilt. ``progress`` receives one-line messages while building.
-    """
-    from ksyn_runtime.errors import ModelFileError
-    from ksyn_runtime.paths import cache_dir, cache_key
-    from ksyn_runtime.synergy.model import SynergyModel
-
-    path = cache_dir() / f"{cache_key('synergy-model-inspire', settings_dict(settings), MODEL_SOURCES)}.npz"
-    if path.exists():
-        try:
-            return SynergyModel.load(path, hand="inspire")
-        except ModelFileError as exc:
-            if progress is not None:
-                progress(f"cached model unreadable ({exc}); rebuilding")
-    if progress is not None:
-        progress(f"building the default synergy model (cached at {path})")
-    demos = default_demos(settings, TRAINING_OBJECTS, progress)
-    model = train_model(demos, settings)
-    model.save(path)
-    return model

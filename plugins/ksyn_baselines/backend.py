@@ -1,7 +1,9 @@
 """Synergy backends of the two baselines (``manipulation``, ``complex``) for running tasks with them.
 
-They train on the default simulated demonstrations of the 24 training objects at ``connect()``
-(a second or so: PCA and averages) with ``n_components`` (default 2). A grasp plan replays the
+They train at ``connect()`` (a second or so: PCA and averages) with ``n_components`` (default 2),
+on the demonstration files ``demos`` (CSV files or folders, ``ksyn_runtime.synergy.demos``) or, without
+them, on the demonstrations of the 24 training objects a plugin provides for the cell
+(``ksyn_training_data``: the sim plugin's simulated demonstrator, for a simulated cell). A grasp plan replays the
 nearest-width training object; a manipulation plan with via-points goes through them in the
 baseline's own synergy space by minimum-jerk segments from ``start`` (the baselines have no
 movement primitive to adapt), and without via-points replays the primitive's trajectory of the
@@ -25,17 +27,27 @@ class BaselineSynergyBackend:
 
     method = "manipulation"
 
-    def __init__(self, n_components: int = 2, n_steps: int = 200, clock: Any = None, cell: Any = None,
-                 **_ignored: Any) -> None:
+    def __init__(self, n_components: int = 2, n_steps: int = 200, demos: str | list[str] | None = None,
+                 hand: str = "inspire", clock: Any = None, cell: Any = None, **_ignored: Any) -> None:
         self.n_components = int(n_components)
         self.n_steps = int(n_steps)
+        self.demos = [demos] if isinstance(demos, str) else list(demos or [])
+        self.hand = hand
+        self.cell = cell if isinstance(cell, dict) else None
         self.impl = None
 
     def connect(self) -> None:
         if self.impl is None:
-            from ksyn_runtime.synergy.training import default_demos
+            if self.demos:
+                from ksyn_runtime.synergy.demos import load_demos
 
-            self.impl = BASELINES[self.method](self.n_components).fit(default_demos())
+                demos = load_demos(self.demos)
+            else:
+                from ksyn_baselines.comparison import request_demos
+                from ksyn_runtime.objects import TRAINING_OBJECTS
+
+                demos = request_demos(TRAINING_OBJECTS, hand=self.hand, cell=self.cell)
+            self.impl = BASELINES[self.method](self.n_components).fit(demos)
 
     def disconnect(self) -> None:
         self.impl = None

@@ -2,8 +2,8 @@
 
 Registered under the entry point ``baselines`` of group ``ksyn``. It provides the synergy backends
 ``manipulation`` (manipulation synergies, the paper's ref. [16]) and ``complex`` (complex synergies,
-ref. [17]); the methods are explained in ``ksyn_baselines.methods``. ``ksyn bench synergies`` uses
-them for the comparison of the paper's Fig. 7.
+ref. [17]); the methods are explained in ``ksyn_baselines.methods``. It owns the comparison of the
+paper's Fig. 7 (``ksyn_baselines.comparison``) and registers ``ksyn bench synergies`` for it.
 """
 
 from __future__ import annotations
@@ -22,3 +22,10 @@ def ksyn_backends():
                     factory=lazy("ksyn_baselines.backend:ComplexSynergyBackend"),
                     description="complex synergies [17]: grasp synergies + corrective components (baseline)"),
     ]
+
+
+@hookimpl
+def ksyn_commands():
+    from ksyn_baselines.cli import COMMANDS
+
+    return COMMANDS

@@ -12,11 +12,11 @@ hand holds still.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 from ksyn_inspire import protocol as p
 from ksyn_inspire.registers import FEEDBACK_GROUPS, FEEDBACK_N_BYTES, REGISTERS
+from ksyn_runtime.bench.timing import rate_hz
 
 
 def cycle_bytes(legacy: bool = False, write: bool = True) -> tuple[int, int]:
@@ -31,16 +31,6 @@ def cycle_bytes(legacy: bool = False, write: bool = True) -> tuple[int, int]:
 def limit_hz(n_bytes: int, n_requests: int, baudrate: int, latency_s: float) -> float:
     """Iterations per second the wire allows: bytes at 10 bits each plus one latency per request."""
     return 1.0 / (p.wire_time_s(n_bytes, baudrate) + n_requests * latency_s)
-
-
-def _rate(step: Callable[[], Any], seconds: float) -> float:
-    step()                                          # warm-up, not counted
-    n = 0
-    t0 = time.perf_counter()
-    while (dt := time.perf_counter() - t0) < seconds:
-        step()
-        n += 1
-    return n / dt
 
 
 def _backend_rate(port: str, hand_id: int, baudrate: int, timeout_s: float, seconds: float) -> float:
@@ -84,9 +74,9 @@ def bench_hand(*, port: str | None = None, hand_id: int = 1, baudrate: int = 115
                 hand.set_angles(hand.read_state_legacy().angle)
 
             part = seconds / 4
-            state_hz = _rate(hand.read_state, part)
-            cycle_hz = _rate(cycle, part)
-            legacy_hz = _rate(legacy_cycle, part)
+            state_hz = rate_hz(hand.read_state, part)
+            cycle_hz = rate_hz(cycle, part)
+            legacy_hz = rate_hz(legacy_cycle, part)
             retries = hand.retried
         backend_hz = _backend_rate(port, hand_id, baudrate, timeout_s, part)
     finally:

@@ -1,9 +1,10 @@
-"""``ksyn sim ...`` commands of the simulated cell.
+"""``ksyn sim ...`` commands of the simulated cell, and ``ksyn bench perception``.
 
 Example::
 
     ksyn sim demos --out demos/ --seed 0 --per-object 5
     ksyn train synergies demos/train --out inspire.ksyn.npz
+    ksyn bench perception --json
 
 ``sim demos`` writes simulated teleoperation demonstrations (``ksyn_sim.demos``; not human data) of
 the paper's 24 training objects to ``OUT/train/`` and of its 6 test objects to ``OUT/test/``.
@@ -12,6 +13,8 @@ the paper's 24 training objects to ``OUT/train/`` and of its 6 test objects to `
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
@@ -49,7 +52,44 @@ def _run_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- bench perception ----------------------------------------------------------------------------
+def _configure_bench(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--repeat", type=int, default=35, metavar="N", help="timed ksyn detect runs (default 35)")
+    p.add_argument("--baseline-repeat", type=int, default=7, metavar="N",
+                   help="timed Open3D tutorial pipeline runs (default 7)")
+    p.add_argument("--warmup", type=int, default=3, metavar="N",
+                   help="untimed runs of each pipeline first (imports, caches, allocator; default 3 and 1)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed of the rendered frame")
+    p.add_argument("--model", metavar="M", help="recognition model (default: the cached default model)")
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from ksyn_runtime.perception.backend import load_classifier
+    from ksyn_sim.bench import BENCH_SCENE, bench_perception
+
+    if args.repeat < 1 or args.baseline_repeat < 1:
+        raise UserInputError("--repeat and --baseline-repeat must be >= 1")
+    classifier = load_classifier(args.model, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    doc = bench_perception(repeat=args.repeat, baseline_repeat=args.baseline_repeat, warmup=args.warmup,
+                           seed=args.seed, classifier=classifier)
+    details = doc.pop("_details")
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        k_med, b_med = doc["ksyn_ms_median"], doc["baseline_ms_median"]
+        print(f"scene {BENCH_SCENE} (640x480, seed {args.seed}): ksyn detect {k_med:.1f} ms median of "
+              f"{args.repeat}, Open3D tutorial pipeline {b_med:.1f} ms median of {args.baseline_repeat}: "
+              f"ratio {b_med / k_med:.1f}; same objects: {doc['same_objects']} "
+              f"({details['n_detections']} vs {details['n_clusters']})")
+        print("  stages (median ms): " + ", ".join(f"{k} {v:.1f}" for k, v in details["stages_ms"].items()))
+    return 0
+
+
 COMMANDS = [
     CommandSpec(path=("sim", "demos"), help="write simulated teleoperation demonstrations (CSV)",
                 description=__doc__, configure=_configure_demos, run=_run_demos),
+    CommandSpec(path=("bench", "perception"),
+                help="detect vs the Open3D tutorial pipeline on a rendered 640x480 frame",
+                configure=_configure_bench, run=_run_bench),
 ]

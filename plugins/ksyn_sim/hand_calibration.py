@@ -53,17 +53,11 @@ PAPER_TASKS: dict[str, PaperTask] = {
 def calibration_synergies() -> np.ndarray:
     """The trained model's synergy matrix E (6, 2), oriented so that increasing e closes the hand.
 
-    ``ksyn_runtime.synergy.training.default_model()`` when it is available, else the subspace fitted
-    the same way on the default simulated demonstrations.
+    The default synergy model of the simulated cell (`ksyn_sim.provide.default_synergy_model`).
     """
-    from ksyn_runtime.synergy import training
+    from ksyn_sim.provide import default_synergy_model
 
-    model_fn = getattr(training, "default_model", None)
-    if model_fn is not None:
-        E = np.asarray(model_fn().subspace.E, float)
-    else:
-        E = training.fit_subspace(training.default_demos(), 2).E
-    return hm.closing_oriented(E)
+    return hm.closing_oriented(np.asarray(default_synergy_model().subspace.E, float))
 
 
 def predicted_rise_n(E: np.ndarray, task: PaperTask, stiffness_n_per_m: float | None = None,

@@ -1,7 +1,9 @@
 """The simulated cell: rendered RGB-D camera, INSPIRE-like hand, kinematic arm, demonstrations.
 
 Registered under the entry point ``sim`` of group ``ksyn``, like any third-party plugin. With no
-hardware, ``tasks/cells/sim.yaml`` selects these backends.
+hardware, ``tasks/cells/sim.yaml`` selects these backends. The plugin also provides, for a simulated
+cell, the default perception and synergy models and their training data (`ksyn_sim.provide`), and
+the commands `ksyn sim demos` and `ksyn bench perception`.
 """
 
 from __future__ import annotations
@@ -27,3 +29,17 @@ def ksyn_commands():
     from ksyn_sim.cli import COMMANDS
 
     return COMMANDS
+
+
+@hookimpl
+def ksyn_default_model(kind, hand, cell, progress):
+    from ksyn_sim.provide import default_model
+
+    return default_model(kind, hand, cell, progress)
+
+
+@hookimpl
+def ksyn_training_data(kind, hand, cell, options):
+    from ksyn_sim.provide import training_data
+
+    return training_data(kind, hand, cell, options)

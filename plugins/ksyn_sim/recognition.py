@@ -1,4 +1,4 @@
-"""Training and evaluation data for object recognition: rendered instances of the object set.
+"""Recognition data rendered by the simulated camera, and the default perception model of a simulated cell.
 
 As the paper (Sec. III-B): each of the 24 training objects in 10 orientations, 240 instances. Each
 instance is the object alone on the table at a random position and yaw, rendered by the simulated
@@ -13,37 +13,37 @@ D435 (``ksyn_sim.camera``, with its depth and colour noise), and segmented in on
   (``_table_margin_m``), subsampled as ``detect`` subsamples. Only the pixels around the object
   are cast.
 
-Features are computed with the table plane, as ``detect`` does. Evaluation renders fresh
-instances: another seed, so other positions, orientations and noise. The renderer belongs to the
-``sim`` plugin; it is imported when data is made, not with this module.
+Features are computed with the table plane, as ``detect`` does. The core asks for this data through
+the `ksyn_training_data` hook (kind "perception") and fits or scores the model itself
+(`ksyn_runtime.perception.recognition`). `default_model_path` is the cached default model the plugin
+answers `ksyn_default_model` with (kind "perception"), trained on first use.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ksyn_runtime.errors import PluginError
+from ksyn_runtime.errors import ModelFileError
 from ksyn_runtime.objects import TRAINING_OBJECTS
 from ksyn_runtime.perception.classifier import Classifier
 from ksyn_runtime.perception.features import MIN_POINTS, N_FEATURES, compute_features
+from ksyn_runtime.perception.recognition import DEFAULT_C, SEGMENTATIONS, VIEWPOINTS, Dataset
+from ksyn_sim import camera
+from ksyn_sim import scene as scene_mod
 
-SEGMENTATIONS = ("ground-truth", "pipeline")
 #: Table pixels around the object in "pipeline" mode, so that the plane fit has enough of the table.
 PIPELINE_MARGIN_PX = 60
 #: Where on the table training objects stand (base frame, metres): the middle of the camera's view.
 X_RANGE_M = (0.32, 0.60)
 Y_RANGE_M = (-0.22, 0.22)
-#: Seed offset of evaluation data, so that it never repeats a training instance.
-EVAL_SEED_OFFSET = 1000
 #: Viewpoints: "fixed" is the shipped scenes' camera (0.78 m from the table centre, 45 degrees
 #: down); "random" draws a camera per instance around it, so that a cell whose camera sits a
 #: little differently still sees familiar objects: elevation, azimuth (about the table's +x
 #: side), distance and the look-at point's jitter below.
-VIEWPOINTS = ("random", "fixed")
 ELEVATION_DEG = (35.0, 60.0)
 AZIMUTH_DEG = (-25.0, 25.0)
 DISTANCE_M = (0.65, 0.95)
@@ -53,29 +53,18 @@ TABLE_CENTRE_M = (0.45, 0.0)
 
 def random_cam2base(rng: np.random.Generator) -> np.ndarray:
     """A camera pose drawn from the "random" viewpoint ranges, looking at the table's middle."""
-    _, scene_mod = _sim()
     el, az = np.radians(rng.uniform(*ELEVATION_DEG)), np.radians(rng.uniform(*AZIMUTH_DEG))
     target = np.array([TABLE_CENTRE_M[0], TABLE_CENTRE_M[1], 0.0])
     target[:2] += rng.uniform(-LOOK_AT_JITTER_M, LOOK_AT_JITTER_M, 2)
     direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     return scene_mod.cam2base_look_at(target + rng.uniform(*DISTANCE_M) * direction, target)
 
+
 #: The settings of the default model (also the key of its cache file).
-DEFAULT_TRAINING: dict[str, Any] = {"n_orientations": 10, "seed": 0, "C": 10.0, "segmentation": "pipeline",
+DEFAULT_TRAINING: dict[str, Any] = {"n_orientations": 10, "seed": 0, "C": DEFAULT_C, "segmentation": "pipeline",
                                     "viewpoints": "random", "data_version": 4}
 
 Progress = Callable[[str], None]
-
-
-@dataclass
-class Dataset:
-    """Feature vectors ``X`` (n, F), labels ``y`` and each instance's pose ``(x, y, yaw_rad)``."""
-
-    X: np.ndarray
-    y: list[str]
-    poses: list[tuple[float, float, float]]
-    n_points: list[int]
-    missed: list[str]          # instances segmentation did not find (pipeline mode), by object
 
 
 def table_plane_camera(cam2base: np.ndarray, table_z_m: float) -> np.ndarray:
@@ -86,15 +75,6 @@ def table_plane_camera(cam2base: np.ndarray, table_z_m: float) -> np.ndarray:
     point = R.T @ (np.array([0.0, 0.0, table_z_m]) - t)
     plane = np.append(n, -n @ point)
     return plane if plane[3] > 0 else -plane
-
-
-def _sim():
-    try:
-        from ksyn_sim import camera, scene
-    except ImportError as exc:
-        raise PluginError(f"recognition data is rendered by the 'sim' plugin (ksyn_sim), which failed to "
-                          f"import: {exc}", "sim") from exc
-    return camera, scene
 
 
 def _table_margin_m(table_heights: np.ndarray) -> float:
@@ -137,7 +117,6 @@ def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *,
     ``pipeline_features`` are the very features ``detect`` computed for that cluster. ``cam2base``:
     the camera pose (default: the shipped scenes' camera).
     """
-    camera, scene_mod = _sim()
     scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}], cam2base=cam2base)
     margin = PIPELINE_MARGIN_PX if pipeline else 6
     renderer = camera.SceneRenderer(scene, window=camera.object_window(scene, 0, margin_px=margin))
@@ -208,7 +187,6 @@ def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int 
         raise ValueError(f"unknown segmentation {segmentation!r}; use one of {', '.join(SEGMENTATIONS)}")
     if viewpoints not in VIEWPOINTS:
         raise ValueError(f"unknown viewpoints {viewpoints!r}; use one of {', '.join(VIEWPOINTS)}")
-    camera, scene_mod = _sim()
     rng = np.random.default_rng(seed)
     X, y, poses, counts, missed = [], [], [], [], []
     total = len(objects) * n_orientations
@@ -242,97 +220,55 @@ def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int 
     return Dataset(np.asarray(X).reshape(-1, N_FEATURES), y, poses, counts, missed)
 
 
-def train(*, n_orientations: int = 10, seed: int = 0, C: float = 10.0, objects: Sequence[str] = TRAINING_OBJECTS,
-          segmentation: str = "pipeline", viewpoints: str = "random",
-          progress: Progress | None = None) -> tuple[Classifier, Dataset]:
-    """Render the training set and fit the recognition model; returns the model and its data."""
-    # the pipeline may miss a thin object (the 10 mm phone against its table band): fall back
-    data = make_dataset(objects, n_orientations, seed, progress, segmentation, fallback=True, viewpoints=viewpoints)
-    if progress and data.missed:
-        progress(f"the pipeline missed {len(data.missed)} instances ({', '.join(sorted(set(data.missed)))}); "
-                 "using their ground-truth segments")
-    if progress:
-        progress(f"fitting the SVM on {len(data.y)} instances of {len(set(data.y))} objects")
-    meta = {"training": {"n_orientations": n_orientations, "seed": seed, "objects": list(objects),
-                         "segmentation": segmentation, "viewpoints": viewpoints, "missed": data.missed}}
-    return Classifier.fit(data.X, data.y, C=C, seed=seed, meta=meta), data
+# -- the default model -------------------------------------------------------------------------
+#: The code the default model depends on; its source is part of the cache key.
+MODEL_SOURCES: tuple[str, ...] = (
+    "ksyn_runtime.perception.classifier", "ksyn_runtime.perception.features",
+    "ksyn_runtime.perception.recognition", "ksyn_runtime.perception.pipeline",
+    "ksyn_runtime.perception.clustering", "ksyn_runtime.objects", "ksyn_sim.recognition", "ksyn_sim.camera",
+    "ksyn_sim.models", "ksyn_sim.scene",
+)
+
+
+def default_model_settings() -> dict[str, Any]:
+    """The settings of the cached default model (they key its file name)."""
+    from ksyn_runtime.perception.pipeline import PipelineParams
+
+    # the pipeline's settings shape the training clusters: a change of its defaults retrains
+    return {**DEFAULT_TRAINING, "n_features": N_FEATURES, "pipeline": PipelineParams().to_dict()}
+
+
+def default_model_path() -> Path:
+    """Where the default perception model is cached (`ksyn_runtime.paths.cache_dir()`)."""
+    from ksyn_runtime.paths import cache_dir, cache_key
+
+    return cache_dir() / f"{cache_key('perception-svm', default_model_settings(), MODEL_SOURCES)}.npz"
 
 
 def train_default(progress: Progress | None = None) -> tuple[Classifier, Dataset]:
-    """The default model (``DEFAULT_TRAINING``)."""
+    """Render the default training set (`DEFAULT_TRAINING`) and fit the model on it."""
+    from ksyn_runtime.perception.recognition import fit
+
     s = DEFAULT_TRAINING
-    return train(n_orientations=s["n_orientations"], seed=s["seed"], C=s["C"], segmentation=s["segmentation"],
-                 viewpoints=s["viewpoints"], progress=progress)
+    data = make_dataset(TRAINING_OBJECTS, s["n_orientations"], s["seed"], progress, s["segmentation"],
+                        fallback=True, viewpoints=s["viewpoints"])
+    meta = {"training": {"n_orientations": s["n_orientations"], "seed": s["seed"], "objects": list(TRAINING_OBJECTS),
+                         "segmentation": s["segmentation"], "viewpoints": s["viewpoints"], "missed": data.missed}}
+    return fit(data, C=s["C"], seed=s["seed"], meta=meta, progress=progress), data
 
 
-def evaluate(model: Classifier, *, n_orientations: int = 10, seed: int = EVAL_SEED_OFFSET,
-             objects: Sequence[str] | None = None, segmentation: str = "pipeline", viewpoints: str = "random",
-             progress: Progress | None = None) -> dict[str, Any]:
-    """Accuracy and the row-normalised confusion matrix of ``model`` on freshly rendered instances.
-
-    ``accuracy`` counts an "unknown" answer as wrong; ``top1_accuracy`` takes the most probable class
-    regardless of the unknown threshold; ``end_to_end_accuracy`` also counts the instances the
-    segmentation missed as wrong. ``confusion[i][j]``: the fraction of class i labelled j
-    (columns: ``classes`` then "unknown"). Instances the segmentation missed (pipeline mode) are
-    counted in ``missed`` and left out of the accuracy.
-    """
-    from ksyn_runtime.perception.classifier import UNKNOWN
-
-    objects = list(objects) if objects is not None else list(model.classes)
-    data = make_dataset(objects, n_orientations, seed, progress, segmentation, viewpoints=viewpoints)
-    if not data.y:
-        raise ValueError("evaluation found no instance to classify (segmentation missed every object)")
-    results = model.predict(data.X)
-    labels = [r[0] for r in results]
-    top1 = [model.classes[int(np.argmax([r[2][c] for c in model.classes]))] for r in results]
-    columns = list(model.classes) + [UNKNOWN]
-    col = {c: j for j, c in enumerate(columns)}
-    rows = list(objects)
-    counts = np.zeros((len(rows), len(columns)))
-    for truth, label in zip(data.y, labels, strict=True):
-        counts[rows.index(truth), col[label]] += 1
-    confusion = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
-    correct = np.array([t == p for t, p in zip(data.y, labels, strict=True)])
-    correct1 = np.array([t == p for t, p in zip(data.y, top1, strict=True)])
-    mistakes = [{"truth": t, "label": p, "score": round(r[1], 3)}
-                for t, p, r in zip(data.y, labels, results, strict=True) if t != p]
-    return {"accuracy": float(correct.mean()), "top1_accuracy": float(correct1.mean()), "n": len(data.y),
-            "unknown_rate": float(np.mean([p == UNKNOWN for p in labels])), "seed": seed,
-            "segmentation": segmentation, "viewpoints": viewpoints, "missed": len(data.missed), "missed_objects": sorted(set(data.missed)),
-            "n_orientations": n_orientations, "rows": rows, "columns": columns,
-            "confusion": confusion.round(4).tolist(),
-            # classes with no segmented instance (all missed) have no accuracy: None
-            "per_class_accuracy": {r: (float(confusion[i, col[r]]) if r in col else 0.0) if counts[i].sum() else None
-                                   for i, r in enumerate(rows)},
-            "end_to_end_accuracy": float(correct.sum() / (len(data.y) + len(data.missed))),
-            "mistakes": mistakes}
-
-
-def plot_confusion(result: dict[str, Any], path: str, title: str = "") -> None:
-    """Save the normalised confusion matrix of ``evaluate`` as a PNG (the paper's Fig. 9)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    M = np.asarray(result["confusion"])
-    cols = result["columns"]
-    rows = [r if result["per_class_accuracy"].get(r) is not None else f"{r} (not segmented)" for r in result["rows"]]
-    if not any(M[:, -1]):       # no "unknown" answers: drop the empty column
-        M, cols = M[:, :-1], cols[:-1]
-    fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3, 0.42 * len(rows) + 2.5))
-    im = ax.imshow(M, cmap="Blues", vmin=0.0, vmax=1.0)
-    ax.set_xticks(range(len(cols)), cols, rotation=90)
-    ax.set_yticks(range(len(rows)), rows)
-    ax.set_xlabel("predicted label")
-    ax.set_ylabel("true label")
-    for i in range(M.shape[0]):
-        for j in range(M.shape[1]):
-            if M[i, j] > 0:
-                ax.text(j, i, f"{M[i, j]:.1f}".lstrip("0") if M[i, j] < 1 else "1",
-                        ha="center", va="center", fontsize=6, color="white" if M[i, j] > 0.5 else "black")
-    ax.set_title(title or f"Normalised confusion matrix, accuracy {result['accuracy']:.1%} (n = {result['n']})")
-    fig.colorbar(im, ax=ax, fraction=0.03)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+def ensure_default_model(progress: Progress | None = None) -> Path:
+    """The default model's path, training it first (20..40 s on 2 cores) when it is not cached."""
+    path = default_model_path()
+    if path.is_file():
+        try:
+            Classifier.load(path)
+            return path
+        except ModelFileError:
+            if progress:
+                progress(f"cached perception model {path} is unreadable; retraining")
+    if progress:
+        progress(f"training the default perception model into {path} (first use only)")
+    clf, _ = train_default(progress=progress)
+    clf.save(path)
+    return path

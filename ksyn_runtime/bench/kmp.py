@@ -23,11 +23,11 @@ small solves several times slower). Each fast result is checked against its naiv
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from ksyn_runtime.bench.timing import median_s
 from ksyn_runtime.synergy.kmp import KMP
 
 #: Budgets of issue 2 (units in the key names).
@@ -51,15 +51,6 @@ def _reference(dim: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarr
     a = rng.normal(scale=0.05, size=(N_POINTS, dim, dim))
     cov = a @ np.swapaxes(a, 1, 2) + 1e-3 * np.eye(dim)
     return t, mean, cov
-
-
-def _median_s(fn: Callable[[], Any], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 class _NaiveKMP:
@@ -138,9 +129,9 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
 
     # ---- 3 s at 1 kHz, vectorised ---------------------------------------------------------------
     t1k = np.linspace(0.0, DURATION_S, 3000)
-    out["traj_1khz_ms"] = _median_s(lambda: kmp.predict_mean(t1k) @ E.T + theta0, repeats) * 1e3
+    out["traj_1khz_ms"] = median_s(lambda: kmp.predict_mean(t1k) @ E.T + theta0, repeats) * 1e3
     w = naive.weights()
-    out["naive_traj_1khz_ms"] = _median_s(
+    out["naive_traj_1khz_ms"] = median_s(
         lambda: np.array([E @ naive.mean(x, w) + theta0 for x in t1k]), max(1, repeats // 10)) * 1e3
     out["traj_1khz_ratio"] = out["naive_traj_1khz_ms"] / out["traj_1khz_ms"]
     out["traj_1khz_max_abs_diff"] = float(np.max(np.abs(
@@ -148,7 +139,7 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
 
     # ---- 300 queries with covariances, from a fresh fit ------------------------------------------
     t100 = np.linspace(0.0, DURATION_S, 300)
-    out["traj_cov_100hz_ms"] = _median_s(
+    out["traj_cov_100hz_ms"] = median_s(
         lambda: KMP(LENGTH_SCALE, LAM, LAM_COV).fit(t, mean, cov).predict(t100), repeats) * 1e3
 
     def naive_cov() -> np.ndarray:
@@ -156,7 +147,7 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
         wn = naive.weights()
         return np.array([naive.cov(x, inv) for x in t100]), np.array([naive.mean(x, wn) for x in t100])
 
-    out["naive_traj_cov_100hz_ms"] = _median_s(naive_cov, max(1, repeats // 10)) * 1e3
+    out["naive_traj_cov_100hz_ms"] = median_s(naive_cov, max(1, repeats // 10)) * 1e3
     out["traj_cov_100hz_ratio"] = out["naive_traj_cov_100hz_ms"] / out["traj_cov_100hz_ms"]
     c_fast = kmp.predict(t100[::30])[1]
     c_naive = naive_cov()[0][::30]
@@ -172,8 +163,8 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
     def adapt() -> np.ndarray:
         return base.copy().add_via_points(vias).predict_mean(t100)
 
-    out["adapt_ms"] = _median_s(adapt, repeats) * 1e3
-    out["adapt_cov_ms"] = _median_s(lambda: base.copy().add_via_points(vias).predict(t100),
+    out["adapt_ms"] = median_s(adapt, repeats) * 1e3
+    out["adapt_cov_ms"] = median_s(lambda: base.copy().add_via_points(vias).predict(t100),
                                     max(3, repeats // 4)) * 1e3
     adapted = base.copy().add_via_points(vias)
     naive_d = _NaiveKMP(adapted)
@@ -182,7 +173,7 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
         wn = naive_d.weights()
         return np.array([naive_d.mean(x, wn) for x in t100])
 
-    out["naive_adapt_ms"] = _median_s(naive_adapt, max(1, repeats // 10)) * 1e3
+    out["naive_adapt_ms"] = median_s(naive_adapt, max(1, repeats // 10)) * 1e3
     out["adapt_ratio"] = out["naive_adapt_ms"] / out["adapt_ms"]
     out["adapt_max_abs_diff"] = float(np.max(np.abs(adapt() - naive_adapt())))
 

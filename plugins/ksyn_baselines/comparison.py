@@ -4,7 +4,8 @@ Protocol (``compare``):
 
 * **Data.** Every method is trained on the demonstrations of the 24 training objects (Fig. 3) and
   tested on demonstrations of the 6 test objects (Fig. 8), recorded in another session (another
-  seed of the simulated demonstrator, ``ksyn_sim.demos``: simulated, not human data).
+  seed). They come from the plugin that provides demonstrations (`ksyn_training_data`, kind
+  "synergy"): the sim plugin's simulated demonstrator, simulated, not human data.
 * **Tasks.** A precision grasp and a rotation, as in the paper. The ground truth is the
   demonstrator's hand configurations: each test demonstration resampled at ``n_phase`` evenly spaced
   phases u ∈ [0, 1] (so demonstrations of different durations line up); each row is one test
@@ -41,9 +42,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
+from ksyn_baselines.methods import ComplexSynergies, ManipulationSynergies, split_components
+from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import SynergyTrajectory
 from ksyn_runtime.objects import TEST_OBJECTS, TRAINING_OBJECTS, get_object
 from ksyn_runtime.synergy.demos import Demonstration, joint_limits
@@ -124,9 +128,7 @@ class KernelizedEq7(KernelizedSynergies):
 
 
 def method_factories() -> dict[str, Callable[[int], object]]:
-    """Name → ``factory(n_components)`` of each compared method (the baselines from their plugin)."""
-    from ksyn_baselines.methods import ComplexSynergies, ManipulationSynergies
-
+    """Name → ``factory(n_components)`` of each compared method."""
     return {"kernelized": KernelizedSynergies, "manipulation": ManipulationSynergies,
             "complex": ComplexSynergies, "kernelized_eq7": KernelizedEq7}
 
@@ -134,8 +136,6 @@ def method_factories() -> dict[str, Callable[[int], object]]:
 def effective_components(method: str, n: int, n_joints: int) -> int:
     """Components a method really uses for ``n`` requested (see the module docstring)."""
     if method == "complex":
-        from ksyn_baselines.methods import split_components
-
         return sum(split_components(n, n_joints))
     return min(n, n_joints)
 
@@ -305,17 +305,32 @@ def _summary(result: dict) -> dict:
 
 
 def default_comparison_demos(per_object: int = 5, train_seed: int = 0, test_seed: int = 1,
-                             progress: Callable[[str], None] | None = None
-                             ) -> tuple[list[Demonstration], list[Demonstration]]:
-    """Simulated demonstrations: the 24 training objects (seed ``train_seed``), the 6 test objects
-    (seed ``test_seed``, a different session)."""
-    from ksyn_runtime.synergy.training import default_demos
+                             progress: Callable[[str], None] | None = None, hand: str = "inspire",
+                             registry: Any = None) -> tuple[list[Demonstration], list[Demonstration]]:
+    """Demonstrations a plugin provides: the 24 training objects (seed `train_seed`), the 6 test
+    objects (seed `test_seed`, a different session)."""
+    return (request_demos(TRAINING_OBJECTS, per_object, train_seed, progress, hand, registry=registry),
+            request_demos(TEST_OBJECTS, per_object, test_seed, progress, hand, registry=registry))
 
-    train = default_demos(TrainingSettings(demo_seed=train_seed, demos_per_object=per_object),
-                          TRAINING_OBJECTS, progress)
-    test = default_demos(TrainingSettings(demo_seed=test_seed, demos_per_object=per_object),
-                         TEST_OBJECTS, progress)
-    return train, test
+
+def request_demos(objects: Sequence[str], per_object: int = 5, seed: int = 0,
+                  progress: Callable[[str], None] | None = None, hand: str = "inspire",
+                  cell: dict[str, Any] | None = None, registry: Any = None) -> list[Demonstration]:
+    """Demonstrations of `objects` for `hand` from the first plugin that provides them.
+
+    Raises `UserInputError` when none does (the sim plugin absent, or a cell of real hardware).
+    """
+    if registry is None:
+        from ksyn_runtime.registry import default_registry
+
+        registry = default_registry()
+    demos = registry.training_data("synergy", hand, cell, objects=list(objects), per_object=per_object,
+                                   seed=seed, progress=progress)
+    if demos is None:
+        raise UserInputError(f"no plugin provides demonstrations of hand {hand!r} here (the 'sim' plugin's "
+                             "demonstrator does, for a simulated cell); record some and pass them with "
+                             "demos: [DIR] (see 'ksyn sim demos')")
+    return list(demos)
 
 
 def format_table(result: dict) -> str:

@@ -1,5 +1,6 @@
-"""``ksyn bench tree``: what ksyn's task tree costs per tick against a bare py_trees tree of its shape.
+"""Tree benchmark (``ksyn bench tree``): what ksyn's task tree costs per tick against a bare py_trees tree.
 
+Example:
     ksyn bench tree                 # mount_bulb, text report
     ksyn bench tree --json          # one JSON line: ksyn_tick_us, bare_tick_us, ratio, goal, ok
 
@@ -21,24 +22,13 @@ per-tick work (snapshot for the bus, live progress) is reported apart.
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 from typing import Any
 
-from ksyn_runtime.hookspecs import CommandSpec
-
 GOAL_RATIO = 1.5
 DEFAULT_TASK = Path(__file__).resolve().parents[2] / "tasks" / "mount_bulb.yaml"
-
-
-def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", default=str(DEFAULT_TASK), help="task file (default tasks/mount_bulb.yaml)")
-    p.add_argument("--cycles", type=int, default=1, help="task cycles per round (default 1)")
-    p.add_argument("--rounds", type=int, default=40, help="rounds, alternating the two trees (default 40)")
-    p.add_argument("--json", action="store_true", help="print one JSON line")
 
 
 def _cycle_profile(tree: Any, cell: Any, period_s: float) -> tuple[dict[Any, int], int]:
@@ -133,28 +123,3 @@ def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: fl
             "ratio": round(k / b, 3), "goal": GOAL_RATIO, "ok": k / b <= GOAL_RATIO,
             "runner_snapshot_us": round(runner_us, 2),
             "median_ratio": round(k / b, 3), "min_ratio": round(min(ksyn_us) / min(bare_us), 3)}
-
-
-def _run(args: argparse.Namespace) -> int:
-    from ksyn_runtime.errors import UserInputError
-
-    if args.cycles < 1 or args.rounds < 1:
-        raise UserInputError("--cycles and --rounds must be >= 1")
-    r = bench(args.task, args.cycles, args.rounds)
-    if args.json:
-        print(json.dumps(r))
-    else:
-        print(f"{r['task']}: {r['nodes']} nodes, {r['ticks_per_cycle']} ticks per task cycle, "
-              f"{r['ticks']} ticks per tree")
-        print(f"  ksyn tree (fake instant clients): {r['ksyn_tick_us']:8.2f} us/tick")
-        print(f"  bare py_trees tree, same shape:   {r['bare_tick_us']:8.2f} us/tick")
-        print(f"  ratio of medians {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}; "
-              f"ratio of best rounds {r['min_ratio']:.2f}")
-        print(f"  runner per tick (snapshot + progress, not in the ratio): {r['runner_snapshot_us']:.2f} us")
-    return 0
-
-
-COMMANDS: list[CommandSpec] = [
-    CommandSpec(path=("bench", "tree"), help="task tree tick cost vs a bare py_trees tree",
-                configure=_configure, run=_run, description=__doc__.split("\n\n")[0]),
-]

@@ -1,0 +1,100 @@
+"""``ksyn bench kmp``, ``ksyn bench tree`` and ``ksyn bench bus``: the core's benchmarks.
+
+Examples:
+    ksyn bench kmp [--json] [--check]     # KMP query/adaptation vs a naive implementation
+    ksyn bench tree [--json]              # task tree tick cost vs a bare py_trees tree
+    ksyn bench bus [--repeat N] [--json]  # codec and query round trips vs in-process baselines
+
+The measuring lives in ``ksyn_runtime.bench`` (one module per benchmark, one timing helper); this
+module only parses and prints. Benchmarks that need a plugin are registered by that plugin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.hookspecs import CommandSpec
+
+
+# ---- bench kmp -----------------------------------------------------------------------------------
+def _configure_kmp(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--repeats", type=int, default=20, help="runs per figure (median taken; default 20)")
+    parser.add_argument("--blas-threads", type=int, default=1,
+                        help="BLAS threads while measuring (default 1; 0 = library default)")
+    parser.add_argument("--check", action="store_true", help="exit 1 if any budget is missed")
+
+
+def _run_kmp(args: argparse.Namespace) -> int:
+    if args.repeats < 1:
+        raise UserInputError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.blas_threads < 0:
+        raise UserInputError(f"--blas-threads must be >= 0, got {args.blas_threads}")
+    from ksyn_runtime.bench.kmp import format_report, run_kmp_bench
+
+    result = run_kmp_bench(repeats=args.repeats, blas_threads=args.blas_threads or None)
+    print(json.dumps(result, indent=2) if args.json else format_report(result))
+    return 1 if args.check and not result["all_ok"] else 0
+
+
+# ---- bench tree ----------------------------------------------------------------------------------
+def _configure_tree(p: argparse.ArgumentParser) -> None:
+    from ksyn_runtime.bench.tree import DEFAULT_TASK
+
+    p.add_argument("--task", default=str(DEFAULT_TASK), help="task file (default tasks/mount_bulb.yaml)")
+    p.add_argument("--cycles", type=int, default=1, help="task cycles per round (default 1)")
+    p.add_argument("--rounds", type=int, default=40, help="rounds, alternating the two trees (default 40)")
+    p.add_argument("--json", action="store_true", help="print one JSON line")
+
+
+def _run_tree(args: argparse.Namespace) -> int:
+    from ksyn_runtime.bench.tree import GOAL_RATIO, bench
+
+    if args.cycles < 1 or args.rounds < 1:
+        raise UserInputError("--cycles and --rounds must be >= 1")
+    r = bench(args.task, args.cycles, args.rounds)
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print(f"{r['task']}: {r['nodes']} nodes, {r['ticks_per_cycle']} ticks per task cycle, "
+              f"{r['ticks']} ticks per tree")
+        print(f"  ksyn tree (fake instant clients): {r['ksyn_tick_us']:8.2f} us/tick")
+        print(f"  bare py_trees tree, same shape:   {r['bare_tick_us']:8.2f} us/tick")
+        print(f"  ratio of medians {r['ratio']:.2f} (goal <= {GOAL_RATIO}): {'ok' if r['ok'] else 'OVER GOAL'}; "
+              f"ratio of best rounds {r['min_ratio']:.2f}")
+        print(f"  runner per tick (snapshot + progress, not in the ratio): {r['runner_snapshot_us']:.2f} us")
+    return 0
+
+
+# ---- bench bus -----------------------------------------------------------------------------------
+def _configure_bus(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--repeat", type=int, default=50, metavar="N", help="repetitions (default 50)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _run_bus(args: argparse.Namespace) -> int:
+    from ksyn_runtime.bench.bus import run_bus_bench
+
+    if args.repeat < 3:
+        raise UserInputError(f"--repeat must be >= 3, got {args.repeat}")
+    out = run_bus_bench(args.repeat)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"codec: 640x480 cloud encode+decode {out['codec_cloud_ms']:.2f} ms vs memcpy "
+              f"{out['memcpy_cloud_ms']:.2f} ms: ratio {out['codec_ratio']:.2f}")
+        print(f"query: zenoh round trip {out['query_rtt_us']:.0f} us vs queue+thread "
+              f"{out['queue_rtt_us']:.0f} us: ratio {out['query_ratio']:.2f}")
+    return 0
+
+
+COMMANDS = [
+    CommandSpec(path=("bench", "kmp"), help="KMP query/adaptation speed vs a naive implementation",
+                configure=_configure_kmp, run=_run_kmp, description=__doc__.split("\n\n")[0]),
+    CommandSpec(path=("bench", "tree"), help="task tree tick cost vs a bare py_trees tree",
+                configure=_configure_tree, run=_run_tree, description=__doc__.split("\n\n")[0]),
+    CommandSpec(path=("bench", "bus"), help="codec and query round-trip costs vs in-process baselines",
+                configure=_configure_bus, run=_run_bus, description=__doc__.split("\n\n")[0]),
+]

@@ -1,0 +1,119 @@
+"""What the sim plugin provides on request: default models and training data of a simulated cell.
+
+The core asks through the providing hooks (`ksyn_default_model`, `ksyn_training_data`); this module
+answers them. The plugin answers only for a simulated cell, one in which at least one backend
+(sensor, hand or arm) is the sim plugin's, or outside a cell (a CLI command such as
+`ksyn bench synergies`): a cell made wholly of real hardware never gets a model trained on
+simulated data behind its back. Its owner trains one (`ksyn train perception`,
+`ksyn train synergies`) and names it in the cell file.
+
+- perception: the recognition SVM trained on rendered instances of the 24 training objects
+  (`ksyn_sim.recognition`), cached;
+- synergy: the kernelized synergy model of the INSPIRE hand trained on simulated demonstrations
+  of the 24 training objects (`ksyn_sim.demos`: a simulator, not human data), cached under
+  `ksyn_runtime.paths.cache_dir()` and keyed by every training setting and the code that makes it,
+  so `ksyn run` works on a fresh machine without a manual training step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from typing import Any
+
+from ksyn_runtime.objects import TRAINING_OBJECTS
+from ksyn_runtime.synergy.training import DEFAULT_SETTINGS, TrainingSettings
+
+#: The backend kinds whose sim backend makes a cell "simulated".
+SIM_KINDS = ("sensor", "hand", "arm")
+#: Hands the simulated demonstrator knows (`ksyn_sim.demos`).
+DEMO_HANDS = ("inspire",)
+#: The simulated demonstrations of the default synergy model.
+DEMO_SEED = 0
+DEMOS_PER_OBJECT = 5
+
+#: The code the default synergy model depends on; its source is part of the cache key.
+SYNERGY_SOURCES: tuple[str, ...] = (
+    "ksyn_runtime.synergy.training", "ksyn_runtime.synergy.model", "ksyn_runtime.synergy.kmp",
+    "ksyn_runtime.synergy.gmr", "ksyn_runtime.synergy.subspace", "ksyn_runtime.synergy.mapping",
+    "ksyn_runtime.hand_model", "ksyn_runtime.objects", "ksyn_sim.demos", "ksyn_sim.provide",
+)
+
+Progress = Callable[[str], None]
+
+
+def simulated(cell: dict[str, Any] | None) -> bool:
+    """True for no cell (a CLI command) or a cell with at least one backend of the sim plugin."""
+    if cell is None:
+        return True
+    return any(isinstance(cell.get(k), dict) and cell[k].get("plugin") == "sim" for k in SIM_KINDS)
+
+
+def default_model(kind: str, hand: str | None, cell: dict[str, Any] | None, progress: Progress | None) -> Any:
+    """The answer to `ksyn_default_model`: a model, a model path, or None."""
+    if not simulated(cell):
+        return None
+    if kind == "perception":
+        from ksyn_sim.recognition import ensure_default_model
+
+        return ensure_default_model(progress)
+    if kind == "synergy" and hand in DEMO_HANDS:
+        return default_synergy_model(progress, hand=hand)
+    return None
+
+
+def training_data(kind: str, hand: str | None, cell: dict[str, Any] | None, options: dict[str, Any]) -> Any:
+    """The answer to `ksyn_training_data`: demonstrations or a rendered recognition `Dataset`, or None."""
+    if not simulated(cell):
+        return None
+    objects = options.get("objects")
+    progress = options.get("progress")
+    if kind == "synergy" and hand in DEMO_HANDS:
+        return demos(objects if objects is not None else TRAINING_OBJECTS,
+                     per_object=int(options.get("per_object", DEMOS_PER_OBJECT)),
+                     seed=int(options.get("seed", DEMO_SEED)), progress=progress)
+    if kind == "perception":
+        from ksyn_sim.recognition import make_dataset
+
+        return make_dataset(objects if objects is not None else TRAINING_OBJECTS,
+                            int(options.get("n_orientations", 10)), int(options.get("seed", 0)), progress,
+                            options.get("segmentation", "pipeline"), fallback=bool(options.get("fallback", False)),
+                            viewpoints=options.get("viewpoints", "random"))
+    return None
+
+
+def demos(objects: Sequence[str] = TRAINING_OBJECTS, *, per_object: int = DEMOS_PER_OBJECT, seed: int = DEMO_SEED,
+          progress: Progress | None = None) -> list:
+    """Simulated demonstrations (`ksyn_sim.demos`) of `objects`."""
+    from ksyn_sim.demos import generate_demos
+
+    return generate_demos(objects, per_object=per_object, seed=seed, progress=progress)
+
+
+def default_synergy_model(progress: Progress | None = None, settings: TrainingSettings = DEFAULT_SETTINGS, *,
+                          hand: str = "inspire", per_object: int = DEMOS_PER_OBJECT, seed: int = DEMO_SEED):
+    """The default model of `hand`: trained on simulated demonstrations of the 24 training objects, cached.
+
+    The file is `cache_dir()/<cache_key>.npz`; the key covers every training setting, the
+    demonstrations' settings, the package version and the source of `SYNERGY_SOURCES`, so a changed
+    trainer never serves a stale model. A cached file that fails to load is rebuilt. `progress`
+    receives one-line messages while building.
+    """
+    from ksyn_runtime.errors import ModelFileError
+    from ksyn_runtime.paths import cache_dir, cache_key
+    from ksyn_runtime.synergy.model import SynergyModel
+    from ksyn_runtime.synergy.training import train_model
+
+    key_settings = {**asdict(settings), "demo_seed": seed, "demos_per_object": per_object}
+    path = cache_dir() / f"{cache_key(f'synergy-model-{hand}', key_settings, SYNERGY_SOURCES)}.npz"
+    if path.exists():
+        try:
+            return SynergyModel.load(path, hand=hand)
+        except ModelFileError as exc:
+            if progress is not None:
+                progress(f"cached model unreadable ({exc}); rebuilding")
+    if progress is not None:
+        progress(f"building the default synergy model (cached at {path})")
+    model = train_model(demos(TRAINING_OBJECTS, per_object=per_object, seed=seed, progress=progress), settings)
+    model.save(path)
+    return model
