@@ -183,6 +183,10 @@ def test_sim_plugin_gives_a_real_cell_no_default_model():
     assert reg.default_model("synergy", "inspire", _REAL_CELL) is None
     assert reg.training_data("synergy", "inspire", _REAL_CELL, objects=["bulb"], per_object=2) is None
     assert reg.default_model("synergy", "allegro", _CELL) is None          # a hand it has no demonstrator for
+    from ksyn_sim.provide import simulated
+
+    assert simulated(None) and simulated({}) and simulated({**_REAL_CELL, "arm": {"plugin": "sim"}})
+    assert not simulated(_REAL_CELL)
     demos = reg.training_data("synergy", "inspire", _CELL, objects=["bulb"], per_object=2, seed=3)
     assert len(demos) == 2 * 5 and {d.object for d in demos} == {"bulb"}   # own + precision grasp, 3 manipulations
     with pytest.raises(ValueError, match="unknown model kind 'hand'"):

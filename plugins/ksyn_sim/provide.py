@@ -4,7 +4,7 @@ The core asks through the providing hooks (`ksyn_default_model`, `ksyn_training_
 answers them. The plugin answers only for a simulated cell, one in which at least one backend
 (sensor, hand or arm) is the sim plugin's, or outside a cell (a CLI command such as
 `ksyn bench synergies`): a cell made wholly of real hardware never gets a model trained on
-simulated data behind its back. Its owner trains one (`ksyn train perception`,
+simulated data behind its back (`simulated`). Its owner trains one (`ksyn train perception`,
 `ksyn train synergies`) and names it in the cell file.
 
 - perception: the recognition SVM trained on rendered instances of the 24 training objects
@@ -43,10 +43,15 @@ Progress = Callable[[str], None]
 
 
 def simulated(cell: dict[str, Any] | None) -> bool:
-    """True for no cell (a CLI command) or a cell with at least one backend of the sim plugin."""
+    """True unless `cell` names its sensor, hand and arm backends and none of them is the sim plugin's.
+
+    No cell (a CLI command) or a cell dict without backend sections (a test's `cell={}`) counts as
+    simulated.
+    """
     if cell is None:
         return True
-    return any(isinstance(cell.get(k), dict) and cell[k].get("plugin") == "sim" for k in SIM_KINDS)
+    plugins = [cell[k].get("plugin") for k in SIM_KINDS if isinstance(cell.get(k), dict)]
+    return not plugins or "sim" in plugins
 
 
 def default_model(kind: str, hand: str | None, cell: dict[str, Any] | None, progress: Progress | None) -> Any:
