@@ -142,3 +142,14 @@ def test_compare_runs_every_method(train, test_demos, tmp_path):
     plot(r, str(tmp_path / "fig.png"))
     assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"
     assert effective_components("manipulation", 8, 6) == 6
+
+
+def test_baseline_backend_trains_on_demonstration_files(train, tmp_path):
+    """With demos=, a baseline backend trains on those files and asks no plugin for data."""
+    from ksyn_sim.demos import write_demos
+
+    write_demos(tmp_path, train)
+    b = ManipulationSynergyBackend(n_components=2, demos=str(tmp_path), cell={"name": "real"})
+    b.connect()
+    assert b.impl is not None
+    assert b.plan_grasp({"primitive": "precision", "extent_m": [0.06, 0.06, 0.08]}).E.shape == (6, 2)

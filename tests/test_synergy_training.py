@@ -168,3 +168,40 @@ def test_width_from_extent():
     assert width_from_extent([0.07, 0.045, 0.18]) == pytest.approx(0.045)
     with pytest.raises(UserInputError, match="3 positive side lengths"):
         width_from_extent([0.07, -1, 0.1])
+
+
+def _registry_with(monkeypatch, answer):
+    """The process registry replaced by one holding only a test plugin whose default model is `answer`."""
+    import types
+
+    from ksyn_runtime import hookimpl, registry
+
+    asked = []
+    fake = types.ModuleType("fake_models")
+
+    @hookimpl
+    def ksyn_default_model(kind, hand, cell, progress):
+        asked.append((kind, hand))
+        return answer if kind == "synergy" else None
+
+    fake.ksyn_default_model = ksyn_default_model
+    monkeypatch.setattr(registry, "_default", registry.get_plugin_manager([("fake", fake)], autoload=False))
+    return asked
+
+
+def test_backend_takes_the_default_model_a_plugin_provides(model, tmp_path, monkeypatch):
+    """Without model=, the backend asks the plugins for its hand's model: a path is loaded, a model
+    for another hand refused, no answer names `ksyn train synergies`."""
+    path = model.save(tmp_path / "provided.npz")
+    asked = _registry_with(monkeypatch, str(path))
+    backend = KernelizedSynergyBackend(cell={"name": "c"})
+    backend.connect()
+    assert asked == [("synergy", "inspire")]
+    np.testing.assert_array_equal(backend.model.E, model.E)
+    other = SynergyModel(model.subspace, list(model.primitives.values()), hand="allegro")
+    _registry_with(monkeypatch, other)
+    with pytest.raises(ModelFileError, match="for hand 'allegro', not 'inspire'"):
+        KernelizedSynergyBackend(cell={"name": "c"}).connect()
+    _registry_with(monkeypatch, None)
+    with pytest.raises(UserInputError, match=r"ksyn train synergies DEMOS --out models/inspire\.ksyn\.npz"):
+        KernelizedSynergyBackend(cell={"name": "c"}).connect()

@@ -46,7 +46,9 @@ class BaselineSynergyBackend:
                 from ksyn_baselines.comparison import request_demos
                 from ksyn_runtime.objects import TRAINING_OBJECTS
 
-                demos = request_demos(TRAINING_OBJECTS, hand=self.hand, cell=self.cell)
+                demos = request_demos(TRAINING_OBJECTS, hand=self.hand, cell=self.cell,
+                                      hint=f"; or give the {self.method} synergy backend recorded "
+                                           "demonstrations: demos: [DIR]")
             self.impl = BASELINES[self.method](self.n_components).fit(demos)
 
     def disconnect(self) -> None:

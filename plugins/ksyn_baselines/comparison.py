@@ -315,10 +315,11 @@ def default_comparison_demos(per_object: int = 5, train_seed: int = 0, test_seed
 
 def request_demos(objects: Sequence[str], per_object: int = 5, seed: int = 0,
                   progress: Callable[[str], None] | None = None, hand: str = "inspire",
-                  cell: dict[str, Any] | None = None, registry: Any = None) -> list[Demonstration]:
+                  cell: dict[str, Any] | None = None, registry: Any = None, hint: str = "") -> list[Demonstration]:
     """Demonstrations of `objects` for `hand` from the first plugin that provides them.
 
-    Raises `UserInputError` when none does (the sim plugin absent, or a cell of real hardware).
+    Raises `UserInputError` when none does (the sim plugin absent, or a cell of real hardware);
+    `hint` is added to its message.
     """
     if registry is None:
         from ksyn_runtime.registry import default_registry
@@ -327,9 +328,10 @@ def request_demos(objects: Sequence[str], per_object: int = 5, seed: int = 0,
     demos = registry.training_data("synergy", hand, cell, objects=list(objects), per_object=per_object,
                                    seed=seed, progress=progress)
     if demos is None:
-        raise UserInputError(f"no plugin provides demonstrations of hand {hand!r} here (the 'sim' plugin's "
-                             "demonstrator does, for a simulated cell); record some and pass them with "
-                             "demos: [DIR] (see 'ksyn sim demos')")
+        where = "on this cell" if cell is not None else "here"
+        raise UserInputError(f"no plugin provides demonstrations of hand {hand!r} {where} (the 'sim' plugin's "
+                             "simulated demonstrator does, for a simulated cell: is it installed and not blocked "
+                             f"by KSYN_DISABLE_PLUGINS?){hint}")
     return list(demos)
 
 
