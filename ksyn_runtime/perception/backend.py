@@ -38,8 +38,9 @@ __all__ = ["BACKENDS", "KsynPerception", "load_classifier"]
 
 
 #: What to do when no recognition model is configured and no plugin provides one.
-NO_MODEL_HINT = ("make one with 'ksyn train perception --out models/perception.npz' and set "
-                 "perception.params.model to it (or 'none': no recognition, every label 'unknown')")
+NO_MODEL_HINT = ("make one with 'ksyn train perception --out models/perception.npz' and name it "
+                 "(perception.params.model in the cell file, --model on the command line; 'none': no "
+                 "recognition, every label 'unknown')")
 
 
 def load_classifier(model: str | None, progress=None, cell: dict[str, Any] | None = None,
@@ -61,8 +62,9 @@ def load_classifier(model: str | None, progress=None, cell: dict[str, Any] | Non
         registry = default_registry()
     found = registry.default_model("perception", None, cell, progress)
     if found is None:
+        where = " for this cell" if cell is not None else ""
         raise UserInputError(f"perception ksyn: no recognition model given and no plugin provides a default "
-                             f"one for this cell; {NO_MODEL_HINT}")
+                             f"one{where}; {NO_MODEL_HINT}")
     return Classifier.load(found) if isinstance(found, str | os.PathLike) else found
 
 
