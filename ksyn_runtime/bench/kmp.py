@@ -22,12 +22,11 @@ small solves several times slower). Each fast result is checked against its naiv
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
 
-from ksyn_runtime.bench.timing import median_s
+from ksyn_runtime.bench.timing import Stopwatch, median_s
 from ksyn_runtime.synergy.kmp import KMP
 
 #: Budgets of issue 2 (units in the key names).
@@ -110,18 +109,18 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
     batch = 50
     per_call = []
     for b in range(max(40, 10 * repeats)):
-        t0 = time.perf_counter()
-        for i in range(batch):
-            e = kmp.predict_mean(queries[(b + i) & 63])
-            E @ e + theta0
-        per_call.append((time.perf_counter() - t0) / batch)
+        with Stopwatch() as sw:
+            for i in range(batch):
+                e = kmp.predict_mean(queries[(b + i) & 63])
+                E @ e + theta0
+        per_call.append(sw.s / batch)
     naive = _NaiveKMP(kmp)
     naive_times = []
     for i in range(max(5, repeats // 2)):
-        t0 = time.perf_counter()
-        e_naive = naive.mean(queries[i])
-        E @ e_naive + theta0
-        naive_times.append(time.perf_counter() - t0)
+        with Stopwatch() as sw:
+            e_naive = naive.mean(queries[i])
+            E @ e_naive + theta0
+        naive_times.append(sw.s)
     out["query_us_median"] = float(np.median(per_call)) * 1e6
     out["naive_query_us_median"] = float(np.median(naive_times)) * 1e6
     out["ratio"] = out["naive_query_us_median"] / out["query_us_median"]

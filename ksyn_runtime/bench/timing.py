@@ -2,7 +2,8 @@
 
 Every `ksyn bench ...` command measures with these functions so that all figures mean the same
 thing: `time.perf_counter` around each call, the collector disabled while timing (as `timeit`
-does), medians reported. Timing belongs in benchmarks only, never in tests.
+does), medians reported. A loop too tight for a function call per iteration (a tree tick, a KMP
+query) is timed as a whole with `Stopwatch`. Timing belongs in benchmarks only, never in tests.
 """
 
 from __future__ import annotations
@@ -14,6 +15,28 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
+
+
+class Stopwatch:
+    """Wall time of a `with` block, in seconds (`s`), for loops timed as a whole.
+
+    Example:
+        with Stopwatch() as sw:
+            for _ in range(n):
+                tree.tick_once()
+        per_tick_s = sw.s / n
+    """
+
+    def __init__(self) -> None:
+        self.s = 0.0
+        self._t0 = 0.0
+
+    def __enter__(self) -> Stopwatch:
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.s = time.perf_counter() - self._t0
 
 
 @contextlib.contextmanager

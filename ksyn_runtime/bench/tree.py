@@ -23,9 +23,10 @@ per-tick work (snapshot for the bus, live progress) is reported apart.
 from __future__ import annotations
 
 import statistics
-import time
 from pathlib import Path
 from typing import Any
+
+from ksyn_runtime.bench.timing import Stopwatch
 
 GOAL_RATIO = 1.5
 DEFAULT_TASK = Path(__file__).resolve().parents[2] / "tasks" / "mount_bulb.yaml"
@@ -77,11 +78,11 @@ def bare_copy(node: Any, running: dict[Any, int]) -> Any:
 def _time_ticks(root: Any, n: int, clock: Any, period_s: float) -> float:
     """Seconds per tick of ``root``, each tick followed by ``clock.advance`` as the runner's sleep."""
     tick, advance = root.tick_once, clock.advance
-    t0 = time.perf_counter()
-    for _ in range(n):
-        tick()
-        advance(period_s)
-    return (time.perf_counter() - t0) / n
+    with Stopwatch() as sw:
+        for _ in range(n):
+            tick()
+            advance(period_s)
+    return sw.s / n
 
 
 def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: float = 0.02) -> dict[str, Any]:
@@ -111,11 +112,11 @@ def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: fl
         ksyn_us.append(_time_ticks(tree.root, ticks, cell.clock, period_s) * 1e6)
         bare_us.append(_time_ticks(bare, ticks, bare_clock, period_s) * 1e6)
     snaps, live = Snapshots(tree, task.name), Progress(tree, None)
-    t0 = time.perf_counter()
-    for i in range(ticks):
-        cell.publish_tree(snaps.take(i, 0.0, tree.root.status))
-        live.update(0.0)
-    runner_us = (time.perf_counter() - t0) / ticks * 1e6
+    with Stopwatch() as sw:
+        for i in range(ticks):
+            cell.publish_tree(snaps.take(i, 0.0, tree.root.status))
+            live.update(0.0)
+    runner_us = sw.s / ticks * 1e6
     tree.shutdown()
     k, b = statistics.median(ksyn_us), statistics.median(bare_us)
     return {"task": task.name, "nodes": sum(1 for _ in tree.root.iterate()), "ticks_per_cycle": cycle,
