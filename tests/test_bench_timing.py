@@ -6,7 +6,7 @@ import gc
 
 import pytest
 
-from ksyn_runtime.bench.timing import gc_paused, interleaved, median_s, rate_hz, samples_s
+from ksyn_runtime.bench.timing import Stopwatch, gc_paused, interleaved, median_s, rate_hz, samples_s
 
 
 def test_samples_call_warmup_then_repeat_times():
@@ -46,3 +46,10 @@ def test_rate_counts_calls():
     calls = []
     hz = rate_hz(lambda: calls.append(1), 0.01, warmup=3)
     assert hz > 0 and len(calls) >= 4
+
+
+def test_stopwatch_sets_its_time_when_the_block_ends():
+    with Stopwatch() as sw:
+        sum(range(10_000))
+        inside = sw.s
+    assert inside == 0.0 and sw.s > 0.0
