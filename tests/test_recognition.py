@@ -152,18 +152,18 @@ def test_refuses_corrupt_and_hostile_files(small_model, tmp_path):
         (tmp_path / name).write_bytes(blob)
     arrays = {k: v for k, v in np.load(io.BytesIO(good)).items()}
     np.savez(tmp_path / "shape.npz", **{**arrays, "dual_coef": arrays["dual_coef"][:, :3]})
-    meta = json.loads(arrays["meta_json"].tobytes())
-    np.savez(tmp_path / "format.npz", **{**arrays, "meta_json": np.frombuffer(
+    meta = json.loads(arrays["metadata"].tobytes())
+    np.savez(tmp_path / "format.npz", **{**arrays, "metadata": np.frombuffer(
         json.dumps({**meta, "format": "other"}).encode(), np.uint8)})
     np.savez(tmp_path / "nan.npz", **{**arrays, "mean": arrays["mean"] * np.nan})
     np.savez(tmp_path / "pickle.npz", **{**arrays, "mean": np.array([_Boom()], dtype=object)})
     import os
     if os.path.exists("/tmp/ksyn_pickle_ran"):
         os.remove("/tmp/ksyn_pickle_ran")
-    expected = {"garbage.npz": "not an .npz archive", "truncated.npz": "unreadable npz",
+    expected = {"garbage.npz": "not an .npz archive", "truncated.npz": "damaged .npz",
                 "empty.npz": "not an .npz archive", "shape.npz": "array 'dual_coef' has shape",
-                "format.npz": "format 'other'", "nan.npz": "NaN", "pickle.npz": "unreadable npz|not numeric",
-                "missing.npz": "not found"}
+                "format.npz": "format 'other'", "nan.npz": "NaN", "pickle.npz": "pickled Python objects, which ksyn never loads",
+                "missing.npz": "no such perception model file"}
     for name, message in expected.items():
         with pytest.raises(ModelFileError, match=message) as info:
             Classifier.load(tmp_path / name)
@@ -215,7 +215,7 @@ def test_cli_train_and_eval(tmp_path, capsys):
     assert result["n"] == 24 and 0.0 <= result["accuracy"] <= 1.0 and len(result["confusion"]) == 24
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["eval", "perception", str(tmp_path / "nope.npz")]) == 2
-    assert "nope.npz: perception model file not found" in capsys.readouterr().err
+    assert "nope.npz: no such perception model file" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train", "perception", "--out", str(out), "--orientations", "1"])
     assert "expected an integer >= 2, got 1" in capsys.readouterr().err

@@ -96,7 +96,7 @@ def test_info_refuses_bad_files(model_file, tmp_path, capsys):
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"hello")
     assert main(["model", "info", str(junk)]) == 2
-    assert "not a readable .npz" in capsys.readouterr().err
+    assert "junk.npz: not a ksyn synergy model file (not an .npz archive)" in capsys.readouterr().err
     assert main(["model", "info", str(model_file), "--hand", "allegro"]) == 2
     captured = capsys.readouterr()
     assert "model is for hand 'inspire', expected 'allegro'" in captured.err

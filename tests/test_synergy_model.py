@@ -121,9 +121,9 @@ def test_save_load_round_trip(model, tmp_path):
 def _rewrite(src, dst, **changes):
     with np.load(src, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
-    meta = json.loads(str(arrays["metadata"]))
+    meta = json.loads(arrays["metadata"].tobytes())
     meta.update(changes.pop("meta", {}))
-    arrays["metadata"] = np.array(json.dumps(meta))
+    arrays["metadata"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     arrays.update(changes)
     np.savez(dst, **arrays)
     return dst
@@ -151,9 +151,9 @@ def test_refusals(model, tmp_path):
         SynergyModel.load(pickled)
     text = tmp_path / "text.npz"
     text.write_text("hello")
-    with pytest.raises(ModelFileError, match="not a readable .npz"):
+    with pytest.raises(ModelFileError, match=r"text\.npz: not a ksyn synergy model file \(not an \.npz archive\)"):
         SynergyModel.load(text)
-    with pytest.raises(ModelFileError, match="no such model file"):
+    with pytest.raises(ModelFileError, match="no such synergy model file"):
         SynergyModel.load(tmp_path / "missing.npz")
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w"):

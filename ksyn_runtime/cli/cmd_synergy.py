@@ -75,8 +75,8 @@ def _run_info(args: argparse.Namespace) -> int:
         print(f"primitive   {p['name']:<12} {p['kind']:<13} {p['n_points']} reference points")
     print(f"objects     {len(d['objects'])}: {', '.join(d['objects'])}")
     sources = (d.get("extra") or {}).get("sources")
-    if sources:
-        print(f"trained on  {'; '.join(sources)}")
+    if isinstance(sources, list) and sources:
+        print(f"trained on  {'; '.join(str(s) for s in sources)}")
     print("versions    " + ", ".join(f"{k} {v}" for k, v in d["versions"].items()))
     return 0
 

@@ -27,27 +27,29 @@ instance of the predicted class) / (that class's radius, the largest leave-one-o
 neighbour distance inside the class). Known objects score about 0.5 (at most ~1.5 on fresh
 renders), the paper's six test objects 2.2 and more; the limit is ``novelty_limit`` (default 2).
 
-The file is one ``.npz`` holding only numeric arrays plus the metadata as UTF-8 JSON bytes; it is
-read with ``np.load(allow_pickle=False)`` and ``json.loads``, so loading an untrusted file executes no
-code. Anything wrong with a file raises ``ModelFileError`` naming the file and the problem.
+The file has the layout of `ksyn_runtime.modelfile` (an ``.npz`` holding only numeric arrays plus the
+metadata as UTF-8 JSON bytes), read without unpickling and within size bounds, so loading an untrusted
+file executes no code. Anything wrong with a file raises ``ModelFileError`` naming the file and the
+problem.
 """
 
 from __future__ import annotations
 
-import io
-import json
 import warnings
-import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ksyn_runtime import modelfile
 from ksyn_runtime.errors import ModelFileError
 
 FORMAT = "ksyn-perception-svm"
-FORMAT_VERSION = 1
+#: 2: the layout of `ksyn_runtime.modelfile` (`metadata`, `format_version`); version 1 files still load.
+FORMAT_VERSION = 2
+#: The command quoted when a file is too new.
+RETRAIN = "ksyn train perception"
 UNKNOWN = "unknown"
 #: A detection whose best class probability is below this is labelled ``UNKNOWN``.
 DEFAULT_UNKNOWN_THRESHOLD = 0.5
@@ -129,7 +131,7 @@ class Classifier:
             "train_features": Z, "train_labels": labels.astype(np.int64),
             "class_radius": _class_radii(Z, labels, len(svc.classes_)),
         }
-        info = {"format": FORMAT, "version": FORMAT_VERSION, "classes": [str(c) for c in svc.classes_],
+        info = {"format": FORMAT, "format_version": FORMAT_VERSION, "classes": [str(c) for c in svc.classes_],
                 "gamma": float(svc._gamma), "C": float(C), "kernel": "rbf", "temperature": temperature,
                 "unknown_threshold": float(unknown_threshold), "novelty_limit": float(novelty_limit),
                 "n_train": int(len(X))}
@@ -221,15 +223,12 @@ class Classifier:
 
     # -- files --------------------------------------------------------------------------------
     def to_bytes(self) -> bytes:
-        """The model file's content (npz of numeric arrays + JSON metadata bytes)."""
-        buf = io.BytesIO()
-        meta = json.dumps(self.meta, sort_keys=True).encode("utf-8")
-        np.savez_compressed(buf, meta_json=np.frombuffer(meta, dtype=np.uint8),
-                            **{k: np.ascontiguousarray(v) for k, v in self.arrays.items()})
-        return buf.getvalue()
+        """The model file's content (`ksyn_runtime.modelfile`: numeric arrays and JSON metadata)."""
+        meta = {k: v for k, v in self.meta.items() if k not in ("format", "format_version", "version")}
+        return modelfile.to_bytes(FORMAT, FORMAT_VERSION, meta, self.arrays)
 
     def save(self, path: str | Path) -> Path:
-        """Write the model to ``path`` atomically; returns the path."""
+        """Write the model to `path` atomically; returns the path."""
         from ksyn_runtime.paths import atomic_write_bytes
 
         path = Path(path)
@@ -238,71 +237,41 @@ class Classifier:
 
     @classmethod
     def load(cls, path: str | Path) -> Classifier:
-        """Read a model file; no code runs. Raises ``ModelFileError`` for anything wrong with it."""
-        path = Path(path)
-        name = str(path)
-        try:
-            with open(path, "rb") as f:
-                magic = f.read(4)
-            if magic != b"PK\x03\x04":       # an npz is a zip archive; anything else is refused here
-                raise ModelFileError("not a ksyn perception model (not an .npz archive)", name)
-            with np.load(path, allow_pickle=False) as npz:
-                data = {k: npz[k] for k in npz.files}
-        except ModelFileError:
-            raise
-        except FileNotFoundError:
-            raise ModelFileError("perception model file not found", name) from None
-        except IsADirectoryError:
-            raise ModelFileError("is a directory, not a perception model file", name) from None
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-            raise ModelFileError(f"not a ksyn perception model (unreadable npz: {exc})", name) from None
-        return cls._from_arrays(data, name)
+        """Read a model file; no code runs. Raises `ModelFileError` for anything wrong with it."""
+        mf = modelfile.read(path, FORMAT, FORMAT_VERSION, what="perception model", retrain=RETRAIN)
+        return cls._from_file(mf)
 
     @classmethod
-    def _from_arrays(cls, data: dict[str, np.ndarray], name: str) -> Classifier:
-        if "meta_json" not in data:
-            raise ModelFileError("not a ksyn perception model (no meta_json entry)", name)
-        try:
-            meta = json.loads(data["meta_json"].astype(np.uint8).tobytes().decode("utf-8"))
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise ModelFileError(f"corrupt metadata: {exc}", name) from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise ModelFileError(f"not a ksyn perception model (format {meta.get('format') if isinstance(meta, dict) else meta!r}, "
-                                 f"expected {FORMAT!r})", name)
-        if meta.get("version") != FORMAT_VERSION:
-            raise ModelFileError(f"model format version {meta.get('version')!r} is not supported "
-                                 f"(this ksyn reads version {FORMAT_VERSION}); retrain with 'ksyn train perception'", name)
-        missing = [k for k in _ARRAYS if k not in data]
-        if missing:
-            raise ModelFileError(f"model file lacks arrays: {', '.join(missing)}", name)
-        _check_shapes(data, meta, name)
-        return cls({k: data[k] for k in _ARRAYS}, meta)
+    def _from_file(cls, mf: modelfile.ModelFile) -> Classifier:
+        meta = mf.meta
+        checked = {
+            **meta.data,
+            "classes": list(meta.texts("classes", min_items=2, unique=True)),
+            "gamma": meta.number("gamma", positive=True),
+            "temperature": meta.number("temperature", positive=True),
+            "unknown_threshold": meta.number("unknown_threshold", DEFAULT_UNKNOWN_THRESHOLD, lo=0.0),
+            "novelty_limit": meta.number("novelty_limit", DEFAULT_NOVELTY_LIMIT, positive=True),
+        }
+        data = {k: mf.array(k) for k in _ARRAYS}
+        _check_shapes(data, checked, mf.path)
+        return cls(data, checked)
 
 
 def _check_shapes(d: dict[str, np.ndarray], meta: dict[str, Any], name: str) -> None:
-    """Every array of the right kind and shape for ``meta``'s classes, finite numbers."""
-    classes = meta.get("classes")
-    if not isinstance(classes, list) or len(classes) < 2 or not all(isinstance(c, str) for c in classes):
-        raise ModelFileError("metadata 'classes' must be a list of at least 2 names", name)
-    for key in ("gamma", "temperature"):
-        value = meta.get(key)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < float("inf"):
-            raise ModelFileError(f"metadata {key!r} must be a positive number, got {value!r}", name)
-    k = len(classes)
-    for key in _ARRAYS:
-        if d[key].dtype.kind not in "fiu":
-            raise ModelFileError(f"array {key!r} is not numeric (dtype {d[key].dtype})", name)
-        if not np.all(np.isfinite(d[key])):
-            raise ModelFileError(f"array {key!r} holds NaN or infinite values", name)
+    """Every array of the right shape for `meta`'s classes (types and finiteness checked on reading)."""
+    k = len(meta["classes"])
     F = d["mean"].shape[0] if d["mean"].ndim == 1 else -1
     n_sv = int(d["n_support"].sum()) if d["n_support"].ndim == 1 else -1
     n_train = d["train_labels"].shape[0] if d["train_labels"].ndim == 1 else -1
     expected = {"mean": (F,), "scale": (F,), "support_vectors": (n_sv, F), "dual_coef": (k - 1, n_sv),
-                "intercept": (k * (k - 1) // 2,), "n_support": (k,), "train_features": (n_train, F), "train_labels": (n_train,), "class_radius": (k,)}
+                "intercept": (k * (k - 1) // 2,), "n_support": (k,), "train_features": (n_train, F),
+                "train_labels": (n_train,), "class_radius": (k,)}
     for key, shape in expected.items():
         if F <= 0 or n_sv <= 0 or n_train <= 0 or d[key].shape != shape:
             raise ModelFileError(f"array {key!r} has shape {d[key].shape}, expected {shape} "
                                  f"for {k} classes and {F} features", name)
+    if d["n_support"].dtype.kind not in "iu":
+        raise ModelFileError(f"array 'n_support' must hold integers, got dtype {d['n_support'].dtype}", name)
     if np.any(d["scale"] <= 0) or np.any(d["n_support"] < 0) or np.any(d["class_radius"] <= 0):
         raise ModelFileError("arrays 'scale' and 'class_radius' must be positive, 'n_support' non-negative", name)
     labels = d["train_labels"]

@@ -23,17 +23,15 @@ group's joints: with Ê_g the group's rows of Ê and 𝒩(μ_g, Σ_g) its sub-pl
 (δ = 1e-3 keeps the directions that do not move the group's joints barely informative), and the M
 group Gaussians are fused per time step with precisions scaled by Υ_g (Eq. 3).
 
-**Files.** ``save``/``load`` use one ``.npz`` (arrays only) with a ``metadata`` entry holding JSON:
-format name and version, hand, joint order, units, training objects, primitive names and kinds, KMP
-settings, package versions. Loading never unpickles (``allow_pickle=False``); a file for another
-hand, with other joints or with arrays of the wrong shape is refused with :class:`ModelFileError`.
+**Files.** ``save``/``load`` use the layout of `ksyn_runtime.modelfile` (an ``.npz`` of numeric
+arrays with a ``metadata`` entry holding JSON): format name and version, hand, joint order, units,
+training objects, primitive names and kinds, KMP settings, package versions. Loading never unpickles;
+a file for another hand, with other joints, wrong-typed metadata or arrays of the wrong shape is
+refused with :class:`ModelFileError`.
 """
 
 from __future__ import annotations
 
-import io
-import json
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from ksyn_runtime import modelfile
 from ksyn_runtime.errors import ModelFileError
 from ksyn_runtime.messages import INSPIRE_JOINTS, SynergyTrajectory
 from ksyn_runtime.synergy._validate import as_array, check_increasing, check_shape, check_spd
@@ -50,7 +49,10 @@ from ksyn_runtime.synergy.mapping import HandGeometry, inspire_geometry, integra
 from ksyn_runtime.synergy.subspace import SynergySubspace
 
 FORMAT_NAME = "ksyn-synergy-model"
-FORMAT_VERSION = 1
+#: 2: metadata as UTF-8 JSON bytes (`ksyn_runtime.modelfile`); version 1 files still load.
+FORMAT_VERSION = 2
+#: The command quoted when a file is too new or unreadable.
+RETRAIN = "ksyn train synergies DEMOS --out FILE"
 PRIMITIVE_KINDS = ("grasp", "manipulation")
 #: Regulariser δ of a finger group's synergy precision (see the module docstring).
 GROUP_DELTA = 1e-3
@@ -411,20 +413,17 @@ class SynergyModel:
         }
 
     def to_bytes(self) -> bytes:
-        """The model file's bytes (npz, arrays only)."""
+        """The model file's bytes (`ksyn_runtime.modelfile`: numeric arrays and JSON metadata)."""
         arrays: dict[str, np.ndarray] = {
             "E": self.subspace.E, "q0": self.subspace.q0,
             "explained_variance_ratio": self.subspace.explained_variance_ratio,
-            "metadata": np.array(json.dumps(self.to_metadata())),
         }
         for i, p in enumerate(self.primitives.values()):
             arrays[f"p{i}_t"], arrays[f"p{i}_mean"], arrays[f"p{i}_cov"] = p.t, p.mean, p.cov
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        return buf.getvalue()
+        return modelfile.to_bytes(FORMAT_NAME, FORMAT_VERSION, self.to_metadata(), arrays)
 
     def save(self, path: str | Path) -> Path:
-        """Write the model to ``path`` atomically (a crash never leaves half a file)."""
+        """Write the model to `path` atomically (a crash never leaves half a file)."""
         from ksyn_runtime.paths import atomic_write_bytes
 
         path = Path(path)
@@ -434,75 +433,56 @@ class SynergyModel:
     @classmethod
     def load(cls, path: str | Path, hand: str | None = None,
              joint_names: Sequence[str] | None = None) -> SynergyModel:
-        """Read a model file; refuse (ModelFileError) another hand/joint order, bad shapes, pickles."""
-        path = Path(path)
-        where = str(path)
-        if path.exists() and not zipfile.is_zipfile(path):
-            raise ModelFileError("not a readable .npz model file (not a zip archive)", path=where)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            raise ModelFileError("no such model file", path=where) from None
-        except ValueError as exc:
-            raise ModelFileError(f"not a ksyn model file (it holds pickled objects, which ksyn never "
-                                 f"loads): {exc}", path=where) from None
-        except (OSError, zipfile.BadZipFile, EOFError) as exc:
-            raise ModelFileError(f"not a readable .npz model file ({exc})", path=where) from None
-        return cls._from_arrays(arrays, where, hand, joint_names)
+        """Read a model file; refuse (ModelFileError) another hand/joint order, bad fields or shapes, pickles."""
+        mf = modelfile.read(path, FORMAT_NAME, FORMAT_VERSION, what="synergy model", retrain=RETRAIN)
+        return cls._from_file(mf, hand, joint_names)
 
     @classmethod
-    def _from_arrays(cls, arrays: dict[str, np.ndarray], where: str, hand: str | None,
-                     joint_names: Sequence[str] | None) -> SynergyModel:
+    def _from_file(cls, mf: modelfile.ModelFile, hand: str | None,
+                   joint_names: Sequence[str] | None) -> SynergyModel:
         def fail(msg: str) -> ModelFileError:
-            return ModelFileError(msg, path=where)
+            return ModelFileError(msg, path=mf.path)
 
-        if "metadata" not in arrays:
-            raise fail("not a ksyn model file (no 'metadata' entry)")
-        try:
-            meta = json.loads(str(arrays["metadata"]))
-        except json.JSONDecodeError as exc:
-            raise fail(f"metadata is not valid JSON ({exc})") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-            raise fail(f"not a ksyn synergy model (format {meta.get('format') if isinstance(meta, dict) else meta!r})")
-        if int(meta.get("format_version", 0)) > FORMAT_VERSION:
-            raise fail(f"format version {meta.get('format_version')} is newer than this ksyn reads ({FORMAT_VERSION})")
-        if hand is not None and meta.get("hand") != hand:
-            raise fail(f"model is for hand {meta.get('hand')!r}, expected {hand!r}")
-        names = tuple(meta.get("joint_names") or ())
+        meta = mf.meta
+        file_hand = meta.text("hand")
+        if hand is not None and file_hand != hand:
+            raise fail(f"model is for hand {file_hand!r}, expected {hand!r}")
+        names = meta.texts("joint_names", min_items=1, unique=True)
         if joint_names is not None and tuple(joint_names) != names:
             raise fail(f"joint order {list(names)} differs from the expected {list(joint_names)}")
-        for key in ("E", "q0", "explained_variance_ratio"):
-            if key not in arrays:
-                raise fail(f"missing array {key!r}")
-        E, q0 = arrays["E"], arrays["q0"]
-        n_comp = int(meta.get("n_components", -1))
-        if E.ndim != 2 or E.shape != (len(names), n_comp):
+        n_comp = meta.integer("n_components", lo=1, hi=len(names))
+        objects = meta.texts("objects", ())
+        kmp = meta.mapping("kmp", None)
+        kmp_settings = None if kmp is None else {
+            "length_scale": kmp.number("length_scale", None, positive=True),
+            "lam": kmp.number("lam", 1.0, positive=True), "lam_cov": kmp.number("lam_cov", 1.0, positive=True)}
+        extra = meta.mapping("extra", None)
+        geo = meta.mapping("geometry", None)
+        E = mf.array("E", ndim=2)
+        q0 = mf.array("q0", ndim=1)
+        evr = mf.array("explained_variance_ratio", ndim=1, finite=False)
+        if E.shape != (len(names), n_comp):
             raise fail(f"E has shape {E.shape}, expected ({len(names)}, {n_comp}) for joints {list(names)}")
         if q0.shape != (len(names),):
             raise fail(f"q0 has shape {q0.shape}, expected ({len(names)},)")
         prims = []
-        for i, pm in enumerate(meta.get("primitives") or []):
-            keys = [f"p{i}_t", f"p{i}_mean", f"p{i}_cov"]
-            missing = [k for k in keys if k not in arrays]
-            if missing:
-                raise fail(f"primitive {pm.get('name')!r}: missing arrays {missing}")
-            t, mean, cov = (arrays[k] for k in keys)
+        for i, pm in enumerate(meta.records("primitives")):
+            name, kind = pm.text("name"), pm.text("kind")
+            t, mean, cov = (mf.array(f"p{i}_{k}") for k in ("t", "mean", "cov"))
             n = t.shape[0] if t.ndim == 1 else -1
             if t.ndim != 1 or mean.shape != (n, n_comp) or cov.shape != (n, n_comp, n_comp):
-                raise fail(f"primitive {pm.get('name')!r}: arrays of shapes t {t.shape}, mean {mean.shape}, "
+                raise fail(f"primitive {name!r}: arrays of shapes t {t.shape}, mean {mean.shape}, "
                            f"cov {cov.shape}; expected (N,), (N, {n_comp}), (N, {n_comp}, {n_comp})")
             try:
-                prims.append(Primitive(name=str(pm.get("name")), kind=str(pm.get("kind")), t=t, mean=mean, cov=cov))
+                prims.append(Primitive(name=name, kind=kind, t=t, mean=mean, cov=cov))
             except ValueError as exc:
                 raise fail(str(exc)) from None
         try:
-            sub = SynergySubspace(E, q0, arrays["explained_variance_ratio"], joint_names=names)
-            geo = meta.get("geometry")
-            geometry = HandGeometry.from_json(geo) if geo else None
-            return cls(sub, prims, hand=str(meta.get("hand")), objects=meta.get("objects") or (),
-                       geometry=geometry, kmp=meta.get("kmp"), metadata=meta.get("extra"))
-        except ValueError as exc:
+            sub = SynergySubspace(E, q0, evr, joint_names=names)
+            geometry = None if geo is None else HandGeometry.from_json(geo.data)
+            return cls(sub, prims, hand=file_hand, objects=objects, geometry=geometry, kmp=kmp_settings,
+                       metadata=None if extra is None else extra.data)
+        except (ValueError, TypeError) as exc:
             raise fail(str(exc)) from None
 
     def describe(self) -> dict[str, Any]:
