@@ -14,7 +14,7 @@ The cases are the budgets of issue 2, on a reference of N = 200 points over 3 s:
   covariances (no budget).
 
 BLAS is limited to ``blas_threads`` threads while measuring (default 1), for the naive code too. The
-KMP limits BLAS to one thread around its own factorisations anyway (``ksyn_runtime.synergy._blas``:
+KMP limits BLAS to one thread around its own factorisations anyway (``ksyn_runtime.blas``:
 on a shared 2-core machine OpenBLAS's worker threads contend with other processes and make these
 small solves several times slower). Each fast result is checked against its naive twin
 (``*_max_abs_diff``).
@@ -87,11 +87,11 @@ class _NaiveKMP:
 
 def run_kmp_bench(repeats: int = 20, blas_threads: int | None = 1, seed: int = 0) -> dict[str, Any]:
     """Measure every case; returns the figures, ratios, budgets and agreement checks."""
-    from threadpoolctl import threadpool_limits
+    from ksyn_runtime.blas import blas_threads as limit_blas
 
     if blas_threads is None:
         return _run(repeats, seed, None)
-    with threadpool_limits(limits=int(blas_threads), user_api="blas"):
+    with limit_blas(max(1, int(blas_threads))):
         return _run(repeats, seed, int(blas_threads))
 
 

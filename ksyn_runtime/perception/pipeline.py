@@ -24,13 +24,13 @@ points they were made of). Bad input never raises: the result is empty with a ``
 
 from __future__ import annotations
 
-import contextlib
 import time
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 
+from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.messages import Cloud, Detection, DetectResult
 from ksyn_runtime.perception import clustering, filters, pose
 from ksyn_runtime.perception import plane as plane_mod
@@ -152,31 +152,8 @@ def detect(cloud: Cloud, label: str | None = None, *, params: PipelineParams | N
     Returns:
         ``DetectResult`` with detections sorted by score, then size; ``reason`` when empty.
     """
-    with _one_blas_thread():
+    with blas_threads():   # every product here is small (n x 3 by 3 x k); see ksyn_runtime.blas
         return _detect(cloud, label, params or PipelineParams(), classifier, transforms)
-
-
-def _one_blas_thread():
-    """Limit BLAS to one thread while detecting (a no-op without threadpoolctl).
-
-    Every matrix product here is small (n × 3 by 3 × k); a second BLAS thread cannot speed it up
-    and, on a loaded 2-core machine, spins against the other processes: measured, it made the
-    plane fit five times slower in CPU time. The limit is process-wide while it lasts.
-    """
-    global _BLAS
-    if _BLAS is None:
-        try:
-            from threadpoolctl import ThreadpoolController
-
-            _BLAS = ThreadpoolController()
-        except ImportError:
-            _BLAS = False
-    if _BLAS is False:
-        return contextlib.nullcontext()
-    return _BLAS.limit(limits=1, user_api="blas")
-
-
-_BLAS: Any = None
 
 
 def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier: Any,

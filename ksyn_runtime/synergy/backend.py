@@ -10,7 +10,7 @@ Without ``model`` the backend asks the plugins for a default model of its hand o
 (`ksyn_default_model`, kind "synergy"; the sim plugin answers for a simulated cell, training it on
 first use, < 20 s); with no answer `connect()` fails naming `ksyn train synergies`. Requests are
 the dicts documented in ``ksyn_runtime.backends``.
-Planning runs with BLAS limited to one thread (``training.single_blas_thread``): the matrices are
+Planning runs with BLAS limited to one thread (`ksyn_runtime.blas.blas_threads`): the matrices are
 small and a multi-threaded OpenBLAS on a busy machine is many times slower on them.
 """
 
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
 from ksyn_runtime.hookspecs import BackendSpec
 from ksyn_runtime.messages import SynergyTrajectory
-from ksyn_runtime.synergy.training import single_blas_thread
 
 log = logging.getLogger("ksyn.synergy")
 
@@ -107,7 +107,7 @@ class KernelizedSynergyBackend:
         model = self._loaded()
         obj = {k: request.get(k) for k in ("label", "extent_m", "end_point", "offset_m")}
         try:
-            with single_blas_thread():
+            with blas_threads():
                     return model.plan_grasp(obj, primitive=request.get("primitive"),
                                         duration_s=request.get("duration_s"), dt_s=self.dt_s)
         except ValueError as exc:
@@ -117,7 +117,7 @@ class KernelizedSynergyBackend:
         """A manipulation plan: ``primitive``, ``via_points``, ``priorities``, ``start``, ``duration_s``."""
         model = self._loaded()
         try:
-            with single_blas_thread():
+            with blas_threads():
                 return model.plan_manipulation(request["primitive"], via_points=request.get("via_points") or (),
                                                priorities=request.get("priorities"), start=request.get("start"),
                                                duration_s=request.get("duration_s"), dt_s=self.dt_s)

@@ -47,7 +47,7 @@ import math
 import numpy as np
 import scipy.linalg as sla
 
-from ksyn_runtime.synergy._blas import blas_threads
+from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.synergy._validate import (
     as_array,
     check_increasing,

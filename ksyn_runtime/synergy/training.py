@@ -22,12 +22,12 @@ for a simulated cell with a model it trains on simulated demonstrations and cach
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hand_model import closing_oriented
 from ksyn_runtime.messages import INSPIRE_JOINTS
@@ -65,17 +65,6 @@ class Reference:
     @property
     def duration_s(self) -> float:
         return float(self.t[-1])
-
-
-def single_blas_thread() -> contextlib.AbstractContextManager:
-    """Limit BLAS to one thread while training: every matrix here is tiny (at most 7×7 in GMR's EM),
-    and a multi-threaded OpenBLAS on a busy 2-core machine was measured spending ~850 µs instead of
-    15 µs on each 3×3 triangular solve (GMR fits 50× slower)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:          # scikit-learn depends on threadpoolctl; be safe without it
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -281,7 +270,7 @@ def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEF
 
     check_demos(demos)
     subspace = fit_subspace(demos, settings.n_components)
-    with single_blas_thread():
+    with blas_threads(openmp=True):
         refs = fit_references(subspace, demos, settings)
     prims = [Primitive(name=name, kind="grasp" if name in GRASPS else "manipulation", t=r.t, mean=r.mean,
                        cov=r.cov) for name, r in refs.items()]

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from ksyn_baselines.methods import ComplexSynergies, ManipulationSynergies, split_components
+from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import SynergyTrajectory
 from ksyn_runtime.objects import TEST_OBJECTS, TRAINING_OBJECTS, get_object
@@ -55,7 +56,6 @@ from ksyn_runtime.synergy.training import (
     DEFAULT_SETTINGS,
     TrainingSettings,
     phase_resample,
-    single_blas_thread,
     train_model,
     width_maps,
 )
@@ -185,7 +185,7 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
             tasks: Sequence[str] = TASKS, n_phase: int = 50,
             progress: Callable[[str], None] | None = None) -> dict:
     """Run the comparison; returns a JSON-ready dict (see the module docstring and ``format_table``)."""
-    with single_blas_thread():
+    with blas_threads(openmp=True):
         return _compare(train, test, components, methods, tasks, n_phase, progress)
 
 
