@@ -8,12 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from ksyn_baselines import plugin
 from ksyn_baselines.backend import ComplexSynergyBackend, ManipulationSynergyBackend
-from ksyn_baselines.comparison import compare, effective_components, format_table, plot, score
+from ksyn_baselines.comparison import compare, effective_components, format_table, score
 from ksyn_baselines.methods import ComplexSynergies, ManipulationSynergies, split_components
 from ksyn_sim.demos import generate_demos
 
 from ksyn_runtime.errors import DeviceNotConnectedError
 from ksyn_runtime.objects import get_object
+from ksyn_runtime.plots import synergy_comparison
 from ksyn_runtime.synergy.training import phase_resample
 
 TRAIN = ("bulb", "lemon", "coke_can", "eraser", "mobile", "cube", "bottle", "glue")
@@ -139,7 +140,7 @@ def test_compare_runs_every_method(train, test_demos, tmp_path):
     nse = r["methods"]["manipulation"]["nse"]
     assert nse[2] <= nse[0]
     assert "kernelized" in format_table(r)
-    plot(r, str(tmp_path / "fig.png"))
+    synergy_comparison(r, str(tmp_path / "fig.png"))
     assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"
     assert effective_components("manipulation", 8, 6) == 6
 

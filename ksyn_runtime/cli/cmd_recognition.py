@@ -96,15 +96,22 @@ def _configure_eval(p) -> None:
 
 
 def _run_eval(args) -> int:
+    from ksyn_runtime import plots
     from ksyn_runtime.perception.classifier import Classifier
-    from ksyn_runtime.perception.recognition import EVAL_SEED_OFFSET, evaluate, plot_confusion
+    from ksyn_runtime.perception.recognition import EVAL_SEED_OFFSET, evaluate
 
+    if args.plot:
+        plots.require()
     clf = Classifier.load(args.model)
     unknown = [c for c in clf.classes if c not in _known_objects()]
     if unknown:
         raise UserInputError(f"the model's classes {unknown} are not objects of ksyn_runtime.objects, so "
                              "they cannot be rendered", args.model)
-    seed = args.seed if args.seed is not None else int(clf.meta.get("training", {}).get("seed", 0)) + EVAL_SEED_OFFSET
+    training = clf.meta.get("training")
+    trained_seed = training.get("seed") if isinstance(training, dict) else None
+    if isinstance(trained_seed, bool) or not isinstance(trained_seed, int):
+        trained_seed = 0
+    seed = args.seed if args.seed is not None else trained_seed + EVAL_SEED_OFFSET
     t0 = time.perf_counter()
     try:
         result = evaluate(clf, n_orientations=args.orientations, seed=seed, segmentation=args.segmentation,
@@ -114,10 +121,7 @@ def _run_eval(args) -> int:
     result["seconds"] = round(time.perf_counter() - t0, 2)
     result["model"] = str(args.model)
     if args.plot:
-        try:
-            plot_confusion(result, args.plot)
-        except OSError as exc:
-            raise UserInputError(f"cannot write the plot: {exc.strerror or exc}", args.plot) from None
+        plots.confusion_matrix(result, args.plot)
         result["plot"] = args.plot
     if args.json:
         print(json.dumps(result, indent=2))

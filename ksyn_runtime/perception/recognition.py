@@ -148,33 +148,3 @@ def score(model: Classifier, data: Dataset, objects: Sequence[str]) -> dict[str,
                                    for i, r in enumerate(rows)},
             "end_to_end_accuracy": float(correct.sum() / (len(data.y) + len(data.missed))),
             "mistakes": mistakes}
-
-
-def plot_confusion(result: dict[str, Any], path: str, title: str = "") -> None:
-    """Save the normalised confusion matrix of `evaluate` as a PNG (the paper's Fig. 9)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    M = np.asarray(result["confusion"])
-    cols = result["columns"]
-    rows = [r if result["per_class_accuracy"].get(r) is not None else f"{r} (not segmented)" for r in result["rows"]]
-    if not any(M[:, -1]):       # no "unknown" answers: drop the empty column
-        M, cols = M[:, :-1], cols[:-1]
-    fig, ax = plt.subplots(figsize=(0.42 * len(cols) + 3, 0.42 * len(rows) + 2.5))
-    im = ax.imshow(M, cmap="Blues", vmin=0.0, vmax=1.0)
-    ax.set_xticks(range(len(cols)), cols, rotation=90)
-    ax.set_yticks(range(len(rows)), rows)
-    ax.set_xlabel("predicted label")
-    ax.set_ylabel("true label")
-    for i in range(M.shape[0]):
-        for j in range(M.shape[1]):
-            if M[i, j] > 0:
-                ax.text(j, i, f"{M[i, j]:.1f}".lstrip("0") if M[i, j] < 1 else "1",
-                        ha="center", va="center", fontsize=6, color="white" if M[i, j] > 0.5 else "black")
-    ax.set_title(title or f"Normalised confusion matrix, accuracy {result['accuracy']:.1%} (n = {result['n']})")
-    fig.colorbar(im, ax=ax, fraction=0.03)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)

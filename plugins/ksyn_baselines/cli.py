@@ -34,9 +34,12 @@ def _configure_bench(p: argparse.ArgumentParser) -> None:
 
 def _run_bench(args: argparse.Namespace) -> int:
     from ksyn_baselines import comparison
+    from ksyn_runtime import plots
 
     if args.plot and not args.plot.lower().endswith(".png"):
         raise UserInputError(f"--plot must name a .png file, got {args.plot!r}")
+    if args.plot:
+        plots.require()
     if args.per_object < 2:
         raise UserInputError(f"--per-object must be >= 2, got {args.per_object}")
     bad = [n for n in args.components if n < 1]
@@ -46,7 +49,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     train, test = comparison.default_comparison_demos(args.per_object, progress=progress)
     result = comparison.compare(train, test, components=sorted(set(args.components)), progress=progress)
     if args.plot:
-        comparison.plot(result, args.plot)
+        plots.synergy_comparison(result, args.plot)
         result["plot"] = args.plot
     if args.json:
         print(json.dumps(result))

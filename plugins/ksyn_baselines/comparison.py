@@ -358,38 +358,3 @@ def format_table(result: dict) -> str:
     lines.append("paper: manipulation synergies 15 % NSE / 85 % PA with ~8 components; "
                  "kernelized synergies better with 2")
     return "\n".join(lines)
-
-
-def plot(result: dict, path: str) -> None:
-    """Fig. 7-like figure: NSE (a) and PA (b) against the number of components, one line per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    comps = result["components"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2))
-    styles = {"kernelized": "o-", "manipulation": "s--", "complex": "^-.", "kernelized_eq7": "o:"}
-    labels = {"kernelized": "kernelized synergies", "manipulation": "manipulation synergies [16]",
-              "complex": "complex synergies [17]", "kernelized_eq7": "kernelized, Eq. 7 end point only"}
-    for method, out in result["methods"].items():
-        axes[0].plot(comps, 100 * np.asarray(out["nse"]), styles.get(method, "o-"), label=labels.get(method, method))
-        axes[1].plot(comps, 100 * np.asarray(out["pa"]), styles.get(method, "o-"), label=labels.get(method, method))
-    axes[0].set_ylabel("normalized square error (%)")
-    axes[1].set_ylabel("primitive accuracy (%)")
-    for ax, tag in zip(axes, "ab", strict=True):
-        ax.set_xlabel("number of synergistic components")
-        ax.set_xticks(comps)
-        ax.grid(alpha=0.3)
-        ax.set_title(f"({tag})", loc="left")
-    ceiling = result.get("ceiling") or {}
-    if "pa" in ceiling:
-        axes[0].axhline(100 * ceiling["nse"], color="grey", lw=0.8, ls=":", label="demonstrator noise")
-        axes[1].axhline(100 * ceiling["pa"], color="grey", lw=0.8, ls=":", label="demonstrator noise")
-    axes[1].set_ylim(0, 100)
-    handles, names = axes[0].get_legend_handles_labels()
-    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=3, frameon=False)
-    fig.suptitle("Precision grasp + rotation on the 6 test objects (simulated demonstrations)", fontsize=9)
-    fig.tight_layout(rect=(0, 0.12, 1, 1))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
