@@ -1,8 +1,10 @@
-"""Clocks: wall time on the cell, scaled simulated time in the simulator.
+"""Clocks: wall time on the cell, scaled simulated time in the simulator, manual time in tests.
 
 Backends and skills take a ``Clock`` so that a simulated cell can run faster than real time in tests
-(``SimClock(rate=10)`` advances 10 simulated seconds per wall second). Watchdogs that guard against a
-dead process always use wall time (``time.monotonic``), never a ``Clock``.
+(``SimClock(rate=10)`` advances 10 simulated seconds per wall second), and a `ManualClock` runs a
+whole task or a backend's motion at exact instants, as fast as the code runs (tests, ``ksyn bench
+tree``). Watchdogs that guard against a dead process use wall time (``time.monotonic``) in
+production; where a component takes its watchdog clock as an argument, tests inject a `ManualClock`.
 """
 
 from __future__ import annotations
@@ -50,3 +52,27 @@ class SimClock:
     def sleep(self, seconds: float) -> None:
         if seconds > 0:
             time.sleep(seconds / self.rate)
+
+
+class ManualClock:
+    """A clock that moves only when `sleep` or `advance` is called: exact, instant, deterministic.
+
+    `rate` is infinite: no wall time passes per unit of this clock's time.
+    """
+
+    rate = float("inf")
+
+    def __init__(self, t0: float = 0.0) -> None:
+        self.t = float(t0)
+        self._lock = threading.Lock()
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        """Move the clock `seconds` forward (negative or NaN: not at all)."""
+        if seconds > 0:
+            with self._lock:
+                self.t += float(seconds)
+
+    advance = sleep

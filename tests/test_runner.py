@@ -13,9 +13,9 @@ import pytest
 from ksyn_runtime.cli import main
 from ksyn_runtime.skills import SKILLS
 from ksyn_runtime.tasks.build import build_tree
-from ksyn_runtime.tasks.fake import FakeCell
 from ksyn_runtime.tasks.runner import RunResult, run_tree
 from ksyn_runtime.tasks.validate import load_task
+from ksyn_runtime.testing import FakeCell
 
 ROOT = Path(__file__).resolve().parents[1]
 MOUNT_BULB = ROOT / "tasks" / "mount_bulb.yaml"

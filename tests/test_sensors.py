@@ -8,23 +8,11 @@ import types
 import numpy as np
 import pytest
 
+from ksyn_runtime.clock import ManualClock
 from ksyn_runtime.errors import DeviceNotConnectedError, HardwareError, PluginError, UserInputError
 from ksyn_runtime.messages import Cloud
 from ksyn_runtime.perception.io import write_pcd
 from ksyn_runtime.registry import get_plugin_manager
-
-
-class ManualClock:
-    """Time moves only when someone sleeps on it."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, seconds: float) -> None:
-        self.t += max(seconds, 0.0)
 
 
 def _cloud(n: int, offset: float) -> Cloud:

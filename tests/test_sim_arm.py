@@ -9,23 +9,11 @@ from hypothesis import strategies as st
 from ksyn_sim.arm import SimArm, quaternion_slerp, rotation_angle_rad
 
 from ksyn_runtime.backends import ArmBackend
+from ksyn_runtime.clock import ManualClock
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import ArmGoal, Pose
 
 DOWN = np.array([0.0, 1.0, 0.0, 0.0])     # tool z pointing down: 180° about x
-
-
-class ManualClock:
-    """A clock the test sets by hand, so motion is checked at exact instants."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, seconds: float) -> None:
-        self.t += seconds
 
 
 def goal(xyz, q=(1.0, 0.0, 0.0, 0.0), speed=0.25, goal_id="g") -> ArmGoal:

@@ -16,6 +16,7 @@ from ksyn_sim.camera import (
 from ksyn_sim.models import object_mesh
 from ksyn_sim.scene import DEFAULT_CAM2BASE, cam2base_look_at, load_scene, make_scene, scene_names
 
+from ksyn_runtime.clock import ManualClock
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
 from ksyn_runtime.objects import OBJECTS, get_object
 
@@ -114,19 +115,6 @@ def test_depth_edges_and_stereo_shadows_are_invalid():
     assert (~valid[ring]).mean() > 0.5
     far_from_objects = hit[300:, :] == LABEL_TABLE
     assert valid[300:, :][far_from_objects].mean() > 0.99
-
-
-class ManualClock:
-    """A clock that only moves when someone sleeps on it."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, seconds: float) -> None:
-        self.t += max(seconds, 0.0)
 
 
 def test_sim_camera_paces_frames_and_adds_fresh_noise():

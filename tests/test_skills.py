@@ -13,7 +13,7 @@ from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import INSPIRE_JOINTS
 from ksyn_runtime.skills import SKILLS
 from ksyn_runtime.skills.base import HEARTBEAT_PERIOD_S
-from ksyn_runtime.tasks.fake import E_FAKE, FakeCell, fake_detection
+from ksyn_runtime.testing import E_FAKE, FakeCell, fake_detection
 
 R, S, F, INV = Status.RUNNING, Status.SUCCESS, Status.FAILURE, Status.INVALID
 

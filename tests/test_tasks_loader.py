@@ -18,10 +18,10 @@ from ksyn_runtime.cli import main
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.skills import SKILLS
 from ksyn_runtime.tasks.build import ClockTimeout, build_tree
-from ksyn_runtime.tasks.fake import FakeCell, ManualClock
 from ksyn_runtime.tasks.schema import task_schema
 from ksyn_runtime.tasks.validate import check_task, load_task
 from ksyn_runtime.tasks.yamlmarks import Node, loads_marked
+from ksyn_runtime.testing import FakeCell, ManualClock
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = sorted((ROOT / "tasks").glob("*.yaml"))

@@ -7,7 +7,7 @@ Example:
 Both trees run in this process, on the same inputs, interleaved round by round:
 
 * **ksyn**: ``tasks/mount_bulb.yaml`` loaded, checked and built as ``ksyn run`` builds it, with every
-  skill talking to the fake instant clients of ``ksyn_runtime.tasks.fake`` (a manual clock advanced
+  skill talking to the fake instant clients of ``ksyn_runtime.testing`` (a manual clock advanced
   20 ms per tick), so the task runs end to end again and again;
 * **bare**: the same composites and decorators, each skill replaced by py_trees' ``TickCounter`` that
   stays RUNNING for exactly as many ticks as the skill did in a steady cycle of the ksyn tree (the
@@ -89,9 +89,9 @@ def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: fl
     """Run the benchmark; the result's keys are those ``--json`` prints."""
     from ksyn_runtime.registry import default_registry
     from ksyn_runtime.tasks.build import build_tree
-    from ksyn_runtime.tasks.fake import FakeCell, ManualClock
     from ksyn_runtime.tasks.runner import Progress, Snapshots
     from ksyn_runtime.tasks.validate import load_task
+    from ksyn_runtime.testing import FakeCell, ManualClock
 
     skills = default_registry().skills()
     task = load_task(task_path, skills=skills)

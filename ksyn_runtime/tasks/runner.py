@@ -1,6 +1,6 @@
 """Run a task: tick its tree at a fixed period on the cell's clock until it succeeds or fails.
 
-``run_tree`` is the loop (any cell-shaped object: the bus cell, or ``tasks.fake.FakeCell`` in tests);
+``run_tree`` is the loop (any cell-shaped object: the bus cell, or ``ksyn_runtime.testing.FakeCell`` in tests);
 ``run_task`` is what ``ksyn run`` does around it: check the task, load the cell with its overrides,
 open it on the bus with an MCAP log, run, and report a :class:`RunResult`::
 

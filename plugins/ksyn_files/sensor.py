@@ -16,7 +16,7 @@ from typing import Any
 
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
 from ksyn_runtime.messages import Cloud
-from ksyn_runtime.perception.pacing import FramePacer
+from ksyn_runtime.sensors import FramePacer
 
 SUFFIXES = (".pcd", ".ply")
 

@@ -41,7 +41,7 @@ import numpy as np
 import open3d as o3d
 
 from ksyn_runtime.messages import Cloud
-from ksyn_runtime.perception.pacing import FramePacer
+from ksyn_runtime.sensors import FramePacer
 from ksyn_sim.models import PartMesh, object_part_meshes, table_mesh
 from ksyn_sim.scene import load_scene, resolve_scene_path
 

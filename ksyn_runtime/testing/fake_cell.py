@@ -3,8 +3,8 @@
 It has the shape of the cell ``ksyn_runtime.bus.open_cell`` yields (``perception``, ``synergy``,
 ``hand``, ``arm`` clients, ``clock``, ``publish_tree``, ``set_outcome``) but no bus, no threads and
 no physics: requests answer after ``latency_s`` of the cell clock, hand and arm goals finish after
-their duration. With a :class:`ManualClock` (advanced by the runner's ``sleep``) a whole task runs in
-microseconds and deterministically.
+their duration. With a `ksyn_runtime.clock.ManualClock` (advanced by the runner's ``sleep``) a whole
+task runs in microseconds and deterministically.
 
     cell = FakeCell(scene=("bulb", "socket"))
     cell.hand.calls          # every call the skills made, for assertions
@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ksyn_runtime.clock import ManualClock
 from ksyn_runtime.messages import (
     INSPIRE_JOINTS,
     ArmGoal,
@@ -30,24 +31,6 @@ from ksyn_runtime.messages import (
     Pose,
     SynergyTrajectory,
 )
-
-
-class ManualClock:
-    """A clock that only moves when ``sleep`` (or ``advance``) is called."""
-
-    rate = float("inf")
-
-    def __init__(self, t0: float = 0.0) -> None:
-        self.t = float(t0)
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, seconds: float) -> None:
-        if seconds > 0:
-            self.t += seconds
-
-    advance = sleep
 
 
 class FakePending:
