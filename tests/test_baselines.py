@@ -120,6 +120,7 @@ def test_predicting_the_mean_has_nse_one(k, d, seed):
     assert perfect.nse == 0.0 and perfect.pa == 1.0
 
 
+@pytest.mark.slow
 def test_compare_runs_every_method(train, test_demos, tmp_path):
     """The comparison reports NSE and PA per method and component count, and plots them."""
     r = compare(train, test_demos, components=(1, 2, 7))

@@ -56,9 +56,23 @@ def run_log(tmp_path_factory) -> Path:
         for tick in range(3):
             cell.publish_tree({"tick": tick, "root": {"name": "mount_bulb", "status": "RUNNING"}})
         cell.log("info", "hello from the test")
-        time.sleep(0.3)
+        _wait_until_recorded(cell.recorder, {"ksyn/t/hand/state": 11, "ksyn/t/arm/state": 1, "ksyn/t/sensor/cloud": 1,
+                                             "ksyn/t/log": 1, "ksyn/t/tree": 3})
         cell.set_outcome("FAILURE", "detect failed after 3 retries", "detect_bulb")
     return path
+
+
+def _wait_until_recorded(recorder: Recorder, at_least: dict[str, int], timeout_s: float = 30.0) -> None:
+    """Until the recorder has written `at_least` samples per topic (the backends' loops publish on
+    their own threads), bounded by `timeout_s`; no fixed sleep."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert recorder.flush(timeout_s)
+        missing = {t: n for t, n in at_least.items() if recorder.counts.get(t, 0) < n}
+        if not missing:
+            return
+        assert time.monotonic() < deadline, f"not recorded within {timeout_s} s: {missing} ({recorder.counts})"
+        time.sleep(0.01)
 
 
 def test_log_is_valid_for_mcaps_own_reader(run_log):
@@ -194,13 +208,14 @@ CHILD = textwrap.dedent("""
                                       force_n=np.zeros(6), current_a=np.zeros(6), finger_status=["moving"] * 6,
                                       grip_force_n=float(i)))
     n = 0
-    t_end = time.monotonic() + 0.6
-    while time.monotonic() < t_end:                 # ~0.6 s of 1 kHz hand states
+    while n < 600:                                  # 600 hand states at about 1 kHz
         rec.record("ksyn/t/hand/state", state(n)); n += 1; time.sleep(0.001)
     assert rec.flush()                              # everything so far is in the file
     print("FLUSHED", n, flush=True)
     while True:                                     # keep writing until killed
         rec.record("ksyn/t/hand/state", state(n)); n += 1; time.sleep(0.001)
+        if n == 900:
+            print("WRITING", flush=True)            # mid-stream: the parent kills now
 """)
 
 
@@ -214,7 +229,7 @@ def test_sigkilled_writer_leaves_a_readable_prefix(tmp_path):
         line = proc.stdout.readline()
         assert line.startswith("FLUSHED"), line
         flushed = int(line.split()[1])
-        time.sleep(0.3)
+        assert proc.stdout.readline().strip() == "WRITING"     # 300 more queued after the flush
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
@@ -233,7 +248,7 @@ def test_sigkilled_writer_leaves_a_readable_prefix(tmp_path):
 def test_log_info_cli_json_and_text(run_log, capsys):
     assert ksyn_main(["log", "info", str(run_log), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["outcome"] == "FAILURE" and out["messages"] > 20 and out["duration_s"] > 0.2
+    assert out["outcome"] == "FAILURE" and out["messages"] > 20 and out["duration_s"] > 0.05
     assert ksyn_main(["log", "info", str(run_log)]) == 0
     text = capsys.readouterr().out
     assert "outcome:   FAILURE: detect failed after 3 retries [failed node: detect_bulb]" in text

@@ -198,6 +198,19 @@ while True:
 """
 
 
+def _hand_time_passes(watcher, seconds: float, deadline: float):
+    """The hand's state once `seconds` of the served hand's own clock (its state stamps) have passed."""
+    first = None
+    while time.monotonic() < deadline:
+        state = watcher.state()
+        if state is not None:
+            first = state.stamp_s if first is None else first
+            if state.stamp_s - first >= seconds:
+                return state
+        time.sleep(0.02)
+    raise AssertionError(f"the served hand's clock did not advance {seconds} s before the deadline")
+
+
 @pytest.mark.slow
 def test_served_sim_hand_holds_by_its_own_watchdog_when_the_runner_is_killed():
     """SIGKILL the process driving the hand mid-goal: the served hand stops with goal status 'watchdog'."""
@@ -221,8 +234,8 @@ def test_served_sim_hand_holds_by_its_own_watchdog_when_the_runner_is_killed():
                 break
             time.sleep(0.02)
         assert state.goal_status == "active", state          # alive while the heartbeats come
-        time.sleep(1.0)
-        assert watcher.state().goal_status == "active"        # the heartbeats keep the watchdog fed
+        # five watchdog periods of the served hand's own clock (its state stamps), not a fixed sleep
+        assert _hand_time_passes(watcher, 1.0, time.monotonic() + 20).goal_status == "active"   # heartbeats feed it
         os.kill(runner.pid, signal.SIGKILL)
         runner.wait(timeout=10)
         while time.monotonic() < deadline:
@@ -237,8 +250,8 @@ def test_served_sim_hand_holds_by_its_own_watchdog_when_the_runner_is_killed():
         mid = (hm.LOWER_RAD + hm.UPPER_RAD) / 2
         assert np.all(held > mid + 0.05)                    # stopped well before the goal's end ...
         assert np.all(held[:4] < hm.OPEN_POSTURE_RAD[:4] - 0.01)   # ... after the fingers had moved
-        time.sleep(0.5)
-        np.testing.assert_allclose(watcher.state().position_rad, held, atol=0.02)   # and stays there
+        later = _hand_time_passes(watcher, 0.5, time.monotonic() + 20)
+        np.testing.assert_allclose(later.position_rad, held, atol=0.02)   # and stays there
         watcher.close()
     finally:
         if runner.poll() is None:
@@ -264,6 +277,7 @@ def test_serve_refuses_bad_input_with_exit_2(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_ksyn_run_mount_bulb_with_hand_and_perception_served_by_two_other_processes(tmp_path):
     """``ksyn run tasks/mount_bulb.yaml --connect EP`` succeeds with the hand and perception in two ``ksyn serve``."""
     if not _have(("hand", "sim"), ("perception", "ksyn"), ("synergy", "kernelized"), ("sensor", "sim")):
