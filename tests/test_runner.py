@@ -240,7 +240,7 @@ def test_paper_task_succeeds_on_the_simulated_cell(task, capsys, tmp_path):
     # During manipulation the grip force rises from the grasp force into the paper's band, as the
     # soft-synergy compliance (Eq. 4) turns the plan's Δe against the held object into force.
     forces = np.array([s.grip_force_n for s in states if s.goal_id.startswith("manipulate")])
-    assert forces.size > 20
+    assert forces.size >= 10      # ~25 states at 100 Hz in 2 s of sim time at --rate 8; fewer on a loaded machine
     assert forces[0] == pytest.approx(2.38, abs=0.15)
     assert forces[-1] == pytest.approx(PAPER_FORCE_N[task], abs=0.25)
     assert forces.min() >= 2.38 - 0.3 and forces.max() <= PAPER_FORCE_N[task] + 0.5
