@@ -128,6 +128,21 @@ def test_one_model_kind_refuses_the_other(synergy_bytes, classifier, tmp_path):
         Classifier.load(tmp_path / "syn.npz")
 
 
+def test_model_info_describes_both_kinds(synergy_bytes, classifier, tmp_path, capsys):
+    (tmp_path / "svm.npz").write_bytes(classifier.to_bytes())
+    (tmp_path / "syn.npz").write_bytes(synergy_bytes)
+    assert main(["model", "info", str(tmp_path / "svm.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "classes     3: bulb, cream, lemon" in out and "4 features" in out
+    assert main(["model", "info", str(tmp_path / "svm.npz"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["format"] == "ksyn-perception-svm" and d["n_features"] == 4 and d["classes"] == ["bulb", "cream", "lemon"]
+    assert main(["model", "info", str(tmp_path / "syn.npz")]) == 0
+    assert "hand        inspire  (6 joints" in capsys.readouterr().out
+    assert main(["model", "info", str(tmp_path / "svm.npz"), "--hand", "inspire"]) == 2
+    assert "--hand applies to synergy models" in capsys.readouterr().err
+
+
 # ---- hostile metadata ----------------------------------------------------------------------------
 WRONG_FIELDS = [
     ("format_version", "2", "'format_version' must be an integer >= 1"),
@@ -325,3 +340,37 @@ def test_writing_refuses_what_reading_would(tmp_path):
         modelfile.to_bytes("x", 1, {}, {"a": np.array(["text"])})
     with pytest.raises(ValueError, match="reserved"):
         modelfile.to_bytes("x", 1, {}, {"metadata": np.zeros(2)})
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_damaged_bytes_load_or_are_refused(data):
+    """Random byte overwrites and truncations of a real file: a model or a ModelFileError, nothing else."""
+    import tempfile
+
+    blob = bytearray(_SYNERGY_PLAIN if data.draw(st.booleans()) else _SYNERGY_COMPRESSED)
+    for _ in range(data.draw(st.integers(1, 8))):
+        blob[data.draw(st.integers(0, len(blob) - 1))] = data.draw(st.integers(0, 255))
+    if data.draw(st.booleans()):
+        blob = blob[: data.draw(st.integers(0, len(blob)))]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "m.npz")
+        with open(path, "wb") as f:
+            f.write(blob)
+        try:
+            SynergyModel.load(path)
+        except ModelFileError as exc:
+            assert exc.path == path and "\n" not in str(exc)
+
+
+def _plain_copy(blob: bytes) -> bytes:
+    """The same model stored uncompressed, so byte damage reaches the numbers and the JSON too."""
+    with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+_SYNERGY_COMPRESSED = _synergy_model().to_bytes()
+_SYNERGY_PLAIN = _plain_copy(_SYNERGY_COMPRESSED)

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.errors import ModelFileError, UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
 
@@ -53,14 +53,22 @@ def _run_train(args: argparse.Namespace) -> int:
 
 # ---- model info ----------------------------------------------------------------------------------
 def _configure_info(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", metavar="FILE", help="a model file (.npz)")
+    p.add_argument("file", metavar="FILE", help="a model file (.npz): synergy or perception")
     p.add_argument("--hand", help="refuse a model for another hand (e.g. inspire)")
     p.add_argument("--json", action="store_true", help="print the description as JSON")
 
 
 def _run_info(args: argparse.Namespace) -> int:
+    from ksyn_runtime import modelfile
+    from ksyn_runtime.perception.classifier import FORMAT as PERCEPTION_FORMAT
     from ksyn_runtime.synergy.model import SynergyModel
 
+    try:
+        fmt = modelfile.read_any(args.file).meta.data.get("format")
+    except ModelFileError:
+        fmt = None                     # SynergyModel.load says what is wrong with the file
+    if fmt == PERCEPTION_FORMAT:
+        return _perception_info(args)
     model = SynergyModel.load(args.file, hand=args.hand)
     d = model.describe()
     if args.json:
@@ -81,9 +89,27 @@ def _run_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _perception_info(args: argparse.Namespace) -> int:
+    from ksyn_runtime.perception.classifier import Classifier
+
+    if args.hand:
+        raise UserInputError("--hand applies to synergy models; this is a perception model", args.file)
+    clf = Classifier.load(args.file)
+    d = {**clf.meta, "n_features": clf.n_features, "n_support_vectors": int(clf.arrays["n_support"].sum())}
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(f"model       {args.file}  (perception: {d['format']} version {d['format_version']})")
+    print(f"classes     {len(clf.classes)}: {', '.join(clf.classes)}")
+    print(f"svm         RBF, gamma {clf.gamma:.4g}, {d['n_support_vectors']} support vectors, "
+          f"{clf.n_features} features, temperature {clf.temperature:.3g}")
+    print(f"unknown     below probability {clf.unknown_threshold:g} or above novelty {clf.novelty_limit:g}")
+    return 0
+
+
 COMMANDS = [
     CommandSpec(path=("train", "synergies"), help="train a synergy model from demonstrations",
                 description=__doc__, configure=_configure_train, run=_run_train),
-    CommandSpec(path=("model", "info"), help="describe a synergy model file",
+    CommandSpec(path=("model", "info"), help="describe a model file (synergy or perception)",
                 configure=_configure_info, run=_run_info),
 ]
