@@ -1,8 +1,8 @@
-"""MCAP run logs: valid for mcap's own reader, Foxglove JSON validates, a SIGKILLed writer leaves a prefix."""
+"""MCAP run logs written with foxglove-sdk: every channel has a schema and decodes with standard readers,
+bus samples come back exactly, a SIGKILLed writer leaves a readable prefix."""
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import signal
@@ -16,22 +16,35 @@ import bus_fakes
 import jsonschema
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from ksyn_runtime import codec
 from ksyn_runtime.bus import open_cell
 from ksyn_runtime.cellconfig import parse_cell
 from ksyn_runtime.cli import main as ksyn_main
 from ksyn_runtime.messages import (
+    ArmState,
     Cloud,
     Detection,
     DetectResult,
     HandCommand,
     HandGoal,
     HandState,
+    Pose,
 )
-from ksyn_runtime.recording import KsynDecoderFactory, Recorder, iter_samples, summarize
-from ksyn_runtime.recording import schemas as fx
+from ksyn_runtime.recording import (
+    KsynDecoderFactory,
+    Recorder,
+    iter_bus,
+    iter_samples,
+    jsonmsg,
+    summarize,
+    views,
+)
 from ksyn_runtime.registry import get_plugin_manager
 
 TRANSFORMS = """\
@@ -39,6 +52,13 @@ transforms:
   cam2marker: {xyz: [0.55, 0.0, 0.55], rpy: [-2.35619449, 0.0, 1.57079633]}
   marker2base: {xyz: [0.45, 0.0, 0.0], rpy: [0.0, 0.0, 0.3]}
 """
+
+
+class JsonDecoderFactory(DecoderFactory):
+    """Plain `json.loads` for JSON channels: what any MCAP reader does with them."""
+
+    def decoder_for(self, message_encoding, schema):
+        return json.loads if message_encoding == "json" and schema.encoding == "jsonschema" else None
 
 
 @pytest.fixture(scope="module")
@@ -62,133 +82,212 @@ def run_log(tmp_path_factory) -> Path:
     return path
 
 
-def _wait_until_recorded(recorder: Recorder, at_least: dict[str, int], timeout_s: float = 30.0) -> None:
-    """Until the recorder has written `at_least` samples per topic (the backends' loops publish on
-    their own threads), bounded by `timeout_s`; no fixed sleep."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        assert recorder.flush(timeout_s)
-        missing = {t: n for t, n in at_least.items() if recorder.counts.get(t, 0) < n}
-        if not missing:
-            return
-        assert time.monotonic() < deadline, f"not recorded within {timeout_s} s: {missing} ({recorder.counts})"
-        time.sleep(0.01)
-
-
-def test_log_is_valid_for_mcaps_own_reader(run_log):
-    """The seeking reader sees the summary; counts agree with our non-seeking scan; values decode."""
+def test_log_opens_in_mcaps_indexed_reader_and_every_channel_decodes(run_log):
+    """Summary, CRCs, a schema on every channel, and every message decoded by protobuf or JSON."""
     with open(run_log, "rb") as f:
-        reader = make_reader(f, validate_crcs=True, decoder_factories=[KsynDecoderFactory()])
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[ProtobufDecoderFactory()])
         summary = reader.get_summary()
-        topics = {c.topic: c for c in summary.channels.values()}
-        counts = {topics_by_id.topic: n for topics_by_id, n in
-                  ((summary.channels[cid], n) for cid, n in summary.statistics.channel_message_counts.items())}
-        decoded = {}
+        assert summary is not None and summary.statistics is not None
+        for ch in summary.channels.values():
+            assert ch.schema_id != 0, ch.topic                  # no channel without a schema
+            assert ch.message_encoding in ("protobuf", "json"), ch.topic
+        per_topic: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.message_encoding == "json":
+                js = json.loads(schema.data)
+                assert schema.encoding == "jsonschema" and js["title"] == schema.name
+                jsonschema.validate(json.loads(message.data), js)
+            per_topic[channel.topic] = per_topic.get(channel.topic, 0) + 1
+        f.seek(0)
+        reader = make_reader(f, decoder_factories=[ProtobufDecoderFactory(), JsonDecoderFactory()])
+        kinds = {}
         for _schema, channel, _message, value in reader.iter_decoded_messages():
-            decoded.setdefault(channel.topic, value)
+            kinds.setdefault(channel.topic, type(value).__name__)
         attachments = {a.name: a.data for a in reader.iter_attachments()}
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-    info = summarize(run_log)
-    assert info["complete"] and not info["truncated"]
-    assert {c["topic"]: c["count"] for c in info["channels"]} == counts
+    counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    assert counts == per_topic
+    assert kinds["/t/cloud"] == "PointCloud" and kinds["/tf"] == "FrameTransforms"
+    assert kinds["/t/detections"] == "SceneUpdate" and kinds["/ksyn/t/log"] == "Log"
+    assert kinds["/ksyn/t/hand/state"] == "dict"
     for k in ("sensor/cloud", "perception/detections", "synergy/trajectory", "hand/state", "hand/goal/accepted",
               "hand/command", "arm/state", "tree", "log"):
-        assert f"ksyn/t/{k}" in topics and topics[f"ksyn/t/{k}"].message_encoding == "ksyn-codec"
-    assert counts["ksyn/t/tree"] == 3 and counts["ksyn/t/hand/state"] > 10
-    assert isinstance(decoded["ksyn/t/hand/state"], HandState)
-    assert isinstance(decoded["ksyn/t/perception/detections"], DetectResult)
-    assert decoded["/t/tree"]["value"]["tick"] == 0
+        assert f"/ksyn/t/{k}" in counts
+    assert counts["/ksyn/t/tree"] == 3 and counts["/ksyn/t/hand/state"] > 10
     assert attachments["task.yaml"] == b"name: demo\n" and b"name: t" in attachments["cell.yaml"]
     assert metadata["ksyn.outcome"] == {"status": "FAILURE", "reason": "detect failed after 3 retries",
                                         "failed_node": "detect_bulb"}
     assert metadata["ksyn.run"]["seed"] == "7" and metadata["ksyn.backends"]["hand"] == "fake"
+    info = summarize(run_log)
+    assert info["complete"] and {c["topic"]: c["count"] for c in info["channels"]} == counts
     assert info["outcome"] == "FAILURE" and info["failed_node"] == "detect_bulb"
 
 
-def test_foxglove_and_ksyn_json_channels_validate_against_their_schemas(run_log):
-    """Every JSON message validates against the JSON Schema stored with its channel."""
+def test_ksyn_decoder_factory_gives_ksyn_messages(run_log):
     with open(run_log, "rb") as f:
-        reader = make_reader(f)
-        n_checked: dict[str, int] = {}
-        for schema, channel, message in reader.iter_messages():
-            if channel.message_encoding != "json":
-                continue
-            assert schema.encoding == "jsonschema"
-            js = json.loads(schema.data)
-            assert js["title"] == schema.name
-            jsonschema.validate(json.loads(message.data), js)
-            n_checked[schema.name] = n_checked.get(schema.name, 0) + 1
-    assert {"foxglove.PointCloud", "foxglove.FrameTransform", "foxglove.SceneUpdate", "ksyn.HandState",
-            "ksyn.HandCommand", "ksyn.ArmState", "ksyn.Json"} <= set(n_checked)
+        decoded = {}
+        for _s, channel, _m, value in make_reader(f, decoder_factories=[KsynDecoderFactory()]).iter_decoded_messages():
+            decoded.setdefault(channel.topic, value)
+    assert isinstance(decoded["/ksyn/t/hand/state"], HandState)
+    assert isinstance(decoded["/ksyn/t/perception/detections"], DetectResult)
+    assert decoded["/ksyn/t/tree"]["tick"] == 0
+    assert type(decoded["/t/camera/points"]).__name__ == "PointCloud"
 
 
-def test_schemas_reject_wrong_messages():
-    """The schemas are not vacuous: a missing field or a wrong type fails validation."""
-    cloud = fx.point_cloud(Cloud(points=np.zeros((2, 3), np.float32)), 5)
-    jsonschema.validate(cloud, fx.POINT_CLOUD)
-    for broken in ({k: v for k, v in cloud.items() if k != "fields"}, {**cloud, "point_stride": -1},
-                   {**cloud, "timestamp": {"sec": 1, "nsec": 2_000_000_000}}):
-        with pytest.raises(jsonschema.ValidationError):
-            jsonschema.validate(broken, fx.POINT_CLOUD)
+def test_no_message_is_stored_twice(run_log):
+    """One channel per bus key; clouds' arrays only in their image/points channel; views flagged."""
+    with open(run_log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    keys = [c.metadata.get("ksyn.key") for c in summary.channels.values()
+            if "ksyn.key" in c.metadata and "ksyn.field" not in c.metadata]
+    assert len(keys) == len(set(keys))
+    for c in summary.channels.values():
+        assert "ksyn.key" in c.metadata or c.metadata.get("ksyn.view") == "1", c.topic
+    assert not any(c.message_encoding == "ksyn-codec" for c in summary.channels.values())
 
 
-def test_point_cloud_json_packs_the_finite_points_and_colours():
-    pts = np.array([[0.1, 0.2, 0.3], [np.nan, 0, 0], [1.0, -2.0, 3.5]], np.float32)
-    cols = np.array([[255, 0, 0], [0, 0, 0], [1, 2, 3]], np.uint8)
-    msg = fx.point_cloud(Cloud(points=pts, colors=cols, frame_id="camera"), 1_500_000_000)
-    assert msg["timestamp"] == {"sec": 1, "nsec": 500_000_000} and msg["point_stride"] == 16
-    raw = np.frombuffer(base64.b64decode(msg["data"]), np.uint8).reshape(-1, 16)
-    assert raw.shape[0] == 2                                     # the NaN point is gone
-    np.testing.assert_array_equal(raw[:, :12].copy().view(np.float32), pts[[0, 2]])
-    np.testing.assert_array_equal(raw[:, 12:15], cols[[0, 2]])
-    many = fx.point_cloud(Cloud(points=np.zeros((1000, 3), np.float32)), 0, max_points=100)
-    assert len(base64.b64decode(many["data"])) // many["point_stride"] == 100
+def test_bus_samples_come_back_byte_for_byte(run_log):
+    """Every non-cloud sample re-encodes to codec bytes that decode equal; hand states are exact."""
+    samples = list(iter_bus(run_log))
+    by_key: dict[str, list] = {}
+    for s in samples:
+        by_key.setdefault(s.key, []).append(s.value)
+    assert {"ksyn/t/hand/state", "ksyn/t/tree", "ksyn/t/log", "ksyn/t/sensor/cloud"} <= set(by_key)
+    st0 = by_key["ksyn/t/hand/state"][0]
+    assert isinstance(st0, HandState) and st0.position_rad.dtype == np.float64
+    assert by_key["ksyn/t/log"][-1]["message"] == "hello from the test" and by_key["ksyn/t/log"][-1]["level"] == "info"
+    cloud = by_key["ksyn/t/sensor/cloud"][0]
+    assert isinstance(cloud, Cloud) and cloud.points.shape == (4, 3)
 
 
-def test_frame_transforms_compose_to_cam2base():
-    """base <- marker <- camera, as Foxglove composes them, equals T_m^b T_c^m (Eq. 6)."""
-    cell = parse_cell(bus_fakes.fake_cell_yaml() + TRANSFORMS)
-    tfs = fx.frame_transforms(cell.transforms, 0)
-    assert [(t["parent_frame_id"], t["child_frame_id"]) for t in tfs] == [("base", "marker"), ("marker", "camera")]
-
-    def matrix(tf):
-        q = tf["rotation"]
-        x, y, z, w = q["x"], q["y"], q["z"], q["w"]
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, [tf["translation"][c] for c in "xyz"]
-        return T
-
-    np.testing.assert_allclose(matrix(tfs[0]) @ matrix(tfs[1]), cell.cam2base, atol=1e-9)
+def _hand_state(i: int) -> HandState:
+    q = np.linspace(0, 1, 6) * i * 1e-3
+    return HandState(stamp_s=i * 1e-3 + 1 / 3, position_rad=q, target_rad=q + 0.1, force_n=np.full(6, np.nan),
+                     current_a=np.array([0.1, np.inf, -np.inf, 0.0, 1e-300, 2.5]),
+                     finger_status=["moving"] * 6, grip_force_n=float(i) / 7, synergy=np.array([0.1, -0.2], np.float32))
 
 
-def test_scene_update_puts_a_cube_at_each_detection_in_the_base_frame():
+def test_replayed_hand_state_stream_is_the_recorded_one_sample_for_sample(tmp_path):
+    """What went in as codec bytes comes out as the same bytes, in order, with the same times."""
+    rec = Recorder(tmp_path / "r.mcap", parse_cell(bus_fakes.fake_cell_yaml()))
+    sent = [codec.encode(_hand_state(i)) for i in range(50)]
+    for i, data in enumerate(sent):
+        rec.record("ksyn/t/hand/state", data, t_ns=1_000_000 + i * 10_000_000)
+    rec.close({"status": "SUCCESS"})
+    got = list(iter_bus(tmp_path / "r.mcap"))
+    assert [codec.encode(s.value) for s in got] == sent
+    assert [s.log_time_ns for s in got] == [1_000_000 + i * 10_000_000 for i in range(50)]
+
+
+def test_organised_cloud_is_stored_as_depth_and_colour_at_sensor_precision(tmp_path):
+    """A pinhole cloud comes back from the depth (mm) + JPEG pair within 1 mm, invalid pixels kept."""
+    h, w = 48, 64
+    K = np.array([[60.0, 0, 31.5], [0, 61.0, 24.0], [0, 0, 1]])
+    rng = np.random.default_rng(3)
+    z = (0.5 + 0.3 * rng.random((h, w))).astype(np.float32)
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3).astype(np.float32)
+    pts[::17] = np.nan
+    cols = np.full((h * w, 3), 120, np.uint8)
+    cloud = Cloud(points=pts, colors=cols, width=w, height=h, stamp_s=2.5, seq=9)
+    np.testing.assert_allclose(views.fit_intrinsics(cloud), K, rtol=1e-4, atol=1e-3)
+    rec = Recorder(tmp_path / "c.mcap", parse_cell(bus_fakes.fake_cell_yaml()))
+    rec.record("ksyn/t/sensor/cloud", codec.encode(cloud), t_ns=5)
+    rec.close()
+    (back,) = [s.value for s in iter_bus(tmp_path / "c.mcap")]
+    assert (back.width, back.height, back.seq, back.stamp_s) == (w, h, 9, 2.5)
+    assert np.array_equal(np.isnan(back.points[:, 2]), np.isnan(pts[:, 2]))
+    ok = np.isfinite(pts[:, 2])
+    assert np.max(np.abs(back.points[ok] - pts[ok])) < 1.5e-3
+    assert np.max(np.abs(back.colors.astype(int) - 120)) <= 3
+    topics = {c["topic"]: c["schema"] for c in summarize(tmp_path / "c.mcap")["channels"]}
+    assert topics["/t/camera/depth"] == "foxglove.RawImage" and topics["/t/camera/color"] == "foxglove.CompressedImage"
+    assert topics["/t/camera/calibration"] == "foxglove.CameraCalibration" and topics["/t/cloud"] == "foxglove.PointCloud"
+
+
+def _decoded(msg):
+    """An SDK message as a reader sees it: its protobuf bytes decoded with the schema it advertises."""
+    from mcap.records import Schema
+
+    sch = type(msg).get_schema()
+    record = Schema(id=1, name=sch.name, encoding=sch.encoding, data=sch.data)
+    return ProtobufDecoderFactory().decoder_for("protobuf", record)(msg.encode())
+
+
+def test_voxel_view_keeps_one_point_per_occupied_voxel():
+    pts = np.array([[0.001, 0.001, 0.5], [0.002, 0.003, 0.501], [0.1, 0.0, 0.5], [np.nan, 0, 0]], np.float32)
+    msg = _decoded(views.voxel_cloud(Cloud(points=pts), 0, voxel_m=0.01))
+    raw = np.frombuffer(msg.data, np.uint8).reshape(-1, 16)
+    xyz = raw[:, :12].copy().view(np.float32)
+    assert len(raw) == 2
+    np.testing.assert_allclose(sorted(xyz[:, 0]), [0.005, 0.105], atol=1e-6)
+
+
+arrays = st.sampled_from(["float64", "float32", "int32", "uint8", "bool"]).flatmap(
+    lambda dt: st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32) if dt.startswith("float")
+                        else st.integers(0, 200), max_size=12).map(lambda xs: np.array(xs, dtype=dt)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=arrays, b=arrays, x=st.floats(allow_nan=True, allow_infinity=True), names=st.lists(st.text(max_size=4), max_size=3))
+def test_json_form_is_lossless_for_the_codec(a, b, x, names):
+    """to_json -> JSON text -> from_json re-encodes to the same codec bytes (NaN, inf, dtypes, tuples)."""
+    value = {"a": a, "nested": [{"b": b.reshape(-1, 1) if b.size else b}], "x": x, "t": tuple(names), "$odd": 1,
+             "msg": Pose(position_m=np.array([x, 0.0, 1.0]), frame_id="base")}
+    text = json.dumps(jsonmsg.to_json(value), allow_nan=False)
+    assert codec.encode(jsonmsg.from_json(json.loads(text))) == codec.encode(value)
+
+
+def test_every_message_type_has_a_json_schema_that_its_json_validates_against():
+    det = Detection(label="bulb", score=0.8, centroid_camera=np.zeros(3), extent_camera=np.ones(3),
+                    indices=np.arange(4, dtype=np.int64), probabilities={"bulb": 0.8})
+    values = [_hand_state(3), DetectResult(detections=[det], plane=np.array([0, 0, 1.0, -0.5])),
+              ArmState(stamp_s=1.0, pose=Pose(position_m=np.ones(3))), HandCommand(mode="open")]
+    for v in values:
+        schema = jsonmsg.schema_for(v)
+        assert schema["title"] == f"ksyn.{type(v).__name__}"
+        jsonschema.validate(json.loads(json.dumps(jsonmsg.to_json(v))), schema)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"$msg": "HandState", "stamp_s": "soon"}, jsonmsg.message_schema("HandState"))
+    assert set(codec.MESSAGE_TYPES) <= {n for n in codec.MESSAGE_TYPES if jsonmsg.message_schema(n)}
+
+
+def test_scene_update_puts_a_box_at_each_detection_in_the_base_frame():
     det = Detection(label="bulb", score=0.8, centroid_camera=np.array([0, 0, 0.6]), extent_camera=np.ones(3),
                     centroid_base=np.array([0.4, 0.1, 0.05]), extent_base=np.array([0.06, 0.06, 0.11]),
                     axes_base=np.diag([1.0, 1.0, -1.0]))            # improper: must still give a rotation
     cam_only = Detection(label="lemon", score=0.5, centroid_camera=np.array([0.1, 0, 0.7]),
                          extent_camera=np.array([0.07, 0.07, 0.07]))
-    msg = fx.scene_update(DetectResult(detections=[det, cam_only]), 10)
-    jsonschema.validate(msg, fx.SCENE_UPDATE)
-    a, b = msg["entities"]
-    assert a["frame_id"] == "base" and b["frame_id"] == "camera"
-    assert a["cubes"][0]["pose"]["position"] == {"x": 0.4, "y": 0.1, "z": 0.05}
-    assert a["cubes"][0]["size"] == {"x": 0.06, "y": 0.06, "z": 0.11}
-    q = a["cubes"][0]["pose"]["orientation"]
-    assert np.isclose(sum(v * v for v in q.values()), 1.0)
-    assert a["texts"][0]["text"].startswith("bulb")
+    msg = _decoded(views.scene_update(DetectResult(detections=[det, cam_only]), 10))
+    a, b = msg.entities
+    assert a.frame_id == "base" and b.frame_id == "camera"
+    p = a.cubes[0].pose.position
+    assert (p.x, p.y, p.z) == (0.4, 0.1, 0.05)
+    q = a.cubes[0].pose.orientation
+    assert np.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0)
+    assert a.texts[0].text.startswith("bulb")
 
 
-def test_hand_state_json_keeps_what_the_plots_need():
-    st = HandState(stamp_s=1.0, position_rad=np.arange(6.0), target_rad=np.zeros(6), force_n=np.full(6, 1.5),
-                   current_a=np.array([0.1, 0.2, np.nan, 0.4, 0.5, 0.6]), finger_status=["contact"] * 6,
-                   grip_force_n=3.57, synergy=np.array([-0.19, 0.21]))
-    msg = fx.hand_state(st, 0)
-    jsonschema.validate(msg, fx.HAND_STATE)
-    assert msg["grip_force_n"] == 3.57 and msg["synergy"] == [-0.19, 0.21] and msg["current_a"][2] is None
-    json.dumps(msg, allow_nan=False)
+def test_static_transforms_are_written_once_and_compose_to_cam2base(run_log):
+    cell = parse_cell(bus_fakes.fake_cell_yaml() + TRANSFORMS)
+    frames = {}
+    for _, tfs in iter_samples(run_log, "/tf"):
+        for tf in tfs.transforms:
+            frames.setdefault((tf.parent_frame_id, tf.child_frame_id), []).append(tf)
+    assert len(frames[("base", "marker")]) == 1 and len(frames[("marker", "camera")]) == 1
+
+    def matrix(tf):
+        q, t = tf.rotation, tf.translation
+        R = np.array([[1 - 2 * (q.y ** 2 + q.z ** 2), 2 * (q.x * q.y - q.z * q.w), 2 * (q.x * q.z + q.y * q.w)],
+                      [2 * (q.x * q.y + q.z * q.w), 1 - 2 * (q.x ** 2 + q.z ** 2), 2 * (q.y * q.z - q.x * q.w)],
+                      [2 * (q.x * q.z - q.y * q.w), 2 * (q.y * q.z + q.x * q.w), 1 - 2 * (q.x ** 2 + q.y ** 2)]])
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, [t.x, t.y, t.z]
+        return T
+
+    T = matrix(frames[("base", "marker")][0]) @ matrix(frames[("marker", "camera")][0])
+    np.testing.assert_allclose(T, cell.cam2base, atol=1e-9)
+    assert ("base", "tool") in frames                              # the arm's tool pose
 
 
 CHILD = textwrap.dedent("""

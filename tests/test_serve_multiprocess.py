@@ -175,7 +175,7 @@ def test_mount_bulb_detect_and_grasp_with_hand_and_perception_in_two_ksyn_serve_
     info = summarize(log)
     counts = {c["topic"]: c["count"] for c in info["channels"]}
     assert info["complete"] and info["outcome"] == "SUCCESS"
-    assert counts["ksyn/sim/hand/state"] > 50 and counts["ksyn/sim/perception/detections"] == 1
+    assert counts["/ksyn/sim/hand/state"] > 50 and counts["/ksyn/sim/perception/detections"] == 1
 
 
 RUNNER_THEN_DIE = """
@@ -303,7 +303,7 @@ def test_ksyn_run_mount_bulb_with_hand_and_perception_served_by_two_other_proces
     assert codes == [0, 0]
     info = summarize(result["log"])
     counts = {c["topic"]: c["count"] for c in info["channels"]}
-    assert counts["ksyn/sim/perception/detections"] >= 1 and counts["ksyn/sim/hand/state"] > 50
+    assert counts["/ksyn/sim/perception/detections"] >= 1 and counts["/ksyn/sim/hand/state"] > 50
     forces = [s.grip_force_n for _, s in iter_samples(result["log"], "ksyn/sim/hand/state")
               if s.goal_id.startswith("manipulate")]
     assert forces and forces[-1] == pytest.approx(3.57, abs=0.3)     # the served hand's compliance model

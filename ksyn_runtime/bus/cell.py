@@ -158,7 +158,7 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
 
             files = {"cell.yaml": cell.text.encode()} if cell.text else {}
             files.update(attachments or {})
-            handle.recorder = Recorder(log_path, cell, attachments=files,
+            handle.recorder = Recorder(log_path, cell, attachments=files, registry=registry,
                                        metadata=_run_metadata(cell, registry, metadata, connect))
             handle.recorder.start(session)
         handle.remote = _find_remote(session, cell) if connect else []

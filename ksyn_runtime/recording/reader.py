@@ -17,9 +17,8 @@ from typing import Any
 
 from mcap.decoder import DecoderFactory
 
-from ksyn_runtime import codec
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.recording.writer import RAW_ENCODING
+from ksyn_runtime.recording import jsonmsg, views
 
 
 @dataclass
@@ -29,12 +28,14 @@ class Message:
     data: bytes
     message_encoding: str
     schema_name: str
+    metadata: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
 class _Scan:
     channels: dict[int, dict[str, Any]] = field(default_factory=dict)
     schemas: dict[int, str] = field(default_factory=dict)
+    schema_records: dict[int, Any] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     attachments: list[dict[str, Any]] = field(default_factory=list)
     complete: bool = False
@@ -57,9 +58,11 @@ def _records(path: Path, scan: _Scan) -> Iterator[Any]:
             for rec in reader.records:
                 if isinstance(rec, r.Schema):
                     scan.schemas[rec.id] = rec.name
+                    scan.schema_records[rec.id] = rec
                 elif isinstance(rec, r.Channel):
                     scan.channels[rec.id] = {"topic": rec.topic, "message_encoding": rec.message_encoding,
-                                             "schema": scan.schemas.get(rec.schema_id, "")}
+                                             "schema": scan.schemas.get(rec.schema_id, ""),
+                                             "schema_id": rec.schema_id, "metadata": dict(rec.metadata)}
                 elif isinstance(rec, r.Metadata):
                     scan.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, r.Attachment):
@@ -77,20 +80,31 @@ def _records(path: Path, scan: _Scan) -> Iterator[Any]:
 
 
 class KsynDecoderFactory(DecoderFactory):
-    """An ``mcap`` decoder factory for ksyn logs: ``ksyn-codec`` channels via the codec, ``json`` via json.
+    """An `mcap` decoder factory for ksyn logs: protobuf (Foxglove's schemas) and JSON channels.
 
-    Use with mcap's own reader::
-
-        reader = make_reader(f, decoder_factories=[KsynDecoderFactory()])
-        for schema, channel, message, value in reader.iter_decoded_messages(): ...
+    Use with mcap's own reader:
+    `make_reader(f, decoder_factories=[KsynDecoderFactory()])`, then `iter_decoded_messages()`
+    yields ksyn messages (`HandState`...) for the `ksyn.*` JSON channels, protobuf messages for
+    Foxglove's, and dicts for other JSON.
     """
 
+    def __init__(self) -> None:
+        from mcap_protobuf.decoder import DecoderFactory as ProtobufFactory
+
+        self._protobuf = ProtobufFactory()
+
     def decoder_for(self, message_encoding: str, schema: Any) -> Any:
-        if message_encoding == RAW_ENCODING:
-            return codec.decode
         if message_encoding == "json":
+            if schema is not None and schema.name.startswith("ksyn."):
+                return _ksyn_json
             return json.loads
-        return None
+        return self._protobuf.decoder_for(message_encoding, schema)
+
+
+def _ksyn_json(data: bytes) -> Any:
+    obj = json.loads(data)
+    obj.pop("$arrays", None)            # a cloud's arrays live in its image channels (see iter_bus)
+    return jsonmsg.from_json(obj)
 
 
 def _check_magic(path: Path) -> None:
@@ -104,29 +118,139 @@ def _check_magic(path: Path) -> None:
 
 
 def iter_messages(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[Message]:
-    """Every message (optionally only ``topics``) in file order; stops quietly at a cut."""
+    """Every message (optionally only `topics`) in file order, undecoded; stops quietly at a cut."""
+    for msg, _ in _iter(path, topics, decode=False):
+        yield msg
+
+
+def iter_decoded(path: str | Path, topics: list[str] | tuple[str, ...] | None = None,
+                 match: Any = None) -> Iterator[tuple[Message, Any]]:
+    """`(message, value)` in file order: JSON channels as parsed JSON, protobuf ones as protobuf messages.
+
+    `match` (a callable on the topic) selects channels instead of `topics`.
+    """
+    yield from _iter(path, topics, decode=True, match=match)
+
+
+def _iter(path: str | Path, topics: Any, decode: bool, match: Any = None) -> Iterator[tuple[Message, Any]]:
     from mcap import records as r
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufFactory
 
     path = Path(path)
     _check_magic(path)
     scan = _Scan()
+    factory = ProtobufFactory()
+    decoders: dict[int, Any] = {}
+    wanted = None if topics is None else set(topics)
     for rec in _records(path, scan):
-        if isinstance(rec, r.Message):
-            ch = scan.channels.get(rec.channel_id, {})
-            topic = ch.get("topic", f"<channel {rec.channel_id}>")
-            if topics is None or topic in topics:
-                yield Message(topic, rec.log_time, rec.data, ch.get("message_encoding", ""), ch.get("schema", ""))
+        if not isinstance(rec, r.Message):
+            continue
+        ch = scan.channels.get(rec.channel_id, {})
+        topic = ch.get("topic", f"<channel {rec.channel_id}>")
+        if (wanted is not None and topic not in wanted) or (match is not None and not match(topic)):
+            continue
+        msg = Message(topic, rec.log_time, rec.data, ch.get("message_encoding", ""), ch.get("schema", ""),
+                      ch.get("metadata", {}))
+        if not decode:
+            yield msg, None
+            continue
+        if msg.message_encoding == "json":
+            yield msg, json.loads(rec.data)
+        elif msg.message_encoding == "protobuf":
+            dec = decoders.get(rec.channel_id)
+            if dec is None:
+                dec = decoders[rec.channel_id] = factory.decoder_for("protobuf",
+                                                                     scan.schema_records.get(ch.get("schema_id")))
+            yield msg, dec(rec.data) if dec is not None else rec.data
+        else:
+            yield msg, rec.data
+
+
+@dataclass
+class BusSample:
+    """One recorded bus sample, as the bus carried it: key expression, receive time, decoded value."""
+
+    key: str
+    log_time_ns: int
+    value: Any
+
+
+def _key_of(msg: Message) -> str | None:
+    key = msg.metadata.get("ksyn.key")
+    if key is None and msg.topic.startswith("/ksyn/"):
+        key = msg.topic[1:]
+    return key if key is not None and msg.metadata.get("ksyn.field") is None else None
+
+
+def iter_bus(path: str | Path, match: Any = None) -> Iterator[BusSample]:
+    """The recorded bus samples in file order, rebuilt as the bus carried them (`match` filters keys).
+
+    Every message comes back exactly, except clouds (depth 1 mm, JPEG colour, see `views`) and log
+    line stamps (nanoseconds).
+    """
+    pending: dict[str, tuple[int, Any]] = {}      # image topic -> (log time, decoded) of the newest
+
+    def wanted(topic: str) -> bool:
+        if topic.startswith("/ksyn/"):
+            return match is None or match(topic[1:])
+        return topic.endswith(("/camera/depth", "/camera/color", "/camera/points"))
+
+    for msg, value in iter_decoded(path, match=wanted):
+        if msg.metadata.get("ksyn.field") is not None:
+            pending[msg.topic] = (msg.log_time_ns, value)
+            continue
+        key = _key_of(msg)
+        if key is None:
+            continue
+        if msg.schema_name == "foxglove.Log":
+            yield BusSample(key, msg.log_time_ns, views.log_value(value))
+            continue
+        if not isinstance(value, dict):
+            continue
+        arrays = value.pop("$arrays", None)
+        out = jsonmsg.from_json(value)
+        if arrays:
+            out = _fill_cloud(out, arrays, pending, msg.log_time_ns)
+            if out is None:
+                continue
+        yield BusSample(key, msg.log_time_ns, out)
+
+
+def _fill_cloud(header: Any, arrays: dict[str, Any], pending: dict[str, tuple[int, Any]], t_ns: int) -> Any:
+    import dataclasses
+
+    import numpy as np
+
+    pts_ref = arrays.get("points") or {}
+    got = pending.get(pts_ref.get("topic", ""))
+    if got is None or got[0] != t_ns:
+        return None                                # the arrays did not make it into the file
+    img = got[1]
+    colors = None
+    if pts_ref.get("kind") == "depth16":
+        depth = np.frombuffer(img.data, "<u2").reshape(img.height, img.width)
+        col_ref = arrays.get("colors")
+        if col_ref:
+            c = pending.get(col_ref.get("topic", ""))
+            if c is not None and c[0] == t_ns:
+                colors = views.unjpeg(c[1].data)
+        K = np.asarray(pts_ref.get("K"), float).reshape(3, 3)
+        cloud = views.cloud_from_images(depth, K, colors)
+        return dataclasses.replace(header, points=cloud.points, colors=cloud.colors)
+    has_rgb = len(img.fields) > 3
+    pts, cols = views.points_from_cloud_bytes(img.data, img.point_stride, has_rgb)
+    return dataclasses.replace(header, points=pts, colors=cols if arrays.get("colors") else None)
 
 
 def iter_samples(path: str | Path, topic: str) -> Iterator[tuple[int, Any]]:
-    """``(log_time_ns, value)`` of one channel, decoded (ksyn codec or JSON)."""
-    for msg in iter_messages(path, [topic]):
-        if msg.message_encoding == RAW_ENCODING:
-            yield msg.log_time_ns, codec.decode(msg.data)
-        elif msg.message_encoding == "json":
-            yield msg.log_time_ns, json.loads(msg.data)
-        else:
-            yield msg.log_time_ns, msg.data
+    """`(log_time_ns, value)` of one bus key (`ksyn/<cell>/...`) or one channel's decoded messages."""
+    key = topic[1:] if topic.startswith("/ksyn/") else topic
+    if key.startswith("ksyn/"):
+        for s in iter_bus(path, match=lambda k: k == key):
+            yield s.log_time_ns, s.value
+        return
+    for msg, value in iter_decoded(path, [topic]):
+        yield msg.log_time_ns, value
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:

@@ -1,87 +1,144 @@
-"""The run recorder: every bus sample of a cell into one MCAP file, written from a background thread.
+"""The run recorder: every bus sample of a cell into one MCAP file, with foxglove-sdk, from a background thread.
 
-Channels:
+Every channel has a schema and every bus sample is stored once (docs/wire-format.md, "Run logs"):
 
-* ``ksyn/<cell>/...`` (the key expression itself): every sample's codec bytes as they came,
-  message encoding ``ksyn-codec`` (decode with ``ksyn_runtime.codec.decode``), no schema;
-* ``/<cell>/cloud`` ``foxglove.PointCloud``, ``/tf`` ``foxglove.FrameTransform`` (base <- marker <- camera),
-  ``/<cell>/detections`` ``foxglove.SceneUpdate``, ``/<cell>/hand/state``, ``/<cell>/hand/command``,
-  ``/<cell>/arm/state``, ``/<cell>/tree``, ``/<cell>/log``, ``/<cell>/synergy/trajectory``: JSON with
-  a JSON Schema, for Foxglove's 3D and plot panels.
+* `/ksyn/<cell>/<key>`: the sample of bus key `ksyn/<cell>/<key>` as lossless JSON with a JSON
+  Schema named after its message (`ksyn.HandState`, `ksyn.TreeSnapshot`...), see `jsonmsg`;
+  log lines (`/ksyn/<cell>/log`) are `foxglove.Log`;
+* a cloud's arrays are not in its JSON: an organised cloud is `/<cell>/camera/depth`
+  (`foxglove.RawImage` 16UC1, mm) and `/<cell>/camera/color` (`foxglove.CompressedImage` JPEG)
+  with `/<cell>/camera/calibration` (`foxglove.CameraCalibration`), an unorganised one is
+  `/<cell>/camera/points` (`foxglove.PointCloud`, every point); the JSON says where they are;
+* views for Foxglove's 3D panel, derived and not replayed (channel metadata `ksyn.view`):
+  `/<cell>/cloud` (`foxglove.PointCloud`, one point per voxel, at the sensor rate),
+  `/<cell>/detections` (`foxglove.SceneUpdate`), `/tf` (`foxglove.FrameTransforms`: the static
+  base <- marker <- camera and tool <- hand once, the arm's tool pose and the hand's links from
+  its joint angles by URDF forward kinematics), `/robot_description` (the hand's URDF).
 
-Crash safety (DESIGN.md §10): chunks of 64 KiB, and the open chunk is closed and flushed to the file
-at least every ``flush_interval_s`` (0.25 s), so a SIGKILL loses well under a second and the file's
-prefix stays readable by the non-seeking reader (``ksyn log info`` recovers it). The zenoh callback
-only copies the payload into a queue; conversion and writing happen in the writer thread.
+Crash safety: see `channels`. The zenoh callback only queues the payload; decoding, conversion and
+writing happen in the writer thread, which flushes at least every `flush_interval_s`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import queue
+import re
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ksyn_runtime import codec
-from ksyn_runtime.bus.keys import cell_prefix, key
-from ksyn_runtime.messages import ArmState, Cloud, DetectResult, HandCommand, HandState, SynergyTrajectory
-from ksyn_runtime.recording import schemas
+from ksyn_runtime.bus.keys import cell_prefix
+from ksyn_runtime.messages import ArmState, Cloud, DetectResult, HandState
+from ksyn_runtime.recording import jsonmsg, views
+from ksyn_runtime.recording.channels import LogChannels
 
 log = logging.getLogger("ksyn.recording")
 
-RAW_ENCODING = "ksyn-codec"
-CHUNK_SIZE = 64 * 1024
+RAW_ENCODING = "ksyn-codec"      # the bus codec's name (docs/wire-format.md); no log channel uses it
 MAX_QUEUED_BYTES = 512 * 1024 * 1024
+HAND_PREFIX = "hand/"            # Foxglove frame prefix of the hand's URDF links
+TOOL_FRAME = "tool"
+VIEW = {"ksyn.view": "1"}
+
+
+def hand_description(cell: Any, registry: Any = None) -> tuple[Path, dict[str, str]] | None:
+    """(URDF path, spec joint -> URDF joint) of the cell's hand from its `HandSpec`; None without one."""
+    backends = getattr(cell, "backends", {}) or {}
+    hand = backends.get("hand")
+    if hand is None:
+        return None
+    if registry is None or not hasattr(registry, "hand_spec"):
+        return _shared_inspire_urdf() if getattr(hand, "plugin", "") in ("sim", "inspire") else None
+    name = (getattr(hand, "params", {}) or {}).get("spec") or getattr(hand, "plugin", "")
+    try:
+        spec = registry.hand_spec(str(name))
+    except Exception:       # a hand without a published spec (e.g. a test fake) is simply not drawn
+        return None
+    if not getattr(spec, "urdf", None):
+        return None
+    return Path(spec.urdf), dict(getattr(spec, "urdf_joints", {}) or {})
+
+
+def _shared_inspire_urdf() -> tuple[Path, dict[str, str]] | None:
+    """Until `HandSpec.urdf` lands: the INSPIRE URDF of ../shared/models, if this checkout has one."""
+    path = Path(__file__).resolve().parents[2].parent / "shared" / "models" / "inspire_hand" / "inspire_hand_right.urdf"
+    if not path.is_file():
+        return None
+    return path, {"little": "pinky_proximal_joint", "ring": "ring_proximal_joint", "middle": "middle_proximal_joint",
+                  "index": "index_proximal_joint", "thumb_bend": "thumb_proximal_pitch_joint",
+                  "thumb_rotation": "thumb_proximal_yaw_joint"}
+
+
+def _absolute_meshes(urdf_text: str, base: Path) -> str:
+    """Mesh filenames made `file://` URLs next to the URDF, so a viewer on this machine finds them."""
+    def fix(m: re.Match) -> str:
+        name = m.group(2)
+        if "://" in name or name.startswith("/"):
+            return m.group(0)
+        return f'{m.group(1)}"file://{(base / name).resolve()}"'
+    return re.sub(r'(filename=)"([^"]*)"', fix, urdf_text)
 
 
 class Recorder:
-    """Record a cell's bus to ``path``; ``start(session)`` subscribes, ``close(outcome)`` finalises."""
+    """Record a cell's bus to `path`; `start(session)` subscribes, `close(outcome)` finalises.
+
+    `channels` (a `LogChannels`) may be given to share the SDK context with a live WebSocket
+    server: `rec = Recorder(path, cell); rec.channels.start_live(8765)` streams what is logged.
+    """
 
     def __init__(self, path: str | Path, cell: Any, attachments: dict[str, bytes] | None = None,
-                 metadata: dict[str, dict[str, str]] | None = None, flush_interval_s: float = 0.25) -> None:
-        from mcap.writer import CompressionType, Writer
-
+                 metadata: dict[str, dict[str, str]] | None = None, flush_interval_s: float = 0.25,
+                 registry: Any = None, channels: LogChannels | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.cell = cell
         self.cell_name = cell.name if hasattr(cell, "name") else str(cell)
         self.transforms = getattr(cell, "transforms", None)
         rec = getattr(cell, "recording", {}) or {}
-        self.cloud_period_s = 1.0 / float(rec.get("foxglove_cloud_hz", 1.0)) if rec.get("foxglove_cloud_hz", 1.0) else 0.0
-        self.cloud_points = int(rec.get("foxglove_cloud_points", 60000))
+        view_hz = float(rec.get("cloud_view_hz", 0) or 0)
+        self.cloud_view_period_ns = int(1e9 / view_hz) if view_hz > 0 else 0
+        self.voxel_m = float(rec.get("cloud_voxel_m", 0.005))
+        tf_hz = float(rec.get("hand_tf_hz", 20.0) or 0)
+        self.tf_period_ns = int(1e9 / tf_hz) if tf_hz > 0 else 0
         self.flush_interval_s = flush_interval_s
         self.counts: dict[str, int] = {}
         self.dropped = 0
         self.errors = 0
+        self.cpu_s = 0.0                     # thread CPU time spent converting and writing
         self._queued_bytes = 0
         self._lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
-        self._file = open(self.path, "wb")  # noqa: SIM115 - kept open for the run, closed in close()
-        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="ksyn")
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        self._last_cloud_ns = -1
-        self._views: dict[str, str] | None = None
+        self.channels = channels or LogChannels()
+        self._mcap = self.channels.open_mcap(self.path)
+        self._last_view_ns = -1
+        self._last_hand_tf_ns = -1
+        self._last_arm_tf_ns = -1
+        self._K: np.ndarray | None = None
+        self._robot: Any = None
+        self._urdf_joints: dict[str, str] = {}
         self._sub: Any = None
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._prefix = f"ksyn/{self.cell_name}/"
         now = time.time_ns()
         for name, data in (attachments or {}).items():
             media = "application/yaml" if name.endswith((".yaml", ".yml")) else "application/octet-stream"
-            self._writer.add_attachment(create_time=now, log_time=now, name=name, media_type=media, data=bytes(data))
+            self._mcap.attach(log_time=now, create_time=now, name=name, media_type=media, data=bytes(data))
         for name, values in (metadata or {}).items():
-            self._writer.add_metadata(name, {str(k): str(v) for k, v in values.items()})
-        if self.transforms is not None:
-            self._write_tf(now)
-        self._writer.flush()
+            self._mcap.write_metadata(name, {str(k): str(v) for k, v in values.items()})
+        self._write_static(now, hand_description(cell, registry))
+        self._mcap.flush()
 
     # -- input side -------------------------------------------------------------------------------
     def start(self, session: Any = None) -> Recorder:
-        """Start the writer thread and, given a session, subscribe to ``ksyn/<cell>/**``."""
+        """Start the writer thread and, given a session, subscribe to `ksyn/<cell>/**`."""
         self._thread = threading.Thread(target=self._run, name="ksyn-recorder", daemon=True)
         self._thread.start()
         if session is not None:
@@ -114,8 +171,7 @@ class Recorder:
         last_flush = time.monotonic()
         dirty = False
         while True:
-            # Block without a deadline while nothing waits to be flushed: an idle recorder that
-            # polled with a zero timeout would spin and starve every other thread of the GIL.
+            # Block without a deadline while nothing waits to be flushed (an idle recorder costs nothing).
             timeout = max(0.0, self.flush_interval_s - (time.monotonic() - last_flush)) if dirty else None
             try:
                 item = self._queue.get(timeout=timeout)
@@ -123,93 +179,158 @@ class Recorder:
                 item = False
             if item is None:
                 break
+            c0 = time.thread_time()
             if isinstance(item, threading.Event):        # flush() marker
-                self._writer.flush()
+                self._mcap.flush()
                 last_flush, dirty = time.monotonic(), False
+                self.cpu_s += time.thread_time() - c0
                 item.set()
                 continue
             if item:
                 key_expr, data, t_ns = item
                 with self._lock:
                     self._queued_bytes -= len(data)
-                try:
-                    self._write_sample(key_expr, data, t_ns)
-                except Exception as exc:  # one bad sample must not stop the log
-                    self.errors += 1
-                    log.warning("recorder: could not write %s: %s", key_expr, exc)
+                self._write_one(key_expr, data, t_ns)
                 dirty = True
             if dirty and time.monotonic() - last_flush >= self.flush_interval_s:
-                self._writer.flush()
+                self._mcap.flush()
                 last_flush = time.monotonic()
                 dirty = False
+            self.cpu_s += time.thread_time() - c0
 
-    def _channel(self, topic: str, encoding: str, schema: str | None = None) -> int:
-        cid = self._channels.get(topic)
-        if cid is None:
-            sid = 0
-            if schema is not None:
-                sid = self._schemas.get(schema, 0)
-                if not sid:
-                    sid = self._writer.register_schema(name=schema, encoding="jsonschema",
-                                                       data=json.dumps(schemas.SCHEMAS[schema]).encode())
-                    self._schemas[schema] = sid
-            cid = self._writer.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
-            self._channels[topic] = cid
-        return cid
+    def _write_one(self, key_expr: str, data: bytes, t_ns: int) -> None:
+        try:
+            self._write_sample(key_expr, data, t_ns)
+        except Exception as exc:  # one bad sample must not stop the log
+            self.errors += 1
+            log.warning("recorder: could not write %s: %s", key_expr, exc)
 
-    def _add(self, topic: str, data: bytes, t_ns: int, encoding: str = "json", schema: str | None = None) -> None:
-        cid = self._channel(topic, encoding, schema)
-        seq = self.counts.get(topic, 0)
-        self._writer.add_message(channel_id=cid, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
-        self.counts[topic] = seq + 1
+    def _log(self, ch: Any, msg: Any, t_ns: int) -> None:
+        ch.log(msg, log_time=t_ns)
+        topic = ch.topic()
+        self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def _add_json(self, topic: str, schema: str, value: dict[str, Any], t_ns: int) -> None:
-        self._add(topic, json.dumps(value, separators=(",", ":"), allow_nan=False).encode(), t_ns, "json", schema)
+    def _bus_meta(self, key_expr: str) -> dict[str, str]:
+        return {"ksyn.key": key_expr, "ksyn.codec": str(codec.VERSION)}
 
-    def _write_tf(self, t_ns: int) -> None:
-        for tf in schemas.frame_transforms(self.transforms, t_ns):
-            self._add_json("/tf", "foxglove.FrameTransform", tf, t_ns)
+    def _write_json(self, key_expr: str, value: Any, t_ns: int, extra: dict[str, Any] | None = None) -> None:
+        tail = key_expr[len(self._prefix):] if key_expr.startswith(self._prefix) else key_expr
+        ch = self.channels.json("/" + key_expr, jsonmsg.schema_for(value, tail), self._bus_meta(key_expr))
+        obj = jsonmsg.to_json(value)
+        if extra:
+            obj.update(extra)
+        self._log(ch, json.dumps(obj, separators=(",", ":"), allow_nan=False).encode(), t_ns)
 
     def _write_sample(self, key_expr: str, data: bytes, t_ns: int) -> None:
-        self._add(key_expr, data, t_ns, RAW_ENCODING)
-        view = self._view_of(key_expr)
-        if view is None:
-            return
-        if view == "cloud" and (self._last_cloud_ns >= 0 and t_ns - self._last_cloud_ns < self.cloud_period_s * 1e9):
-            return
         try:
             value = codec.decode(data)
-        except codec.CodecError:
+        except codec.CodecError as exc:
             self.errors += 1
+            log.warning("recorder: undecodable sample on %s: %s", key_expr, exc)
             return
-        prefix = f"/{self.cell_name}"
-        if view == "cloud" and isinstance(value, Cloud):
-            self._last_cloud_ns = t_ns
-            self._add_json(f"{prefix}/cloud", "foxglove.PointCloud",
-                           schemas.point_cloud(value, t_ns, self.cloud_points), t_ns)
-            if self.transforms is not None:
-                self._write_tf(t_ns)
-        elif view == "detections" and isinstance(value, DetectResult):
-            self._add_json(f"{prefix}/detections", "foxglove.SceneUpdate", schemas.scene_update(value, t_ns), t_ns)
-        elif view == "hand_state" and isinstance(value, HandState):
-            self._add_json(f"{prefix}/hand/state", "ksyn.HandState", schemas.hand_state(value, t_ns), t_ns)
-        elif view == "hand_command" and isinstance(value, HandCommand):
-            self._add_json(f"{prefix}/hand/command", "ksyn.HandCommand", schemas.hand_command(value, t_ns), t_ns)
-        elif view == "arm_state" and isinstance(value, ArmState):
-            self._add_json(f"{prefix}/arm/state", "ksyn.ArmState", schemas.arm_state(value, t_ns), t_ns)
-        elif view == "trajectory" and isinstance(value, SynergyTrajectory):
-            self._add_json(f"{prefix}/synergy/trajectory", "ksyn.Json", schemas.any_json(value, t_ns), t_ns)
-        elif view in ("tree", "log"):
-            self._add_json(f"{prefix}/{view}", "ksyn.Json", schemas.any_json(value, t_ns), t_ns)
+        tail = key_expr[len(self._prefix):] if key_expr.startswith(self._prefix) else ""
+        if isinstance(value, Cloud):
+            self._write_cloud(key_expr, value, t_ns)
+        elif tail == "log" and isinstance(value, dict) and set(value) <= {"stamp_s", "level", "node", "message"}:
+            ch = self.channels.typed("/" + key_expr, "Log", self._bus_meta(key_expr))
+            self._log(ch, views.log_message(value, t_ns), t_ns)
+        else:
+            self._write_json(key_expr, value, t_ns)
+            if isinstance(value, DetectResult):
+                ch = self.channels.typed(f"/{self.cell_name}/detections", "SceneUpdate", VIEW)
+                self._log(ch, views.scene_update(value, t_ns), t_ns)
+            elif isinstance(value, HandState):
+                self._write_hand_tf(value, t_ns)
+            elif isinstance(value, ArmState):
+                self._write_arm_tf(value, t_ns)
 
-    def _view_of(self, key_expr: str) -> str | None:
-        if self._views is None:
-            c = self.cell_name
-            self._views = {key(c, "sensor", "cloud"): "cloud", key(c, "perception", "detections"): "detections",
-                           key(c, "hand", "state"): "hand_state", key(c, "hand", "command"): "hand_command",
-                           key(c, "arm", "state"): "arm_state", key(c, "synergy", "trajectory"): "trajectory",
-                           key(c, "tree"): "tree", key(c, "log"): "log"}
-        return self._views.get(key_expr)
+    # -- clouds -------------------------------------------------------------------------------------
+    def _write_cloud(self, key_expr: str, cloud: Cloud, t_ns: int) -> None:
+        c = self.cell_name
+        frame = cloud.frame_id or "camera"
+        n = len(np.asarray(cloud.points).reshape(-1, 3))
+        organised = cloud.width > 0 and cloud.height > 0 and cloud.width * cloud.height == n
+        K = views.fit_intrinsics(cloud) if organised else None
+        arrays: dict[str, Any]
+        if K is not None:
+            meta = {"ksyn.key": key_expr, "ksyn.field": "points"}
+            if self._K is None or not np.allclose(K, self._K, rtol=1e-6, atol=1e-6):
+                self._K = K
+                cal = self.channels.typed(f"/{c}/camera/calibration", "CameraCalibration", meta)
+                self._log(cal, views.camera_calibration(K, cloud.width, cloud.height, frame, t_ns), t_ns)
+            self._log(self.channels.typed(f"/{c}/camera/depth", "RawImage", meta), views.depth_image(cloud, t_ns), t_ns)
+            arrays = {"points": {"topic": f"/{c}/camera/depth", "kind": "depth16", "K": K.ravel().tolist()}}
+            img = views.color_image(cloud, t_ns)
+            if img is not None:
+                ch = self.channels.typed(f"/{c}/camera/color", "CompressedImage", {**meta, "ksyn.field": "colors"})
+                self._log(ch, img, t_ns)
+                arrays["colors"] = {"topic": f"/{c}/camera/color", "kind": "jpeg"}
+        else:
+            meta = {"ksyn.key": key_expr, "ksyn.field": "points"}
+            ch = self.channels.typed(f"/{c}/camera/points", "PointCloud", meta)
+            self._log(ch, views.points_cloud(cloud.points, cloud.colors, frame, t_ns), t_ns)
+            arrays = {"points": {"topic": f"/{c}/camera/points", "kind": "pointcloud"}}
+            if cloud.colors is not None:
+                arrays["colors"] = {"topic": f"/{c}/camera/points", "kind": "pointcloud"}
+        header = dataclasses.replace(cloud, points=np.zeros((0, 3), np.float32), colors=None)
+        self._write_json(key_expr, header, t_ns, {"$arrays": arrays})
+        if self.cloud_view_period_ns and self._last_view_ns >= 0 and t_ns - self._last_view_ns < self.cloud_view_period_ns:
+            return
+        self._last_view_ns = t_ns
+        ch = self.channels.typed(f"/{c}/cloud", "PointCloud", VIEW)
+        self._log(ch, views.voxel_cloud(cloud, t_ns, self.voxel_m), t_ns)
+
+    # -- transforms ---------------------------------------------------------------------------------
+    def _tf(self, transforms: list[Any], t_ns: int) -> None:
+        from foxglove.messages import FrameTransforms
+
+        self._log(self.channels.typed("/tf", "FrameTransforms", VIEW), FrameTransforms(transforms=transforms), t_ns)
+
+    def _write_static(self, t_ns: int, hand: tuple[Path, dict[str, str]] | None) -> None:
+        tfs = []
+        if self.transforms is not None:
+            for parent, child, name in (("base", "marker", "marker2base"), ("marker", "camera", "cam2marker")):
+                tfs.append(views.frame_transform(parent, child, self.transforms[name], t_ns))
+        if hand is not None:
+            from ksyn_runtime.urdf import Robot, UrdfError
+
+            path, joints = hand
+            try:
+                text = path.read_text()
+                self._robot = Robot(text)
+            except (OSError, UrdfError) as exc:
+                log.warning("recorder: hand not drawn: %s: %s", path, exc)
+                self._robot = None
+            if self._robot is not None:
+                self._urdf_joints = joints
+                schema = {"title": "std_msgs/String", "type": "object", "properties": {"data": {"type": "string"}},
+                          "description": "The hand's URDF (Foxglove URDF layer: topic /robot_description)"}
+                ch = self.channels.json("/robot_description", schema, VIEW)
+                self._log(ch, json.dumps({"data": _absolute_meshes(text, path.parent)}).encode(), t_ns)
+                tfs.append(views.frame_transform(TOOL_FRAME, HAND_PREFIX + self._robot.root, np.eye(4), t_ns))
+                for parent, child, T in self._robot.local_transforms({}):
+                    if self._robot.by_child[child].kind == "fixed":
+                        tfs.append(views.frame_transform(HAND_PREFIX + parent, HAND_PREFIX + child, T, t_ns))
+        if tfs:
+            self._tf(tfs, t_ns)
+
+    def _write_hand_tf(self, state: HandState, t_ns: int) -> None:
+        if self._robot is None or (self._last_hand_tf_ns >= 0 and t_ns - self._last_hand_tf_ns < self.tf_period_ns):
+            return
+        self._last_hand_tf_ns = t_ns
+        q = np.asarray(state.position_rad, float).reshape(-1)
+        names = tuple(state.joint_names)
+        positions = {self._urdf_joints[n]: float(v) for n, v in zip(names, q, strict=False) if n in self._urdf_joints}
+        tfs = [views.frame_transform(HAND_PREFIX + p, HAND_PREFIX + c, T, t_ns)
+               for p, c, T in self._robot.local_transforms(positions) if self._robot.by_child[c].kind != "fixed"]
+        self._tf(tfs, t_ns)
+
+    def _write_arm_tf(self, state: ArmState, t_ns: int) -> None:
+        if self._last_arm_tf_ns >= 0 and t_ns - self._last_arm_tf_ns < self.tf_period_ns:
+            return
+        self._last_arm_tf_ns = t_ns
+        T = views.pose_matrix(state.pose.position_m, state.pose.orientation)
+        self._tf([views.frame_transform(state.pose.frame_id or "base", TOOL_FRAME, T, t_ns)], t_ns)
 
     # -- end ----------------------------------------------------------------------------------------
     def close(self, outcome: dict[str, Any] | None = None) -> None:
@@ -228,11 +349,12 @@ class Recorder:
             self._thread.join()
         else:
             self._drain()
-        self._writer.add_metadata("ksyn.outcome", {str(k): str(v) for k, v in (outcome or {}).items()})
-        self._writer.add_metadata("ksyn.recorder", {"dropped": str(self.dropped), "errors": str(self.errors),
+        self._mcap.write_metadata("ksyn.outcome", {str(k): str(v) for k, v in (outcome or {}).items()} or
+                                  {"status": "unknown"})
+        self._mcap.write_metadata("ksyn.recorder", {"dropped": str(self.dropped), "errors": str(self.errors),
                                                     "messages": str(sum(self.counts.values()))})
-        self._writer.finish()
-        self._file.close()
+        self._mcap.close()
+        self.channels.close()
 
     def _drain(self) -> None:
         while True:
@@ -242,4 +364,4 @@ class Recorder:
             if isinstance(item, threading.Event):
                 item.set()
                 continue
-            self._write_sample(*item)
+            self._write_one(*item)

@@ -13,7 +13,7 @@ zenoh:                                 # in-process by default: no sockets, no s
 sensor:
   plugin: sim
   params: {scene: mount_bulb}          # a scene of plugins/ksyn_sim/scenes/
-  rate_hz: 1                           # frames published per second (wall time); each is 4.6 MB in the log
+  rate_hz: 1                           # frames published per second (wall time); each is ~0.2 MB in the log
 perception:
   plugin: ksyn
 synergy:
@@ -30,5 +30,5 @@ transforms:
   cam2marker: {xyz: [0.55, 0.0, 0.55], rpy: [-2.35619449, 0.0, 1.57079633]}
   marker2base: {xyz: [0.45, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
 recording:
-  foxglove_cloud_hz: 1.0               # clouds converted to foxglove.PointCloud at most this often
-  foxglove_cloud_points: 60000         # and subsampled to at most this many points
+  cloud_voxel_m: 0.005                 # the 3D view of each cloud (/sim/cloud): one point per 5 mm voxel
+  hand_tf_hz: 20                       # hand links and tool pose on /tf at most this often (0: every state)
