@@ -52,6 +52,34 @@ _FIELDS: dict[type, tuple[str, ...]] = {
     cls: tuple(f.name for f in dataclasses.fields(cls)) for cls in MESSAGE_TYPES.values()}
 
 
+#: The media type every bus sample carries as its zenoh `Encoding`: `application/x-ksyn-codec;v1;<type>`.
+MEDIA_TYPE = "application/x-ksyn-codec"
+
+
+def encoding_name(value: Any, kind: str | None = None) -> str:
+    """The zenoh encoding string of an encoded `value`: media type, codec version, message type.
+
+    The type is the message class name (`HandState`...), else `kind` when the caller names the
+    payload (`TreeSnapshot`, `LogLine`, `Request`...), else `object` / `array` / `value`.
+    """
+    cls = type(value)
+    if cls in _FIELDS:
+        name = cls.__name__
+    elif kind:
+        name = kind
+    else:
+        name = "object" if isinstance(value, dict) else "array" if isinstance(value, list | tuple) else "value"
+    return f"{MEDIA_TYPE};v{VERSION};{name}"
+
+
+def parse_encoding(text: str) -> tuple[int, str] | None:
+    """(codec version, type) of an encoding string made by `encoding_name`; None for anything else."""
+    parts = str(text).split(";")
+    if len(parts) != 3 or parts[0] != MEDIA_TYPE or not parts[1].startswith("v") or not parts[1][1:].isdigit():
+        return None
+    return int(parts[1][1:]), parts[2]
+
+
 class CodecError(KsynError, ValueError):
     """A payload could not be encoded or decoded (malformed, truncated, unknown type)."""
 

@@ -4,6 +4,7 @@ bus samples come back exactly, a SIGKILLed writer leaves a readable prefix."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -231,7 +232,12 @@ arrays = st.sampled_from(["float64", "float32", "int32", "uint8", "bool"]).flatm
 @settings(max_examples=60, deadline=None)
 @given(a=arrays, b=arrays, x=st.floats(allow_nan=True, allow_infinity=True), names=st.lists(st.text(max_size=4), max_size=3))
 def test_json_form_is_lossless_for_the_codec(a, b, x, names):
-    """to_json -> JSON text -> from_json re-encodes to the same codec bytes (NaN, inf, dtypes, tuples)."""
+    """to_json -> JSON text -> from_json re-encodes to the same codec bytes (NaN, inf, dtypes, tuples).
+
+    NaN comes back as the canonical NaN (its sign and payload bits are not kept).
+    """
+    x = math.nan if math.isnan(x) else x
+    a, b = (np.where(np.isnan(v), np.nan, v).astype(v.dtype) if v.dtype.kind == "f" else v for v in (a, b))
     value = {"a": a, "nested": [{"b": b.reshape(-1, 1) if b.size else b}], "x": x, "t": tuple(names), "$odd": 1,
              "msg": Pose(position_m=np.array([x, 0.0, 1.0]), frame_id="base")}
     text = json.dumps(jsonmsg.to_json(value), allow_nan=False)

@@ -23,8 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ksyn_runtime import codec
-from ksyn_runtime.bus import clients
+from ksyn_runtime.bus import clients, wire
 from ksyn_runtime.bus.keys import key
 from ksyn_runtime.bus.nodes import Node, serve
 from ksyn_runtime.bus.session import acquire_session, release_session
@@ -73,12 +72,12 @@ class Cell:
 
     def publish_tree(self, snapshot: dict[str, Any]) -> None:
         """Publish one tree snapshot on ``ksyn/<cell>/tree`` (the runner calls it each tick)."""
-        self._tree_pub.put(codec.encode(snapshot))
+        wire.put(self._tree_pub, snapshot, "TreeSnapshot")
 
     def log(self, level: str, message: str, node: str = "runner") -> None:
         """A line on ``ksyn/<cell>/log`` (recorded with the run)."""
-        self._log_pub.put(codec.encode({"stamp_s": time.time(), "level": level, "node": node,
-                                        "message": message}))
+        wire.put(self._log_pub, {"stamp_s": time.time(), "level": level, "node": node,
+                                        "message": message}, "LogLine")
 
     def set_outcome(self, status: str, reason: str = "", failed_node: str = "") -> None:
         """The run's result, written into the MCAP metadata at close."""

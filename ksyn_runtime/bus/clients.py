@@ -12,6 +12,7 @@ import time
 from typing import Any, Generic, TypeVar
 
 from ksyn_runtime import codec
+from ksyn_runtime.bus import wire
 from ksyn_runtime.bus.keys import key
 from ksyn_runtime.errors import BusError
 from ksyn_runtime.messages import ArmGoal, ArmState, Cloud, DetectResult, HandCommand, HandGoal, HandState
@@ -112,7 +113,7 @@ def query(session: Any, key_expr: str, request: Any, expected: type | tuple[type
     kwargs = {"cancellation_token": token} if token is not None else {}
     try:
         session.get(key_expr, zenoh.handlers.Callback(pending._on_reply, drop=pending._on_done),
-                    payload=codec.encode(request), timeout=float(timeout_s), **kwargs)
+                    payload=codec.encode(request), encoding=wire.encoding(request, "Request"), timeout=float(timeout_s), **kwargs)
     except Exception as exc:
         pending._error = BusError(f"{key_expr}: query failed: {exc}")
         pending._event.set()
@@ -245,7 +246,7 @@ class _MotionClient(_Client):
 
     def stop(self) -> None:
         """Hold position now (``<kind>/stop``)."""
-        self._stop_pub.put(codec.encode({}))
+        wire.put(self._stop_pub, {}, "Stop")
 
     def state(self) -> Any:
         """The latest state, or None before the first one arrived."""
@@ -281,7 +282,7 @@ class HandClient(_MotionClient):
 
     def command(self, cmd: HandCommand) -> None:
         """A direct command (position, hold, open, heartbeat); feeds the hand's watchdog."""
-        self._cmd_pub.put(codec.encode(cmd))
+        wire.put(self._cmd_pub, cmd)
 
     def state(self) -> HandState | None:
         return self._state.get()

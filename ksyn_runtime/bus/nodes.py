@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ksyn_runtime import codec
+from ksyn_runtime.bus import wire
 from ksyn_runtime.bus.keys import alive_key, key
 from ksyn_runtime.messages import ArmGoal, Cloud, HandCommand, HandGoal
 
@@ -90,7 +91,7 @@ class Node:
         return value
 
     def publish(self, publisher: Any, value: Any) -> None:
-        publisher.put(codec.encode(value))
+        wire.put(publisher, value)
         self.stats.published += 1
 
     def log(self, level: str, message: str) -> None:
@@ -98,8 +99,8 @@ class Node:
         getattr(log, level if level in ("debug", "info", "warning", "error") else "info")(
             "%s/%s: %s", self.cell, self.kind, message)
         try:
-            self._log_pub.put(codec.encode({"stamp_s": time.time(), "level": level,
-                                            "node": f"{self.cell}/{self.kind}", "message": message}))
+            wire.put(self._log_pub, {"stamp_s": time.time(), "level": level,
+                                            "node": f"{self.cell}/{self.kind}", "message": message}, "LogLine")
         except Exception:  # the session is closing; the local log has it
             pass
 
@@ -141,18 +142,19 @@ class Node:
         """Answer ``query`` with ``compute()``'s value, or with the error as a reply error."""
         try:
             value = compute()
-            payload = codec.encode(value)
+            payload, enc = wire.pack(value, "Reply")
         except Exception as exc:
             self.stats.errors += 1
             self.stats.last_error = f"{type(exc).__name__}: {exc}"
             self.log("warning", f"query on {query.key_expr} failed: {self.stats.last_error}")
             try:
-                query.reply_err(codec.encode({"error": type(exc).__name__, "message": str(exc)}))
+                err = {"error": type(exc).__name__, "message": str(exc)}
+                query.reply_err(codec.encode(err), encoding=wire.encoding(err, "Error"))
             finally:
                 query.drop()
             return
         try:
-            query.reply(query.key_expr, payload)
+            query.reply(query.key_expr, payload, encoding=enc)
         finally:
             query.drop()
 

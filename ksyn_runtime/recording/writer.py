@@ -127,6 +127,7 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._closed = False
         self._prefix = f"ksyn/{self.cell_name}/"
+        self._encodings: dict[str, str] = {}     # key -> the zenoh encoding its first sample carried
         now = time.time_ns()
         for name, data in (attachments or {}).items():
             media = "application/yaml" if name.endswith((".yaml", ".yml")) else "application/octet-stream"
@@ -154,7 +155,10 @@ class Recorder:
         return done.wait(timeout_s)
 
     def _on_sample(self, sample: Any) -> None:
-        self.record(str(sample.key_expr), sample.payload.to_bytes())
+        key_expr = str(sample.key_expr)
+        if key_expr not in self._encodings:            # read by the writer thread after this put
+            self._encodings[key_expr] = str(sample.encoding)
+        self.record(key_expr, sample.payload.to_bytes())
 
     def record(self, key_expr: str, data: bytes, t_ns: int | None = None) -> None:
         """Queue one sample (never blocks; drops and counts beyond the memory budget)."""
@@ -210,12 +214,13 @@ class Recorder:
         topic = ch.topic()
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def _bus_meta(self, key_expr: str) -> dict[str, str]:
-        return {"ksyn.key": key_expr, "ksyn.codec": str(codec.VERSION)}
+    def _bus_meta(self, key_expr: str, value: Any = None) -> dict[str, str]:
+        enc = self._encodings.get(key_expr) or codec.encoding_name(value)
+        return {"ksyn.key": key_expr, "ksyn.codec": str(codec.VERSION), "ksyn.encoding": enc}
 
     def _write_json(self, key_expr: str, value: Any, t_ns: int, extra: dict[str, Any] | None = None) -> None:
         tail = key_expr[len(self._prefix):] if key_expr.startswith(self._prefix) else key_expr
-        ch = self.channels.json("/" + key_expr, jsonmsg.schema_for(value, tail), self._bus_meta(key_expr))
+        ch = self.channels.json("/" + key_expr, jsonmsg.schema_for(value, tail), self._bus_meta(key_expr, value))
         obj = jsonmsg.to_json(value)
         if extra:
             obj.update(extra)
@@ -232,7 +237,7 @@ class Recorder:
         if isinstance(value, Cloud):
             self._write_cloud(key_expr, value, t_ns)
         elif tail == "log" and isinstance(value, dict) and set(value) <= {"stamp_s", "level", "node", "message"}:
-            ch = self.channels.typed("/" + key_expr, "Log", self._bus_meta(key_expr))
+            ch = self.channels.typed("/" + key_expr, "Log", self._bus_meta(key_expr, value))
             self._log(ch, views.log_message(value, t_ns), t_ns)
         else:
             self._write_json(key_expr, value, t_ns)
