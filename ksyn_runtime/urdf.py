@@ -64,6 +64,19 @@ def _floats(text: str | None, n: int, what: str) -> np.ndarray:
     return values
 
 
+def retarget(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray, open_rad: np.ndarray,
+             urdf_lower: np.ndarray, urdf_upper: np.ndarray) -> np.ndarray:
+    """Hand joint angles onto URDF joints by the fraction of stroke from the open posture.
+
+    A hand's own angle convention (e.g. INSPIRE's 176.7 deg open, 19 deg closed) and its URDF's
+    (0 open, 1.47 rad bent) differ; the fraction |theta - open| / (upper - lower), clipped to 0..1,
+    is the same in both, and the URDF's open side is its lower limit.
+    """
+    span = np.maximum(np.asarray(upper, float) - np.asarray(lower, float), 1e-9)
+    f = np.clip(np.abs(np.nan_to_num(np.asarray(theta, float) - open_rad)) / span, 0.0, 1.0)
+    return np.asarray(urdf_lower, float) + f * (np.asarray(urdf_upper, float) - np.asarray(urdf_lower, float))
+
+
 class Robot:
     """The kinematic tree of a URDF: `root`, `joints` in parent-before-child order, `link_poses(q)`."""
 

@@ -296,6 +296,35 @@ def test_static_transforms_are_written_once_and_compose_to_cam2base(run_log):
     assert ("base", "tool") in frames                              # the arm's tool pose
 
 
+SHARED_URDF = Path(__file__).resolve().parents[1].parent / "shared" / "models" / "inspire_hand"
+
+
+def test_the_hand_is_drawn_from_its_urdf_and_closes_with_the_joints(tmp_path):
+    """/robot_description once, hand link transforms on /tf that follow the joint angles."""
+    from ksyn_runtime import hand_model as hm
+
+    if not SHARED_URDF.is_dir():
+        pytest.skip(f"{SHARED_URDF} is absent (a fresh clone has no ../shared)")
+    cell = parse_cell(bus_fakes.fake_cell_yaml().replace("hand: {plugin: fake", "hand: {plugin: sim"))
+    rec = Recorder(tmp_path / "h.mcap", cell)
+    for i, q in enumerate((hm.OPEN_POSTURE_RAD, hm.LOWER_RAD)):
+        st_ = HandState(stamp_s=float(i), position_rad=np.array(q, float), target_rad=np.array(q, float),
+                        force_n=np.zeros(6), current_a=np.zeros(6), finger_status=["idle"] * 6)
+        rec.record("ksyn/t/hand/state", codec.encode(st_), t_ns=1_000_000_000 * (i + 1))
+    rec.close()
+    (desc,) = [v for _, v in iter_samples(tmp_path / "h.mcap", "/robot_description")]
+    assert "<robot" in desc["data"] and 'filename="file://' in desc["data"]
+    index = []
+    for _, tfs in iter_samples(tmp_path / "h.mcap", "/tf"):
+        for tf in tfs.transforms:
+            if tf.child_frame_id == "hand/index_proximal":
+                index.append(tf.rotation)
+    assert len(index) == 2
+    a, b = index
+    between = 2 * math.acos(min(1.0, abs(a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w)))
+    assert between == pytest.approx(1.47, abs=1e-6)    # open -> closed bends the index by its URDF range
+
+
 CHILD = textwrap.dedent("""
     import sys, time
     import numpy as np

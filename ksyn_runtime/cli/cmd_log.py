@@ -1,18 +1,28 @@
-"""``ksyn log info FILE``: summarise a run log: channels, message counts, duration, outcome.
+"""`ksyn log info|cat|export|replay FILE`: read a run log, print it, export a channel, play it back.
 
-Example::
+Examples:
 
-    ksyn log info runs/20261213T181500Z_mount_bulb.mcap
-    ksyn log info runs/x.mcap --json
+    ksyn log info runs/20261213T181500Z_mount_bulb.mcap --json
+    ksyn log cat runs/x.mcap --topic '/ksyn/sim/hand/*' --json      # one JSON object a line
+    ksyn log export runs/x.mcap --topic /ksyn/sim/hand/state --csv hand.csv
+    ksyn log replay runs/x.mcap --rate 2 --listen tcp/127.0.0.1:7447 --topics 'ksyn/sim/sensor/*'
 
-Reads files of killed runs too: the readable prefix is summarised and the output says the file was
-truncated (no outcome is known then).
+Every command reads files of killed runs too (the readable prefix). `replay` re-publishes the
+recorded bus samples on their keys with their encodings and the recorded timing (scaled by
+`--rate`); every sample comes back exactly except clouds (1 mm depth, JPEG colour) and log-line
+stamps (nanoseconds).
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
+import csv
+import fnmatch
 import json
+import sys
+import time
+from pathlib import Path
 from typing import Any
 
 from ksyn_runtime.errors import UserInputError
@@ -52,8 +62,6 @@ def _configure_info(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_info(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from ksyn_runtime.recording import summarize
 
     path = Path(args.file)
@@ -64,7 +72,200 @@ def _run_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _log_file(name: str) -> Path:
+    path = Path(name)
+    if not path.is_file():
+        raise UserInputError("no such log file", str(path))
+    return path
+
+
+def topic_matcher(pattern: str | None) -> Any:
+    """A predicate on topics for a glob; `ksyn/...` globs also match the `/ksyn/...` channel topics."""
+    if not pattern:
+        return None
+    if len(pattern) > 500:
+        raise UserInputError("--topic glob longer than 500 characters")
+    pats = [pattern] + ([("/" + pattern)] if not pattern.startswith("/") else [])
+    return lambda topic: any(fnmatch.fnmatchcase(topic, p) for p in pats)
+
+
+def message_json(msg: Any, value: Any) -> Any:
+    """A decoded message as JSON: JSON channels as stored, protobuf ones by protobuf's JSON mapping."""
+    if msg.message_encoding == "json":
+        return value
+    if msg.message_encoding == "protobuf" and hasattr(value, "DESCRIPTOR"):
+        from google.protobuf.json_format import MessageToDict
+
+        return MessageToDict(value, preserving_proto_field_name=True)
+    return {"bytes_base64": base64.b64encode(bytes(value)).decode("ascii")}
+
+
+def _configure_cat(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="an MCAP run log")
+    parser.add_argument("--topic", metavar="GLOB", help="only channels whose topic matches, e.g. '/ksyn/sim/hand/*'")
+    parser.add_argument("--json", action="store_true",
+                        help='one JSON object a line: {"topic", "log_time_ns", "schema", "message"}')
+
+
+def _run_cat(args: argparse.Namespace) -> int:
+    from ksyn_runtime.recording import iter_decoded
+
+    path = _log_file(args.file)
+    n = 0
+    for msg, value in iter_decoded(path, match=topic_matcher(args.topic)):
+        doc = message_json(msg, value)
+        if args.json:
+            print(json.dumps({"topic": msg.topic, "log_time_ns": msg.log_time_ns, "schema": msg.schema_name,
+                              "message": doc}, separators=(",", ":")))
+        else:
+            text = json.dumps(doc, separators=(",", ":"))
+            print(f"{msg.log_time_ns / 1e9:.6f} {msg.topic} [{msg.schema_name}] "
+                  f"{text[:160] + ('...' if len(text) > 160 else '')}")
+        n += 1
+    if n == 0 and args.topic:
+        print(f"ksyn: no message on a topic matching {args.topic!r} (see 'ksyn log info {args.file}')",
+              file=sys.stderr)
+    return 0
+
+
+def flatten(value: Any, prefix: str = "", out: dict[str, Any] | None = None) -> dict[str, Any]:
+    """`{"a.b.0": x}` columns of a JSON tree (ksyn's `$msg` and `$types` bookkeeping left out)."""
+    out = {} if out is None else out
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if k in ("$msg", "$types", "$arrays"):
+                continue
+            flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            flatten(v, f"{prefix}.{i}" if prefix else str(i), out)
+    else:
+        out[prefix or "value"] = value
+    return out
+
+
+MAX_CSV_COLUMNS = 10_000
+
+
+def _configure_export(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="an MCAP run log")
+    parser.add_argument("--topic", metavar="T", required=True, help="the channel, e.g. /ksyn/sim/hand/state")
+    parser.add_argument("--csv", metavar="OUT", required=True, help="the CSV file to write ('-' for stdout)")
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from ksyn_runtime.recording import iter_decoded, summarize
+
+    path = _log_file(args.file)
+    topics = {c["topic"] for c in summarize(path)["channels"]}
+    topic = args.topic if args.topic in topics else "/" + args.topic if "/" + args.topic in topics else None
+    if topic is None:
+        raise UserInputError(f"no channel {args.topic!r} in the log; channels: {', '.join(sorted(topics))}",
+                             str(path))
+    rows: list[dict[str, Any]] = []
+    columns: dict[str, None] = {"log_time_s": None}
+    for msg, value in iter_decoded(path, [topic]):
+        row = {"log_time_s": f"{msg.log_time_ns / 1e9:.9f}", **flatten(message_json(msg, value))}
+        for k in row:
+            columns.setdefault(k, None)
+        if len(columns) > MAX_CSV_COLUMNS:
+            raise UserInputError(f"{topic}: more than {MAX_CSV_COLUMNS} columns; use 'ksyn log cat --json'")
+        rows.append(row)
+    out = sys.stdout if args.csv == "-" else open(args.csv, "w", newline="")  # noqa: SIM115 - closed below
+    try:
+        writer = csv.DictWriter(out, fieldnames=list(columns), restval="")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    if args.csv != "-":
+        print(f"{args.csv}: {len(rows)} rows x {len(columns)} columns from {topic}")
+    return 0
+
+
+def _configure_replay(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="an MCAP run log")
+    parser.add_argument("--rate", type=float, default=1.0, metavar="R",
+                        help="playback speed, 0.01..1000 (default 1: the recorded timing)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--listen", metavar="EP", help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")
+    group.add_argument("--connect", metavar="EP", help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--topics", metavar="GLOB", help="only bus keys matching, e.g. 'ksyn/sim/hand/*'")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of what was published")
+
+
+def replay(path: Path, session: Any, rate: float = 1.0, match: Any = None,
+           sleep: Any = time.sleep, clock: Any = time.monotonic) -> dict[str, int]:
+    """Publish the log's bus samples on `session` with the recorded spacing / `rate`; counts per key."""
+    from ksyn_runtime import codec
+    from ksyn_runtime.bus import wire
+    from ksyn_runtime.recording import iter_bus
+
+    pubs: dict[str, Any] = {}
+    counts: dict[str, int] = {}
+    encodings = _recorded_encodings(path)
+    t0_log = t0_wall = None
+    try:
+        for s in iter_bus(path, match=match):
+            if t0_log is None:
+                t0_log, t0_wall = s.log_time_ns, clock()
+            wait = t0_wall + (s.log_time_ns - t0_log) / 1e9 / rate - clock()
+            if wait > 0:
+                sleep(wait)
+            pub = pubs.get(s.key)
+            if pub is None:
+                pub = pubs[s.key] = session.declare_publisher(s.key)
+            wire.put_bytes(pub, codec.encode(s.value), encodings.get(s.key) or codec.encoding_name(s.value))
+            counts[s.key] = counts.get(s.key, 0) + 1
+    finally:
+        for pub in pubs.values():
+            pub.undeclare()
+    return counts
+
+
+def _recorded_encodings(path: Path) -> dict[str, str]:
+    from ksyn_runtime.recording.reader import _records, _Scan
+
+    scan = _Scan()
+    for rec in _records(path, scan):
+        if type(rec).__name__ == "Message":
+            break
+    return {ch["metadata"]["ksyn.key"]: ch["metadata"]["ksyn.encoding"] for ch in scan.channels.values()
+            if "ksyn.encoding" in ch.get("metadata", {}) and "ksyn.field" not in ch["metadata"]}
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    from ksyn_runtime.bus.session import acquire_session, release_session
+
+    path = _log_file(args.file)
+    if not 0.01 <= args.rate <= 1000:
+        raise UserInputError(f"--rate {args.rate}: expected 0.01..1000")
+    match = topic_matcher(args.topics)
+    key_match = (lambda k: match(k) or match("/" + k)) if match else None
+    session = acquire_session({}, listen=args.listen, connect=args.connect)
+    try:
+        t0 = time.monotonic()
+        counts = replay(path, session, args.rate, key_match)
+    finally:
+        release_session()
+    doc = {"file": str(path), "samples": sum(counts.values()), "keys": counts,
+           "wall_s": round(time.monotonic() - t0, 3)}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"{path}: replayed {doc['samples']} samples on {len(counts)} keys in {doc['wall_s']:.1f} s")
+    return 0
+
+
 COMMANDS = [
     CommandSpec(path=("log", "info"), help="summarise a run log (channels, counts, duration, outcome)",
                 description=__doc__, configure=_configure_info, run=_run_info),
+    CommandSpec(path=("log", "cat"), help="print a run log's messages, decoded (--json: one object a line)",
+                description=__doc__, configure=_configure_cat, run=_run_cat),
+    CommandSpec(path=("log", "export"), help="write one channel of a run log as CSV",
+                description=__doc__, configure=_configure_export, run=_run_export),
+    CommandSpec(path=("log", "replay"), help="re-publish a run log's bus samples with the recorded timing",
+                description=__doc__, configure=_configure_replay, run=_run_replay),
 ]

@@ -28,6 +28,7 @@ import queue
 import re
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +49,20 @@ TOOL_FRAME = "tool"
 VIEW = {"ksyn.view": "1"}
 
 
-def hand_description(cell: Any, registry: Any = None) -> tuple[Path, dict[str, str]] | None:
-    """(URDF path, spec joint -> URDF joint) of the cell's hand from its `HandSpec`; None without one."""
+@dataclass(frozen=True)
+class HandDrawing:
+    """What the recorder needs to draw the hand: its URDF, the joint map and the spec's joint ranges."""
+
+    urdf: Path
+    urdf_joints: dict[str, str]
+    joint_names: tuple[str, ...]
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    open_rad: np.ndarray
+
+
+def hand_description(cell: Any, registry: Any = None) -> HandDrawing | None:
+    """The cell's hand drawing from its `HandSpec` (URDF, joint map, ranges); None without one."""
     backends = getattr(cell, "backends", {}) or {}
     hand = backends.get("hand")
     if hand is None:
@@ -63,17 +76,21 @@ def hand_description(cell: Any, registry: Any = None) -> tuple[Path, dict[str, s
         return None
     if not getattr(spec, "urdf", None):
         return None
-    return Path(spec.urdf), dict(getattr(spec, "urdf_joints", {}) or {})
+    return HandDrawing(Path(spec.urdf), dict(spec.urdf_joints), tuple(spec.joint_names), np.asarray(spec.lower_rad),
+                       np.asarray(spec.upper_rad), np.asarray(spec.open_posture_rad))
 
 
-def _shared_inspire_urdf() -> tuple[Path, dict[str, str]] | None:
+def _shared_inspire_urdf() -> HandDrawing | None:
     """Until `HandSpec.urdf` lands: the INSPIRE URDF of ../shared/models, if this checkout has one."""
+    from ksyn_runtime import hand_model as hm
+
     path = Path(__file__).resolve().parents[2].parent / "shared" / "models" / "inspire_hand" / "inspire_hand_right.urdf"
     if not path.is_file():
         return None
-    return path, {"little": "pinky_proximal_joint", "ring": "ring_proximal_joint", "middle": "middle_proximal_joint",
-                  "index": "index_proximal_joint", "thumb_bend": "thumb_proximal_pitch_joint",
-                  "thumb_rotation": "thumb_proximal_yaw_joint"}
+    joints = {"little": "pinky_proximal_joint", "ring": "ring_proximal_joint", "middle": "middle_proximal_joint",
+              "index": "index_proximal_joint", "thumb_bend": "thumb_proximal_pitch_joint",
+              "thumb_rotation": "thumb_proximal_yaw_joint"}
+    return HandDrawing(path, joints, tuple(hm.JOINT_NAMES), hm.LOWER_RAD, hm.UPPER_RAD, hm.OPEN_POSTURE_RAD)
 
 
 def _absolute_meshes(urdf_text: str, base: Path) -> str:
@@ -122,7 +139,7 @@ class Recorder:
         self._last_arm_tf_ns = -1
         self._K: np.ndarray | None = None
         self._robot: Any = None
-        self._urdf_joints: dict[str, str] = {}
+        self._hand: HandDrawing | None = None
         self._sub: Any = None
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -291,7 +308,7 @@ class Recorder:
 
         self._log(self.channels.typed("/tf", "FrameTransforms", VIEW), FrameTransforms(transforms=transforms), t_ns)
 
-    def _write_static(self, t_ns: int, hand: tuple[Path, dict[str, str]] | None) -> None:
+    def _write_static(self, t_ns: int, hand: HandDrawing | None) -> None:
         tfs = []
         if self.transforms is not None:
             for parent, child, name in (("base", "marker", "marker2base"), ("marker", "camera", "cam2marker")):
@@ -299,7 +316,7 @@ class Recorder:
         if hand is not None:
             from ksyn_runtime.urdf import Robot, UrdfError
 
-            path, joints = hand
+            path = hand.urdf
             try:
                 text = path.read_text()
                 self._robot = Robot(text)
@@ -307,7 +324,7 @@ class Recorder:
                 log.warning("recorder: hand not drawn: %s: %s", path, exc)
                 self._robot = None
             if self._robot is not None:
-                self._urdf_joints = joints
+                self._hand = hand
                 schema = {"title": "std_msgs/String", "type": "object", "properties": {"data": {"type": "string"}},
                           "description": "The hand's URDF (Foxglove URDF layer: topic /robot_description)"}
                 ch = self.channels.json("/robot_description", schema, VIEW)
@@ -323,12 +340,25 @@ class Recorder:
         if self._robot is None or (self._last_hand_tf_ns >= 0 and t_ns - self._last_hand_tf_ns < self.tf_period_ns):
             return
         self._last_hand_tf_ns = t_ns
-        q = np.asarray(state.position_rad, float).reshape(-1)
-        names = tuple(state.joint_names)
-        positions = {self._urdf_joints[n]: float(v) for n, v in zip(names, q, strict=False) if n in self._urdf_joints}
+        positions = self._urdf_positions(tuple(state.joint_names), np.asarray(state.position_rad, float).reshape(-1))
         tfs = [views.frame_transform(HAND_PREFIX + p, HAND_PREFIX + c, T, t_ns)
                for p, c, T in self._robot.local_transforms(positions) if self._robot.by_child[c].kind != "fixed"]
         self._tf(tfs, t_ns)
+
+    def _urdf_positions(self, names: tuple[str, ...], q: np.ndarray) -> dict[str, float]:
+        from ksyn_runtime.urdf import retarget
+
+        hand, robot = self._hand, self._robot
+        out = {}
+        for name, value in zip(names, q, strict=False):
+            joint = robot.by_name.get(hand.urdf_joints.get(name, ""))
+            if joint is None or name not in hand.joint_names:
+                continue
+            i = hand.joint_names.index(name)
+            out[joint.name] = float(retarget(value, hand.lower_rad[i], hand.upper_rad[i], hand.open_rad[i],
+                                             joint.lower if np.isfinite(joint.lower) else 0.0,
+                                             joint.upper if np.isfinite(joint.upper) else 0.0))
+        return out
 
     def _write_arm_tf(self, state: ArmState, t_ns: int) -> None:
         if self._last_arm_tf_ns >= 0 and t_ns - self._last_arm_tf_ns < self.tf_period_ns:
