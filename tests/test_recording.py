@@ -68,8 +68,11 @@ def run_log(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("runs") / "run.mcap"
     registry = get_plugin_manager(extra_plugins=[("fake", bus_fakes.make_plugin())], autoload=False)
     cfg = parse_cell(bus_fakes.fake_cell_yaml() + TRANSFORMS)
+    live: list[tuple[bytes, str]] = []
     with open_cell(cfg, registry=registry, log_path=path, attachments={"task.yaml": b"name: demo\n"},
                    metadata={"seed": 7, "task": "demo"}) as cell:
+        sub = cell.session.declare_subscriber("ksyn/t/hand/state",
+                                              lambda s: live.append((s.payload.to_bytes(), str(s.encoding))))
         cell.perception.detect("bulb", timeout_s=3.0).result()
         plan = cell.synergy.plan_grasp({"end_point": [-0.18, 0.21]}).result()
         cell.hand.follow(HandGoal(goal_id="g1", t_s=plan.t, position_rad=plan.theta)).result()
@@ -80,7 +83,12 @@ def run_log(tmp_path_factory) -> Path:
         _wait_until_recorded(cell.recorder, {"ksyn/t/hand/state": 11, "ksyn/t/arm/state": 1, "ksyn/t/sensor/cloud": 1,
                                              "ksyn/t/log": 1, "ksyn/t/tree": 3})
         cell.set_outcome("FAILURE", "detect failed after 3 retries", "detect_bulb")
+        sub.undeclare()
+    LIVE_HAND_STATES[:] = live
     return path
+
+
+LIVE_HAND_STATES: list[tuple[bytes, str]] = []     # what a subscriber saw during the recorded run
 
 
 def test_log_opens_in_mcaps_indexed_reader_and_every_channel_decodes(run_log):
@@ -294,6 +302,85 @@ def test_static_transforms_are_written_once_and_compose_to_cam2base(run_log):
     T = matrix(frames[("base", "marker")][0]) @ matrix(frames[("marker", "camera")][0])
     np.testing.assert_allclose(T, cell.cam2base, atol=1e-9)
     assert ("base", "tool") in frames                              # the arm's tool pose
+
+
+def test_replay_reproduces_the_runs_hand_state_stream_sample_for_sample(run_log, capsys):
+    """`ksyn log replay` re-publishes exactly the bytes and encodings a live subscriber saw, in order."""
+    from ksyn_runtime.bus.session import acquire_session, release_session
+
+    assert LIVE_HAND_STATES and LIVE_HAND_STATES[0][1] == "application/x-ksyn-codec;v1;HandState"
+    session = acquire_session({})
+    got: list[tuple[bytes, str]] = []
+    trees: list = []
+    try:
+        sub = session.declare_subscriber("ksyn/t/hand/state", lambda s: got.append((s.payload.to_bytes(),
+                                                                                    str(s.encoding))))
+        sub2 = session.declare_subscriber("ksyn/t/tree", lambda s: trees.append(s))
+        assert ksyn_main(["log", "replay", str(run_log), "--rate", "20", "--topics", "ksyn/t/hand/*", "--json"]) == 0
+        time.sleep(0.2)
+        sub.undeclare()
+        sub2.undeclare()
+    finally:
+        release_session()
+    doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert trees == [] and doc["keys"]["ksyn/t/hand/state"] == len(got)
+    i0 = got.index(LIVE_HAND_STATES[0])
+    assert got[i0:i0 + len(LIVE_HAND_STATES)] == LIVE_HAND_STATES
+
+
+def test_replay_keeps_the_recorded_timing_scaled_by_rate(tmp_path):
+    from ksyn_runtime.cli.cmd_log import replay
+
+    rec = Recorder(tmp_path / "r.mcap", parse_cell(bus_fakes.fake_cell_yaml()))
+    for i in range(4):
+        rec.record("ksyn/t/tree", codec.encode({"tick": i}), t_ns=10**9 * (1 + i))
+    rec.close()
+    now = [100.0]
+    slept: list[float] = []
+
+    def sleep(s):
+        slept.append(s)
+        now[0] += s
+
+    class Session:
+        def declare_publisher(self, key):
+            class Pub:
+                def put(self, data, encoding=None):
+                    pass
+
+                def undeclare(self):
+                    pass
+            return Pub()
+
+    counts = replay(tmp_path / "r.mcap", Session(), rate=2.0, sleep=sleep, clock=lambda: now[0])
+    assert counts == {"ksyn/t/tree": 4} and slept == pytest.approx([0.5, 0.5, 0.5])
+
+
+def test_log_cat_json_prints_every_channel_decoded(run_log, capsys):
+    assert ksyn_main(["log", "cat", str(run_log), "--json"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert len(lines) == summarize(run_log)["messages"]
+    topics = {x["topic"]: x for x in lines}
+    assert topics["/ksyn/t/hand/state"]["message"]["$msg"] == "HandState"
+    assert topics["/ksyn/t/log"]["message"]["message"] == "hello from the test"
+    assert topics["/t/cloud"]["schema"] == "foxglove.PointCloud" and "data" in topics["/t/cloud"]["message"]
+    assert ksyn_main(["log", "cat", str(run_log), "--topic", "ksyn/t/tree", "--json"]) == 0
+    ticks = [json.loads(x)["message"]["tick"] for x in capsys.readouterr().out.splitlines()]
+    assert ticks == [0, 1, 2]
+
+
+def test_log_export_csv_has_one_row_per_message_and_a_column_per_joint(run_log, tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "hand.csv"
+    assert ksyn_main(["log", "export", str(run_log), "--topic", "ksyn/t/hand/state", "--csv", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    states = [v for _, v in iter_samples(run_log, "ksyn/t/hand/state")]
+    assert len(rows) == len(states)
+    assert float(rows[-1]["position_rad.3"]) == states[-1].position_rad[3]
+    assert float(rows[-1]["grip_force_n"]) == states[-1].grip_force_n
+    assert ksyn_main(["log", "export", str(run_log), "--topic", "/nope", "--csv", str(out)]) == 2
+    assert "no channel '/nope'" in capsys.readouterr().err
 
 
 SHARED_URDF = Path(__file__).resolve().parents[1].parent / "shared" / "models" / "inspire_hand"
