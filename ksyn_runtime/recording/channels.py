@@ -61,6 +61,10 @@ class LogChannels:
                                                           context=self.context)
         return ch
 
+    def get(self, topic: str) -> Any:
+        """The channel of `topic` if it exists (None otherwise)."""
+        return self._channels.get(topic)
+
     def topics(self) -> list[str]:
         return sorted(self._channels)
 

@@ -17,8 +17,11 @@ from typing import Any
 
 from mcap.decoder import DecoderFactory
 
+from ksyn_runtime import codec
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.recording import jsonmsg, views
+
+LEGACY_ENCODING = "ksyn-codec"      # raw codec channels of logs written before foxglove-sdk
 
 
 @dataclass
@@ -193,11 +196,19 @@ def iter_bus(path: str | Path, match: Any = None) -> Iterator[BusSample]:
     def wanted(topic: str) -> bool:
         if topic.startswith("/ksyn/"):
             return match is None or match(topic[1:])
+        if topic.startswith("ksyn/"):              # a log from before foxglove-sdk: raw codec channels
+            return match is None or match(topic)
         return topic.endswith(("/camera/depth", "/camera/color", "/camera/points"))
 
     for msg, value in iter_decoded(path, match=wanted):
         if msg.metadata.get("ksyn.field") is not None:
             pending[msg.topic] = (msg.log_time_ns, value)
+            continue
+        if msg.message_encoding == LEGACY_ENCODING:
+            try:
+                yield BusSample(msg.topic, msg.log_time_ns, codec.decode(value))
+            except codec.CodecError:
+                pass
             continue
         key = _key_of(msg)
         if key is None:

@@ -103,9 +103,21 @@ def voxel_indices(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.nd
     return finite[first], cells[first]
 
 
-def voxel_cloud(cloud: Cloud, t_ns: int, voxel_m: float = 0.005) -> fs.PointCloud:
-    """`foxglove.PointCloud` with one point (the voxel centre, float32 x y z, RGBA) per occupied voxel."""
-    idx, cells = voxel_indices(cloud.points, voxel_m)
+def voxel_cloud(cloud: Cloud, t_ns: int, voxel_m: float = 0.005, pixel_step: int = 2) -> fs.PointCloud:
+    """`foxglove.PointCloud` with one point (the voxel centre, float32 x y z, RGBA) per occupied voxel.
+
+    An organised cloud is first thinned to every `pixel_step`-th row and column (at table range a
+    pixel spans about 1 mm, well under a voxel).
+    """
+    pts = np.asarray(cloud.points, np.float32).reshape(-1, 3)
+    sel = None
+    if pixel_step > 1 and cloud.width > 0 and cloud.height > 0 and cloud.width * cloud.height == len(pts):
+        grid = np.arange(len(pts)).reshape(cloud.height, cloud.width)
+        sel = grid[::pixel_step, ::pixel_step].ravel()
+        pts = pts[sel]
+    idx, cells = voxel_indices(pts, voxel_m)
+    if sel is not None:
+        idx = sel[idx]
     n = len(idx)
     buf = np.zeros((n, 16), np.uint8)
     centres = ((cells.astype(np.float64) + 0.5) * voxel_m).astype(np.float32)
@@ -162,7 +174,7 @@ def fit_intrinsics(cloud: Cloud) -> np.ndarray | None:
     valid = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)
     if valid.sum() < 16:
         return None
-    i = np.flatnonzero(valid)
+    i = np.flatnonzero(valid)[::7]      # a least-squares line through 1/7 of the pixels is as good
     u, v = (i % w).astype(np.float64), (i // w).astype(np.float64)
     xz = pts[i, 0].astype(np.float64) / pts[i, 2]
     yz = pts[i, 1].astype(np.float64) / pts[i, 2]

@@ -237,7 +237,9 @@ class Recorder:
 
     def _write_json(self, key_expr: str, value: Any, t_ns: int, extra: dict[str, Any] | None = None) -> None:
         tail = key_expr[len(self._prefix):] if key_expr.startswith(self._prefix) else key_expr
-        ch = self.channels.json("/" + key_expr, jsonmsg.schema_for(value, tail), self._bus_meta(key_expr, value))
+        topic = "/" + key_expr
+        ch = self.channels.get(topic) or self.channels.json(topic, jsonmsg.schema_for(value, tail),
+                                                            self._bus_meta(key_expr, value))
         obj = jsonmsg.to_json(value)
         if extra:
             obj.update(extra)
