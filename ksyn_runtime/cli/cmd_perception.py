@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
@@ -33,7 +34,12 @@ def _rounded(values, digits: int = 5) -> list[float]:
 # ---- ksyn detect -----------------------------------------------------------------------------
 
 def _configure_detect(p) -> None:
-    p.add_argument("file", metavar="FILE", help="a point cloud (.pcd or .ply), camera frame")
+    p.add_argument("file", metavar="FILE", nargs="?", help="a point cloud (.pcd or .ply), camera frame")
+    p.add_argument("--from-log", metavar="LOG",
+                   help="re-run the run's perception backend on the logged clouds and compare with the logged "
+                        "detections (exit 1 if they differ)")
+    p.add_argument("--tolerance-m", type=float, default=0.02, metavar="M",
+                   help="with --from-log: largest centroid difference that still agrees (default 0.02 m)")
     p.add_argument("--label", metavar="L", help="only objects recognised as L (needs --model)")
     p.add_argument("--model", metavar="M",
                    help="recognition model file, or 'default' for the cached default model "
@@ -54,10 +60,86 @@ def _load_model(model: str | None):
     return load_classifier(model)
 
 
+def _log_perception(log: Path, model: str | None) -> Any:
+    """The perception backend the logged run had (its cell.yaml attachment), connected."""
+    from ksyn_runtime.cellconfig import parse_cell
+    from ksyn_runtime.recording.reader import read_attachments
+    from ksyn_runtime.registry import default_registry
+
+    text = read_attachments(log).get("cell.yaml")
+    if text is None:
+        raise UserInputError("the log has no cell.yaml attachment: cannot rebuild its perception backend", str(log))
+    cell = parse_cell(text.decode())
+    spec = cell.backends["perception"]
+    params = dict(spec.params)
+    if model is not None:
+        params["model"] = None if model == "default" else model
+    backend = default_registry().create("perception", spec.plugin, cell=cell.to_dict(), **params)
+    backend.connect()
+    return backend
+
+
+def match_detections(logged: list, rerun: list, tol_m: float) -> dict[str, Any]:
+    """Each logged detection's nearest re-run detection of the same label (camera frame); agreement."""
+    import numpy as np
+
+    errs = []
+    for d in logged:
+        same = [r for r in rerun if r.label == d.label]
+        errs.append(min((float(np.linalg.norm(np.asarray(r.centroid_camera) - d.centroid_camera)) for r in same),
+                        default=float("inf")))
+    worst = max(errs, default=0.0)
+    return {"logged": [d.label for d in logged], "rerun": [r.label for r in rerun],
+            "max_centroid_err_m": round(worst, 5) if np.isfinite(worst) else None,
+            "agree": bool(all(e <= tol_m for e in errs))}
+
+
+def _run_from_log(args) -> int:
+    from ksyn_runtime.messages import Cloud, DetectResult
+    from ksyn_runtime.recording import iter_bus
+
+    log = Path(args.from_log)
+    if not log.is_file():
+        raise UserInputError("no such log file", str(log))
+    if args.file is not None:
+        raise UserInputError("give either FILE or --from-log LOG, not both")
+    backend = None
+    last_cloud: Cloud | None = None
+    frames = []
+    try:
+        for s in iter_bus(log, match=lambda k: k.endswith(("/sensor/cloud", "/perception/detections"))):
+            if isinstance(s.value, Cloud):
+                last_cloud = s.value
+            elif isinstance(s.value, DetectResult) and last_cloud is not None:
+                backend = backend or _log_perception(log, args.model)
+                rerun = backend.detect(last_cloud, None)
+                frames.append({"log_time_s": round(s.log_time_ns / 1e9, 6), "cloud_seq": last_cloud.seq,
+                               **match_detections(s.value.detections, rerun.detections, args.tolerance_m)})
+    finally:
+        if backend is not None:
+            backend.disconnect()
+    if not frames:
+        raise UserInputError("the log has no detections with a cloud before them", str(log))
+    doc = {"log": str(log), "frames": frames, "agree": all(f["agree"] for f in frames)}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        for f in frames:
+            err = f["max_centroid_err_m"]
+            print(f"t={f['log_time_s']:.3f} cloud {f['cloud_seq']}: logged {', '.join(f['logged']) or '-'}; re-run "
+                  f"{', '.join(f['rerun']) or '-'}; max centroid error "
+                  f"{'n/a' if err is None else f'{1000 * err:.1f} mm'}: {'agree' if f['agree'] else 'DIFFER'}")
+    return 0 if doc["agree"] else 1
+
+
 def _run_detect(args) -> int:
     from ksyn_runtime.perception.io import read_cloud
     from ksyn_runtime.perception.pipeline import detect
 
+    if args.from_log is not None:
+        return _run_from_log(args)
+    if args.file is None:
+        raise UserInputError("ksyn detect needs FILE (a .pcd or .ply) or --from-log LOG")
     cloud, _ = read_cloud(args.file)
     classifier = _load_model(args.model)
     if args.label is not None and classifier is None:

@@ -264,6 +264,16 @@ def iter_samples(path: str | Path, topic: str) -> Iterator[tuple[int, Any]]:
         yield msg.log_time_ns, value
 
 
+def read_attachments(path: str | Path) -> dict[str, bytes]:
+    """The attachments (`cell.yaml`, the task files...) by name."""
+    path = Path(path)
+    _check_magic(path)
+    scan = _Scan()
+    for _ in _records(path, scan):
+        pass
+    return {a["name"]: a["data"] for a in scan.attachments}
+
+
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """The metadata records (``ksyn.run``, ``ksyn.plugins``, ``ksyn.outcome``...)."""
     path = Path(path)
