@@ -383,6 +383,19 @@ def test_log_export_csv_has_one_row_per_message_and_a_column_per_joint(run_log, 
     assert "no channel '/nope'" in capsys.readouterr().err
 
 
+def test_the_shipped_layout_shows_only_channels_a_run_writes(run_log, tmp_path):
+    """Every topic of the cell layout (for this log's cell) exists in the log; the shipped file is the sim one."""
+    from ksyn_runtime.recording.layout import layout_for, shipped_layout_text, topics_of
+
+    assert json.loads(shipped_layout_text()) == layout_for("sim")
+    channels = {c["topic"] for c in summarize(run_log)["channels"]}
+    wanted = topics_of(layout_for("t")) - {"/robot_description", "/t/camera/color", "/t/camera/calibration"}
+    assert wanted <= channels, wanted - channels        # the fake cell has no hand URDF and no organised cloud
+    assert {"/t/cloud", "/t/detections", "/ksyn/t/hand/state", "/ksyn/t/log", "/ksyn/t/tree"} <= wanted
+    assert ksyn_main(["log", "layout", "--cell", "t", "--out", str(tmp_path / "l.json")]) == 0
+    assert json.loads((tmp_path / "l.json").read_text()) == layout_for("t")
+
+
 SHARED_URDF = Path(__file__).resolve().parents[1].parent / "shared" / "models" / "inspire_hand"
 
 

@@ -296,6 +296,27 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _configure_layout(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cell", default="sim", metavar="NAME", help="the cell's name (default sim)")
+    parser.add_argument("--out", required=True, metavar="FILE", help="the layout JSON to write ('-' for stdout)")
+
+
+def _run_layout(args: argparse.Namespace) -> int:
+    import re
+
+    from ksyn_runtime.recording.layout import layout_for
+
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", args.cell):
+        raise UserInputError(f"--cell {args.cell!r}: a cell name is 1..64 letters, digits, '_' or '-'")
+    text = json.dumps(layout_for(args.cell), indent=2) + "\n"
+    if args.out == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.out).write_text(text)
+        print(f"{args.out}: Foxglove layout for cell {args.cell!r} (Layouts > Import from file)")
+    return 0
+
+
 COMMANDS = [
     CommandSpec(path=("log", "info"), help="summarise a run log (channels, counts, duration, outcome)",
                 description=__doc__, configure=_configure_info, run=_run_info),
@@ -305,6 +326,8 @@ COMMANDS = [
                 description=__doc__, configure=_configure_export, run=_run_export),
     CommandSpec(path=("log", "replay"), help="re-publish a run log's bus samples with the recorded timing",
                 description=__doc__, configure=_configure_replay, run=_run_replay),
+    CommandSpec(path=("log", "layout"), help="write the Foxglove layout (3D, plots, log, tree) for a cell",
+                description=__doc__, configure=_configure_layout, run=_run_layout),
     CommandSpec(path=("bench", "recorder"), help="log size (MB/s) and recorder CPU share, new writer vs the old",
                 description=__doc__, configure=_configure_bench, run=_run_bench),
 ]
