@@ -396,6 +396,23 @@ def test_the_shipped_layout_shows_only_channels_a_run_writes(run_log, tmp_path):
     assert json.loads((tmp_path / "l.json").read_text()) == layout_for("t")
 
 
+def test_the_live_websocket_server_attaches_to_the_recorders_channels(tmp_path):
+    """One SDK context: the MCAP sink and Foxglove's WebSocket server (loopback only) see the same channels."""
+    import socket
+
+    rec = Recorder(tmp_path / "live.mcap", parse_cell(bus_fakes.fake_cell_yaml() + TRANSFORMS))
+    try:
+        with pytest.raises(ValueError):
+            rec.channels.start_live(port=0, host="0.0.0.0")
+        server = rec.channels.start_live(port=0)
+        socket.create_connection(("127.0.0.1", server.port), timeout=5).close()
+        assert [ch.topic() for ch, _, _ in rec.latched] == ["/tf"]        # the static transforms, for late joiners
+        rec.record("ksyn/t/tree", codec.encode({"tick": 1}), t_ns=10)
+    finally:
+        rec.close()
+    assert [v["tick"] for _, v in iter_samples(tmp_path / "live.mcap", "ksyn/t/tree")] == [1]
+
+
 SHARED_URDF = Path(__file__).resolve().parents[1].parent / "shared" / "models" / "inspire_hand"
 
 

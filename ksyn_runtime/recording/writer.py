@@ -108,6 +108,8 @@ class Recorder:
 
     `channels` (a `LogChannels`) may be given to share the SDK context with a live WebSocket
     server: `rec = Recorder(path, cell); rec.channels.start_live(8765)` streams what is logged.
+    Messages written once (static transforms, robot description, camera calibration) are kept in
+    `latched`; `send_latched(sink_id)` re-sends them to one sink, e.g. a client that subscribes late.
     """
 
     def __init__(self, path: str | Path, cell: Any, attachments: dict[str, bytes] | None = None,
@@ -144,6 +146,7 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._closed = False
         self._prefix = f"ksyn/{self.cell_name}/"
+        self.latched: list[tuple[Any, Any, int]] = []
         self._encodings: dict[str, str] = {}     # key -> the zenoh encoding its first sample carried
         now = time.time_ns()
         for name, data in (attachments or {}).items():
@@ -226,10 +229,20 @@ class Recorder:
             self.errors += 1
             log.warning("recorder: could not write %s: %s", key_expr, exc)
 
-    def _log(self, ch: Any, msg: Any, t_ns: int) -> None:
+    def _log(self, ch: Any, msg: Any, t_ns: int, latch: bool = False) -> None:
         ch.log(msg, log_time=t_ns)
+        if latch:
+            with self._lock:
+                self.latched = [x for x in self.latched if x[0] is not ch or ch.topic() == "/tf"] + [(ch, msg, t_ns)]
         topic = ch.topic()
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def send_latched(self, sink_id: int) -> None:
+        """Re-send the once-only messages (static /tf, /robot_description, calibration) to one sink."""
+        with self._lock:
+            latched = list(self.latched)
+        for ch, msg, t_ns in latched:
+            ch.log(msg, log_time=t_ns, sink_id=sink_id)
 
     def _bus_meta(self, key_expr: str, value: Any = None) -> dict[str, str]:
         enc = self._encodings.get(key_expr) or codec.encoding_name(value)
@@ -281,7 +294,7 @@ class Recorder:
             if self._K is None or not np.allclose(K, self._K, rtol=1e-6, atol=1e-6):
                 self._K = K
                 cal = self.channels.typed(f"/{c}/camera/calibration", "CameraCalibration", meta)
-                self._log(cal, views.camera_calibration(K, cloud.width, cloud.height, frame, t_ns), t_ns)
+                self._log(cal, views.camera_calibration(K, cloud.width, cloud.height, frame, t_ns), t_ns, latch=True)
             self._log(self.channels.typed(f"/{c}/camera/depth", "RawImage", meta), views.depth_image(cloud, t_ns), t_ns)
             arrays = {"points": {"topic": f"/{c}/camera/depth", "kind": "depth16", "K": K.ravel().tolist()}}
             img = views.color_image(cloud, t_ns)
@@ -305,10 +318,11 @@ class Recorder:
         self._log(ch, views.voxel_cloud(cloud, t_ns, self.voxel_m), t_ns)
 
     # -- transforms ---------------------------------------------------------------------------------
-    def _tf(self, transforms: list[Any], t_ns: int) -> None:
+    def _tf(self, transforms: list[Any], t_ns: int, latch: bool = False) -> None:
         from foxglove.messages import FrameTransforms
 
-        self._log(self.channels.typed("/tf", "FrameTransforms", VIEW), FrameTransforms(transforms=transforms), t_ns)
+        self._log(self.channels.typed("/tf", "FrameTransforms", VIEW), FrameTransforms(transforms=transforms), t_ns,
+                  latch)
 
     def _write_static(self, t_ns: int, hand: HandDrawing | None) -> None:
         tfs = []
@@ -330,13 +344,13 @@ class Recorder:
                 schema = {"title": "std_msgs/String", "type": "object", "properties": {"data": {"type": "string"}},
                           "description": "The hand's URDF (Foxglove URDF layer: topic /robot_description)"}
                 ch = self.channels.json("/robot_description", schema, VIEW)
-                self._log(ch, json.dumps({"data": _absolute_meshes(text, path.parent)}).encode(), t_ns)
+                self._log(ch, json.dumps({"data": _absolute_meshes(text, path.parent)}).encode(), t_ns, latch=True)
                 tfs.append(views.frame_transform(TOOL_FRAME, HAND_PREFIX + self._robot.root, np.eye(4), t_ns))
                 for parent, child, T in self._robot.local_transforms({}):
                     if self._robot.by_child[child].kind == "fixed":
                         tfs.append(views.frame_transform(HAND_PREFIX + parent, HAND_PREFIX + child, T, t_ns))
         if tfs:
-            self._tf(tfs, t_ns)
+            self._tf(tfs, t_ns, latch=True)
 
     def _write_hand_tf(self, state: HandState, t_ns: int) -> None:
         if self._robot is None or (self._last_hand_tf_ns >= 0 and t_ns - self._last_hand_tf_ns < self.tf_period_ns):
