@@ -49,6 +49,12 @@ def to_json(value: Any) -> dict[str, Any]:
     return tree
 
 
+def _all_finite(v: np.ndarray) -> bool:
+    if v.size <= 64:            # a Python loop beats a numpy reduction on the hand's 6-vectors
+        return all(map(math.isfinite, v.ravel().tolist()))
+    return bool(np.isfinite(v).all())
+
+
 def _join(path: str, part: str) -> str:
     return f"{path}/{part}" if path else part
 
@@ -65,7 +71,7 @@ def _enc(v: Any, path: str, types: dict[str, list[Any]]) -> Any:
         return _enc(v.item(), path, types)
     if isinstance(v, np.ndarray):
         spec: list[Any] = [v.dtype.str.lstrip("<>|="), list(v.shape)]
-        if v.dtype.kind in "fc" and v.size and not np.isfinite(v).all():
+        if v.dtype.kind in "fc" and v.size and not _all_finite(v):
             flat = v.reshape(-1)
             inf = {k: np.flatnonzero(flat == s).tolist() for k, s in (("inf", np.inf), ("-inf", -np.inf))}
             if inf["inf"] or inf["-inf"]:

@@ -142,10 +142,12 @@ class Recorder:
         self._K: np.ndarray | None = None
         self._robot: Any = None
         self._hand: HandDrawing | None = None
+        self._retarget_plans: dict[tuple[str, ...], tuple] = {}
         self._sub: Any = None
         self._thread: threading.Thread | None = None
         self._closed = False
         self._prefix = f"ksyn/{self.cell_name}/"
+        self._started = time.monotonic()
         self.latched: list[tuple[Any, Any, int]] = []
         self._encodings: dict[str, str] = {}     # key -> the zenoh encoding its first sample carried
         now = time.time_ns()
@@ -362,19 +364,28 @@ class Recorder:
         self._tf(tfs, t_ns)
 
     def _urdf_positions(self, names: tuple[str, ...], q: np.ndarray) -> dict[str, float]:
+        """URDF joint values of a hand state (its joints in its own order, mapped through the spec)."""
         from ksyn_runtime.urdf import retarget
 
-        hand, robot = self._hand, self._robot
-        out = {}
-        for name, value in zip(names, q, strict=False):
-            joint = robot.by_name.get(hand.urdf_joints.get(name, ""))
-            if joint is None or name not in hand.joint_names:
-                continue
-            i = hand.joint_names.index(name)
-            out[joint.name] = float(retarget(value, hand.lower_rad[i], hand.upper_rad[i], hand.open_rad[i],
-                                             joint.lower if np.isfinite(joint.lower) else 0.0,
-                                             joint.upper if np.isfinite(joint.upper) else 0.0))
-        return out
+        plan = self._retarget_plans.get(names)
+        if plan is None:
+            hand, robot = self._hand, self._robot
+            rows = []
+            for k, name in enumerate(names):
+                joint = robot.by_name.get(hand.urdf_joints.get(name, ""))
+                if joint is not None and name in hand.joint_names:
+                    i = hand.joint_names.index(name)
+                    rows.append((k, joint.name, hand.lower_rad[i], hand.upper_rad[i], hand.open_rad[i],
+                                 joint.lower if np.isfinite(joint.lower) else 0.0,
+                                 joint.upper if np.isfinite(joint.upper) else 0.0))
+            cols = list(zip(*rows, strict=True)) if rows else [[]] * 7
+            plan = self._retarget_plans[names] = (np.array(cols[0], int), list(cols[1]),
+                                                  *(np.array(c, float) for c in cols[2:]))
+        idx, urdf_names, lo, hi, op, ulo, uhi = plan
+        if len(idx) == 0 or len(q) <= int(idx.max()):
+            return {}
+        values = retarget(q[idx], lo, hi, op, ulo, uhi)
+        return dict(zip(urdf_names, values.tolist(), strict=True))
 
     def _write_arm_tf(self, state: ArmState, t_ns: int) -> None:
         if self._last_arm_tf_ns >= 0 and t_ns - self._last_arm_tf_ns < self.tf_period_ns:
@@ -402,8 +413,11 @@ class Recorder:
             self._drain()
         self._mcap.write_metadata("ksyn.outcome", {str(k): str(v) for k, v in (outcome or {}).items()} or
                                   {"status": "unknown"})
+        wall = max(time.monotonic() - self._started, 1e-9)
         self._mcap.write_metadata("ksyn.recorder", {"dropped": str(self.dropped), "errors": str(self.errors),
-                                                    "messages": str(sum(self.counts.values()))})
+                                                    "messages": str(sum(self.counts.values())),
+                                                    "writer_cpu_s": f"{self.cpu_s:.3f}", "wall_s": f"{wall:.3f}",
+                                                    "writer_cpu_share": f"{self.cpu_s / wall:.4f}"})
         self._mcap.close()
         self.channels.close()
 
