@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+from foxglove_rules import foxglove_accepts
 from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
@@ -17,8 +18,13 @@ SHARED_URDF = ROOT.parent / "shared" / "models" / "inspire_hand"
 
 
 class JsonFactory(DecoderFactory):
+    """Plain JSON, after checking the channel's schema passes Foxglove's JSON Schema reader."""
+
     def decoder_for(self, message_encoding, schema):
-        return json.loads if message_encoding == "json" else None
+        if message_encoding != "json":
+            return None
+        foxglove_accepts(json.loads(schema.data), schema.name)
+        return json.loads
 
 
 @pytest.fixture(scope="module")

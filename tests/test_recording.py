@@ -17,6 +17,7 @@ import bus_fakes
 import jsonschema
 import numpy as np
 import pytest
+from foxglove_rules import foxglove_accepts, validate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.decoder import DecoderFactory
@@ -105,7 +106,8 @@ def test_log_opens_in_mcaps_indexed_reader_and_every_channel_decodes(run_log):
             if channel.message_encoding == "json":
                 js = json.loads(schema.data)
                 assert schema.encoding == "jsonschema" and js["title"] == schema.name
-                jsonschema.validate(json.loads(message.data), js)
+                foxglove_accepts(js, schema.name)
+                validate(json.loads(message.data), js)
             per_topic[channel.topic] = per_topic.get(channel.topic, 0) + 1
         f.seek(0)
         reader = make_reader(f, decoder_factories=[ProtobufDecoderFactory(), JsonDecoderFactory()])
@@ -260,10 +262,15 @@ def test_every_message_type_has_a_json_schema_that_its_json_validates_against():
     for v in values:
         schema = jsonmsg.schema_for(v)
         assert schema["title"] == f"ksyn.{type(v).__name__}"
-        jsonschema.validate(json.loads(json.dumps(jsonmsg.to_json(v))), schema)
+        validate(json.loads(json.dumps(jsonmsg.to_json(v))), schema)
     with pytest.raises(jsonschema.ValidationError):
-        jsonschema.validate({"$msg": "HandState", "stamp_s": "soon"}, jsonmsg.message_schema("HandState"))
-    assert set(codec.MESSAGE_TYPES) <= {n for n in codec.MESSAGE_TYPES if jsonmsg.message_schema(n)}
+        validate({"$msg": "HandState", "stamp_s": "soon"}, jsonmsg.message_schema("HandState"))
+    with pytest.raises(jsonschema.ValidationError):
+        validate({"$msg": "HandState", "stamp_s": 1.0}, jsonmsg.message_schema("HandState"))   # fields missing
+    for name in codec.MESSAGE_TYPES:
+        foxglove_accepts(jsonmsg.message_schema(name), name)
+    for title, description in jsonmsg.VALUE_SCHEMAS.values():
+        foxglove_accepts(jsonmsg.value_schema(title, description), title)
 
 
 def test_scene_update_puts_a_box_at_each_detection_in_the_base_frame():

@@ -4,16 +4,20 @@ Every bus sample except clouds and log lines is stored once, on a channel named 
 JSON that Foxglove plots directly (`position_rad[0]`, `grip_force_n`) and that turns back into the
 exact value the codec had (so a replay re-publishes the same bytes):
 
-* a message is an object with `"$msg": "<class name>"` and its fields by name;
-* an array is a nested list (non-finite numbers as null); `"$types"` at the top level maps the
-  array's path (`"detections/0/centroid_camera"`) to `[dtype, shape]`, plus the flat indices of
-  +inf and -inf entries when there are any (null alone means NaN);
+* a message is an object with `"$msg": "<class name>"` and its fields by name; a field that is
+  None is left out (its path marked `["none"]`);
+* an array is a flat list in C order (non-finite numbers as null); `"$types"` at the top level
+  maps the array's path (`"detections/0/centroid_camera"`) to `[dtype, shape]`, plus the flat
+  indices of +inf and -inf entries when there are any (null alone means NaN);
 * a tuple is a list whose path `"$types"` marks `["tuple"]`; a non-finite float is null marked
   `["float", "nan" | "inf" | "-inf"]`;
 * a dict with a key starting with `$` is wrapped as `{"$dict": {...}}`; a top-level value that is
   not a dict or message is wrapped as `{"$value": ...}`.
 
-`to_json` and `from_json` are pure; `schema_for(value)` names the channel's JSON Schema.
+The JSON Schemas keep to what Foxglove's JSON Schema reader takes (one `type` string per
+property, arrays of scalars or objects, nested messages inline, no `$ref`): a null in a number
+field stands for a non-finite value, as `$types` says. `to_json` and `from_json` are pure;
+`schema_for(value)` is the channel's JSON Schema.
 """
 
 from __future__ import annotations
@@ -27,9 +31,9 @@ import numpy as np
 
 from ksyn_runtime import codec
 
-_NUM = {"type": ["number", "null"]}
-_NDARRAY = {"description": "nested list of numbers (null: non-finite); dtype and shape in $types",
-            "type": ["array", "number", "integer", "boolean", "null"]}
+_NUM = {"type": "number"}
+_NDARRAY = {"type": "array", "items": {"type": "number"},
+            "description": "flat list in C order (null: non-finite); dtype and shape in $types"}
 
 
 class JsonMessageError(ValueError):
@@ -77,14 +81,18 @@ def _enc(v: Any, path: str, types: dict[str, list[Any]]) -> Any:
             if inf["inf"] or inf["-inf"]:
                 spec.append(inf)
             types[path] = spec
-            return codec.to_jsonable(v)
+            return codec.to_jsonable(v.reshape(-1))
         types[path] = spec
-        return v.tolist()
+        return v.reshape(-1).tolist()
     cls = type(v)
     if cls in codec.MESSAGE_TYPES.values():
         out: dict[str, Any] = {"$msg": cls.__name__}
         for f in dataclasses.fields(v):
-            out[f.name] = _enc(getattr(v, f.name), _join(path, f.name), types)
+            x = getattr(v, f.name)
+            if x is None:
+                types[_join(path, f.name)] = ["none"]
+            else:
+                out[f.name] = _enc(x, _join(path, f.name), types)
         return out
     if isinstance(v, dict):
         inner = {str(k): _enc(x, _join(path, str(k)), types) for k, x in v.items()}
@@ -161,6 +169,9 @@ def _dec(v: Any, path: str, types: dict[str, Any]) -> Any:
         if cls is None:
             raise JsonMessageError(f"{path or 'value'}: unknown message type {v['$msg']!r}")
         fields = {k: _dec(x, _join(path, k), types) for k, x in v.items() if k != "$msg"}
+        for f in dataclasses.fields(cls):
+            if f.name not in fields and types.get(_join(path, f.name)) == ["none"]:
+                fields[f.name] = None
         try:
             return cls(**fields)
         except TypeError as exc:
@@ -169,15 +180,17 @@ def _dec(v: Any, path: str, types: dict[str, Any]) -> Any:
 
 
 # -- JSON Schemas ----------------------------------------------------------------------------------
+_TYPES_PROP = {"type": "object", "properties": {},
+               "description": "path -> [dtype, shape] of arrays, ['tuple'], ['none'], ['float', 'nan']"}
+
+
 def _field_schema(hint: Any) -> dict[str, Any]:
     origin = typing.get_origin(hint)
     args = [a for a in typing.get_args(hint) if a is not type(None)]
-    nullable = type(None) in typing.get_args(hint)
-    if hint is np.ndarray or (nullable and args == [np.ndarray]):
+    if type(None) in typing.get_args(hint) and len(args) == 1:      # Optional[X]: left out when None
+        return _field_schema(args[0])
+    if hint is np.ndarray:
         return _NDARRAY
-    if nullable and len(args) == 1:
-        inner = _field_schema(args[0])
-        return {"anyOf": [inner, {"type": "null"}]}
     if hint is str:
         return {"type": "string"}
     if hint is bool:
@@ -187,43 +200,38 @@ def _field_schema(hint: Any) -> dict[str, Any]:
     if hint is float:
         return _NUM
     if origin in (list, tuple):
-        item = args[0] if args else Any
-        return {"type": "array", "items": _field_schema(item) if item is not Any else {}}
+        item = _field_schema(args[0]) if args else {"type": "string"}
+        return {"type": "array", "items": item}
     if origin is dict:
-        return {"type": "object", "additionalProperties": _field_schema(args[1]) if len(args) > 1 else {}}
+        return {"type": "object", "properties": {}, "description": "name -> value"}
     if isinstance(hint, type) and hint in codec.MESSAGE_TYPES.values():
-        return {"$ref": f"#/$defs/{hint.__name__}"}
-    return {}
+        return _message_schema(hint)
+    return {"type": "object", "properties": {}}
 
 
 def _message_schema(cls: type) -> dict[str, Any]:
     hints = typing.get_type_hints(cls)
-    props: dict[str, Any] = {"$msg": {"const": cls.__name__}}
+    props: dict[str, Any] = {"$msg": {"type": "string", "enum": [cls.__name__]}}
     required = ["$msg"]
     for f in dataclasses.fields(cls):
         props[f.name] = _field_schema(hints[f.name])
-        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+        optional = type(None) in typing.get_args(hints[f.name])
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and not optional:
             required.append(f.name)
-    doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else cls.__name__
-    return {"type": "object", "description": doc, "properties": props, "required": required}
-
-
-_TYPES_PROP = {"type": "object", "description": "path -> [dtype, shape] of arrays, ['tuple'], ['float', 'nan']"}
+    doc = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
+    return {"type": "object", "description": doc.replace("``", "`"), "properties": props, "required": required}
 
 
 def message_schema(name: str) -> dict[str, Any]:
-    """The JSON Schema (title `ksyn.<name>`) of one codec message type, with its nested messages."""
-    cls = codec.MESSAGE_TYPES[name]
-    defs = {n: _message_schema(c) for n, c in codec.MESSAGE_TYPES.items() if n != name}
-    body = _message_schema(cls)
+    """The JSON Schema (title `ksyn.<name>`) of one codec message type, nested messages inline."""
+    body = _message_schema(codec.MESSAGE_TYPES[name])
     body["properties"] = {**body["properties"], "$types": _TYPES_PROP}
-    return {"title": f"ksyn.{name}", **body, "$defs": defs}
+    return {"title": f"ksyn.{name}", **body}
 
 
 def value_schema(title: str, description: str) -> dict[str, Any]:
     """The JSON Schema of a bus payload that is a plain JSON tree (tree snapshots, acks, stop)."""
-    return {"title": title, "type": "object", "description": description,
-            "properties": {"$types": _TYPES_PROP, "$value": {}}}
+    return {"title": title, "type": "object", "description": description, "properties": {"$types": _TYPES_PROP}}
 
 
 #: Bus keys (under `ksyn/<cell>/`) whose payload is a plain JSON tree, with their schema titles.
