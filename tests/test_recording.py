@@ -363,6 +363,13 @@ def test_replay_keeps_the_recorded_timing_scaled_by_rate(tmp_path):
     assert counts == {"ksyn/t/tree": 4} and slept == pytest.approx([0.5, 0.5, 0.5])
 
 
+def test_replay_refuses_bad_flags(run_log, capsys):
+    assert ksyn_main(["log", "replay", str(run_log), "--rate", "0"]) == 2
+    assert "--rate 0.0: expected 0.01..1000" in capsys.readouterr().err
+    assert ksyn_main(["log", "replay", str(run_log), "--connect", "tcp/10.0.0.1:7447"]) == 2
+    assert ksyn_main(["log", "replay", "/nonexistent.mcap"]) == 2
+
+
 def test_log_cat_json_prints_every_channel_decoded(run_log, capsys):
     assert ksyn_main(["log", "cat", str(run_log), "--json"]) == 0
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
