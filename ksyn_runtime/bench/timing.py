@@ -39,6 +39,28 @@ class Stopwatch:
         self.s = time.perf_counter() - self._t0
 
 
+class CpuStopwatch(Stopwatch):
+    """Wall time (`s`) and this process's CPU time over all threads (`cpu_s`) of a `with` block.
+
+    For work that runs in background threads (the recorder's writer, native compressors), where the
+    CPU spent, not the wall time, is the figure.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.cpu_s = 0.0
+        self._c0 = 0.0
+
+    def __enter__(self) -> CpuStopwatch:
+        self._c0 = time.process_time()
+        super().__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        super().__exit__(*exc)
+        self.cpu_s = time.process_time() - self._c0
+
+
 @contextlib.contextmanager
 def gc_paused() -> Iterator[None]:
     """Collect once, then keep the garbage collector off until the block ends."""

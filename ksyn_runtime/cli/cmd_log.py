@@ -259,43 +259,6 @@ def _run_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _configure_bench(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seconds", type=float, default=10.0, metavar="S",
-                        help="length of the synthetic sim stream, 1..120 s (default 10)")
-    parser.add_argument("--log", metavar="FILE", help="use every bus sample of this recorded run instead")
-    parser.add_argument("--rounds", type=int, default=2, metavar="N", help="interleaved rounds, 1..10 (default 2)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
-def _run_bench(args: argparse.Namespace) -> int:
-    from ksyn_runtime.recording import bench
-
-    if not 1 <= args.seconds <= 120:
-        raise UserInputError(f"--seconds {args.seconds}: expected 1..120")
-    if not 1 <= args.rounds <= 10:
-        raise UserInputError(f"--rounds {args.rounds}: expected 1..10")
-    if args.log is not None:
-        _log_file(args.log)
-    else:
-        try:
-            import ksyn_sim.camera  # noqa: F401
-        except ImportError as exc:
-            raise UserInputError(f"bench recorder renders its clouds with the sim plugin, not importable: {exc}; "
-                                 "or pass --log FILE") from None
-    doc = bench.run(args.seconds, args.log, rounds=args.rounds)
-    if args.json:
-        print(json.dumps(doc))
-    else:
-        o, n = doc["old"], doc["new"]
-        print(f"stream: {doc['stream_s']:.1f} s, {doc['samples']} samples, {doc['stream_mb_per_s']:.2f} MB/s on the bus")
-        print(f"old writer (raw codec channels): {o['mb_per_s']:.3f} MB/s, CPU {100 * o['cpu_share']:.1f} % of a core")
-        print(f"new writer (foxglove-sdk):       {n['mb_per_s']:.3f} MB/s, CPU {100 * n['cpu_share']:.1f} % of a core")
-        print(f"ratio new/old: size {doc['size_ratio']:.3f}, CPU {doc['cpu_ratio']:.2f}; goals <= 1 MB/s: "
-              f"{'met' if doc['goals']['size_le_1_mb_s'] else 'MISSED'}, <= 5 % CPU: "
-              f"{'met' if doc['goals']['cpu_le_5_percent'] else 'MISSED'}")
-    return 0
-
-
 def _configure_layout(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cell", default="sim", metavar="NAME", help="the cell's name (default sim)")
     parser.add_argument("--out", required=True, metavar="FILE", help="the layout JSON to write ('-' for stdout)")
@@ -328,6 +291,4 @@ COMMANDS = [
                 description=__doc__, configure=_configure_replay, run=_run_replay),
     CommandSpec(path=("log", "layout"), help="write the Foxglove layout (3D, plots, log, tree) for a cell",
                 description=__doc__, configure=_configure_layout, run=_run_layout),
-    CommandSpec(path=("bench", "recorder"), help="log size (MB/s) and recorder CPU share, new writer vs the old",
-                description=__doc__, configure=_configure_bench, run=_run_bench),
 ]

@@ -1,4 +1,4 @@
-"""``ksyn sim ...`` commands of the simulated cell, and ``ksyn bench perception``.
+"""``ksyn sim ...`` commands of the simulated cell, ``ksyn bench perception`` and ``ksyn bench recorder``.
 
 Example::
 
@@ -86,10 +86,55 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- bench recorder ------------------------------------------------------------------------------
+def _configure_bench_recorder(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seconds", type=float, default=10.0, metavar="S",
+                        help="length of the stream at the sim cell's rates, 1..120 s (default 10)")
+    parser.add_argument("--log", metavar="FILE", help="use every bus sample of this recorded run instead")
+    parser.add_argument("--rounds", type=int, default=2, metavar="N", help="interleaved rounds, 1..10 (default 2)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _run_bench_recorder(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ksyn_runtime.bench import recorder
+
+    if not 1 <= args.seconds <= 120:
+        raise UserInputError(f"--seconds {args.seconds}: expected 1..120")
+    if not 1 <= args.rounds <= 10:
+        raise UserInputError(f"--rounds {args.rounds}: expected 1..10")
+    if args.log is not None:
+        if not Path(args.log).is_file():
+            raise UserInputError("no such log file", args.log)
+        stream = recorder.log_stream(args.log)
+    else:
+        from ksyn_sim.camera import render_scene
+
+        stream = recorder.cell_stream(args.seconds, lambda k: render_scene("mount_bulb", seed=k))
+    if not stream:
+        raise UserInputError("the log has no bus samples", args.log)
+    doc = recorder.run(stream, rounds=args.rounds)
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    o, n = doc["old"], doc["new"]
+    print(f"stream: {doc['stream_s']:.1f} s, {doc['samples']} samples, {doc['stream_mb_per_s']:.2f} MB/s on the bus")
+    print(f"old writer (raw codec channels): {o['mb_per_s']:.3f} MB/s, CPU {100 * o['cpu_share']:.1f} % of a core")
+    print(f"new writer (foxglove-sdk):       {n['mb_per_s']:.3f} MB/s, CPU {100 * n['cpu_share']:.1f} % of a core")
+    print(f"ratio new/old: size {doc['size_ratio']:.3f}, CPU {doc['cpu_ratio']:.2f}; goals <= 1 MB/s: "
+          f"{'met' if doc['goals']['size_le_1_mb_s'] else 'MISSED'}, <= 5 % CPU: "
+          f"{'met' if doc['goals']['cpu_le_5_percent'] else 'MISSED'}")
+    return 0
+
+
 COMMANDS = [
     CommandSpec(path=("sim", "demos"), help="write simulated teleoperation demonstrations (CSV)",
                 description=__doc__, configure=_configure_demos, run=_run_demos),
     CommandSpec(path=("bench", "perception"),
                 help="detect vs the Open3D tutorial pipeline on a rendered 640x480 frame",
                 configure=_configure_bench, run=_run_bench),
+    CommandSpec(path=("bench", "recorder"),
+                help="log size (MB/s) and the recorder's CPU share, the foxglove-sdk writer vs the raw-codec one",
+                configure=_configure_bench_recorder, run=_run_bench_recorder),
 ]

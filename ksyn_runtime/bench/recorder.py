@@ -1,8 +1,8 @@
-"""`ksyn bench recorder`: log size (MB per second of run) and recorder CPU share, new writer against the old.
+"""The recorder benchmark (`ksyn bench recorder`, a command of the sim plugin): log size and CPU share.
 
-The same sample stream (default: the sim cell's rates, 1 Hz 640x480 clouds of the mount_bulb scene,
-100 Hz hand states, 50 Hz arm states and tree snapshots; or every sample of a recorded run with
-`--log`) is written, in this process, by
+The same sample stream (`cell_stream`: the sim cell's rates, 1 Hz clouds the caller renders, 100 Hz
+hand states, 50 Hz arm states and tree snapshots; or `log_stream`: every sample of a recorded run)
+is written, in this process, by
 
 * `old`: today's format before foxglove-sdk, every sample's codec bytes on a schemaless
   `ksyn-codec` channel with mcap's Python writer (zstd, 64 KiB chunks, the same flushing). The old
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,20 +24,22 @@ from typing import Any
 import numpy as np
 
 from ksyn_runtime import codec
+from ksyn_runtime.bench.timing import CpuStopwatch
 from ksyn_runtime.messages import ArmState, HandState, Pose
 
 Sample = tuple[str, bytes, int]
 
 
-def sim_stream(seconds: float, cell: str = "sim", seed: int = 0) -> list[Sample]:
-    """A `seconds`-long stream at the sim cell's default rates, as (key, codec bytes, log time ns)."""
-    from ksyn_sim.camera import render_scene
+def cell_stream(seconds: float, frame: Callable[[int], Any], cell: str = "sim") -> list[Sample]:
+    """A `seconds`-long stream at the sim cell's default rates, as (key, codec bytes, log time ns).
 
+    `frame(k)` gives the k-th cloud (1 Hz); hand states, arm states and tree snapshots are made here.
+    """
     t0 = 1_800_000_000 * 10**9
     out: list[Sample] = []
     names = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
     for k in range(int(seconds * 1.0)):
-        cloud = render_scene("mount_bulb", seed=seed + k)
+        cloud = frame(k)
         cloud.stamp_s, cloud.seq = float(k), k
         out.append((f"ksyn/{cell}/sensor/cloud", codec.encode(cloud), t0 + k * 10**9))
     for k in range(int(seconds * 100)):
@@ -101,23 +102,22 @@ class OldWriter:
 def _measure(make: Callable[[Path], Any], stream: list[Sample], duration_s: float, folder: Path,
              name: str) -> dict[str, float]:
     path = folder / f"{name}.mcap"
-    c0, w0 = time.process_time(), time.perf_counter()
-    writer = make(path)
-    for key, data, t_ns in stream:
-        writer.record(key, data, t_ns)
-    writer.close()
-    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    with CpuStopwatch() as sw:
+        writer = make(path)
+        for key, data, t_ns in stream:
+            writer.record(key, data, t_ns)
+        writer.close()
+    cpu, wall = sw.cpu_s, sw.s
     size = path.stat().st_size
     return {"bytes": size, "mb_per_s": size / 1e6 / duration_s, "cpu_s": cpu, "cpu_share": cpu / duration_s,
             "wall_s": wall}
 
 
-def run(seconds: float = 10.0, log: str | Path | None = None, cell: Any = None, rounds: int = 2) -> dict[str, Any]:
+def run(stream: list[Sample], cell: Any = None, rounds: int = 2) -> dict[str, Any]:
     """Both writers on the same stream, `rounds` times interleaved; the medians and their ratios."""
     from ksyn_runtime.cellconfig import load_cell
     from ksyn_runtime.recording import Recorder
 
-    stream = log_stream(log) if log is not None else sim_stream(seconds)
     if not stream:
         raise ValueError("the stream is empty")
     duration_s = max((stream[-1][2] - stream[0][2]) / 1e9, 1e-3)
