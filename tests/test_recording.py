@@ -363,6 +363,17 @@ def test_replay_keeps_the_recorded_timing_scaled_by_rate(tmp_path):
     assert counts == {"ksyn/t/tree": 4} and slept == pytest.approx([0.5, 0.5, 0.5])
 
 
+def test_replay_leaves_out_commands_unless_named():
+    from ksyn_runtime.cli.cmd_log import replay_matcher
+
+    default = replay_matcher(None)
+    assert default("ksyn/t/hand/state") and default("ksyn/t/tree")
+    assert not default("ksyn/t/hand/command") and not default("ksyn/t/arm/stop")
+    hand = replay_matcher("ksyn/t/hand/*")
+    assert hand("ksyn/t/hand/state") and not hand("ksyn/t/hand/command") and not hand("ksyn/t/tree")
+    assert replay_matcher("ksyn/t/hand/command")("ksyn/t/hand/command")
+
+
 def test_replay_refuses_bad_flags(run_log, capsys):
     assert ksyn_main(["log", "replay", str(run_log), "--rate", "0"]) == 2
     assert "--rate 0.0: expected 0.01..1000" in capsys.readouterr().err

@@ -10,7 +10,8 @@ Examples:
 Every command reads files of killed runs too (the readable prefix). `replay` re-publishes the
 recorded bus samples on their keys with their encodings and the recorded timing (scaled by
 `--rate`); every sample comes back exactly except clouds (1 mm depth, JPEG colour) and log-line
-stamps (nanoseconds).
+stamps (nanoseconds). Samples that move something (`*/command`, `*/stop`) are left out unless
+`--topics` names them, so a replay next to a served hand or arm never drives it.
 """
 
 from __future__ import annotations
@@ -236,14 +237,29 @@ def _recorded_encodings(path: Path) -> dict[str, str]:
             if "ksyn.encoding" in ch.get("metadata", {}) and "ksyn.field" not in ch["metadata"]}
 
 
+MOVING_KEYS = ("/command", "/stop")        # bus inputs that move a hand or an arm
+
+
+def replay_matcher(pattern: str | None) -> Any:
+    """Which keys a replay publishes: those matching `pattern` (all by default), commands only when named."""
+    match = topic_matcher(pattern)
+
+    def wanted(key: str) -> bool:
+        if match is not None and not (match(key) or match("/" + key)):
+            return False
+        if key.endswith(MOVING_KEYS):
+            return pattern is not None and any(part in pattern for part in MOVING_KEYS)
+        return True
+    return wanted
+
+
 def _run_replay(args: argparse.Namespace) -> int:
     from ksyn_runtime.bus.session import acquire_session, release_session
 
     path = _log_file(args.file)
     if not 0.01 <= args.rate <= 1000:
         raise UserInputError(f"--rate {args.rate}: expected 0.01..1000")
-    match = topic_matcher(args.topics)
-    key_match = (lambda k: match(k) or match("/" + k)) if match else None
+    key_match = replay_matcher(args.topics)
     session = acquire_session({}, listen=args.listen, connect=args.connect)
     try:
         t0 = time.monotonic()
