@@ -87,3 +87,42 @@ def test_detect_from_log_refuses_bad_input(tmp_path, capsys):
     assert main(["detect", "--from-log", str(tmp_path / "none.mcap")]) == 2
     assert main(["detect"]) == 2
     assert "needs FILE" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_sigkilled_sim_run_leaves_a_log_whose_prefix_decodes(tmp_path):
+    """SIGKILL `ksyn run` once its log has clouds in it: the prefix has whole clouds and hand states."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from ksyn_runtime.messages import Cloud, HandState
+    from ksyn_runtime.recording import iter_bus, summarize
+
+    proc = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "run", str(ROOT / "tasks" / "mount_bulb.yaml"),
+                             "--quiet", "--log-dir", str(tmp_path)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            logs = list(tmp_path.glob("*.mcap"))
+            if logs and logs[0].stat().st_size > 600_000:      # a few clouds and many hand states flushed
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    (log,) = tmp_path.glob("*.mcap")
+    info = summarize(log)
+    assert info["truncated"] and info["messages"] > 0
+    samples = list(iter_bus(log))
+    clouds = [s.value for s in samples if isinstance(s.value, Cloud)]
+    states = [s.value for s in samples if isinstance(s.value, HandState)]
+    assert clouds and clouds[0].points.shape == (640 * 480, 3) and len(states) > 10
+    assert main(["log", "info", str(log)]) == 0
