@@ -81,8 +81,8 @@ def run_log(tmp_path_factory) -> Path:
         for tick in range(3):
             cell.publish_tree({"tick": tick, "root": {"name": "mount_bulb", "status": "RUNNING"}})
         cell.log("info", "hello from the test")
-        _wait_until_recorded(cell.recorder, {"ksyn/t/hand/state": 11, "ksyn/t/arm/state": 1, "ksyn/t/sensor/cloud": 1,
-                                             "ksyn/t/log": 1, "ksyn/t/tree": 3})
+        _wait_until_recorded(cell.recorder, {"/ksyn/t/hand/state": 11, "/ksyn/t/arm/state": 1,
+                                             "/ksyn/t/sensor/cloud": 1, "/ksyn/t/log": 1, "/ksyn/t/tree": 3})
         cell.set_outcome("FAILURE", "detect failed after 3 retries", "detect_bulb")
         sub.undeclare()
     LIVE_HAND_STATES[:] = live
@@ -90,6 +90,19 @@ def run_log(tmp_path_factory) -> Path:
 
 
 LIVE_HAND_STATES: list[tuple[bytes, str]] = []     # what a subscriber saw during the recorded run
+
+
+def _wait_until_recorded(recorder: Recorder, at_least: dict[str, int], timeout_s: float = 30.0) -> None:
+    """Until the recorder has written `at_least` messages per channel topic (the backends' loops publish
+    on their own threads), bounded by `timeout_s`; no fixed sleep."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert recorder.flush(timeout_s)
+        missing = {t: n for t, n in at_least.items() if recorder.counts.get(t, 0) < n}
+        if not missing:
+            return
+        assert time.monotonic() < deadline, f"not recorded within {timeout_s} s: {missing} ({recorder.counts})"
+        time.sleep(0.01)
 
 
 def test_log_opens_in_mcaps_indexed_reader_and_every_channel_decodes(run_log):
@@ -324,13 +337,15 @@ def test_replay_reproduces_the_runs_hand_state_stream_sample_for_sample(run_log,
                                                                                     str(s.encoding))))
         sub2 = session.declare_subscriber("ksyn/t/tree", lambda s: trees.append(s))
         assert ksyn_main(["log", "replay", str(run_log), "--rate", "20", "--topics", "ksyn/t/hand/*", "--json"]) == 0
-        time.sleep(0.2)
+        expected = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["keys"]["ksyn/t/hand/state"]
+        deadline = time.monotonic() + 10
+        while len(got) < expected and time.monotonic() < deadline:     # in-process delivery, bounded wait
+            time.sleep(0.01)
         sub.undeclare()
         sub2.undeclare()
     finally:
         release_session()
-    doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert trees == [] and doc["keys"]["ksyn/t/hand/state"] == len(got)
+    assert trees == [] and expected == len(got)
     i0 = got.index(LIVE_HAND_STATES[0])
     assert got[i0:i0 + len(LIVE_HAND_STATES)] == LIVE_HAND_STATES
 

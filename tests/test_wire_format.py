@@ -122,7 +122,10 @@ def test_every_bus_sample_of_a_cell_carries_its_encoding():
         cell.hand.command(HandCommand(mode="heartbeat"))
         cell.publish_tree({"tick": 0})
         cell.log("info", "x")
-        time.sleep(0.3)
+        wanted = {"ksyn/t/hand/state", "ksyn/t/perception/detections", "ksyn/t/tree", "ksyn/t/log"}
+        deadline = time.monotonic() + 10
+        while not wanted <= set(seen) and time.monotonic() < deadline:     # bounded wait, no fixed sleep
+            time.sleep(0.01)
         sub.undeclare()
     assert seen["ksyn/t/hand/state"] == {"application/x-ksyn-codec;v1;HandState"}
     assert seen["ksyn/t/perception/detections"] == {"application/x-ksyn-codec;v1;DetectResult"}
