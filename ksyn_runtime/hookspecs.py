@@ -86,6 +86,21 @@ def ksyn_skills() -> Iterable[tuple[str, type]]:
 
 
 @hookspec
+def ksyn_hands() -> Iterable[Any]:
+    """Return the hands this plugin describes, as `ksyn_runtime.hands.HandSpec` objects.
+
+    A cell names its hand's spec by name (the hand backend's `spec` parameter, else the backend's
+    own name); skills, demonstrations, training and the simulated hand look it up with
+    `Registry.hand_spec(name)`. Example:
+
+        @hookimpl
+        def ksyn_hands():
+            from my_hand.spec import SPEC
+            return [SPEC]
+    """
+
+
+@hookspec
 def ksyn_commands() -> Iterable[CommandSpec]:
     """Return the CLI subcommands this plugin adds (e.g. ``ksyn hand status``)."""
 

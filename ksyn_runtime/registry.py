@@ -44,6 +44,7 @@ class Registry:
         self.plugins = plugins
         self._backends: dict[tuple[str, str], tuple[BackendSpec, str]] | None = None
         self._skills: dict[str, tuple[type, str]] | None = None
+        self._hands: dict[str, tuple[Any, str]] | None = None
 
     # -- backends -----------------------------------------------------------------------------
     def backends(self) -> dict[tuple[str, str], tuple[BackendSpec, str]]:
@@ -90,6 +91,45 @@ class Registry:
             return spec.factory(**params)
         except TypeError as exc:
             raise UserInputError(f"{kind} backend {name!r}: bad parameters: {exc}") from exc
+
+    # -- hands ----------------------------------------------------------------------------------
+    def hands(self) -> dict[str, Any]:
+        """Every published hand as `{name: HandSpec}` (from the `ksyn_hands` hook)."""
+        if self._hands is None:
+            from ksyn_runtime.hands.spec import HandSpec
+
+            found: dict[str, tuple[Any, str]] = {}
+            for plugin, result in self._call_each("ksyn_hands"):
+                for spec in result or ():
+                    if not isinstance(spec, HandSpec):
+                        raise PluginError(f"plugin {plugin!r}: ksyn_hands() must return HandSpec objects, got "
+                                          f"{type(spec).__name__}", plugin)
+                    if spec.name in found:
+                        raise PluginError(f"hand {spec.name!r} is published by both {found[spec.name][1]!r} "
+                                          f"and {plugin!r}", plugin)
+                    found[spec.name] = (spec, plugin)
+            self._hands = found
+        return {name: spec for name, (spec, _) in self._hands.items()}
+
+    def hand_plugins(self) -> dict[str, str]:
+        """Which plugin publishes each hand, as `{hand_name: plugin_name}`."""
+        self.hands()
+        return {name: plugin for name, (_, plugin) in (self._hands or {}).items()}
+
+    def hand_spec(self, name: str) -> Any:
+        """The `HandSpec` called `name`; a UserInputError lists the published hands."""
+        hands = self.hands()
+        try:
+            return hands[name]
+        except KeyError:
+            hint = difflib.get_close_matches(str(name), list(hands), n=1)
+            msg = f"no hand spec named {name!r}; published: {', '.join(sorted(hands)) or 'none'}"
+            if hint:
+                msg += f" (did you mean {hint[0]!r}?)"
+            failed = [p for p in self.plugins if p.error]
+            if failed:
+                msg += "; plugins that failed to load: " + ", ".join(p.name for p in failed)
+            raise UserInputError(msg) from None
 
     # -- skills and commands ------------------------------------------------------------------
     def skills(self) -> dict[str, type]:

@@ -18,6 +18,13 @@ def ksyn_backends():
 
 
 @hookimpl
+def ksyn_hands():
+    from ksyn_inspire.spec import SPEC
+
+    return [SPEC]
+
+
+@hookimpl
 def ksyn_commands():
     from ksyn_inspire.cli import COMMANDS
 
