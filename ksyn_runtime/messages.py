@@ -2,7 +2,8 @@
 
 Plain dataclasses of numpy arrays and Python scalars, SI units throughout (metres, seconds,
 radians, newtons, amperes). Field names are a contract: the bus codec, the recorder, the skills and
-every backend use them. The codec that turns them into bytes lives in ``ksyn_runtime.codec``.
+every backend use them. Every per-joint array travels with its `joint_names` (the order of the
+hand's `HandSpec`): a backend refuses data for another hand's joints. The codec that turns them into bytes lives in ``ksyn_runtime.codec``.
 """
 
 from __future__ import annotations
@@ -10,10 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-#: INSPIRE RH56 actuator order (inspire-protocol.md §2): little, ring, middle, index, thumb bend,
-#: thumb rotation. Every 6-vector of hand data in ksyn is in this order.
-INSPIRE_JOINTS: tuple[str, ...] = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
 
 
 @dataclass(kw_only=True)
@@ -85,21 +82,23 @@ class SynergyTrajectory:
     E: np.ndarray
     theta0: np.ndarray
     theta: np.ndarray
+    joint_names: tuple[str, ...]
     primitive: str = ""
-    joint_names: tuple[str, ...] = INSPIRE_JOINTS
 
 
 @dataclass(kw_only=True)
 class HandGoal:
     """Follow a joint trajectory in the hand's own loop (``hand/goal``).
 
-    ``t_s`` (n_steps,) seconds from the goal's start, ``position_rad`` (n_steps, 6). A finger stops
-    closing when its force passes ``force_limit_n`` or its motor current passes ``current_limit_a``
-    (per finger, length 6; None = the backend's safe default). ``stop_on_contact`` ends the goal
+    ``t_s`` (n_steps,) seconds from the goal's start, ``position_rad`` (n_steps, n) with columns in
+    ``joint_names`` order. A finger stops closing when its force passes ``force_limit_n`` or its
+    motor current passes ``current_limit_a`` (a number or one per joint; None = the backend's safe
+    default). ``stop_on_contact`` ends the goal
     with status "contact" once every finger that moves towards closing has stopped on contact.
     """
 
     goal_id: str
+    joint_names: tuple[str, ...]
     t_s: np.ndarray
     position_rad: np.ndarray
     force_limit_n: np.ndarray | None = None
@@ -118,17 +117,19 @@ class HandCommand:
 
     ``mode``: "position" (go to ``position_rad`` at ``speed``, 0..1 of full speed), "hold" (stop
     where you are), "open" (fully open) or "heartbeat" (nothing but feeding the watchdog). Every
-    command feeds the watchdog.
+    command feeds the watchdog. ``joint_names`` is required with ``position_rad`` (the order of its
+    entries); commands without positions need none.
     """
 
     mode: str
     position_rad: np.ndarray | None = None
     speed: float = 1.0
+    joint_names: tuple[str, ...] = ()
 
 
 @dataclass(kw_only=True)
 class HandState:
-    """The hand's feedback (``hand/state``), per finger in INSPIRE_JOINTS order.
+    """The hand's feedback (``hand/state``), per joint in ``joint_names`` order.
 
     ``finger_status`` per finger: "idle", "moving", "reached", "contact" (stopped on force or current)
     or "fault". ``goal_status``: "none", "active", "done", "contact", "aborted" or "watchdog".
@@ -136,6 +137,7 @@ class HandState:
     """
 
     stamp_s: float
+    joint_names: tuple[str, ...]
     position_rad: np.ndarray
     target_rad: np.ndarray
     force_n: np.ndarray
@@ -146,7 +148,6 @@ class HandState:
     grip_force_n: float = 0.0
     synergy: np.ndarray | None = None
     fault: str = ""
-    joint_names: tuple[str, ...] = INSPIRE_JOINTS
 
 
 @dataclass(kw_only=True)

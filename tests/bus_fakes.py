@@ -15,7 +15,6 @@ import numpy as np
 from ksyn_runtime import hookimpl
 from ksyn_runtime.hookspecs import BackendSpec
 from ksyn_runtime.messages import (
-    INSPIRE_JOINTS,
     ArmState,
     Cloud,
     Detection,
@@ -24,6 +23,9 @@ from ksyn_runtime.messages import (
     Pose,
     SynergyTrajectory,
 )
+
+#: The fake hand's joints (six, like the simulated default hand's).
+FAKE_JOINTS: tuple[str, ...] = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
 
 
 class _Base:
@@ -82,7 +84,7 @@ class FakeSynergy(_Base):
         E[4:, 1] = 1.0
         theta0 = np.full(6, 0.2)
         return SynergyTrajectory(t=t, mean=mean, cov=np.zeros((11, 2, 2)), E=E, theta0=theta0,
-                                 theta=mean @ E.T + theta0, primitive=primitive)
+                                 theta=mean @ E.T + theta0, primitive=primitive, joint_names=FAKE_JOINTS)
 
     def plan_grasp(self, request):
         return self._plan(request, request.get("primitive", "tripod"))
@@ -94,7 +96,7 @@ class FakeSynergy(_Base):
 class FakeHand(_Base):
     """Jumps to the goal's last posture; records every call."""
 
-    joint_names = INSPIRE_JOINTS
+    joint_names = FAKE_JOINTS
 
     def __init__(self, **kw):
         super().__init__(**kw)
@@ -127,7 +129,7 @@ class FakeHand(_Base):
 
     def state(self):
         with self.lock:
-            return HandState(stamp_s=time.monotonic(), position_rad=self.position.copy(), target_rad=self.position.copy(),
+            return HandState(stamp_s=time.monotonic(), joint_names=FAKE_JOINTS, position_rad=self.position.copy(), target_rad=self.position.copy(),
                              force_n=np.full(6, 0.5), current_a=np.full(6, 0.1), finger_status=["idle"] * 6,
                              goal_id=self.goal_id, goal_status=self.goal_status, grip_force_n=2.38)
 

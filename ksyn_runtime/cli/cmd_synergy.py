@@ -34,14 +34,14 @@ def _configure_train(p: argparse.ArgumentParser) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from ksyn_runtime.synergy.demos import load_demos
+    from ksyn_runtime.synergy.demos import load_demos, published_spec
     from ksyn_runtime.synergy.training import TrainingSettings, train_model
 
     if args.gaussians < 1:
         raise UserInputError(f"--gaussians must be >= 1, got {args.gaussians}")
     demos = load_demos(args.demos)
     settings = TrainingSettings(n_components=args.components, n_gaussians=args.gaussians)
-    model = train_model(demos, settings)
+    model = train_model(demos, settings, published_spec(demos[0].hand))
     path = model.save(args.out)
     sub = model.subspace
     print(f"trained on {len(demos)} demonstrations of {len(model.objects)} objects: "

@@ -214,16 +214,22 @@ class HandSpec:
         return np.where(self.closing_sign > 0, self.lower_rad, self.upper_rad)
 
     @property
-    def _toward_closed(self) -> np.ndarray:
+    def closure_direction(self) -> np.ndarray:
+        """(n,) +1 or -1: the sign of dtheta that raises the closure (-1 for non-closing joints)."""
         return np.where(self.closing_sign > 0, 1.0, -1.0)
+
+    @property
+    def closed_limit_rad(self) -> np.ndarray:
+        """(n,) the closed-side joint limit."""
+        return np.where(self.closing_sign > 0, self.upper_rad, self.lower_rad)
 
     def closure(self, theta: Any) -> np.ndarray:
         """Normalised closure per joint, 0 at the open-side limit, 1 at the closed-side limit."""
-        return (self.check_posture(theta) - self._open_side) * self._toward_closed / self.range_rad
+        return (self.check_posture(theta) - self._open_side) * self.closure_direction / self.range_rad
 
     def from_closure(self, s: Any) -> np.ndarray:
         """Joint angles (rad) from normalised closure, shape (..., n); the inverse of `closure`."""
-        return self._open_side + np.asarray(s, dtype=float) * self._toward_closed * self.range_rad
+        return self._open_side + np.asarray(s, dtype=float) * self.closure_direction * self.range_rad
 
     def tip_distance_m(self, theta: Any) -> np.ndarray:
         """Distance of each digit's tip from the grasp midplane (m); +inf for non-closing joints."""
@@ -289,7 +295,7 @@ class HandSpec:
         """
         squeeze = self.grasp_squeeze_rad if squeeze_rad is None else float(squeeze_rad)
         theta = self.contact_posture(width_m, grasp)
-        theta = theta + np.where(self.engaged_mask(grasp), self._toward_closed * squeeze, 0.0)
+        theta = theta + np.where(self.engaged_mask(grasp), self.closure_direction * squeeze, 0.0)
         return np.clip(theta, self.lower_rad, self.upper_rad)
 
     def closing_oriented(self, E: Any) -> np.ndarray:

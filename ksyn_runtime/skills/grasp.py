@@ -51,7 +51,7 @@ class HandGoalWatcher(Skill):
         extent = None
         if detection is not None:
             extent = detection.extent_base if detection.extent_base is not None else detection.extent_camera
-        goal = HandGoal(goal_id=self.hand_goal_id, t_s=np.asarray(plan.t, float),
+        goal = HandGoal(goal_id=self.hand_goal_id, joint_names=tuple(plan.joint_names), t_s=np.asarray(plan.t, float),
                         position_rad=np.asarray(plan.theta, float), synergy=np.asarray(plan.mean, float),
                         object_label=getattr(detection, "label", ""),
                         object_extent_m=None if extent is None else np.asarray(extent, float), **limits)
@@ -153,7 +153,8 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
         n = mean.shape[1]
         return SynergyTrajectory(t=np.array([0.0, self.params["preshape_s"]]), mean=np.array([mean[0], e]),
                                  cov=np.zeros((2, n, n)), E=plan.E, theta0=plan.theta0,
-                                 theta=np.array([start, target], dtype=float), primitive=plan.primitive)
+                                 theta=np.array([start, target], dtype=float), primitive=plan.primitive,
+                                 joint_names=plan.joint_names)
 
     def update(self) -> Status:
         if self.problem:

@@ -27,7 +27,6 @@ from ksyn_runtime.synergy.kmp import KMP
 from ksyn_runtime.synergy.mapping import (
     HandGeometry,
     fit_hand_geometry,
-    inspire_geometry,
     integrate_end_point,
     synergy_rate,
     virtual_object_contacts,
@@ -47,7 +46,6 @@ __all__ = [
     "contact_forces",
     "fit_hand_geometry",
     "fuse",
-    "inspire_geometry",
     "integrate_end_point",
     "internal_force_map",
     "joint_displacement",

@@ -4,12 +4,13 @@ Cell config example::
 
     synergy:
       backend: kernelized
-      model: models/inspire.ksyn.npz     # optional; default: a plugin's default model
+      params: {model: models/hand.ksyn.npz}   # optional; default: a plugin's default model
 
-Without ``model`` the backend asks the plugins for a default model of its hand on this cell
-(`ksyn_default_model`, kind "synergy"; the sim plugin answers for a simulated cell, training it on
-first use, < 20 s); with no answer `connect()` fails naming `ksyn train synergies`. Requests are
-the dicts documented in ``ksyn_runtime.backends``.
+The hand is the cell's (``ksyn_runtime.hands.cell_hand_name``: ``hand.params.spec`` or the hand
+plugin's name), or the ``hand`` parameter. Without ``model`` the backend asks the plugins for a
+default model of its hand on this cell (`ksyn_default_model`, kind "synergy"; the sim plugin
+answers for a simulated cell, training it on first use, < 20 s); with no answer `connect()` fails
+naming `ksyn train synergies`. Requests are the dicts documented in ``ksyn_runtime.backends``.
 Planning runs with BLAS limited to one thread (`ksyn_runtime.blas.blas_threads`): the matrices are
 small and a multi-threaded OpenBLAS on a busy machine is many times slower on them.
 """
@@ -70,14 +71,21 @@ class KernelizedSynergyBackend:
 
     Args:
         model: path of a model file (``ksyn train synergies``); None = a plugin's default model.
-        hand: the hand the cell uses; a model for another hand is refused.
-        clock, cell: passed by the runtime to every backend; `cell` is what a plugin's default
-            model is asked for.
+        hand: the name of the hand's spec; default the cell's hand. A model for another hand is refused.
+        clock, cell: passed by the runtime to every backend; `cell` names the hand and is what a
+            plugin's default model is asked for.
     """
 
-    def __init__(self, model: str | None = None, hand: str = "inspire", dt_s: float = 0.01,
+    def __init__(self, model: str | None = None, hand: str | None = None, dt_s: float = 0.01,
                  clock: Any = None, cell: Any = None, **_ignored: Any) -> None:
+        from ksyn_runtime.hands.spec import cell_hand_name
+
         self.model_path = model
+        if hand is None and cell:
+            try:
+                hand = cell_hand_name(cell)
+            except ValueError as exc:
+                raise UserInputError(f"synergy backend: {exc}") from None
         self.hand = hand
         self.dt_s = float(dt_s)
         self.cell = cell if isinstance(cell, dict) else None
@@ -92,6 +100,9 @@ class KernelizedSynergyBackend:
 
             self.model = SynergyModel.load(self.model_path, hand=self.hand)
         else:
+            if self.hand is None:
+                raise UserInputError("synergy backend: no hand to make the default model for; give hand=NAME "
+                                     "(a published hand, see 'ksyn plugins') or a model= file")
             self.model = default_model(self.hand, self.cell, progress=log.info)
 
     def disconnect(self) -> None:

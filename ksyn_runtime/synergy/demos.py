@@ -18,9 +18,9 @@ demonstration::
 
 Rules (the loader enforces every one and names file, line and column when one is broken):
 
-- Comment lines ``# key: value`` come before the header; keys are lower-case words. ``object`` and
-  ``primitive`` are required; ``hand`` defaults to ``inspire``; ``grasp`` (the grasp the object is held
-  in) is expected on manipulations. The first line may be ``# ksyn demonstration v1`` (the format
+- Comment lines ``# key: value`` come before the header; keys are lower-case words. ``hand`` (the
+  name of a hand some plugin publishes, see ``ksyn plugins``), ``object`` and ``primitive`` are
+  required; ``grasp`` (the grasp the object is held in) is expected on manipulations. The first line may be ``# ksyn demonstration v1`` (the format
   version; another version is refused). Other keys (``source``, ``seed``, ...) are kept as metadata.
 - ``primitive`` is a grasp (``tripod``, ``precision``, ``power``) or a manipulation (``rotation``,
   ``translation``, ``press``).
@@ -35,22 +35,20 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.messages import INSPIRE_JOINTS
+from ksyn_runtime.hands.spec import HandSpec
 from ksyn_runtime.paths import atomic_write_bytes
 
 FORMAT_LINE = "ksyn demonstration v1"
 GRASPS: tuple[str, ...] = ("tripod", "precision", "power")
 MANIPULATIONS: tuple[str, ...] = ("rotation", "translation", "press")
 PRIMITIVES: tuple[str, ...] = GRASPS + MANIPULATIONS
-#: Joint order per hand the loader knows.
-HAND_JOINTS: dict[str, tuple[str, ...]] = {"inspire": INSPIRE_JOINTS}
 #: Slack beyond the joint limits that a recorded value may have (encoder noise), radians.
 LIMIT_TOLERANCE_RAD = 0.05
 _KEY = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -69,8 +67,8 @@ class Demonstration:
     theta: np.ndarray
     object: str
     primitive: str
-    hand: str = "inspire"
-    joint_names: tuple[str, ...] = INSPIRE_JOINTS
+    hand: str
+    joint_names: tuple[str, ...]
     grasp: str | None = None
     meta: dict[str, str] = field(default_factory=dict)
     source: str = ""
@@ -85,13 +83,21 @@ class Demonstration:
         return float(self.t[-1] - self.t[0])
 
 
-def joint_limits(hand: str) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper joint limits (radians) of ``hand``, in its joint order."""
-    if hand != "inspire":
-        raise ValueError(f"unknown hand {hand!r}; known: {', '.join(HAND_JOINTS)}")
-    from ksyn_runtime import hand_model
+#: How a loader finds a hand's spec by name: ``Registry.hand_spec`` of the process-wide registry.
+SpecLookup = Callable[[str], HandSpec]
 
-    return (np.asarray(hand_model.LOWER_RAD, float), np.asarray(hand_model.UPPER_RAD, float))
+
+def published_spec(hand: str) -> HandSpec:
+    """The spec a plugin publishes as ``hand`` (UserInputError listing the published hands)."""
+    from ksyn_runtime.registry import default_registry
+
+    return default_registry().hand_spec(hand)
+
+
+def joint_limits(hand: str, spec_of: SpecLookup | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper joint limits (radians) of ``hand``, in its joint order."""
+    spec = (spec_of or published_spec)(hand)
+    return np.array(spec.lower_rad), np.array(spec.upper_rad)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -124,10 +130,11 @@ def write_demo(path: str | Path, demo: Demonstration) -> Path:
 # ------------------------------------------------------------------------------------------------
 # reading
 # ------------------------------------------------------------------------------------------------
-def parse_demo(text: str, path: str = "<string>") -> Demonstration:
+def parse_demo(text: str, path: str = "<string>", spec_of: SpecLookup | None = None) -> Demonstration:
     """Parse the CSV ``text`` of one demonstration; ``path`` is used in error messages.
 
-    Raises ``UserInputError`` (a ``ValueError``) naming ``path:line:col`` for every broken rule.
+    ``spec_of`` finds the hand's spec by the file's ``# hand:`` name (default: the hands plugins
+    publish). Raises ``UserInputError`` (a ``ValueError``) naming ``path:line:col`` for every broken rule.
     """
     meta: dict[str, str] = {}
     meta_line: dict[str, int] = {}
@@ -143,7 +150,7 @@ def parse_demo(text: str, path: str = "<string>") -> Demonstration:
         elif line.startswith("#"):
             raise UserInputError("comment lines must come before the header", path, lineno, 1)
         elif head is None:
-            head = _parse_head(raw, lineno, meta, meta_line, path)
+            head = _parse_head(raw, lineno, meta, meta_line, path, spec_of or published_spec)
         else:
             rows.append(_parse_row(raw, path, lineno, len(head.order) + 1))
             row_lines.append(lineno)
@@ -159,9 +166,9 @@ def parse_demo(text: str, path: str = "<string>") -> Demonstration:
         i = int(bad[0]) + 1
         raise UserInputError(f"time must increase strictly: t = {t[i]:g} s after {t[i - 1]:g} s", path,
                              row_lines[i], 1)
-    _check_limits(theta, head.hand, path, row_lines)
+    _check_limits(theta, head.spec, path, row_lines)
     return Demonstration(t=t, theta=theta, object=head.object, primitive=head.primitive, hand=head.hand,
-                         joint_names=HAND_JOINTS[head.hand], grasp=head.grasp, meta=meta, source=str(path))
+                         joint_names=head.spec.joint_names, grasp=head.grasp, meta=meta, source=str(path))
 
 
 @dataclass(frozen=True)
@@ -169,6 +176,7 @@ class _Head:
     """What the comment lines and the header of a file say."""
 
     hand: str
+    spec: HandSpec
     object: str
     primitive: str
     grasp: str | None
@@ -176,15 +184,17 @@ class _Head:
     line: int
 
 
-def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str, int], path: str) -> _Head:
+def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str, int], path: str,
+                spec_of: SpecLookup) -> _Head:
     """Check the metadata (popping the known keys from ``meta``) and the header line."""
-    for key in ("object", "primitive"):
+    for key in ("hand", "object", "primitive"):
         if key not in meta:
             raise UserInputError(f"missing '# {key}: ...' line before the header", path, lineno)
-    hand = meta.pop("hand", "inspire")
-    if hand not in HAND_JOINTS:
-        raise UserInputError(f"unknown hand {hand!r}; known: {', '.join(HAND_JOINTS)}", path,
-                             meta_line["hand"])
+    hand = meta.pop("hand")
+    try:
+        spec = spec_of(hand)
+    except (UserInputError, ValueError) as exc:
+        raise UserInputError(str(exc), path, meta_line["hand"]) from None
     primitive = meta.pop("primitive")
     if primitive not in PRIMITIVES:
         raise UserInputError(f"unknown primitive {primitive!r}; known: {', '.join(PRIMITIVES)}", path,
@@ -197,11 +207,11 @@ def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str
         raise UserInputError(f"object name {obj!r} must be a lower-case word (letters, digits, _)", path,
                              meta_line["object"])
     header = [c.strip() for c in raw.split(",")]
-    order = _check_header(header, HAND_JOINTS[hand], path, lineno)
-    return _Head(hand, obj, primitive, grasp, order, lineno)
+    order = _check_header(header, spec.joint_names, path, lineno)
+    return _Head(hand, spec, obj, primitive, grasp, order, lineno)
 
 
-def load_demo(path: str | Path) -> Demonstration:
+def load_demo(path: str | Path, spec_of: SpecLookup | None = None) -> Demonstration:
     """Read one demonstration CSV; errors name the file and line."""
     path = Path(path)
     try:
@@ -210,7 +220,7 @@ def load_demo(path: str | Path) -> Demonstration:
         raise UserInputError("no such file", str(path)) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UserInputError(f"cannot read demonstration: {exc}", str(path)) from exc
-    return parse_demo(text, str(path))
+    return parse_demo(text, str(path), spec_of)
 
 
 def find_demo_files(paths: Iterable[str | Path]) -> list[Path]:
@@ -231,9 +241,9 @@ def find_demo_files(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-def load_demos(paths: Iterable[str | Path]) -> list[Demonstration]:
+def load_demos(paths: Iterable[str | Path], spec_of: SpecLookup | None = None) -> list[Demonstration]:
     """Load every demonstration under ``paths`` (files or folders); all must be for the same hand."""
-    demos = [load_demo(p) for p in find_demo_files(paths)]
+    demos = [load_demo(p, spec_of) for p in find_demo_files(paths)]
     hands = {d.hand for d in demos}
     if len(hands) > 1:
         first = demos[0]
@@ -297,11 +307,11 @@ def _check_header(header: list[str], joints: tuple[str, ...], path: str, lineno:
     return [seen[j] for j in joints]
 
 
-def _check_limits(theta: np.ndarray, hand: str, path: str, row_lines: list[int]) -> None:
-    lower, upper = joint_limits(hand)
+def _check_limits(theta: np.ndarray, spec: HandSpec, path: str, row_lines: list[int]) -> None:
+    lower, upper = spec.lower_rad, spec.upper_rad
     outside = (theta < lower - LIMIT_TOLERANCE_RAD) | (theta > upper + LIMIT_TOLERANCE_RAD)
     if outside.any():
         i, j = (int(k) for k in np.argwhere(outside)[0])
-        name = HAND_JOINTS[hand][j]
+        name = spec.joint_names[j]
         raise UserInputError(f"{name} = {theta[i, j]:.4f} rad is outside the joint range "
                              f"[{lower[j]:.4f}, {upper[j]:.4f}] rad", path, row_lines[i])

@@ -14,7 +14,8 @@ extent (x, y, z) in the hand frame (x = across the palm, the direction the hand 
     P*_j = h(u_j) + offset · u_j + pad,      h(u) = Σ_i |u_i| extent_i / 2
 
 (h is the support function of the object's box: how far it reaches along u; ``pad`` the fingertip
-pad thickness). For the INSPIRE default geometry every u_j is ±x, so P* depends on the grasp width.
+pad thickness). When every u_j is ±x (as for a hand whose digits close across the palm), P* depends on
+the grasp width only. A hand's own geometry comes from its spec (``HandSpec.geometry()``).
 
 **Motion transfer matrix A_m** (n_joints × n_joints), m/rad: how the contact coordinates move with
 the joints, Ṗ = A_m q̇ (the hand's contact Jacobian projected on the u_j; diagonal for a hand whose
@@ -37,7 +38,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ksyn_runtime.messages import INSPIRE_JOINTS
 from ksyn_runtime.synergy._validate import as_array, check_positive, check_shape
 from ksyn_runtime.synergy.subspace import SynergySubspace
 
@@ -101,24 +101,6 @@ class HandGeometry:
         if missing:
             raise ValueError(f"hand geometry: missing keys {missing}")
         return cls(**{k: d[k] for k in keys})
-
-
-def inspire_geometry() -> HandGeometry:
-    """A rough INSPIRE RH56 geometry, joint angles as closing angles (0 = open, rad).
-
-    Fingers (little..index): contact 0.09 m from the grasp axis when open, approaching at 0.06 m per
-    rad of closing, from +x. Thumb bend: 0.07 m, 0.05 m/rad, from −x; thumb rotation swings the thumb
-    into opposition: 0.06 m, 0.04 m/rad, from −x. Calibrate a real model with
-    :func:`fit_hand_geometry` from demonstrations.
-    """
-    return HandGeometry(
-        joint_names=INSPIRE_JOINTS,
-        theta_open=np.zeros(6),
-        open_distance_m=np.array([0.09, 0.09, 0.09, 0.09, 0.07, 0.06]),
-        transfer_m_per_rad=-np.array([0.06, 0.06, 0.06, 0.06, 0.05, 0.04]),
-        directions=np.array([[1, 0, 0]] * 4 + [[-1, 0, 0]] * 2, dtype=float),
-        compliance=np.full(6, 0.5),
-    )
 
 
 def fit_hand_geometry(extents_m, postures, theta_open, joint_names, directions=None,

@@ -41,11 +41,11 @@ import numpy as np
 
 from ksyn_runtime import modelfile
 from ksyn_runtime.errors import ModelFileError
-from ksyn_runtime.messages import INSPIRE_JOINTS, SynergyTrajectory
+from ksyn_runtime.messages import SynergyTrajectory
 from ksyn_runtime.synergy._validate import as_array, check_increasing, check_shape, check_spd
 from ksyn_runtime.synergy.fusion import fuse
 from ksyn_runtime.synergy.kmp import KMP
-from ksyn_runtime.synergy.mapping import HandGeometry, inspire_geometry, integrate_end_point
+from ksyn_runtime.synergy.mapping import HandGeometry, integrate_end_point
 from ksyn_runtime.synergy.subspace import SynergySubspace
 
 FORMAT_NAME = "ksyn-synergy-model"
@@ -100,23 +100,22 @@ class SynergyModel:
     """Subspace + per-primitive references + KMP settings; plans grasps and manipulations.
 
     Args:
-        subspace: the synergy subspace (its ``joint_names`` default to the INSPIRE order for 6 joints).
+        subspace: the synergy subspace (with ``joint_names``: the hand's joint order).
         primitives: the references, as :class:`Primitive` objects or a mapping name → Primitive.
         hand: the hand the model is for (a model file for another hand is refused).
         objects: names of the training objects (metadata).
-        geometry: the hand's contact model for virtual-object mapping; default the INSPIRE one.
+        geometry: the hand's contact model for virtual-object mapping (``HandSpec.geometry()`` or a
+            calibrated one); None = no Eq. 7 mapping (grasps then need an ``end_point``).
         kmp: KMP settings ``length_scale`` (s; None = 5 % of each reference's duration), ``lam``,
             ``lam_cov``.
         metadata: extra JSON-able metadata kept in the file.
     """
 
-    def __init__(self, subspace: SynergySubspace, primitives, hand: str = "inspire",
+    def __init__(self, subspace: SynergySubspace, primitives, hand: str,
                  objects: Sequence[str] = (), geometry: HandGeometry | None = None,
                  kmp: Mapping[str, Any] | None = None, metadata: Mapping[str, Any] | None = None) -> None:
         if subspace.joint_names is None:
-            if subspace.n_joints != len(INSPIRE_JOINTS):
-                raise ValueError(f"subspace: joint_names are required for a {subspace.n_joints}-joint hand")
-            subspace.joint_names = INSPIRE_JOINTS
+            raise ValueError("subspace: joint_names are required (the hand's joint order)")
         self.subspace = subspace
         prims = list(primitives.values()) if isinstance(primitives, Mapping) else list(primitives)
         if not prims:
@@ -131,8 +130,6 @@ class SynergyModel:
             self.primitives[p.name] = p
         self.hand = str(hand)
         self.objects = tuple(objects)
-        if geometry is None and tuple(subspace.joint_names) == INSPIRE_JOINTS:
-            geometry = inspire_geometry()
         self.geometry = geometry
         self.kmp_settings = {"length_scale": None, "lam": 1.0, "lam_cov": 1.0}
         self.kmp_settings.update(dict(kmp or {}))

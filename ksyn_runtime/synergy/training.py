@@ -29,8 +29,7 @@ import numpy as np
 
 from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.hand_model import closing_oriented
-from ksyn_runtime.messages import INSPIRE_JOINTS
+from ksyn_runtime.hands.spec import HandSpec
 from ksyn_runtime.objects import OBJECTS
 from ksyn_runtime.synergy.demos import GRASPS, MANIPULATIONS, Demonstration
 from ksyn_runtime.synergy.gmr import GMR
@@ -120,11 +119,11 @@ def check_demos(demos: Sequence[Demonstration]) -> None:
 # ------------------------------------------------------------------------------------------------
 # training steps
 # ------------------------------------------------------------------------------------------------
-def fit_subspace(demos: Sequence[Demonstration], n_components: int) -> SynergySubspace:
+def fit_subspace(demos: Sequence[Demonstration], n_components: int, spec: HandSpec | None = None) -> SynergySubspace:
     """PCA over every sample of every demonstration (step 1); ``n_components`` ≤ the number of joints.
 
-    For the INSPIRE hand each synergy's sign is then chosen so that increasing e closes the hand
-    (``hand_model.closing_oriented``): PCA leaves the sign arbitrary, and the paper's manipulation
+    With the hand's ``spec`` each synergy's sign is then chosen so that increasing e closes the hand
+    (``HandSpec.closing_oriented``): PCA leaves the sign arbitrary, and the paper's manipulation
     via-points (bulb e_m1 −0.19 → −0.05, ...) squeeze harder as e grows.
     """
     configs = np.concatenate([d.theta for d in demos])
@@ -132,8 +131,9 @@ def fit_subspace(demos: Sequence[Demonstration], n_components: int) -> SynergySu
     if not 1 <= n_components <= n_joints:
         raise UserInputError(f"n_components must be in 1..{n_joints} (the hand's joints), got {n_components}")
     sub = SynergySubspace.fit(configs, n_components, joint_names=demos[0].joint_names)
-    if tuple(demos[0].joint_names) == INSPIRE_JOINTS:
-        sub = SynergySubspace(closing_oriented(sub.E), sub.q0, sub.explained_variance_ratio,
+    if spec is not None:
+        _check_spec(demos, spec)
+        sub = SynergySubspace(spec.closing_oriented(sub.E), sub.q0, sub.explained_variance_ratio,
                               joint_names=sub.joint_names)
     return sub
 
@@ -232,6 +232,12 @@ def grasp_primitives(demos: Sequence[Demonstration]) -> list[str]:
     return [p for p in by_primitive(demos) if p in GRASPS]
 
 
+def _check_spec(demos: Sequence[Demonstration], spec: HandSpec) -> None:
+    if demos and (demos[0].hand != spec.name or tuple(demos[0].joint_names) != spec.joint_names):
+        raise UserInputError(f"demonstrations of hand {demos[0].hand!r} ({', '.join(demos[0].joint_names)}) "
+                             f"do not match hand spec {spec.name!r} ({', '.join(spec.joint_names)})")
+
+
 def settings_dict(settings: TrainingSettings) -> dict:
     return asdict(settings)
 
@@ -239,15 +245,17 @@ def settings_dict(settings: TrainingSettings) -> dict:
 # ------------------------------------------------------------------------------------------------
 # the model
 # ------------------------------------------------------------------------------------------------
-def fit_geometry(demos: Sequence[Demonstration]):
+def fit_geometry(demos: Sequence[Demonstration], spec: HandSpec | None = None):
     """The hand's contact model for Eq. 7, calibrated on the grasp demonstrations' end postures.
 
     Object extents are put in the hand frame (x = the grasp width, the side the hand closes across);
-    the open posture is the hand's (``hand_model.OPEN_POSTURE_RAD`` for INSPIRE). None when fewer than
-    three grasp demonstrations have a known object.
+    the open posture is the spec's. With fewer than three grasp demonstrations of known objects the
+    spec's own geometry (``HandSpec.geometry()``) is used; None without a spec.
     """
-    from ksyn_runtime import hand_model
     from ksyn_runtime.synergy.mapping import fit_hand_geometry
+
+    if spec is None:
+        return None
 
     rows = []
     for d in demos:
@@ -255,21 +263,25 @@ def fit_geometry(demos: Sequence[Demonstration]):
         if d.primitive in GRASPS and obj is not None:
             e = obj.extent_m
             rows.append(([min(e[0], e[1]), max(e[0], e[1]), e[2]], d.theta[-1]))
-    if len(rows) < 3 or demos[0].hand != "inspire":
-        return None
+    if len(rows) < 3:
+        return spec.geometry()
     extents, postures = (np.array(x) for x in zip(*rows, strict=True))
-    return fit_hand_geometry(extents, postures, hand_model.OPEN_POSTURE_RAD, demos[0].joint_names)
+    return fit_hand_geometry(extents, postures, spec.open_posture_rad, spec.joint_names)
 
 
-def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEFAULT_SETTINGS):
+def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEFAULT_SETTINGS,
+                spec: HandSpec | None = None):
     """Demonstrations → ``SynergyModel`` (steps 1–4 of the module docstring).
 
-    The width maps of step 4 are kept in the model's metadata (``extra.width_maps``) as JSON lists.
+    ``spec`` is the demonstrations' hand: it orients the synergies (increasing e closes), gives the
+    open posture of the Eq. 7 geometry and is kept in the metadata (``extra.hand_spec``). Without
+    it the model has neither orientation nor geometry. The width maps of step 4 are kept in the
+    model's metadata (``extra.width_maps``) as JSON lists.
     """
     from ksyn_runtime.synergy.model import Primitive, SynergyModel
 
     check_demos(demos)
-    subspace = fit_subspace(demos, settings.n_components)
+    subspace = fit_subspace(demos, settings.n_components, spec)
     with blas_threads(openmp=True):
         refs = fit_references(subspace, demos, settings)
     prims = [Primitive(name=name, kind="grasp" if name in GRASPS else "manipulation", t=r.t, mean=r.mean,
@@ -282,8 +294,10 @@ def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEF
         "width_maps": {p: {"phases": m.phases.tolist(), "coef": m.coef.tolist(), "cov": m.cov.tolist(),
                            "width_range": list(m.width_range)} for p, m in maps.items()},
     }
+    if spec is not None:
+        extra["hand_spec"] = spec.to_json()
     objects = sorted({d.object for d in demos})
-    return SynergyModel(subspace, prims, hand=demos[0].hand, objects=objects, geometry=fit_geometry(demos),
+    return SynergyModel(subspace, prims, hand=demos[0].hand, objects=objects, geometry=fit_geometry(demos, spec),
                         kmp={"length_scale": settings.kmp_length_scale_s}, metadata=extra)
 
 

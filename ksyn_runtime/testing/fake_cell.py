@@ -20,7 +20,6 @@ import numpy as np
 
 from ksyn_runtime.clock import ManualClock
 from ksyn_runtime.messages import (
-    INSPIRE_JOINTS,
     ArmGoal,
     ArmState,
     Detection,
@@ -98,6 +97,8 @@ class FakePerception(_Recorder):
         return FakePending(self.clock, result, self.error, self.latency_s)
 
 
+#: The fake hand's joints (any six names: the fake cell checks no hand spec).
+FAKE_JOINTS: tuple[str, ...] = tuple(f"joint{i}" for i in range(6))
 E_FAKE = np.array([[0.8, 0.1], [0.8, 0.1], [0.8, 0.2], [0.7, 0.5], [0.4, -0.6], [0.1, 0.9]])
 
 
@@ -110,7 +111,8 @@ def _trajectory(points: list[tuple[float, list[float]]], primitive: str, n: int 
     E = E_FAKE[:, : mean.shape[1]]
     theta0 = np.full(6, 0.2)
     return SynergyTrajectory(t=t - t[0], mean=mean, cov=np.tile(np.eye(mean.shape[1]) * 1e-4, (n, 1, 1)),
-                             E=E, theta0=theta0, theta=mean @ E.T + theta0, primitive=primitive)
+                             E=E, theta0=theta0, theta=mean @ E.T + theta0, primitive=primitive,
+                             joint_names=FAKE_JOINTS)
 
 
 class FakeSynergy(_Recorder):
@@ -154,7 +156,7 @@ class FakeHand(_Recorder):
     to ``final_grip_n``. ``outcome`` forces a goal status ("aborted", "done" without contact, ...).
     """
 
-    joint_names = INSPIRE_JOINTS
+    joint_names = FAKE_JOINTS
 
     def __init__(self, clock: Any, grip_n: float = 2.38, final_grip_n: float = 3.57,
                  outcome: str | None = None, steps: int = 8) -> None:
@@ -223,7 +225,7 @@ class FakeHand(_Recorder):
         if self.force != self._force_of:       # per-finger forces only when the grip force changed
             self._force_of, self._force_n = self.force, _FORCE_SHARE * self.force
         self._state = HandState(
-            stamp_s=now, position_rad=self.position, target_rad=self.position,
+            stamp_s=now, joint_names=FAKE_JOINTS, position_rad=self.position, target_rad=self.position,
             force_n=self._force_n, current_a=_CURRENT,
             finger_status=_CONTACT if self.held else _REACHED,
             goal_id="" if g is None else g.goal_id, goal_status=self.status, grip_force_n=self.force,

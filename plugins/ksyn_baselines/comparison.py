@@ -51,7 +51,7 @@ from ksyn_runtime.blas import blas_threads
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import SynergyTrajectory
 from ksyn_runtime.objects import TEST_OBJECTS, TRAINING_OBJECTS, get_object
-from ksyn_runtime.synergy.demos import Demonstration, joint_limits
+from ksyn_runtime.synergy.demos import Demonstration, joint_limits, published_spec
 from ksyn_runtime.synergy.training import (
     DEFAULT_SETTINGS,
     TrainingSettings,
@@ -87,7 +87,8 @@ class KernelizedSynergies:
 
     def fit(self, demos: Sequence[Demonstration]) -> KernelizedSynergies:
         n = min(self.n_components, demos[0].theta.shape[1]) if demos else self.n_components
-        self.model = train_model(demos, replace(self.settings, n_components=n))
+        spec = published_spec(demos[0].hand) if demos else None
+        self.model = train_model(demos, replace(self.settings, n_components=n), spec)
         self.via_maps = width_maps(self.model)
         return self
 

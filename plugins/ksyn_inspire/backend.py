@@ -2,8 +2,8 @@
 
 Each cycle of the loop thread is one full state read (one 90-byte request) and, while a goal or
 command is active, one 6-angle ANGLE_SET write, back to back, so the loop runs at the rate the wire
-allows (about 60 Hz at 115200 baud). Semantics follow the simulated hand (``ksyn_sim.hand``) so the
-same task runs on either:
+allows (about 60 Hz at 115200 baud). Goal following is the core's ``GoalTracker`` (the simulated
+hand uses the same), so the same task runs on either:
 
 - ``follow(goal)``: the goal's joint trajectory is interpolated at the cell clock's current time.
   A multi-sample goal that arrives while digits hold the object is applied to those digits as an
@@ -12,11 +12,13 @@ same task runs on either:
   itself, STATUS 3) or at its current threshold (checked here on CURRENT every cycle; the finger's
   target is frozen where it is). Either latches "contact" for the rest of the goal. A
   ``stop_on_contact`` goal ends "contact" once some finger stopped on contact and none still closes.
-- Watchdog (wall time): with a goal active or a finger moving, no ``follow``/``command``/heartbeat
-  for ``watchdog_s`` makes the hand hold (ANGLE_ACT written as the target), goal status "watchdog".
+- Watchdog (wall time, or the ``watchdog_clock`` given): with a goal active or a finger moving, no
+  ``follow``/``command``/heartbeat for ``watchdog_s`` makes the hand hold (ANGLE_ACT written as the
+  target), goal status "watchdog". A hold, not a latched fault: the next goal or command is accepted.
 - Faults: a link error (no reply, bad replies) ends the goal "aborted", tries to write a hold, and
   reports ``fault``; the loop then keeps probing the link every ``fault_retry_s``. ERROR bits the
-  hand reports mark those fingers "fault" and abort an active goal with a hold.
+  hand reports mark those fingers "fault" and abort an active goal with a hold until they are
+  cleared on the hand (``ksyn hand clear``).
 
 Joint positions outside the limits are clamped (logged); forces above 1000 g (9.81 N), the
 FORCE_SET maximum, are clamped too.
@@ -27,6 +29,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import fields
 from typing import Any
 
@@ -36,12 +39,13 @@ from ksyn_inspire import protocol as p
 from ksyn_inspire.config_inspire import InspireHandConfig
 from ksyn_inspire.driver import InspireDriver
 from ksyn_inspire.registers import REGISTERS, decode_error
-from ksyn_runtime import hand_model as hm
+from ksyn_inspire.spec import SPEC
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import HardwareError, UserInputError
-from ksyn_runtime.hand_goals import check_command, check_goal
+from ksyn_runtime.hands.goals import check_command, check_goal
+from ksyn_runtime.hands.tracker import GoalTracker
 from ksyn_runtime.loop import LoopThread
-from ksyn_runtime.messages import INSPIRE_JOINTS, HandCommand, HandGoal, HandState
+from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 
 log = logging.getLogger("ksyn.inspire.hand")
 
@@ -65,14 +69,16 @@ class InspireHand:
     ``force_limit_n`` (default per-finger force threshold, 8 N), ``current_limit_a`` (default software
     current threshold, 1 A), ``contact_current_a`` (that of a stop_on_contact goal, 0.288 A),
     ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1), ``protocol`` ("rh56", or
-    "modbus" for Modbus RTU). ``clock`` and ``cell`` come from the runtime.
+    "modbus" for Modbus RTU). ``clock`` and ``cell`` come from the runtime; ``watchdog_clock`` (a
+    function returning seconds, default ``time.monotonic``) is for tests.
     """
 
-    joint_names = INSPIRE_JOINTS
+    spec = SPEC
+    joint_names = SPEC.joint_names
     config_class = InspireHandConfig
 
     def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, driver: Any = None,
-                 **params: Any) -> None:
+                 watchdog_clock: Callable[[], float] = time.monotonic, **params: Any) -> None:
         known = {f.name for f in fields(InspireHandConfig)}
         unknown = sorted(set(params) - known)
         if unknown:
@@ -94,32 +100,25 @@ class InspireHand:
         self.driver = driver or InspireDriver.from_config(self.config)
         self._lock = threading.Lock()
         self._loop = LoopThread(self._run, f"ksyn-inspire-hand {self.config.port}")
-        self._last_feed = time.monotonic()
+        n = SPEC.n_joints
+        self.tracker = GoalTracker(SPEC, watchdog_s=self.config.watchdog_s, watchdog_clock=watchdog_clock)
         self._fb: p.Feedback | None = None
         self._stamp = 0.0
-        self.position = hm.OPEN_POSTURE_RAD.copy()
+        self.position = SPEC.open_posture_rad.copy()
         self.previous = self.position.copy()
-        self.reference = hm.OPEN_POSTURE_RAD.copy()
-        self.force = np.zeros(hm.N_JOINTS)
-        self.current = np.zeros(hm.N_JOINTS)
-        self.status = [255] * hm.N_JOINTS
-        self.error = [0] * hm.N_JOINTS
-        self.stopped = np.zeros(hm.N_JOINTS, bool)
+        self.reference = SPEC.open_posture_rad.copy()
+        self.force = np.zeros(n)
+        self.current = np.zeros(n)
+        self.status = [255] * n
+        self.error = [0] * n
+        self.stopped = np.zeros(n, bool)
         self.commanded = False
         #: What the loop writes: "goal" / "command" (ANGLE_SET every cycle), "hold" (once), None.
         self.drive: str | None = None
         self.writes_since_command = 0   # ANGLE_SET writes since the current goal/command began
-        self._watchdog_tripped = False
-        self.goal: HandGoal | None = None
-        self.goal_id = ""
-        self.goal_status = "none"
-        self.goal_t0 = 0.0
-        self.goal_end_t = 0.0
-        self.goal_offset = np.zeros(hm.N_JOINTS)
-        self.stop_on_contact = False
-        self.force_limit = np.full(hm.N_JOINTS, self.config.force_limit_n)
-        self.current_limit = np.full(hm.N_JOINTS, self.config.current_limit_a)
-        self.fault = ""
+        self.force_limit = np.full(n, self.config.force_limit_n)
+        self.current_limit = np.full(n, self.config.current_limit_a)
+        self.fault = ""                 # the driver's own fault (link, hand errors), not the watchdog's
         self.link_down = False          # the last cycle failed on the link (every finger "fault")
         self._pending: dict[str, list[int]] = {}
         self._written: dict[str, list[int]] = {}
@@ -133,7 +132,7 @@ class InspireHand:
         self.driver.connect()
         try:
             fb = self.driver.read_state()
-            self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * hm.N_JOINTS)
+            self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * SPEC.n_joints)
             self._set_register("FORCE_SET", self._force_grams(self.force_limit))
             self._flush_registers()
         except HardwareError:
@@ -142,7 +141,7 @@ class InspireHand:
         with self._lock:
             self._absorb(fb, self.clock.now())
             self.reference = self.position.copy()
-        self._last_feed = time.monotonic()
+            self.tracker.feed()
         self._loop.start()
 
     def disconnect(self) -> None:
@@ -160,51 +159,44 @@ class InspireHand:
     # -- HandBackend --------------------------------------------------------------------------
     def follow(self, goal: HandGoal) -> None:
         """Start following ``goal`` now (replaces any active goal)."""
-        g = check_goal(goal)
-        t_s, pos, synergy = g.t_s, g.position_rad, g.synergy
-        force_limit, current_limit = g.force_limit_n, g.current_limit_a
+        g = check_goal(goal, SPEC)
+        n = SPEC.n_joints
         with self._lock:
             holding = self.stopped | np.isin(self.status, _CONTACT) | (self.force > TOUCH_FORCE_N)
-            self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s, position_rad=pos,
-                                 stop_on_contact=goal.stop_on_contact, synergy=synergy)
-            self.goal_id, self.goal_status, self.goal_t0 = goal.goal_id, "active", self.clock.now()
-            self.goal_offset = np.where(holding & (t_s.size > 1), self.position - pos[0], 0.0)
-            self.stop_on_contact = bool(goal.stop_on_contact)
-            self.force_limit = (np.full(hm.N_JOINTS, self.config.force_limit_n) if force_limit is None
-                                else force_limit)
+            self.tracker.start(g, self.clock.now(), self.position, holding)
+            self.force_limit = np.full(n, self.config.force_limit_n) if g.force_limit_n is None else g.force_limit_n
+            current_limit = g.current_limit_a
             if current_limit is None:
-                current_limit = np.full(hm.N_JOINTS, self.config.contact_current_a if goal.stop_on_contact
+                current_limit = np.full(n, self.config.contact_current_a if g.stop_on_contact
                                         else self.config.current_limit_a)
             self.current_limit = current_limit
             self._set_register("FORCE_SET", self._force_grams(self.force_limit))
-            self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * hm.N_JOINTS)
+            self._set_register("SPEED_SET", [round(self.config.speed * 1000)] * n)
             self._start_motion("goal")
 
     def command(self, cmd: HandCommand) -> None:
         """Position, hold, open or heartbeat; every command feeds the watchdog."""
         if cmd.mode == "heartbeat":
             with self._lock:
-                self._last_feed = time.monotonic()
-                self._watchdog_tripped = False
+                self.tracker.feed()
             return
-        target = check_command(cmd)
+        target = check_command(cmd, SPEC)
         speed = float(cmd.speed)
+        n = SPEC.n_joints
         with self._lock:
             self._end_goal("aborted")
             if cmd.mode == "hold":
                 target = self.position.copy()
             elif cmd.mode == "open":
-                target = hm.OPEN_POSTURE_RAD.copy()
+                target = SPEC.open_posture_rad.copy()
             self.reference = target
-            self.force_limit = np.full(hm.N_JOINTS, self.config.force_limit_n)
-            self.current_limit = np.full(hm.N_JOINTS, self.config.current_limit_a)
-            self.stop_on_contact = False
+            self.force_limit = np.full(n, self.config.force_limit_n)
+            self.current_limit = np.full(n, self.config.current_limit_a)
             self._set_register("FORCE_SET", self._force_grams(self.force_limit))
-            self._set_register("SPEED_SET", [round(min(speed, 1.0) * 1000)] * hm.N_JOINTS)
+            self._set_register("SPEED_SET", [round(min(speed, 1.0) * 1000)] * n)
             if cmd.mode == "hold":
                 self.drive = "hold"
-                self._last_feed = time.monotonic()
-                self._watchdog_tripped = False
+                self.tracker.accept()
             else:
                 self._start_motion("command")
 
@@ -216,11 +208,20 @@ class InspireHand:
     def state(self) -> HandState:
         """The latest feedback (stamped with the cell clock at its read)."""
         with self._lock:
-            return HandState(stamp_s=self._stamp, position_rad=self.position.copy(),
+            return HandState(stamp_s=self._stamp, joint_names=SPEC.joint_names, position_rad=self.position.copy(),
                              target_rad=self.reference.copy(), force_n=self.force.copy(),
                              current_a=self.current.copy(), finger_status=self._finger_status(),
-                             goal_id=self.goal_id, goal_status=self.goal_status,
-                             grip_force_n=self._grip_force(), synergy=self._synergy(), fault=self.fault)
+                             goal_id=self.tracker.goal_id, goal_status=self.tracker.status,
+                             grip_force_n=self._grip_force(), synergy=self.tracker.synergy(self.clock.now()),
+                             fault=self.fault or self.tracker.watchdog_fault)
+
+    @property
+    def goal_status(self) -> str:
+        return self.tracker.status
+
+    @property
+    def goal_id(self) -> str:
+        return self.tracker.goal_id
 
     # -- the loop -----------------------------------------------------------------------------
     def _run(self) -> None:
@@ -272,7 +273,7 @@ class InspireHand:
         """One control step: contact stops, goal reference, goal end, hand faults, watchdog."""
         fresh = self.writes_since_command >= 1          # this read already reflects our command
         if any(self.error):
-            text = "; ".join(f"{INSPIRE_JOINTS[i]}: {', '.join(decode_error(e))}"
+            text = "; ".join(f"{SPEC.joint_names[i]}: {', '.join(decode_error(e))}"
                              for i, e in enumerate(self.error) if e)
             if self.fault != f"hand reports {text}":
                 log.warning("hand inspire: hand reports %s", text)
@@ -285,48 +286,33 @@ class InspireHand:
             # tracking a slowly moving reference sits at it whenever it is read)
             closing = (self.reference < self.position - REACHED_TOL_RAD) | (self.position < self.previous)
             by_hand = np.isin(self.status, _CONTACT)
-            by_current = (self.current >= self.current_limit) & closing & hm.CLOSING_MASK
+            by_current = (self.current >= self.current_limit) & closing & SPEC.closing_mask
             newly = (by_hand | by_current) & ~self.stopped
             if np.any(newly):
                 self.stopped |= newly
                 self.reference = np.where(newly, self.position, self.reference)
-        if self.goal is not None and self.goal_status == "active":
-            self.reference = np.where(self.stopped, self.reference, self._goal_reference())
+        now = self.clock.now()
+        if self.tracker.active:
+            self.reference = np.where(self.stopped, self.reference, self.tracker.reference(now))
             if fresh:
-                self._update_goal()
+                self._update_goal(now)
         elif self.drive == "command" and fresh and not any(s in _MOVING for s in self.status):
             self.drive = None                                # the command has arrived: stop writing
         moving = self.drive in ("goal", "command") or any(s in _MOVING for s in self.status)
-        if moving and not self._watchdog_tripped and time.monotonic() - self._last_feed > self.config.watchdog_s:
-            self._watchdog_tripped = True
-            self._hold("watchdog", fault=f"no goal, command or heartbeat for {self.config.watchdog_s:g} s: holding")
+        if self.tracker.watchdog(moving):
+            self._hold("watchdog")
 
-    def _goal_reference(self) -> np.ndarray:
-        goal = self.goal
-        assert goal is not None
-        tau = self.clock.now() - self.goal_t0
-        ts, pos = goal.t_s, goal.position_rad
-        ref = pos[-1] if tau >= ts[-1] or ts.size == 1 else np.array(
-            [np.interp(tau, ts, pos[:, j]) for j in range(hm.N_JOINTS)])
-        return np.clip(ref + self.goal_offset, hm.LOWER_RAD, hm.UPPER_RAD)
-
-    def _update_goal(self) -> None:
-        assert self.goal is not None
+    def _update_goal(self, now: float) -> None:
         closing = (~self.stopped) & (self.reference < self.position - REACHED_TOL_RAD)
-        if self.stop_on_contact and np.any(self.stopped) and not np.any(closing):
-            self._finish("contact")
-            return
-        tau = self.clock.now() - self.goal_t0
-        if tau < self.goal.t_s[-1]:
-            return
         arrived = np.isin(self.status, (2,) + _CONTACT)     # the hand's own "done" (may stop short)
         still = ~np.isin(self.status, _MOVING)
-        reached = self.stopped | arrived | (still & (np.abs(self.reference - self.position) <= REACHED_TOL_RAD))
-        if np.all(reached):
-            self._finish("contact" if self.stop_on_contact and np.any(self.stopped) else "done")
-        elif tau > self.goal.t_s[-1] + SETTLE_TIMEOUT_S:
-            late = [INSPIRE_JOINTS[i] for i in np.nonzero(~reached)[0]]
+        reached = arrived | (still & (np.abs(self.reference - self.position) <= REACHED_TOL_RAD))
+        status = self.tracker.outcome(now, self.stopped, closing, reached, settle_s=SETTLE_TIMEOUT_S)
+        if status == "aborted":
+            late = [SPEC.joint_names[i] for i in np.nonzero(~(reached | self.stopped))[0]]
             self._hold("aborted", fault=f"{', '.join(late)} still moving {SETTLE_TIMEOUT_S:g} s after the goal's end")
+        elif status is not None:
+            self._finish(status)
 
     # -- helpers ------------------------------------------------------------------------------
     def _start_motion(self, drive: str) -> None:
@@ -335,8 +321,7 @@ class InspireHand:
         self.drive = drive
         self.writes_since_command = 0
         self.fault = ""
-        self._last_feed = time.monotonic()
-        self._watchdog_tripped = False
+        self.tracker.accept()
 
     def _finish(self, status: str) -> None:
         """End the goal where it is: the last reference (contact stops included) is written once more."""
@@ -352,9 +337,7 @@ class InspireHand:
             self.fault = fault
 
     def _end_goal(self, status: str) -> None:
-        if self.goal is not None and self.goal_status == "active":
-            self.goal_status = status
-            self.goal_end_t = self.clock.now()
+        self.tracker.end(status, self.clock.now())
 
     def _link_fault(self, exc: Exception, what: str = "link") -> None:
         """Abort, report ``fault`` (kept until the next goal or command) and try to write a hold."""
@@ -391,7 +374,7 @@ class InspireHand:
 
     def _finger_status(self) -> list[str]:
         out = []
-        for i in range(hm.N_JOINTS):
+        for i in range(SPEC.n_joints):
             s = self.status[i]
             if self.error[i] or s in _FAULT or self.link_down:
                 out.append("fault")
@@ -408,14 +391,5 @@ class InspireHand:
 
     def _grip_force(self) -> float:
         """Mean normal force of the closing digits touching the object (0 with no contact)."""
-        contact = (self.force > TOUCH_FORCE_N) & hm.CLOSING_MASK
+        contact = (self.force > TOUCH_FORCE_N) & SPEC.closing_mask
         return float(self.force[contact].mean()) if np.any(contact) else 0.0
-
-    def _synergy(self) -> np.ndarray | None:
-        if self.goal is None or self.goal.synergy is None:
-            return None
-        ts = self.goal.t_s
-        end = self.clock.now() if self.goal_status == "active" else self.goal_end_t
-        tau = min(end - self.goal_t0, ts[-1])
-        return np.array([np.interp(tau, ts, col) for col in self.goal.synergy.T])
-

@@ -22,9 +22,9 @@ import re
 import sys
 from typing import Any
 
+from ksyn_inspire.spec import JOINT_NAMES
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
-from ksyn_runtime.messages import INSPIRE_JOINTS
 
 
 # -- shared argument helpers ------------------------------------------------------------------
@@ -138,7 +138,7 @@ def _run_emulate(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         print(f"PTY {emu.port}", flush=True)
-        where = ", ".join(f"{INSPIRE_JOINTS[i]} at {a}" for i, a in enumerate(contact) if a is not None)
+        where = ", ".join(f"{JOINT_NAMES[i]} at {a}" for i, a in enumerate(contact) if a is not None)
         print(f"emulating INSPIRE RH56 hand {args.hand_id} ({'Modbus RTU' if args.modbus else 'EB 90 protocol'}) "
               f"at {args.wire_baud} baud, latency {args.latency_ms:g} ms"
               f"{', echo on' if args.echo else ''}; virtual object: {where or 'none'}; Ctrl-C to stop",
@@ -170,7 +170,7 @@ def _run_status(args: argparse.Namespace) -> int:
         return 0
     print(f"INSPIRE hand {args.hand_id} on {args.port}")
     print(f"{'actuator':<15}{'angle':>6}{'force g':>9}{'mA':>6}{'degC':>6}  status / errors")
-    for i, name in enumerate(INSPIRE_JOINTS):
+    for i, name in enumerate(JOINT_NAMES):
         errors = ", ".join(decode_error(fb.error[i])) or "no errors"
         print(f"{name:<15}{fb.angle[i]:>6}{fb.force[i]:>9}{fb.current[i]:>6}{fb.temperature[i]:>6}  "
               f"{decode_status(fb.status[i])} / {errors}")
@@ -283,7 +283,7 @@ def _run_clear(args: argparse.Namespace) -> int:
     with _driver(args) as hand:
         hand.clear_error()
         fb = hand.read_state()
-    left = [f"{INSPIRE_JOINTS[i]}: {', '.join(decode_error(e))}" for i, e in enumerate(fb.error) if e]
+    left = [f"{JOINT_NAMES[i]}: {', '.join(decode_error(e))}" for i, e in enumerate(fb.error) if e]
     if left:
         print(f"hand {args.hand_id}: errors cleared; still present (over-temperature clears itself once cool): "
               + "; ".join(left))

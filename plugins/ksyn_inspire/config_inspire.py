@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ksyn_inspire.registers import BAUD_CODES
-from ksyn_runtime import hand_model as hm
+from ksyn_inspire.spec import SPEC
 
 
 @dataclass(kw_only=True)
@@ -40,8 +40,8 @@ class InspireHandConfig(InspireDriverConfig):
     force_limit_n: float = 8.0          # default per-finger force threshold (FORCE_SET, 816 g)
     current_limit_a: float = 1.0        # default per-finger software current threshold (safety)
     #: Current threshold of a stop_on_contact goal that names none: the grasp stop of the paper (the
-    #: shared hand model's current of a moving digit pressing with 2.38 N), as the simulated hand uses.
-    contact_current_a: float = float(hm.GRASP_CURRENT_THRESHOLD_A[0])
+    #: hand spec's current of a moving digit pressing with 2.38 N), as the simulated hand uses.
+    contact_current_a: float = float(SPEC.grasp_current_threshold_a[0])
     speed: float = 1.0                  # SPEED_SET as a fraction of full speed, written on connect
     idle_period_s: float = 0.02         # state-read period while no goal is active
     fault_retry_s: float = 0.1          # period of reconnection reads after a link fault

@@ -36,13 +36,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 from ksyn_inspire import protocol as p
+from ksyn_inspire import spec as hs
 from ksyn_inspire.registers import (
     ERROR_OVER_TEMPERATURE,
     FEEDBACK_END,
     FEEDBACK_START,
     REGISTERS,
 )
-from ksyn_runtime import hand_model as hm
 
 _R = REGISTERS
 _NOT_COMMANDED = 255
@@ -62,9 +62,9 @@ class EmulatorConfig:
     #: Vendor angle at which each finger meets the virtual object (None = closes freely).
     contact_angle: tuple[int | None, ...] = (None,) * 6
     stiffness_g_per_unit: float = 3.0      # force rise per vendor angle unit past contact
-    #: Actuator current while moving unloaded, and per gram of load: the shared hand model's figures.
-    free_current_ma: float = float(hm.FREE_CURRENT_A[0] * 1e3)
-    ma_per_g: float = float(hm.CURRENT_PER_NEWTON_A[0] * 1e3 * p.GRAMS_TO_NEWTONS)
+    #: Actuator current while moving unloaded, and per gram of load: the hand spec's figures.
+    free_current_ma: float = float(hs.SPEC.free_current_a[0] * 1e3)
+    ma_per_g: float = float(hs.SPEC.current_per_newton_a[0] * 1e3 * p.GRAMS_TO_NEWTONS)
     force_offset_g: tuple[int, ...] = (15, -15, -6, -6, -23, -28)   # unloaded sensor offsets (§2.5)
     temperature_c: int = 38
     voltage_raw: int = 560
@@ -92,13 +92,13 @@ class EmulatorConfig:
 def contact_angles_for(label: str) -> tuple[int | None, ...]:
     """Vendor angles at which the digits that grasp object ``label`` touch it (None for the others).
 
-    From the shared hand model: the object's grasp width and grasp type give the contact posture.
+    From the hand spec: the object's grasp width and grasp type give the contact posture.
     """
     from ksyn_runtime.objects import get_object
 
     obj = get_object(label)
-    raw = hm.raw_from_rad(hm.contact_posture(obj.grasp_width_m, obj.grasp))
-    engaged = hm.engaged_mask(obj.grasp) & hm.CLOSING_MASK
+    raw = hs.raw_from_rad(hs.SPEC.contact_posture(obj.grasp_width_m, obj.grasp))
+    engaged = hs.SPEC.engaged_mask(obj.grasp)
     return tuple(int(round(r)) if e else None for r, e in zip(raw, engaged, strict=True))
 
 
@@ -185,7 +185,7 @@ class HandSim:
             if target is None or now < self.busy_until:
                 self.moving[i] = False
                 continue
-            rate = max(0, speed[i]) * (1000.0 / hm.FULL_STROKE_S) / 1000.0
+            rate = max(0, speed[i]) * (1000.0 / hs.FULL_STROKE_S) / 1000.0
             a = self.angle[i]
             if target >= a:                                   # opening (or there)
                 a = min(target, a + rate * dt)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ksyn_inspire import spec as hs
 from ksyn_inspire.registers import (
     FEEDBACK_N_BYTES,
     FEEDBACK_START,
@@ -24,7 +25,6 @@ from ksyn_inspire.registers import (
     REGISTERS,
     Register,
 )
-from ksyn_runtime import hand_model as hm
 
 REQUEST_HEADER = b"\xeb\x90"
 REPLY_HEADER = b"\x90\xeb"
@@ -224,18 +224,18 @@ def decode_groups(raw: dict[str, bytes]) -> Feedback:
 def rad_from_angle(angle: Sequence[float]) -> np.ndarray:
     """Joint angles in radians, shape (6,), from vendor ANGLE values 0..1000.
 
-    Linear on the manual's physical ranges (``hand_model.LOWER_RAD`` .. ``UPPER_RAD``), 1000 = open =
-    the upper limit.
+    Linear on the manual's physical ranges (``ksyn_inspire.spec.LOWER_RAD`` .. ``UPPER_RAD``), 1000 =
+    open = the upper limit.
     """
-    return hm.rad_from_raw(np.asarray(angle, dtype=float))
+    return hs.rad_from_raw(np.asarray(angle, dtype=float))
 
 
 def angle_from_rad(position_rad: Sequence[float]) -> np.ndarray:
     """Vendor ANGLE values (int, shape (6,), 0..1000) for joint angles in radians, clamped to range."""
     q = np.asarray(position_rad, dtype=float)
-    if q.shape != (hm.N_JOINTS,):
-        raise ValueError(f"expected {hm.N_JOINTS} joint angles, got shape {q.shape}")
-    return np.clip(np.rint(hm.raw_from_rad(q)), 0, hm.RAW_MAX).astype(int)
+    if q.shape != (hs.SPEC.n_joints,):
+        raise ValueError(f"expected {hs.SPEC.n_joints} joint angles, got shape {q.shape}")
+    return np.clip(np.rint(hs.raw_from_rad(q)), 0, hs.RAW_MAX).astype(int)
 
 
 def newtons_from_grams(grams: Sequence[float]) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The INSPIRE RH56 register map (RH56DFX/BFX/DFQ/DFTP, the 1486/1546 map) as pure data.
 
 Byte addresses in decimal, as in ``inspire-protocol.md`` §2. Each 6-element group is in actuator
-order little, ring, middle, index, thumb bend, thumb rotation (``INSPIRE_JOINTS``); a 16-bit register
+order little, ring, middle, index, thumb bend, thumb rotation (``ksyn_inspire.spec.JOINT_NAMES``); a 16-bit register
 takes two addresses, so actuator *m* of a short group sits at ``address + 2*m``. Nothing here does
 I/O: the driver, the emulator and the CLI all read this one table.
 """
@@ -116,8 +116,8 @@ ERROR_OVER_CURRENT = 1 << 2
 BAUD_CODES: dict[int, int] = {0: 115200, 1: 57600, 2: 19200, 3: 921600}
 
 #: Vendor angle of the fully open hand. The physical joint ranges (19..176.7 deg for the fingers,
-#: -13..53.6 thumb bend, 90..165 thumb rotation) and the 0.8 s full stroke are the shared hand model's
-#: (``ksyn_runtime.hand_model``); ``protocol`` converts with them.
+#: -13..53.6 thumb bend, 90..165 thumb rotation) and the 0.8 s full stroke are the hand spec's
+#: (``ksyn_inspire.spec``); ``protocol`` converts with them.
 ANGLE_OPEN = 1000
 
 

@@ -1,11 +1,14 @@
-"""The simulated INSPIRE RH56 hand: first-order actuators, a compliant contact model, a watchdog.
+"""The simulated hand: any published `HandSpec`, first-order actuators, a compliant contact model, a watchdog.
 
 ``HandSim`` is the deterministic model, stepped explicitly (``advance``); ``SimHand`` runs it in its
 own thread against a ``Clock`` (a ``SimClock`` may run faster than real time) and is the ``hand``
-backend ``sim``. Joint order, limits and speeds are the INSPIRE's (``ksyn_runtime.hand_model``).
+backend ``sim``. Joint order, limits, speeds, closing directions, grasp fingers, compliance and the
+current model are the spec's: the cell names it with ``hand: {plugin: sim, params: {spec: NAME}}``
+(default ``inspire``), looked up among the hands plugins publish (``ksyn_hands``). Goal following
+(interpolation, goal end, watchdog, synergy echo) is the core's ``GoalTracker``.
 
 Actuators. Each joint's actuator follows its reference r(t) as a first-order lag with time
-constant ``hand_model.ACTUATOR_TAU_S`` (0.03 s), rate-limited to ``MAX_SPEED_RAD_S`` × speed. The lag
+constant ``spec.actuator_tau_s`` (INSPIRE: 0.03 s), rate-limited to ``spec.max_speed_rad_s`` × speed. The lag
 is integrated exactly (a ← r + (a − r)·exp(−dt/τ)) in fixed substeps of ``step_s`` (1 ms of sim
 time), so the model is stable and identical at any clock rate.
 
@@ -15,11 +18,11 @@ simulated world's truth, so it gives the grasp width (``grasp_width_m``), the gr
 engaged digits) and the stiffness. Only for a label the table does not know does the perceived
 ``object_extent_m`` give the width (the median side of the box), with all closing digits engaged. A
 goal naming no object keeps the one held. An engaged digit touches the object at the contact
-closure of ``hand_model.contact_closure``. When the actuator closes a further Δq_ref beyond contact,
+closure of ``spec.contact_closure``. When the actuator closes a further Δq_ref beyond contact,
 the commanded motion splits into joint deflection C_h Δτ and object indentation, and the fingertip
 normal force is f = K Δq_ref with K = 1 / (C_h J + 1 / (k J)) (series compliance of joint and
 object through the contact lever J, from ``ksyn_runtime.synergy.compliance.internal_force_map``).
-The digit's joint angle (the reported position) stops at contact plus the indentation's share. Motor current is ``hand_model.current_from_force`` (free
+The digit's joint angle (the reported position) stops at contact plus the indentation's share. Motor current is ``spec.current_from_force`` (free
 current while the actuator moves plus a current per newton). Each digit is an independent spring
 against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resolved.
 
@@ -29,12 +32,12 @@ against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resol
 Stops. While closing, a digit stops (reference frozen where the threshold is crossed, status
 "contact") when its current reaches ``current_limit_a`` or its force ``force_limit_n`` (the goal's,
 else the defaults below). Defaults: a goal with ``stop_on_contact`` stops at
-``hand_model.GRASP_CURRENT_THRESHOLD_A`` (the current of a moving digit pressing with the paper's
+``spec.grasp_current_threshold_a`` (the current of a moving digit pressing with the paper's
 2.38 N); any other goal or command only at the safety force ``safety_force_n`` (8 N). A
 ``stop_on_contact`` goal ends with status "contact" once some digit stopped on contact and no other
 digit is still closing towards its reference. When its trajectory ends before an engaged digit has
 touched, that digit keeps closing at ``squeeze_speed`` (0.2 of full speed) until it stops on contact or
-reaches its limit (the INSPIRE way of grasping: close against a force threshold), so the grasp force
+reaches its limit (the INSPIRE's way of grasping: close against a force threshold), so the grasp force
 does not depend on how far past contact the plan reaches.
 
 Manipulation about a grasp (Δq = E Δe). A goal that arrives while digits hold the object is applied
@@ -47,22 +50,22 @@ target and always absolute. ``open`` and ``position`` commands are absolute.
 Limits. Goal and command positions outside the joint limits are clamped (a warning names the joints
 and values); NaN/inf or wrong shapes are rejected with ValueError. Speeds are capped at 1.
 
-Watchdog (wall time, ``time.monotonic``): with a goal active or a joint moving, if no ``follow``,
-``command`` or heartbeat arrived for ``watchdog_s`` (0.2 s), the hand holds its posture and the goal
-ends with status "watchdog".
+Watchdog (wall time, ``time.monotonic``, or the ``watchdog_clock`` given): with a goal active or a
+joint moving, if no ``follow``, ``command`` or heartbeat arrived for ``watchdog_s`` (0.2 s), the hand
+holds its posture and the goal ends with status "watchdog"; the next goal or command is accepted.
 
 Calibration (what was tuned to match the paper, Sec. IV): the paper gives neither stiffnesses nor
-compliances. The grasp force 2.38 N is the threshold setting (``hand_model.GRASP_FORCE_N``), as in the
+compliances. The grasp force 2.38 N is the threshold setting (``spec.grasp_force_n``), as in the
 paper ("conditioned by the threshold on the robot hand motors' current"). The rises during
 manipulation come out of Eq. 4 above, and their size depends on the synergy matrix E (through E Δe),
-on C_h (``hand_model.C_H_RAD_PER_NM``) and on the contact stiffness of each object. The object
+on C_h (``spec.compliance_rad_per_nm``) and on the contact stiffness of each object. The object
 table's generic stiffnesses (lemon softer than the bulb) cannot give the paper's ordering (bulb rises
 least, spray most, lemon in between, for nearly equal Δe of bulb and lemon), so the effective contact
 stiffness of the three task objects was fitted, on the trained synergy matrix, with
 ``ksyn_sim.hand_calibration`` (``python -m ksyn_sim.hand_calibration`` prints the fit) and is stored in
 ``TASK_CONTACT_STIFFNESS_N_PER_M``: bulb 482, lemon 1194, spray 1143 N/m (table: 2000, 400, 1000),
 with C_h = 0.5 rad/(N·m) chosen. Every other object uses its table stiffness. The fit assumes the
-synergy matrix oriented so that increasing e closes the hand (``hand_model.closing_oriented``), as the
+synergy matrix oriented so that increasing e closes the hand (``spec.closing_oriented``), as the
 paper's via-points press harder as e grows; with an opening-oriented E the same via-points open the
 grasp and the force falls.
 """
@@ -73,21 +76,25 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ksyn_runtime import hand_model as hm
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.hand_goals import check_command, check_goal
+from ksyn_runtime.hands.goals import check_command, check_goal
+from ksyn_runtime.hands.spec import HandSpec
+from ksyn_runtime.hands.tracker import GoalTracker
 from ksyn_runtime.loop import LoopThread
 from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 from ksyn_runtime.objects import OBJECTS
 
 log = logging.getLogger("ksyn.sim.hand")
 
+#: The hand spec a sim hand simulates when the cell names none.
+DEFAULT_SPEC = "inspire"
 #: Effective contact stiffness of the paper's task objects, N/m, fitted so that Eq. 4 on the trained
 #: synergy matrix reproduces the paper's force rises (see the module docstring). Others: the table's.
 TASK_CONTACT_STIFFNESS_N_PER_M: dict[str, float] = {"bulb": 482.0, "lemon": 1193.5, "spray": 1142.9}
@@ -103,6 +110,17 @@ SNAP_RAD = 1e-6
 MAX_CATCH_UP_STEPS = 500
 
 
+def resolve_spec(spec: str | HandSpec) -> HandSpec:
+    """A `HandSpec` given by itself or by the name a plugin publishes it under."""
+    if isinstance(spec, HandSpec):
+        return spec
+    if not isinstance(spec, str):
+        raise UserInputError(f"hand sim: spec must be the name of a published hand, got {spec!r}")
+    from ksyn_runtime.registry import default_registry
+
+    return default_registry().hand_spec(spec)
+
+
 @dataclass
 class ContactObject:
     """The virtual object between the digits: which digits touch it, where, and how stiff it is."""
@@ -110,11 +128,11 @@ class ContactObject:
     label: str
     width_m: float
     stiffness_n_per_m: float
-    engaged: np.ndarray             # (6,) bool
-    contact_theta: np.ndarray       # (6,) rad, joint angle at which each engaged digit touches
+    engaged: np.ndarray             # (n,) bool
+    contact_theta: np.ndarray       # (n,) rad, joint angle at which each engaged digit touches
 
     @classmethod
-    def from_goal(cls, label: str, extent_m: np.ndarray | None) -> ContactObject | None:
+    def from_goal(cls, label: str, extent_m: np.ndarray | None, spec: HandSpec) -> ContactObject | None:
         """The object of a goal, or None when the goal names none."""
         model = OBJECTS.get(label) if label else None
         width = None
@@ -127,15 +145,14 @@ class ContactObject:
             width = model.grasp_width_m
         if width is None:
             return None
-        grasp = model.grasp if model is not None else "power"
+        grasp = model.grasp if model is not None and model.grasp in spec.grasp_fingers else None
         stiffness = TASK_CONTACT_STIFFNESS_N_PER_M.get(
             label, model.stiffness_n_per_m if model is not None else DEFAULT_STIFFNESS_N_PER_M)
-        closure = hm.contact_closure(width)
-        return cls(label=label, width_m=width, stiffness_n_per_m=float(stiffness),
-                   engaged=hm.engaged_mask(grasp) & hm.CLOSING_MASK,
-                   contact_theta=hm.rad_from_closure(closure))
+        engaged = spec.engaged_mask(grasp) if grasp is not None else spec.closing_mask.copy()
+        return cls(label=label, width_m=width, stiffness_n_per_m=float(stiffness), engaged=engaged,
+                   contact_theta=spec.from_closure(spec.contact_closure(width)))
 
-    def gain_n_per_rad(self, compliance: np.ndarray) -> np.ndarray:
+    def gain_n_per_rad(self, compliance: np.ndarray, spec: HandSpec) -> np.ndarray:
         """Fingertip force per radian of closure beyond contact, per digit (0 for unengaged ones).
 
         Eq. 4 through ``ksyn_runtime.synergy.compliance.internal_force_map`` with Ê = I (so ξ maps a
@@ -146,10 +163,10 @@ class ContactObject:
         from ksyn_runtime.synergy.compliance import internal_force_map
 
         idx = np.flatnonzero(self.engaged)
-        out = np.zeros(hm.N_JOINTS)
+        out = np.zeros(spec.n_joints)
         if idx.size == 0:
             return out
-        lever = hm.lever_m(self.contact_theta)[idx]
+        lever = spec.lever_m(self.contact_theta)[idx]
         xi = internal_force_map(np.zeros((1, idx.size)), np.diag(lever), np.eye(idx.size),
                                 np.asarray(compliance, float)[idx], self.stiffness_n_per_m)
         out[idx] = np.diag(xi)
@@ -160,111 +177,123 @@ class HandSim:
     """The deterministic hand model, stepped by ``advance``; not thread-safe (``SimHand`` locks it).
 
     Args:
+        spec: the hand simulated (a `HandSpec`, or the name of a published one).
         step_s: integration substep, seconds of sim time.
-        tau_s: actuator time constant, seconds.
+        tau_s: actuator time constant, seconds; default the spec's.
         safety_force_n: force at which any digit stops pressing further, N.
         squeeze_speed: speed (share of the maximum) at which a ``stop_on_contact`` goal keeps closing
             the engaged digits that have not touched when its trajectory ends.
-        compliance_rad_per_nm: joint compliance C_h (6,), rad/(N·m); default the hand model's.
+        compliance_rad_per_nm: joint compliance C_h (n,), rad/(N·m); default the spec's.
         force_noise_n: standard deviation of the force sensor noise, N (0 = none).
         seed: seed of the noise generator.
+        watchdog_s, watchdog_clock: the goal tracker's watchdog (``SimHand`` checks it).
     """
 
-    def __init__(self, *, step_s: float = 0.001, tau_s: float = hm.ACTUATOR_TAU_S,
+    def __init__(self, *, spec: str | HandSpec = DEFAULT_SPEC, step_s: float = 0.001, tau_s: float | None = None,
                  safety_force_n: float = 8.0, squeeze_speed: float = 0.2, compliance_rad_per_nm: Any = None,
-                 force_noise_n: float = 0.0, seed: int = 0) -> None:
+                 force_noise_n: float = 0.0, seed: int = 0, watchdog_s: float = 0.2,
+                 watchdog_clock: Callable[[], float] = time.monotonic) -> None:
+        self.spec = spec = resolve_spec(spec)
+        tau_s = spec.actuator_tau_s if tau_s is None else tau_s
         for name, value in (("step_s", step_s), ("tau_s", tau_s), ("safety_force_n", safety_force_n),
                             ("squeeze_speed", squeeze_speed)):
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"hand sim: {name} must be a number > 0, got {value!r}")
         if not (isinstance(force_noise_n, int | float) and force_noise_n >= 0):
             raise ValueError(f"hand sim: force_noise_n must be ≥ 0, got {force_noise_n!r}")
+        n = spec.n_joints
+        self.n = n
+        self.direction = spec.closure_direction            # +1/-1: the sign of dθ that closes
         self.step_s = float(step_s)
         self.decay = math.exp(-self.step_s / float(tau_s))
         self.safety_force_n = float(safety_force_n)
         self.squeeze_speed = min(float(squeeze_speed), 1.0)
-        self.compliance = (hm.C_H_RAD_PER_NM.copy() if compliance_rad_per_nm is None
-                           else np.asarray(compliance_rad_per_nm, float).reshape(hm.N_JOINTS))
+        self.compliance = (np.array(spec.compliance_rad_per_nm) if compliance_rad_per_nm is None
+                           else np.asarray(compliance_rad_per_nm, float).reshape(n))
         self.force_noise_n = float(force_noise_n)
         self.rng = np.random.default_rng(seed)
+        self.tracker = GoalTracker(spec, watchdog_s=watchdog_s, watchdog_clock=watchdog_clock)
         self.t = 0.0
-        self.actuator = hm.OPEN_POSTURE_RAD.copy()
-        self.reference = hm.OPEN_POSTURE_RAD.copy()
-        self.velocity = np.zeros(hm.N_JOINTS)
-        self.force = np.zeros(hm.N_JOINTS)
-        self.stopped = np.zeros(hm.N_JOINTS, bool)      # stopped on contact in this goal/command
+        self.actuator = spec.open_posture_rad.copy()
+        self.reference = spec.open_posture_rad.copy()
+        self.velocity = np.zeros(n)
+        self.force = np.zeros(n)
+        self.stopped = np.zeros(n, bool)      # stopped on contact in this goal/command
         self.commanded = False
         self.object: ContactObject | None = None
-        self.gain = np.zeros(hm.N_JOINTS)
-        self.force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
-        self.current_limit = np.full(hm.N_JOINTS, np.inf)
+        self.gain = np.zeros(n)
+        self.force_limit = np.full(n, self.safety_force_n)
+        self.current_limit = np.full(n, np.inf)
         self.stop_on_contact = False
         self._set_speed(1.0)
-        # goal
-        self.goal: HandGoal | None = None
-        self.goal_id = ""
-        self.goal_status = "none"
-        self.goal_t0 = 0.0
-        self.goal_offset = np.zeros(hm.N_JOINTS)
-        self.goal_synergy: np.ndarray | None = None
-        self.goal_end_t = 0.0
-        self.fault = ""
+
+    @property
+    def goal_status(self) -> str:
+        return self.tracker.status
+
+    @property
+    def goal_id(self) -> str:
+        return self.tracker.goal_id
+
+    @property
+    def fault(self) -> str:
+        return self.tracker.watchdog_fault
 
     # ---- inputs ---------------------------------------------------------------------------------
     def follow(self, goal: HandGoal) -> None:
         """Start following ``goal`` now (sim time ``self.t``); see the module docstring."""
-        g = check_goal(goal)
-        t_s, pos, synergy = g.t_s, g.position_rad, g.synergy
-        force_limit, current_limit = g.force_limit_n, g.current_limit_a
-        obj = ContactObject.from_goal(goal.object_label, goal.object_extent_m)
+        g = check_goal(goal, self.spec)
+        obj = ContactObject.from_goal(goal.object_label, goal.object_extent_m, self.spec)
         if obj is not None:
             self._set_object(obj)
         holding = self.stopped | (self.force > 0)
-        self.goal = HandGoal(goal_id=goal.goal_id, t_s=t_s, position_rad=pos,
-                             stop_on_contact=goal.stop_on_contact)
-        self.goal_id, self.goal_status, self.goal_t0 = goal.goal_id, "active", self.t
-        self.goal_synergy = synergy
-        self.goal_offset = np.where(holding & (t_s.size > 1), self.actuator - pos[0], 0.0)
-        self.stop_on_contact = bool(goal.stop_on_contact)
-        if force_limit is None:
-            force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
+        self.tracker.start(g, self.t, self.actuator, holding)
+        self.stop_on_contact = g.stop_on_contact
+        force_limit = g.force_limit_n if g.force_limit_n is not None else np.full(self.n, self.safety_force_n)
+        current_limit = g.current_limit_a
         if current_limit is None:
-            current_limit = (hm.GRASP_CURRENT_THRESHOLD_A.copy() if goal.stop_on_contact
-                             else np.full(hm.N_JOINTS, np.inf))
+            current_limit = (self.spec.grasp_current_threshold_a.copy() if g.stop_on_contact
+                             else np.full(self.n, np.inf))
         self.force_limit = np.minimum(force_limit, self.safety_force_n)
         self.current_limit = current_limit
         self.stopped[:] = False
         self._set_speed(1.0)
         self.commanded = True
-        self.fault = ""
 
     def command(self, cmd: HandCommand) -> None:
         """Apply a direct command: position, hold, open or heartbeat (a heartbeat changes nothing)."""
-        target = check_command(cmd)
+        target = check_command(cmd, self.spec)
         if cmd.mode == "heartbeat":
+            self.tracker.feed()
             return
         speed = float(cmd.speed)
         if cmd.mode == "open":
-            target = hm.OPEN_POSTURE_RAD.copy()
-            self.object, self.gain = None, np.zeros(hm.N_JOINTS)     # released: nothing between the digits
-            self.force = np.zeros(hm.N_JOINTS)
+            target = self.spec.open_posture_rad.copy()
+            self.object, self.gain = None, np.zeros(self.n)     # released: nothing between the digits
+            self.force = np.zeros(self.n)
         elif cmd.mode == "hold":
             target = self.actuator.copy()
-        self._end_goal("aborted")
+        self.tracker.end("aborted", self.t)
+        self.tracker.accept()
         self.reference = target
-        self.force_limit = np.full(hm.N_JOINTS, self.safety_force_n)
-        self.current_limit = np.full(hm.N_JOINTS, np.inf)
+        self.force_limit = np.full(self.n, self.safety_force_n)
+        self.current_limit = np.full(self.n, np.inf)
         self._set_speed(min(speed, 1.0))
         self.stop_on_contact = False
         self.stopped[:] = False
         self.commanded = True
 
-    def hold(self, status: str = "aborted", fault: str = "") -> None:
+    def hold(self, status: str = "aborted") -> None:
         """Freeze the reference at the actuators' positions and end the goal with ``status``."""
         self.reference = self.actuator.copy()
-        self._end_goal(status)
-        if fault:
-            self.fault = fault
+        self.tracker.end(status, self.t)
+
+    def check_watchdog(self) -> bool:
+        """Hold (goal status "watchdog") when the watchdog expired; True when it did."""
+        if self.tracker.watchdog(self.moving()):
+            self.hold("watchdog")
+            return True
+        return False
 
     # ---- simulation -----------------------------------------------------------------------------
     def advance(self, duration_s: float) -> None:
@@ -280,7 +309,7 @@ class HandSim:
 
     def idle(self) -> bool:
         """True when no goal is active and every actuator sits on its reference."""
-        return self.goal_status != "active" and bool(np.all(self.actuator == self.reference))
+        return not self.tracker.active and bool(np.all(self.actuator == self.reference))
 
     def advance_to(self, t_s: float) -> None:
         """Integrate up to sim time ``t_s`` (in whole substeps)."""
@@ -290,7 +319,8 @@ class HandSim:
     def _step(self) -> None:
         dt = self.step_s
         self.t += dt
-        if self.goal_status == "active" and self.goal is not None:
+        active = self.tracker.active
+        if active:
             ref = self._goal_reference()
             self.reference = np.where(self.stopped, self.reference, ref) if self.stopped.any() else ref
         prev = self.actuator
@@ -304,27 +334,20 @@ class HandSim:
         self.actuator, self.velocity = nxt, (nxt - prev) / dt
         if self.object is not None:
             self._contact(prev)
-        if self.goal_status == "active":
+        if active:
             self._update_goal()
 
     def _goal_reference(self) -> np.ndarray:
-        goal = self.goal
+        tracker = self.tracker
+        goal = tracker.goal
         assert goal is not None
-        tau = self.t - self.goal_t0
-        ts, pos = goal.t_s, goal.position_rad
-        if tau >= ts[-1] or ts.size == 1:
-            ref = pos[-1]
-            if self.stop_on_contact and self.object is not None:
-                # Close until contact: engaged digits that have not stopped go on closing.
-                more = self.object.engaged & ~self.stopped
-                ref = ref - np.where(more, self.squeeze_speed * hm.MAX_SPEED_RAD_S * (tau - ts[-1]), 0.0)
-        else:
-            i = int(ts.searchsorted(tau, side="right"))
-            i = min(max(i, 1), ts.size - 1)
-            span = ts[i] - ts[i - 1]
-            w = 0.0 if span <= 0 else (tau - ts[i - 1]) / span
-            ref = pos[i - 1] + w * (pos[i] - pos[i - 1])
-        return np.minimum(np.maximum(ref + self.goal_offset, hm.LOWER_RAD), hm.UPPER_RAD)
+        extra = None
+        past = tracker.tau(self.t) - goal.duration_s
+        if self.stop_on_contact and self.object is not None and (past >= 0 or goal.t_s.size == 1):
+            # Close until contact: engaged digits that have not stopped go on closing.
+            more = self.object.engaged & ~self.stopped
+            extra = np.where(more, self.direction * self.squeeze_speed * self.spec.max_speed_rad_s * past, 0.0)
+        return tracker.reference(self.t, extra)
 
     def _contact(self, prev: np.ndarray) -> None:
         """Forces from the actuators' closure beyond contact; stop digits that cross their limits.
@@ -334,36 +357,33 @@ class HandSim:
         """
         obj = self.object
         assert obj is not None
-        force = self.gain * np.maximum(obj.contact_theta - self.actuator, 0.0)
-        over = (self.actuator < prev) & (force >= self.f_stop) & (self.gain > 0)
+        d = self.direction
+        force = self.gain * np.maximum(d * (self.actuator - obj.contact_theta), 0.0)
+        over = (d * (self.actuator - prev) > 0) & (force >= self.f_stop) & (self.gain > 0)
         if over.any():
             # Place the stopped actuator exactly where its limit is crossed, so the stop force does
             # not depend on the step size.
-            at = obj.contact_theta - self.f_stop / np.where(self.gain > 0, self.gain, 1.0)
-            stop_at = np.minimum(np.maximum(at, self.actuator), prev)
+            at = obj.contact_theta + d * self.f_stop / np.where(self.gain > 0, self.gain, 1.0)
+            stop_at = np.clip(at, np.minimum(self.actuator, prev), np.maximum(self.actuator, prev))
             self.actuator = np.where(over, stop_at, self.actuator)
             self.reference = np.where(over, self.actuator, self.reference)
             self.velocity = np.where(over, 0.0, self.velocity)
             self.stopped |= over
-            force = self.gain * np.maximum(obj.contact_theta - self.actuator, 0.0)
+            force = self.gain * np.maximum(d * (self.actuator - obj.contact_theta), 0.0)
         self.force = force
 
     def _update_goal(self) -> None:
-        if self.goal is None:
-            return
         stopped = self.stopped
-        closing = ~stopped & (self.reference < self.actuator - REACHED_TOL_RAD)
+        d = self.direction
+        closing = ~stopped & (d * (self.reference - self.actuator) > REACHED_TOL_RAD)
         if self.stop_on_contact and self.object is not None:
             # engaged digits that have not touched yet will keep closing (close until contact)
-            closing |= self.object.engaged & ~stopped & (self.actuator > hm.LOWER_RAD + REACHED_TOL_RAD)
-        if closing.any():
-            return
-        if self.stop_on_contact and stopped.any():
-            self._end_goal("contact")
-            return
-        ended = self.t - self.goal_t0 >= self.goal.t_s[-1]
-        if ended and (stopped | (np.abs(self.reference - self.actuator) <= REACHED_TOL_RAD)).all():
-            self._end_goal("done")
+            closing |= self.object.engaged & ~stopped & (d * (self.spec.closed_limit_rad - self.actuator)
+                                                         > REACHED_TOL_RAD)
+        reached = ~closing & (np.abs(self.reference - self.actuator) <= REACHED_TOL_RAD)
+        status = self.tracker.outcome(self.t, stopped, closing, reached)
+        if status is not None:
+            self.tracker.end(status, self.t)
 
     # ---- output ---------------------------------------------------------------------------------
     def moving(self) -> bool:
@@ -375,16 +395,16 @@ class HandSim:
         if self.force_noise_n > 0:
             force = np.where(force > 0, np.maximum(force + self.rng.normal(0, self.force_noise_n, force.shape), 0), 0.0)
         moving = np.abs(self.velocity) > MOVING_EPS_RAD_S
-        current = hm.current_from_force(force, moving)
+        current = self.spec.current_from_force(force, moving)
         position = self.actuator.copy()
         if self.object is not None:
             # The joint stops at contact plus the object's share of the indentation: δ = f / k, Δq = δ / J.
-            lever = hm.lever_m(self.object.contact_theta)
+            lever = self.spec.lever_m(self.object.contact_theta)
             share = np.where(lever > 0, force / (self.object.stiffness_n_per_m * np.maximum(lever, 1e-9)), 0.0)
             blocked = force > 0
-            position = np.where(blocked, self.object.contact_theta - share, position)
+            position = np.where(blocked, self.object.contact_theta + self.direction * share, position)
         status = []
-        for i in range(hm.N_JOINTS):
+        for i in range(self.n):
             if not self.commanded:
                 status.append("idle")
             elif self.stopped[i] or (force[i] > 0 and not moving[i]):
@@ -396,49 +416,37 @@ class HandSim:
         grip = 0.0
         if self.object is not None and self.object.engaged.any() and (force > 0).any():
             grip = float(force[self.object.engaged].mean())
-        return HandState(stamp_s=self.t if stamp_s is None else stamp_s, position_rad=position,
-                         target_rad=self.reference.copy(), force_n=force, current_a=current,
-                         finger_status=status, goal_id=self.goal_id, goal_status=self.goal_status,
-                         grip_force_n=grip, synergy=self._synergy(), fault=self.fault)
+        return HandState(stamp_s=self.t if stamp_s is None else stamp_s, joint_names=self.spec.joint_names,
+                         position_rad=position, target_rad=self.reference.copy(), force_n=force, current_a=current,
+                         finger_status=status, goal_id=self.tracker.goal_id, goal_status=self.tracker.status,
+                         grip_force_n=grip, synergy=self.tracker.synergy(self.t), fault=self.fault)
 
     # ---- helpers --------------------------------------------------------------------------------
-    def _synergy(self) -> np.ndarray | None:
-        if self.goal is None or self.goal_synergy is None:
-            return None
-        ts = self.goal.t_s
-        tau = min(self.t if self.goal_status == "active" else self.goal_end_t, self.goal_t0 + ts[-1]) - self.goal_t0
-        return np.array([np.interp(tau, ts, col) for col in self.goal_synergy.T])
-
-    def _end_goal(self, status: str) -> None:
-        if self.goal is not None and self.goal_status == "active":
-            self.goal_status = status
-            self.goal_end_t = self.t
-
     def _set_speed(self, speed: float) -> None:
         """Set the speed share and the limits derived per step (max travel, stop force)."""
         self.speed = speed
-        self.max_step = hm.MAX_SPEED_RAD_S * speed * self.step_s
-        self.f_stop = np.minimum(self.force_limit, hm.force_from_current(self.current_limit, True))
+        self.max_step = self.spec.max_speed_rad_s * speed * self.step_s
+        self.f_stop = np.minimum(self.force_limit, self.spec.force_from_current(self.current_limit, True))
 
     def _set_object(self, obj: ContactObject) -> None:
         self.object = obj
-        self.gain = obj.gain_n_per_rad(self.compliance)
-
+        self.gain = obj.gain_n_per_rad(self.compliance, self.spec)
 
 
 class SimHand:
     """The ``hand`` backend ``sim``: a ``HandSim`` stepped in its own thread on the cell's clock.
 
-    Parameters (cell ``hand.params``): ``watchdog_s`` (0.2, wall seconds), ``step_s`` (0.001, sim
-    seconds per substep), ``tau_s``, ``safety_force_n``, ``force_noise_n`` (0), ``seed`` (0),
-    ``poll_s`` (0.002, wall seconds between the thread's wake-ups).
+    Parameters (cell ``hand.params``): ``spec`` (the published hand to simulate, default
+    ``inspire``), ``watchdog_s`` (0.2, wall seconds), ``step_s`` (0.001, sim seconds per substep),
+    ``tau_s``, ``safety_force_n``, ``squeeze_speed``, ``force_noise_n`` (0), ``seed`` (0),
+    ``compliance_rad_per_nm``, ``poll_s`` (0.002, wall seconds between the thread's wake-ups).
+    ``watchdog_clock`` (a function returning seconds, default ``time.monotonic``) is for tests.
     """
 
-    joint_names = hm.JOINT_NAMES
-
     def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, watchdog_s: float = 0.2,
-                 poll_s: float = 0.002, **params: Any) -> None:
-        known = {"step_s", "tau_s", "safety_force_n", "squeeze_speed", "force_noise_n", "seed",
+                 poll_s: float = 0.002, watchdog_clock: Callable[[], float] = time.monotonic,
+                 **params: Any) -> None:
+        known = {"spec", "step_s", "tau_s", "safety_force_n", "squeeze_speed", "force_noise_n", "seed",
                  "compliance_rad_per_nm"}
         unknown = sorted(set(params) - known)
         if unknown:
@@ -447,15 +455,16 @@ class SimHand:
         if not (isinstance(watchdog_s, int | float) and watchdog_s > 0):
             raise UserInputError(f"hand sim: watchdog_s must be a number of seconds > 0, got {watchdog_s!r}")
         try:
-            self.sim = HandSim(**params)
+            self.sim = HandSim(watchdog_s=watchdog_s, watchdog_clock=watchdog_clock, **params)
         except (TypeError, ValueError) as exc:
             raise UserInputError(str(exc)) from None
+        self.spec = self.sim.spec
+        self.joint_names = self.spec.joint_names
         self.clock: Clock = clock or WallClock()
         self.watchdog_s = float(watchdog_s)
         self.poll_s = float(poll_s)
         self._lock = threading.Lock()
         self._loop = LoopThread(self._run, "ksyn-sim-hand")
-        self._last_feed = time.monotonic()
         self._t_origin = 0.0
 
     # ---- lifecycle ------------------------------------------------------------------------------
@@ -464,7 +473,7 @@ class SimHand:
         if self._loop.started:
             return
         self._t_origin = self.clock.now() - self.sim.t
-        self._last_feed = time.monotonic()
+        self.sim.tracker.feed()
         self._loop.start()
 
     def disconnect(self) -> None:
@@ -477,13 +486,11 @@ class SimHand:
     def follow(self, goal: HandGoal) -> None:
         with self._lock:
             self._catch_up()
-            self._last_feed = time.monotonic()
             self.sim.follow(goal)
 
     def command(self, cmd: HandCommand) -> None:
         with self._lock:
             self._catch_up()
-            self._last_feed = time.monotonic()
             self.sim.command(cmd)
 
     def stop(self) -> None:
@@ -506,9 +513,7 @@ class SimHand:
         target = self.clock.now() - self._t_origin
         limit = self.sim.t + MAX_CATCH_UP_STEPS * self.sim.step_s
         self.sim.advance_to(min(target, limit))
-        active = self.sim.goal_status == "active" or self.sim.moving()
-        if active and time.monotonic() - self._last_feed > self.watchdog_s:
-            self.sim.hold("watchdog", fault=f"no goal, command or heartbeat for {self.watchdog_s:g} s: holding")
+        self.sim.check_watchdog()
         return target <= limit
 
     def _run(self) -> None:

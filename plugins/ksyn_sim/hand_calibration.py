@@ -7,7 +7,7 @@ during manipulation to about 3.57 N (bulb, rotation through e_m1 −0.19 → −
 its current threshold and the rise from Eq. 4 (soft synergies: the plan's Δq_ref = E Δe about the
 grasp, turned into fingertip force through C_h, the contact lever and the object's stiffness).
 
-What is tuned, and how: with C_h fixed (``hand_model.C_H_RAD_PER_NM``), the contact stiffness of
+What is tuned, and how: with C_h fixed (the INSPIRE spec's ``compliance_rad_per_nm``), the contact stiffness of
 each task object is the one free number per band; ``fit_task_stiffness`` solves for it (bisection)
 so that the static Eq. 4 prediction ``predicted_rise_n`` hits the paper's rise on the synergy
 matrix of the trained model (``calibration_synergies``). The results are stored in
@@ -23,8 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ksyn_runtime import hand_model as hm
-from ksyn_sim.hand import ContactObject
+from ksyn_sim.hand import DEFAULT_SPEC, ContactObject, resolve_spec
 
 
 @dataclass(frozen=True)
@@ -57,7 +56,8 @@ def calibration_synergies() -> np.ndarray:
     """
     from ksyn_sim.provide import default_synergy_model
 
-    return hm.closing_oriented(np.asarray(default_synergy_model().subspace.E, float))
+    spec = resolve_spec(DEFAULT_SPEC)
+    return spec.closing_oriented(np.asarray(default_synergy_model(hand=spec.name).subspace.E, float))
 
 
 def predicted_rise_n(E: np.ndarray, task: PaperTask, stiffness_n_per_m: float | None = None,
@@ -66,13 +66,14 @@ def predicted_rise_n(E: np.ndarray, task: PaperTask, stiffness_n_per_m: float | 
 
     Each engaged digit presses by its share of −E Δe (closing only) times its contact gain.
     """
-    obj = ContactObject.from_goal(task.label, None)
+    spec = resolve_spec(DEFAULT_SPEC)
+    obj = ContactObject.from_goal(task.label, None, spec)
     assert obj is not None
     if stiffness_n_per_m is not None:
         obj.stiffness_n_per_m = float(stiffness_n_per_m)
-    c_h = hm.C_H_RAD_PER_NM if compliance_rad_per_nm is None else np.asarray(compliance_rad_per_nm, float)
+    c_h = spec.compliance_rad_per_nm if compliance_rad_per_nm is None else np.asarray(compliance_rad_per_nm, float)
     press = np.maximum(-(np.asarray(E, float) @ task.delta_e), 0.0)
-    gain = obj.gain_n_per_rad(c_h)
+    gain = obj.gain_n_per_rad(c_h, spec)
     return float(np.mean((gain * press)[obj.engaged]))
 
 

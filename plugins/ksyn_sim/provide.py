@@ -9,8 +9,8 @@ simulated data behind its back (`simulated`). Its owner trains one (`ksyn train 
 
 - perception: the recognition SVM trained on rendered instances of the 24 training objects
   (`ksyn_sim.recognition`), cached;
-- synergy: the kernelized synergy model of the INSPIRE hand trained on simulated demonstrations
-  of the 24 training objects (`ksyn_sim.demos`: a simulator, not human data), cached under
+- synergy: the kernelized synergy model of any published hand (`ksyn_hands`) trained on simulated
+  demonstrations of the 24 training objects made for its spec (`ksyn_sim.demos`: a simulator, not human data), cached under
   `ksyn_runtime.paths.cache_dir()` and keyed by every training setting and the code that makes it,
   so `ksyn run` works on a fresh machine without a manual training step.
 """
@@ -26,8 +26,6 @@ from ksyn_runtime.synergy.training import DEFAULT_SETTINGS, TrainingSettings
 
 #: The backend kinds whose sim backend makes a cell "simulated".
 SIM_KINDS = ("sensor", "hand", "arm")
-#: Hands the simulated demonstrator knows (`ksyn_sim.demos`).
-DEMO_HANDS = ("inspire",)
 #: The simulated demonstrations of the default synergy model.
 DEMO_SEED = 0
 DEMOS_PER_OBJECT = 5
@@ -36,7 +34,7 @@ DEMOS_PER_OBJECT = 5
 SYNERGY_SOURCES: tuple[str, ...] = (
     "ksyn_runtime.synergy.training", "ksyn_runtime.synergy.model", "ksyn_runtime.synergy.kmp",
     "ksyn_runtime.synergy.gmr", "ksyn_runtime.synergy.subspace", "ksyn_runtime.synergy.mapping",
-    "ksyn_runtime.hand_model", "ksyn_runtime.objects", "ksyn_sim.demos", "ksyn_sim.provide",
+    "ksyn_runtime.hands.spec", "ksyn_runtime.objects", "ksyn_sim.demos", "ksyn_sim.provide",
 )
 
 Progress = Callable[[str], None]
@@ -62,7 +60,7 @@ def default_model(kind: str, hand: str | None, cell: dict[str, Any] | None, prog
         from ksyn_sim.recognition import ensure_default_model
 
         return ensure_default_model(progress)
-    if kind == "synergy" and hand in DEMO_HANDS:
+    if kind == "synergy" and published(hand):
         return default_synergy_model(progress, hand=hand)
     return None
 
@@ -73,10 +71,10 @@ def training_data(kind: str, hand: str | None, cell: dict[str, Any] | None, opti
         return None
     objects = options.get("objects")
     progress = options.get("progress")
-    if kind == "synergy" and hand in DEMO_HANDS:
+    if kind == "synergy" and published(hand):
         return demos(objects if objects is not None else TRAINING_OBJECTS,
                      per_object=int(options.get("per_object", DEMOS_PER_OBJECT)),
-                     seed=int(options.get("seed", DEMO_SEED)), progress=progress)
+                     seed=int(options.get("seed", DEMO_SEED)), progress=progress, hand=hand)
     if kind == "perception":
         from ksyn_sim.recognition import make_dataset
 
@@ -87,12 +85,19 @@ def training_data(kind: str, hand: str | None, cell: dict[str, Any] | None, opti
     return None
 
 
+def published(hand: str | None) -> bool:
+    """True when `hand` names a hand some plugin publishes (the simulated demonstrator works from its spec)."""
+    from ksyn_runtime.registry import default_registry
+
+    return isinstance(hand, str) and hand in default_registry().hands()
+
+
 def demos(objects: Sequence[str] = TRAINING_OBJECTS, *, per_object: int = DEMOS_PER_OBJECT, seed: int = DEMO_SEED,
-          progress: Progress | None = None) -> list:
-    """Simulated demonstrations (`ksyn_sim.demos`) of `objects`."""
+          progress: Progress | None = None, hand: str = "inspire") -> list:
+    """Simulated demonstrations (`ksyn_sim.demos`) of `objects` by the published hand `hand`."""
     from ksyn_sim.demos import generate_demos
 
-    return generate_demos(objects, per_object=per_object, seed=seed, progress=progress)
+    return generate_demos(objects, per_object=per_object, seed=seed, progress=progress, spec=hand)
 
 
 def default_synergy_model(progress: Progress | None = None, settings: TrainingSettings = DEFAULT_SETTINGS, *,
@@ -108,17 +113,21 @@ def default_synergy_model(progress: Progress | None = None, settings: TrainingSe
     from ksyn_runtime.paths import cache_dir, cache_key
     from ksyn_runtime.synergy.model import SynergyModel
     from ksyn_runtime.synergy.training import train_model
+    from ksyn_sim.hand import resolve_spec
 
-    key_settings = {**asdict(settings), "demo_seed": seed, "demos_per_object": per_object}
+    spec = resolve_spec(hand)
+    key_settings = {**asdict(settings), "demo_seed": seed, "demos_per_object": per_object,
+                    "hand_spec": spec.to_json()}
     path = cache_dir() / f"{cache_key(f'synergy-model-{hand}', key_settings, SYNERGY_SOURCES)}.npz"
     if path.exists():
         try:
-            return SynergyModel.load(path, hand=hand)
+            return SynergyModel.load(path, hand=hand, joint_names=spec.joint_names)
         except ModelFileError as exc:
             if progress is not None:
                 progress(f"cached model unreadable ({exc}); rebuilding")
     if progress is not None:
         progress(f"building the default synergy model (cached at {path})")
-    model = train_model(demos(TRAINING_OBJECTS, per_object=per_object, seed=seed, progress=progress), settings)
+    model = train_model(demos(TRAINING_OBJECTS, per_object=per_object, seed=seed, progress=progress, hand=hand),
+                        settings, spec)
     model.save(path)
     return model

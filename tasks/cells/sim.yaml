@@ -20,6 +20,7 @@ synergy:
   plugin: kernelized
 hand:
   plugin: sim
+  params: {spec: inspire}              # any hand a plugin publishes (ksyn plugins lists them)
   rate_hz: 100                         # hand/state publish rate, >= 50
 arm:
   plugin: sim
