@@ -11,6 +11,7 @@ import bus_fakes
 import numpy as np
 import pytest
 import zenoh
+from ksyn_inspire.spec import SPEC as hm
 
 from ksyn_runtime import codec
 from ksyn_runtime.bus import RemoteError, key, open_cell, serve
@@ -92,13 +93,13 @@ def test_flow_detect_plan_follow_move_through_clients(registry):
         np.testing.assert_allclose(plan.mean[-1], [-0.18, 0.21])
         manip = cell.synergy.plan_manipulation({"end_point": [-0.05, 0.37], "primitive": "rotation"}).result()
         assert manip.primitive == "rotation"
-        ack = cell.hand.follow(HandGoal(goal_id="g1", t_s=plan.t, position_rad=plan.theta)).result()
+        ack = cell.hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="g1", t_s=plan.t, position_rad=plan.theta)).result()
         assert ack == {"ok": True, "goal_id": "g1"}
         state = wait_for(lambda: (s := cell.hand.state()) is not None and s.goal_id == "g1" and s)
         assert 0 <= cell.hand.state_age_s() < 5.0
         np.testing.assert_allclose(state.position_rad, plan.theta[-1])
         assert state.grip_force_n == pytest.approx(2.38)
-        cell.hand.command(HandCommand(mode="position", position_rad=np.full(6, 0.3)))
+        cell.hand.command(HandCommand(mode="position", joint_names=hm.joint_names, position_rad=np.full(6, 0.3)))
         wait_for(lambda: np.allclose(cell.hand.state().position_rad, 0.3))
         goal = ArmGoal(goal_id="a1", pose=Pose(position_m=np.array([0.4, 0.1, 0.3])))
         assert cell.arm.move(goal).result()["goal_id"] == "a1"
@@ -119,7 +120,7 @@ def test_remote_errors_and_timeouts_raise_bus_errors(registry):
         with pytest.raises(RemoteError, match="exploded on purpose") as err:
             cell.perception.detect("explode", timeout_s=2.0).result()
         assert err.value.remote_type == "RuntimeError"
-        bad = cell.hand.follow(HandGoal(goal_id="g", t_s=np.zeros(1), position_rad=np.full((1, 6), np.nan)))
+        bad = cell.hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="g", t_s=np.zeros(1), position_rad=np.full((1, 6), np.nan)))
         with pytest.raises(RemoteError, match="non-finite"):
             bad.result()
         assert cell.nodes["perception"].stats.errors == 1
@@ -158,7 +159,7 @@ def test_malformed_payloads_are_dropped_counted_and_the_nodes_keep_working(regis
         sub.undeclare()
         cell.hand.command(HandCommand(mode="open"))          # still serving after all that
         wait_for(lambda: "command:open" in bus_fakes.CREATED["hand"].calls)
-        assert cell.hand.follow(HandGoal(goal_id="ok", t_s=np.zeros(1), position_rad=np.zeros((1, 6)))).result()["ok"]
+        assert cell.hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="ok", t_s=np.zeros(1), position_rad=np.zeros((1, 6)))).result()["ok"]
 
 
 def test_hand_node_never_feeds_the_watchdog_itself_and_stop_calls_stop(registry):
@@ -197,7 +198,7 @@ def test_remote_kind_served_by_another_session_is_used_and_a_missing_one_is_name
         cfg = parse_cell(bus_fakes.fake_cell_yaml(), ["hand.remote=true"])
         with open_cell(cfg, registry=registry, connect=f"tcp/127.0.0.1:{port}") as cell:
             assert cell.remote == ["hand"] and "hand" not in cell.local
-            ack = cell.hand.follow(HandGoal(goal_id="r1", t_s=np.zeros(1), position_rad=np.full((1, 6), 0.4))).result()
+            ack = cell.hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="r1", t_s=np.zeros(1), position_rad=np.full((1, 6), 0.4))).result()
             assert ack["goal_id"] == "r1"
             wait_for(lambda: (s := cell.hand.state()) is not None and s.goal_id == "r1")
             assert remote_hand.calls[-1] == "follow:r1"

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from ksyn_inspire.spec import SPEC as hm
 
 from ksyn_runtime import codec
 from ksyn_runtime.messages import (
@@ -86,15 +87,15 @@ def messages(draw):
     k = draw(st.integers(1, 8))
     traj = SynergyTrajectory(t=np.linspace(0, 1, k), mean=np.zeros((k, 2)), cov=np.ones((k, 2, 2)),
                              E=np.ones((6, 2)), theta0=draw(vec), theta=np.zeros((k, 6)), primitive="tripod")
-    state = HandState(stamp_s=1.5, position_rad=draw(vec), target_rad=draw(vec), force_n=draw(vec),
+    state = HandState(joint_names=hm.joint_names, stamp_s=1.5, position_rad=draw(vec), target_rad=draw(vec), force_n=draw(vec),
                       current_a=draw(vec), finger_status=["idle", "moving", "reached", "contact", "fault", "idle"],
                       goal_status="active", grip_force_n=draw(st.floats(0, 20)), synergy=np.array([-0.18, 0.21]))
     pose = Pose(position_m=draw(hnp.arrays(np.float64, 3)), orientation=np.array([1.0, 0, 0, 0]))
     return draw(st.sampled_from([
         cloud, det, DetectResult(detections=[det, det], plane=np.array([0, 0, 1.0, -0.5]), timing_ms={"a": 1.0}),
-        traj, HandGoal(goal_id="g", t_s=traj.t, position_rad=traj.theta, force_limit_n=np.full(6, 5.0),
+        traj, HandGoal(joint_names=hm.joint_names, goal_id="g", t_s=traj.t, position_rad=traj.theta, force_limit_n=np.full(6, 5.0),
                        stop_on_contact=True, object_extent_m=np.ones(3)),
-        HandCommand(mode="position", position_rad=draw(vec), speed=0.5), state, pose,
+        HandCommand(mode="position", joint_names=hm.joint_names, position_rad=draw(vec), speed=0.5), state, pose,
         ArmGoal(goal_id="a", pose=pose), ArmState(stamp_s=2.0, pose=pose, goal_status="done"),
         {"op": "grasp", "request": {"label": "bulb", "extent_m": np.ones(3), "via": [{"t": 0.5, "e": [0.1]}]}},
     ]))
@@ -137,7 +138,7 @@ def test_unencodable_values_raise_codec_error(bad):
 
 
 def _good() -> bytes:
-    return codec.encode(HandState(stamp_s=1.0, position_rad=np.zeros(6), target_rad=np.zeros(6), force_n=np.zeros(6),
+    return codec.encode(HandState(joint_names=hm.joint_names, stamp_s=1.0, position_rad=np.zeros(6), target_rad=np.zeros(6), force_n=np.zeros(6),
                                   current_a=np.zeros(6), finger_status=["idle"] * 6))
 
 

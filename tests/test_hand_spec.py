@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from ksyn_inspire import spec as ins
 from ksyn_inspire.spec import SPEC as hm
+
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hands.spec import HandSpec, cell_hand_name
 from ksyn_runtime.registry import get_plugin_manager

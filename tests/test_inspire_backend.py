@@ -11,8 +11,8 @@ from ksyn_inspire import protocol as p
 from ksyn_inspire.backend import InspireHand
 from ksyn_inspire.emulator import EmulatorConfig, RH56Emulator
 from ksyn_inspire.registers import ERROR_OVER_TEMPERATURE
+from ksyn_inspire.spec import SPEC as hm
 
-from ksyn_runtime import hand_model as hm
 from ksyn_runtime.errors import HardwareError, UserInputError
 from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 from ksyn_runtime.registry import get_plugin_manager
@@ -42,10 +42,10 @@ def wait_for(hand: InspireHand, pred: Callable[[HandState], bool], timeout_s: fl
 def close_goal(goal_id: str, duration_s: float = 0.8, fingers: tuple[int, ...] = (0, 1, 2, 3, 4),
                **kw) -> HandGoal:
     """Open -> closed on ``fingers`` over ``duration_s``; the other joints stay open."""
-    end = hm.OPEN_POSTURE_RAD.copy()
-    end[list(fingers)] = hm.LOWER_RAD[list(fingers)]
-    return HandGoal(goal_id=goal_id, t_s=np.array([0.0, duration_s]),
-                    position_rad=np.stack([hm.OPEN_POSTURE_RAD, end]), **kw)
+    end = hm.open_posture_rad.copy()
+    end[list(fingers)] = hm.lower_rad[list(fingers)]
+    return HandGoal(joint_names=hm.joint_names, goal_id=goal_id, t_s=np.array([0.0, duration_s]),
+                    position_rad=np.stack([hm.open_posture_rad, end]), **kw)
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ def test_connect_sets_speed_and_force_threshold(hand: InspireHand, emu: RH56Emul
     assert snap["SPEED_SET"] == [1000] * 6
     assert snap["FORCE_SET"] == [816] * 6
     state = hand.state()
-    np.testing.assert_allclose(state.position_rad, hm.OPEN_POSTURE_RAD)
+    np.testing.assert_allclose(state.position_rad, hm.open_posture_rad)
     assert state.finger_status == ["idle"] * 6
 
 
@@ -107,7 +107,7 @@ def test_follow_stops_index_on_force_threshold(hand: InspireHand, emu: RH56Emula
     # index stopped past contact where 3 g/unit reach 204 g: 600 - 68 = 532
     assert abs(int(p.angle_from_rad(state.position_rad)[INDEX]) - 532) <= 2
     assert 1.8 < state.force_n[INDEX] < 2.2
-    np.testing.assert_allclose(state.position_rad[[0, 1, 2, 4]], hm.LOWER_RAD[[0, 1, 2, 4]], atol=0.01)
+    np.testing.assert_allclose(state.position_rad[[0, 1, 2, 4]], hm.lower_rad[[0, 1, 2, 4]], atol=0.01)
     assert state.grip_force_n == pytest.approx(state.force_n[INDEX])
     assert state.fault == ""
 
@@ -151,38 +151,49 @@ def test_current_stop_while_tracking_a_slow_reference(hand: InspireHand, emu: RH
     assert emu.snapshot()["STATUS"][INDEX] != 3
 
 
-def test_watchdog_holds_posture(hand: InspireHand, emu: RH56Emulator) -> None:
-    """A slow goal without heartbeats: after 0.2 s the hand holds where it is, goal 'watchdog'."""
-    hand.follow(close_goal("slow", duration_s=3.0, fingers=(0,)))
-    state = wait_for(hand, lambda s: s.goal_status != "active", timeout_s=2.0, heartbeat=False)
-    assert state.goal_status == "watchdog"
-    assert "no goal, command or heartbeat" in state.fault
-    time.sleep(0.1)
-    a = emu.snapshot()
-    time.sleep(0.15)
-    b = emu.snapshot()
-    assert a["ANGLE_ACT"][0] == b["ANGLE_ACT"][0] == b["ANGLE_SET"][0]
-    assert 500 < b["ANGLE_ACT"][0] < 1000                 # stopped part way, not at the goal's end
+def test_watchdog_holds_posture_and_the_next_goal_is_accepted(emu: RH56Emulator) -> None:
+    """A slow goal and a commander gone silent (on the injected watchdog clock): the hand holds where
+    it is, goal 'watchdog'; the next goal is accepted, since a watchdog hold is not a latched fault."""
+    wall = [0.0]
+    hand = InspireHand(port=emu.port, fault_retry_s=0.05, timeout_s=TIMEOUT_S, watchdog_clock=lambda: wall[0])
+    hand.connect()
+    try:
+        hand.follow(close_goal("slow", duration_s=3.0, fingers=(0,)))
+        wait_for(hand, lambda s: s.position_rad[0] < hm.open_posture_rad[0] - 0.2, heartbeat=False)
+        assert hand.state().goal_status == "active"           # no watchdog time has passed yet
+        wall[0] = 0.25                                         # more than watchdog_s = 0.2 without a feed
+        state = wait_for(hand, lambda s: s.goal_status != "active", heartbeat=False)
+        assert state.goal_status == "watchdog"
+        assert "no goal, command or heartbeat" in state.fault
+        held = wait_for(hand, lambda s: emu.snapshot()["ANGLE_ACT"][0] == emu.snapshot()["ANGLE_SET"][0],
+                        heartbeat=False)
+        assert 500 < int(p.angle_from_rad(held.position_rad)[0]) < 1000   # stopped part way, not at the end
+        hand.follow(close_goal("after", duration_s=0.3, fingers=(1,)))
+        again = wait_for(hand, lambda s: s.goal_id == "after" and s.goal_status != "active", heartbeat=False)
+    finally:
+        hand.disconnect()
+    assert again.goal_status == "done" and again.fault == ""
+    assert again.position_rad[1] == pytest.approx(hm.lower_rad[1], abs=0.02)
 
 
 def test_commands_position_open_hold(hand: InspireHand, emu: RH56Emulator) -> None:
     """position moves at the given speed, hold freezes, open returns to the upper limits."""
-    target = hm.OPEN_POSTURE_RAD.copy()
+    target = hm.open_posture_rad.copy()
     target[INDEX] = p.rad_from_angle([0, 0, 0, 800, 0, 0])[INDEX]
-    hand.command(HandCommand(mode="position", position_rad=target, speed=0.5))
+    hand.command(HandCommand(mode="position", joint_names=hm.joint_names, position_rad=target, speed=0.5))
     state = wait_for(hand, lambda s: s.finger_status[INDEX] == "reached")
     assert int(p.angle_from_rad(state.position_rad)[INDEX]) == 800
     assert emu.snapshot()["SPEED_SET"] == [500] * 6
     hand.command(HandCommand(mode="hold"))
     assert emu.snapshot()["ANGLE_ACT"][INDEX] == 800
     hand.command(HandCommand(mode="open"))
-    state = wait_for(hand, lambda s: s.position_rad[INDEX] == hm.OPEN_POSTURE_RAD[INDEX])
-    np.testing.assert_allclose(state.position_rad, hm.OPEN_POSTURE_RAD, atol=1e-9)
-    assert state.target_rad[INDEX] == hm.OPEN_POSTURE_RAD[INDEX]
+    state = wait_for(hand, lambda s: s.position_rad[INDEX] == hm.open_posture_rad[INDEX])
+    np.testing.assert_allclose(state.position_rad, hm.open_posture_rad, atol=1e-9)
+    assert state.target_rad[INDEX] == hm.open_posture_rad[INDEX]
     with pytest.raises(ValueError, match="unknown mode"):
         hand.command(HandCommand(mode="wave"))
     with pytest.raises(ValueError, match="position_rad"):
-        hand.follow(HandGoal(goal_id="bad", t_s=np.array([0.0]), position_rad=np.zeros((1, 5))))
+        hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="bad", t_s=np.array([0.0]), position_rad=np.zeros((1, 5))))
 
 
 def test_link_fault_aborts_and_reports(hand: InspireHand, emu: RH56Emulator) -> None:

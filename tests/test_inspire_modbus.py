@@ -16,8 +16,8 @@ from ksyn_inspire.backend import InspireHand
 from ksyn_inspire.driver import BadReplyError, InspireDriver
 from ksyn_inspire.emulator import EmulatorConfig, RH56Emulator
 from ksyn_inspire.registers import ERROR_OVER_CURRENT
+from ksyn_inspire.spec import SPEC as hm
 
-from ksyn_runtime import hand_model as hm
 from ksyn_runtime.cli import main
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import HandCommand, HandGoal
@@ -130,9 +130,9 @@ def test_backend_over_modbus_stops_on_contact() -> None:
         hand = InspireHand(port=e.port, protocol="modbus", timeout_s=0.3)
         hand.connect()
         try:
-            end = hm.OPEN_POSTURE_RAD.copy()
-            end[3] = hm.LOWER_RAD[3]
-            hand.follow(HandGoal(goal_id="m", t_s=np.array([0.0, 0.8]), position_rad=np.stack([hm.OPEN_POSTURE_RAD, end]),
+            end = hm.open_posture_rad.copy()
+            end[3] = hm.lower_rad[3]
+            hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="m", t_s=np.array([0.0, 0.8]), position_rad=np.stack([hm.open_posture_rad, end]),
                                  force_limit_n=np.full(6, 2.0)))
             deadline = time.monotonic() + 5.0
             while hand.state().goal_status == "active" and time.monotonic() < deadline:

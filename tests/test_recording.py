@@ -20,6 +20,7 @@ import pytest
 from foxglove_rules import foxglove_accepts, validate
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ksyn_inspire.spec import SPEC as hm
 from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
@@ -76,7 +77,7 @@ def run_log(tmp_path_factory) -> Path:
                                               lambda s: live.append((s.payload.to_bytes(), str(s.encoding))))
         cell.perception.detect("bulb", timeout_s=3.0).result()
         plan = cell.synergy.plan_grasp({"end_point": [-0.18, 0.21]}).result()
-        cell.hand.follow(HandGoal(goal_id="g1", t_s=plan.t, position_rad=plan.theta)).result()
+        cell.hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="g1", t_s=plan.t, position_rad=plan.theta)).result()
         cell.hand.command(HandCommand(mode="heartbeat"))
         for tick in range(3):
             cell.publish_tree({"tick": tick, "root": {"name": "mount_bulb", "status": "RUNNING"}})
@@ -186,7 +187,7 @@ def test_bus_samples_come_back_byte_for_byte(run_log):
 
 def _hand_state(i: int) -> HandState:
     q = np.linspace(0, 1, 6) * i * 1e-3
-    return HandState(stamp_s=i * 1e-3 + 1 / 3, position_rad=q, target_rad=q + 0.1, force_n=np.full(6, np.nan),
+    return HandState(joint_names=hm.joint_names, stamp_s=i * 1e-3 + 1 / 3, position_rad=q, target_rad=q + 0.1, force_n=np.full(6, np.nan),
                      current_a=np.array([0.1, np.inf, -np.inf, 0.0, 1e-300, 2.5]),
                      finger_status=["moving"] * 6, grip_force_n=float(i) / 7, synergy=np.array([0.1, -0.2], np.float32))
 
@@ -458,14 +459,14 @@ SHARED_URDF = Path(__file__).resolve().parents[1].parent / "shared" / "models" /
 
 def test_the_hand_is_drawn_from_its_urdf_and_closes_with_the_joints(tmp_path):
     """/robot_description once, hand link transforms on /tf that follow the joint angles."""
-    from ksyn_runtime import hand_model as hm
+    from ksyn_inspire.spec import SPEC as hm
 
     if not SHARED_URDF.is_dir():
         pytest.skip(f"{SHARED_URDF} is absent (a fresh clone has no ../shared)")
     cell = parse_cell(bus_fakes.fake_cell_yaml().replace("hand: {plugin: fake", "hand: {plugin: sim"))
     rec = Recorder(tmp_path / "h.mcap", cell)
-    for i, q in enumerate((hm.OPEN_POSTURE_RAD, hm.LOWER_RAD)):
-        st_ = HandState(stamp_s=float(i), position_rad=np.array(q, float), target_rad=np.array(q, float),
+    for i, q in enumerate((hm.open_posture_rad, hm.lower_rad)):
+        st_ = HandState(joint_names=hm.joint_names, stamp_s=float(i), position_rad=np.array(q, float), target_rad=np.array(q, float),
                         force_n=np.zeros(6), current_a=np.zeros(6), finger_status=["idle"] * 6)
         rec.record("ksyn/t/hand/state", codec.encode(st_), t_ns=1_000_000_000 * (i + 1))
     rec.close()
@@ -495,7 +496,7 @@ CHILD = textwrap.dedent("""
     rec = Recorder({path!r}, parse_cell(bus_fakes.fake_cell_yaml()), metadata={{"ksyn.run": {{"task": "killed"}}}})
     rec.start()
     def state(i):
-        return codec.encode(HandState(stamp_s=i * 1e-3, position_rad=np.full(6, i * 1e-3), target_rad=np.zeros(6),
+        return codec.encode(HandState(joint_names=tuple("abcdef"), stamp_s=i * 1e-3, position_rad=np.full(6, i * 1e-3), target_rad=np.zeros(6),
                                       force_n=np.zeros(6), current_a=np.zeros(6), finger_status=["moving"] * 6,
                                       grip_force_n=float(i)))
     n = 0

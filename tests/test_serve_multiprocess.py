@@ -105,7 +105,7 @@ def test_two_served_fake_backends_answer_through_a_router(fake_cell_file):
             result = cell.perception.detect("bulb", timeout_s=10.0).result()   # our clouds, their perception
             assert result.detections[0].label == "bulb" and result.detections[0].n_points == 4
             plan = cell.synergy.plan_grasp({"end_point": [-0.18, 0.21]}).result()
-            assert cell.hand.follow(HandGoal(goal_id="mp1", t_s=plan.t, position_rad=plan.theta)).result()["ok"]
+            assert cell.hand.follow(HandGoal(joint_names=plan.joint_names, goal_id="mp1", t_s=plan.t, position_rad=plan.theta)).result()["ok"]
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline:
                 state = cell.hand.state()
@@ -152,7 +152,7 @@ def test_mount_bulb_detect_and_grasp_with_hand_and_perception_in_two_ksyn_serve_
             request = {"primitive": "tripod", "label": det.label, "extent_m": det.extent_base,
                        "centroid_base": det.centroid_base}
             plan = cell.synergy.plan_grasp(request, timeout_s=60.0).result()
-            goal = HandGoal(goal_id="bulb-grasp", t_s=plan.t, position_rad=plan.theta, stop_on_contact=True,
+            goal = HandGoal(joint_names=plan.joint_names, goal_id="bulb-grasp", t_s=plan.t, position_rad=plan.theta, stop_on_contact=True,
                             object_label=det.label, object_extent_m=det.extent_base)
             assert cell.hand.follow(goal).result()["ok"]
             deadline = time.monotonic() + 60
@@ -186,11 +186,11 @@ from ksyn_runtime.bus.clients import HandClient
 from ksyn_runtime.messages import HandCommand, HandGoal
 session = acquire_session({}, connect=sys.argv[1])
 hand = HandClient(session, "sim")
-from ksyn_runtime import hand_model as hm
+from ksyn_inspire.spec import SPEC as hm
 t = np.linspace(0.0, 8.0, 81)
-mid = (hm.LOWER_RAD + hm.UPPER_RAD) / 2                  # a slow 8 s close from open to half way
-closing = hm.OPEN_POSTURE_RAD + np.outer(t / t[-1], mid - hm.OPEN_POSTURE_RAD)
-assert hand.follow(HandGoal(goal_id="long", t_s=t, position_rad=closing)).result()["ok"]
+mid = (hm.lower_rad + hm.upper_rad) / 2                  # a slow 8 s close from open to half way
+closing = hm.open_posture_rad + np.outer(t / t[-1], mid - hm.open_posture_rad)
+assert hand.follow(HandGoal(joint_names=hm.joint_names, goal_id="long", t_s=t, position_rad=closing)).result()["ok"]
 print("FOLLOWING", flush=True)
 while True:
     hand.command(HandCommand(mode="heartbeat"))
@@ -244,12 +244,12 @@ def test_served_sim_hand_holds_by_its_own_watchdog_when_the_runner_is_killed():
                 break
             time.sleep(0.02)
         assert state.goal_status == "watchdog", state
-        from ksyn_runtime import hand_model as hm
+        from ksyn_inspire.spec import SPEC as hm
 
         held = state.position_rad.copy()
-        mid = (hm.LOWER_RAD + hm.UPPER_RAD) / 2
+        mid = (hm.lower_rad + hm.upper_rad) / 2
         assert np.all(held > mid + 0.05)                    # stopped well before the goal's end ...
-        assert np.all(held[:4] < hm.OPEN_POSTURE_RAD[:4] - 0.01)   # ... after the fingers had moved
+        assert np.all(held[:4] < hm.open_posture_rad[:4] - 0.01)   # ... after the fingers had moved
         later = _hand_time_passes(watcher, 0.5, time.monotonic() + 20)
         np.testing.assert_allclose(later.position_rad, held, atol=0.02)   # and stays there
         watcher.close()

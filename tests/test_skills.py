@@ -7,10 +7,10 @@ from typing import Any
 import numpy as np
 import py_trees
 import pytest
+from ksyn_inspire.spec import SPEC as hm
 from py_trees.common import Status
 
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.messages import INSPIRE_JOINTS
 from ksyn_runtime.skills import SKILLS
 from ksyn_runtime.skills.base import HEARTBEAT_PERIOD_S
 from ksyn_runtime.testing import E_FAKE, FakeCell, fake_detection
@@ -268,7 +268,7 @@ def test_manipulate_validation_of_band_and_times_and_groups():
                     "via-point times must increase, got [1.0, 0.5]",
                     "via-points must all have the same number of synergy values, got [1, 2]",
                     "finger(s) index in more than one priority group"]
-    assert set(INSPIRE_JOINTS) == set(SKILLS["manipulate"].PARAMETERS["priorities"].type.item.fields[0][1]
+    assert set(hm.joint_names) == set(SKILLS["manipulate"].PARAMETERS["priorities"].type.item.fields[0][1]
                                       .item.choices)
 
 

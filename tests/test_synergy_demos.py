@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ksyn_inspire.spec import SPEC as hm
 from ksyn_sim.demos import demonstrate, generate_demos, plan_for, write_demos
 
-from ksyn_runtime import hand_model as hm
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.objects import TEST_OBJECTS, TRAINING_OBJECTS, get_object
 from ksyn_runtime.synergy.demos import (
@@ -140,7 +140,7 @@ def test_grasp_ends_near_grasp_posture():
     ends = np.array([demonstrate("cup", "precision", rng).theta[-1] for _ in range(40)])
     width = get_object("cup").grasp_width_m
     target = hm.grasp_posture(width, "precision")
-    assert np.all(ends >= hm.LOWER_RAD - 1e-12) and np.all(ends <= hm.UPPER_RAD + 1e-12)
+    assert np.all(ends >= hm.lower_rad - 1e-12) and np.all(ends <= hm.upper_rad + 1e-12)
     engaged = hm.engaged_mask("precision")
     err = np.abs(ends.mean(axis=0) - target)[engaged]
     assert np.all(err < 0.1), err
@@ -173,7 +173,7 @@ def test_any_valid_demo_round_trips(n, seed, primitive):
     """Any demonstration inside the joint limits with increasing time survives format -> parse."""
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.001, 0.1, n))
-    theta = rng.uniform(hm.LOWER_RAD, hm.UPPER_RAD, (n, 6))
+    theta = rng.uniform(hm.lower_rad, hm.upper_rad, (n, 6))
     demo = Demonstration(t=t, theta=theta, object="cup", primitive=primitive,
                          grasp=None if primitive == "power" else "precision", meta={"note": "x"})
     back = parse_demo(format_demo(demo))

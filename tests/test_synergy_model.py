@@ -6,9 +6,10 @@ import zipfile
 
 import numpy as np
 import pytest
+from ksyn_inspire.spec import SPEC as hm
 
 from ksyn_runtime.errors import ModelFileError, UserInputError
-from ksyn_runtime.messages import INSPIRE_JOINTS, SynergyTrajectory
+from ksyn_runtime.messages import SynergyTrajectory
 from ksyn_runtime.synergy import GMR, Primitive, SynergyModel, SynergySubspace
 
 
@@ -17,7 +18,7 @@ def _model() -> SynergyModel:
     w = rng.uniform(0, 1, 200)
     closing = np.array([1.2, 1.1, 1.0, 0.9, 0.6, 0.3])
     Q = np.outer(w, closing) + np.outer(rng.normal(size=200), [0, 0, 0.3, 0.4, -0.3, 0.2]) * 0.3
-    sub = SynergySubspace.fit(Q + 0.01 * rng.normal(size=Q.shape), 2, joint_names=INSPIRE_JOINTS)
+    sub = SynergySubspace.fit(Q + 0.01 * rng.normal(size=Q.shape), 2, joint_names=hm.joint_names)
     t = np.linspace(0, 2, 80)
     e = np.c_[np.linspace(-0.5, 0.8, 80), 0.1 * np.sin(2 * t)]
     g = GMR.fit(np.tile(t, 4), np.tile(e, (4, 1)) + 0.02 * rng.normal(size=(320, 2)), 5)
@@ -42,7 +43,7 @@ def test_plan_grasp_with_end_point(model):
     assert tr.cov.shape == (tr.t.shape[0], 2, 2)
     np.testing.assert_allclose(tr.mean[-1], [0.3, -0.2], atol=1e-3)
     np.testing.assert_allclose(tr.theta, tr.mean @ tr.E.T + tr.theta0, atol=1e-12)
-    assert tr.joint_names == INSPIRE_JOINTS
+    assert tr.joint_names == hm.joint_names
 
 
 def test_plan_grasp_maps_size_to_end_point(model):
@@ -68,7 +69,7 @@ def test_priorities_fuse_finger_groups(model):
     press = {"joints": ["index", "middle"], "via_points": [{"t": 1.0, "theta": {"index": 0.9, "middle": 0.7}}]}
     hold = {"joints": ["little", "ring", "thumb_bend"],
             "via_points": [{"t": 1.0, "theta": {"little": 0.1, "ring": 0.1, "thumb_bend": 0.6}}]}
-    idx = [INSPIRE_JOINTS.index("index"), INSPIRE_JOINTS.index("middle")]
+    idx = [hm.joint_names.index("index"), hm.joint_names.index("middle")]
     errors = []
     for w in (1.0, 0.75, 0.5, 0.25):
         tr = model.plan_manipulation("rotation", priorities=[dict(press, weight=w), dict(hold, weight=1 - w)],
@@ -103,7 +104,7 @@ def test_planning_bad_input(model):
 
 def test_save_load_round_trip(model, tmp_path):
     path = model.save(tmp_path / "m.npz")
-    again = SynergyModel.load(path, hand="inspire", joint_names=INSPIRE_JOINTS)
+    again = SynergyModel.load(path, hand="inspire", joint_names=hm.joint_names)
     np.testing.assert_array_equal(again.E, model.E)
     np.testing.assert_array_equal(again.q0, model.q0)
     assert list(again.primitives) == list(model.primitives) and again.objects == ("lemon", "bulb")
@@ -135,7 +136,7 @@ def test_refusals(model, tmp_path):
     with pytest.raises(ModelFileError, match=r"good\.npz: model is for hand 'inspire', expected 'allegro'"):
         SynergyModel.load(good, hand="allegro")
     with pytest.raises(ModelFileError, match="joint order"):
-        SynergyModel.load(good, joint_names=INSPIRE_JOINTS[::-1])
+        SynergyModel.load(good, joint_names=hm.joint_names[::-1])
     allegro = _rewrite(good, tmp_path / "allegro.npz", meta={"hand": "allegro"})
     with pytest.raises(ModelFileError, match="model is for hand 'allegro', expected 'inspire'"):
         SynergyModel.load(allegro, hand="inspire")

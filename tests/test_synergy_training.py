@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ksyn_inspire.spec import SPEC as hm
 from ksyn_sim.demos import generate_demos
 
-from ksyn_runtime import hand_model as hm
 from ksyn_runtime.errors import DeviceNotConnectedError, ModelFileError, UserInputError
 from ksyn_runtime.synergy.backend import KernelizedSynergyBackend, width_from_extent
 from ksyn_runtime.synergy.demos import Demonstration
@@ -70,9 +70,9 @@ def _synthetic(width: float, k: int) -> Demonstration:
     """A grasp whose end posture is linear in width: θ_end = open − (0.2 − 2 w)·[1, 1, 1, 1, 0.4, 0.2]."""
     t = np.linspace(0, 1, 21)
     direction = np.array([1, 1, 1, 1, 0.4, 0.2])
-    end = hm.OPEN_POSTURE_RAD - (1.2 - 8 * width) * direction
+    end = hm.open_posture_rad - (1.2 - 8 * width) * direction
     s = t[:, None] ** 2
-    theta = hm.OPEN_POSTURE_RAD * (1 - s) + end * s
+    theta = hm.open_posture_rad * (1 - s) + end * s
     return Demonstration(t=t + 0.01 * k, theta=theta, object=f"o{k}", primitive="power",
                          meta={"width_m": f"{width:.4f}"})
 

@@ -44,7 +44,7 @@ def _backend_rate(port: str, hand_id: int, baudrate: int, timeout_s: float, seco
     hand.connect()
     try:
         here = hand.state().position_rad
-        hand.follow(HandGoal(goal_id="bench", t_s=np.array([0.0, seconds + 1.0]), position_rad=np.stack([here, here])))
+        hand.follow(HandGoal(goal_id="bench", joint_names=hand.joint_names, t_s=np.array([0.0, seconds + 1.0]), position_rad=np.stack([here, here])))
         c0, t0 = hand.cycles, time.perf_counter()
         while (dt := time.perf_counter() - t0) < seconds:
             hand.command(HandCommand(mode="heartbeat"))
