@@ -86,7 +86,8 @@ def messages(draw):
                     probabilities={"bulb": 0.7, "lemon": 0.3})
     k = draw(st.integers(1, 8))
     traj = SynergyTrajectory(t=np.linspace(0, 1, k), mean=np.zeros((k, 2)), cov=np.ones((k, 2, 2)),
-                             E=np.ones((6, 2)), theta0=draw(vec), theta=np.zeros((k, 6)), primitive="tripod")
+                             E=np.ones((6, 2)), theta0=draw(vec), theta=np.zeros((k, 6)), primitive="tripod",
+                             joint_names=hm.joint_names)
     state = HandState(joint_names=hm.joint_names, stamp_s=1.5, position_rad=draw(vec), target_rad=draw(vec), force_n=draw(vec),
                       current_a=draw(vec), finger_status=["idle", "moving", "reached", "contact", "fault", "idle"],
                       goal_status="active", grip_force_n=draw(st.floats(0, 20)), synergy=np.array([-0.18, 0.21]))

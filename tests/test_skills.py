@@ -7,7 +7,6 @@ from typing import Any
 import numpy as np
 import py_trees
 import pytest
-from ksyn_inspire.spec import SPEC as hm
 from py_trees.common import Status
 
 from ksyn_runtime.errors import UserInputError
@@ -268,8 +267,8 @@ def test_manipulate_validation_of_band_and_times_and_groups():
                     "via-point times must increase, got [1.0, 0.5]",
                     "via-points must all have the same number of synergy values, got [1, 2]",
                     "finger(s) index in more than one priority group"]
-    assert set(hm.joint_names) == set(SKILLS["manipulate"].PARAMETERS["priorities"].type.item.fields[0][1]
-                                      .item.choices)
+    # finger names are the cell's hand's: any name passes validation (the synergy model checks it)
+    assert SKILLS["manipulate"].PARAMETERS["priorities"].type.item.fields[0][1].item.choices == ()
 
 
 def test_manipulate_without_grasp_fails():

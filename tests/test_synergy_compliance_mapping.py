@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ksyn_inspire.spec import SPEC
 
 from ksyn_runtime.synergy import (
     HandGeometry,
@@ -11,7 +12,6 @@ from ksyn_runtime.synergy import (
     SynergySubspace,
     contact_forces,
     fit_hand_geometry,
-    inspire_geometry,
     integrate_end_point,
     internal_force_map,
     joint_displacement,
@@ -117,7 +117,7 @@ def test_synergy_rate_square_case_is_inverse_chain(seed):
 
 def test_virtual_object_contacts_from_size_and_offset():
     """P*_j = h(u_j) + offset·u_j + pad, with h the box support function."""
-    g = inspire_geometry()
+    g = SPEC.geometry()
     P = virtual_object_contacts([0.06, 0.08, 0.1], g)
     np.testing.assert_allclose(P, 0.03 + g.pad_m)
     P_off = virtual_object_contacts([0.06, 0.08, 0.1], g, offset_m=[0.01, 0.0, 0.0])
@@ -138,17 +138,17 @@ def test_end_point_full_rank_hand_reaches_the_virtual_object():
 
 
 def test_end_point_reduced_subspace_is_least_squares_and_monotone():
-    """Two synergies on six joints: the end point closes more for a smaller object, and the contact
-    residual is smaller than the open hand's."""
+    """Two synergies on the INSPIRE spec's six joints (closing lowers the angles): the end point
+    closes more for a smaller object, and the contact residual is smaller than the open hand's."""
     rng = np.random.default_rng(4)
     closing = np.array([1.0, 1.0, 1.0, 1.0, 0.7, 0.3])
-    configs = np.outer(rng.uniform(0, 1.4, 60), closing) + 0.05 * rng.normal(size=(60, 6))
-    sub = SynergySubspace.fit(configs, 2, joint_names=inspire_geometry().joint_names)
-    g = inspire_geometry()
+    configs = SPEC.open_posture_rad - np.outer(rng.uniform(0, 1.4, 60), closing) + 0.05 * rng.normal(size=(60, 6))
+    g = SPEC.geometry()
+    sub = SynergySubspace.fit(configs, 2, joint_names=g.joint_names)
     small, big = ([w, 0.06, 0.1] for w in (0.03, 0.08))
     th_small = sub.reconstruct(integrate_end_point(sub, g, small))
     th_big = sub.reconstruct(integrate_end_point(sub, g, big))
-    assert np.all(th_small[:4] > th_big[:4])
+    assert np.all(th_small[:4] < th_big[:4])
     target = virtual_object_contacts(small, g)
     e_open = sub.project(g.theta_open)
     res_open = np.linalg.norm(g.contact_coordinates(sub.reconstruct(e_open)) - target)

@@ -25,7 +25,7 @@ ROW0 = "0.00,2.5,2.5,2.5,2.5,0.8,2.8"
 ROW1 = "0.01,2.4,2.4,2.4,2.4,0.7,2.7"
 
 
-def _csv(*lines: str, meta=("# object: lemon", "# primitive: tripod")) -> str:
+def _csv(*lines: str, meta=("# hand: inspire", "# object: lemon", "# primitive: tripod")) -> str:
     return "\n".join(["# ksyn demonstration v1", *meta, *lines]) + "\n"
 
 
@@ -47,22 +47,23 @@ def test_columns_in_any_order_are_reordered():
 
 
 @pytest.mark.parametrize("text, line, col, message", [
-    (_csv("t,little,ring,middle,pinky,thumb_bend,thumb_rotation", ROW0, ROW1), 4, 22, "unknown joint 'pinky'"),
-    (_csv(HEADER, ROW0, "0.00,2.4,2.4,2.4,2.4,0.7,2.7"), 6, 1, "time must increase strictly"),
-    (_csv(HEADER, ROW0, "0.01,2.4,nan,2.4,2.4,0.7,2.7"), 6, 10, "finite"),
-    (_csv(HEADER, ROW0, "0.01,2.4,abc,2.4,2.4,0.7,2.7"), 6, 10, "not a number: 'abc'"),
-    (_csv(HEADER, ROW0, "0.01,2.4,2.4,2.4,0.7,2.7"), 6, 1, "expected 7 values"),
-    (_csv(HEADER, ROW0), 5, None, "at least 2 rows"),
-    (_csv(HEADER, ROW0, "0.01,2.4,2.4,2.4,2.4,0.7,9.0"), 6, None, "thumb_rotation = 9.0000 rad is outside"),
-    (_csv(HEADER, ROW0, ROW1, meta=("# object: lemon",)), 3, None, "missing '# primitive"),
-    (_csv(HEADER, ROW0, ROW1, meta=("# object: lemon", "# primitive: wiggle")), 3, None,
+    (_csv("t,little,ring,middle,pinky,thumb_bend,thumb_rotation", ROW0, ROW1), 5, 22, "unknown joint 'pinky'"),
+    (_csv(HEADER, ROW0, "0.00,2.4,2.4,2.4,2.4,0.7,2.7"), 7, 1, "time must increase strictly"),
+    (_csv(HEADER, ROW0, "0.01,2.4,nan,2.4,2.4,0.7,2.7"), 7, 10, "finite"),
+    (_csv(HEADER, ROW0, "0.01,2.4,abc,2.4,2.4,0.7,2.7"), 7, 10, "not a number: 'abc'"),
+    (_csv(HEADER, ROW0, "0.01,2.4,2.4,2.4,0.7,2.7"), 7, 1, "expected 7 values"),
+    (_csv(HEADER, ROW0), 6, None, "at least 2 rows"),
+    (_csv(HEADER, ROW0, "0.01,2.4,2.4,2.4,2.4,0.7,9.0"), 7, None, "thumb_rotation = 9.0000 rad is outside"),
+    (_csv(HEADER, ROW0, ROW1, meta=("# hand: inspire", "# object: lemon",)), 4, None, "missing '# primitive"),
+    (_csv(HEADER, ROW0, ROW1, meta=("# object: lemon", "# primitive: tripod")), 4, None, "missing '# hand"),
+    (_csv(HEADER, ROW0, ROW1, meta=("# hand: inspire", "# object: lemon", "# primitive: wiggle")), 4, None,
      "unknown primitive 'wiggle'"),
     (_csv(HEADER, ROW0, ROW1, meta=("# object: lemon", "# primitive: tripod", "# hand: shadow")), 4, None,
-     "unknown hand 'shadow'"),
+     "no hand spec named 'shadow'; published: "),
     (_csv(HEADER, ROW0, ROW1, meta=("# object: lemon", "# object: cup", "# primitive: tripod")), 3, 3,
      "'object' given twice"),
-    (_csv(HEADER, "# late comment", ROW0, ROW1), 5, 1, "comment lines must come before the header"),
-    (_csv("t,little,ring,middle,index,thumb_bend", ROW0, ROW1), 4, None, "missing joint column(s): thumb_rotation"),
+    (_csv(HEADER, "# late comment", ROW0, ROW1), 6, 1, "comment lines must come before the header"),
+    (_csv("t,little,ring,middle,index,thumb_bend", ROW0, ROW1), 5, None, "missing joint column(s): thumb_rotation"),
     ("# ksyn demonstration v2\n# object: a\n# primitive: tripod\n" + HEADER + "\n", 1, 3, "unsupported format"),
 ])
 def test_bad_files_name_line_and_column(text, line, col, message):
@@ -79,7 +80,7 @@ def test_loader_errors_are_value_errors(tmp_path):
     """UserInputError is a ValueError, so library callers can catch either."""
     path = tmp_path / "d.csv"
     path.write_text(_csv(HEADER, ROW0, ROW0))
-    with pytest.raises(ValueError, match=r"d\.csv:6:1: time must increase"):
+    with pytest.raises(ValueError, match=r"d\.csv:7:1: time must increase"):
         load_demo(path)
     with pytest.raises(UserInputError, match="no such file"):
         load_demo(tmp_path / "missing.csv")
@@ -174,7 +175,7 @@ def test_any_valid_demo_round_trips(n, seed, primitive):
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.001, 0.1, n))
     theta = rng.uniform(hm.lower_rad, hm.upper_rad, (n, 6))
-    demo = Demonstration(t=t, theta=theta, object="cup", primitive=primitive,
+    demo = Demonstration(t=t, theta=theta, object="cup", primitive=primitive, hand="inspire", joint_names=hm.joint_names,
                          grasp=None if primitive == "power" else "precision", meta={"note": "x"})
     back = parse_demo(format_demo(demo))
     np.testing.assert_allclose(back.theta, theta, atol=1e-6)

@@ -17,7 +17,8 @@ def _model() -> SynergyModel:
     rng = np.random.default_rng(0)
     w = rng.uniform(0, 1, 200)
     closing = np.array([1.2, 1.1, 1.0, 0.9, 0.6, 0.3])
-    Q = np.outer(w, closing) + np.outer(rng.normal(size=200), [0, 0, 0.3, 0.4, -0.3, 0.2]) * 0.3
+    # postures of the INSPIRE spec: closing lowers the angles from the open posture
+    Q = hm.open_posture_rad - np.outer(w, closing) + np.outer(rng.normal(size=200), [0, 0, 0.3, 0.4, -0.3, 0.2]) * 0.3
     sub = SynergySubspace.fit(Q + 0.01 * rng.normal(size=Q.shape), 2, joint_names=hm.joint_names)
     t = np.linspace(0, 2, 80)
     e = np.c_[np.linspace(-0.5, 0.8, 80), 0.1 * np.sin(2 * t)]
@@ -26,7 +27,7 @@ def _model() -> SynergyModel:
     prims = [Primitive(name="tripod", kind="grasp", t=t, mean=m, cov=c),
              Primitive(name="power", kind="grasp", t=t, mean=m * 1.2, cov=c),
              Primitive(name="rotation", kind="manipulation", t=t, mean=m[::-1].copy(), cov=c)]
-    return SynergyModel(sub, prims, hand="inspire", objects=["lemon", "bulb"])
+    return SynergyModel(sub, prims, hand="inspire", objects=["lemon", "bulb"], geometry=hm.geometry())
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,7 @@ def test_plan_grasp_maps_size_to_end_point(model):
     big = model.plan_grasp({"extent_m": [0.09, 0.08, 0.05]}, primitive="power")
     assert small.primitive == "power"
     np.testing.assert_allclose(small.mean[-1], model.grasp_end_point({"extent_m": [0.03, 0.03, 0.05]}), atol=1e-3)
-    assert np.all(small.theta[-1, :4] > big.theta[-1, :4])
+    assert np.all(small.theta[-1, :4] < big.theta[-1, :4])     # smaller angle = more closed
 
 
 def test_plan_manipulation_start_and_via_points(model):

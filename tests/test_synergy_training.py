@@ -31,7 +31,7 @@ def demos():
 
 @pytest.fixture(scope="module")
 def model(demos):
-    return train_model(demos, TrainingSettings(n_components=2))
+    return train_model(demos, TrainingSettings(n_components=2), hm)
 
 
 def test_model_has_every_primitive_and_object(model):
@@ -40,6 +40,9 @@ def test_model_has_every_primitive_and_object(model):
     assert model.primitives["rotation"].kind == "manipulation" and model.primitives["tripod"].kind == "grasp"
     assert model.objects == tuple(sorted(OBJECTS))
     assert model.E.shape == (6, 2)
+    assert model.metadata["hand_spec"]["name"] == "inspire" and model.geometry is not None
+    # oriented so that increasing e closes: the components along the closing directions sum to >= 0
+    assert np.all((model.E * hm.closing_sign[:, None]).sum(axis=0) >= 0)
     assert 0.8 < model.subspace.explained_variance_ratio_total <= 1.0
     assert model.metadata["n_demos"] == 2 * sum(5 if n not in ("eraser", "mobile", "cube") else 4 for n in OBJECTS)
 
@@ -73,8 +76,8 @@ def _synthetic(width: float, k: int) -> Demonstration:
     end = hm.open_posture_rad - (1.2 - 8 * width) * direction
     s = t[:, None] ** 2
     theta = hm.open_posture_rad * (1 - s) + end * s
-    return Demonstration(t=t + 0.01 * k, theta=theta, object=f"o{k}", primitive="power",
-                         meta={"width_m": f"{width:.4f}"})
+    return Demonstration(t=t + 0.01 * k, theta=theta, object=f"o{k}", primitive="power", hand="inspire",
+                         joint_names=hm.joint_names, meta={"width_m": f"{width:.4f}"})
 
 
 def test_width_map_recovers_a_linear_law():
@@ -138,7 +141,7 @@ def test_default_model_is_built_once_and_cached(tmp_path, monkeypatch):
 def test_backend_plans_with_a_model_file(model, tmp_path):
     """The kernelized backend loads model=, plans grasps and manipulations through the paper's via-points."""
     path = model.save(tmp_path / "m.npz")
-    backend = KernelizedSynergyBackend(model=str(path), clock=None, cell={})
+    backend = KernelizedSynergyBackend(model=str(path), clock=None, cell={"hand": {"plugin": "inspire"}})
     with pytest.raises(DeviceNotConnectedError):
         backend.plan_grasp({"primitive": "tripod", "extent_m": [0.06, 0.06, 0.08]})
     backend.connect()
@@ -160,7 +163,7 @@ def test_backend_refuses_a_model_for_another_hand(model, tmp_path):
     other = SynergyModel(model.subspace, list(model.primitives.values()), hand="allegro")
     path = other.save(tmp_path / "other.npz")
     with pytest.raises(ModelFileError, match="model is for hand 'allegro'"):
-        KernelizedSynergyBackend(model=str(path)).connect()
+        KernelizedSynergyBackend(model=str(path), cell={"hand": {"plugin": "sim", "params": {"spec": "inspire"}}}).connect()
 
 
 def test_width_from_extent():
