@@ -17,10 +17,14 @@ def test_extent_of_a_can():
     assert get_object("bulb").height_m == pytest.approx(0.084)
 
 
-def test_every_object_rests_on_the_table():
+def test_every_object_rests_on_the_table_and_its_shape_spans_the_catalogue_size():
+    from ksyn_sim.shapes import SHAPES, bounds_m
+
+    assert set(SHAPES) == set(OBJECTS)
     for obj in OBJECTS.values():
-        lo, _ = obj.bounds_m
+        lo, hi = bounds_m(obj.name)
         assert lo[2] == pytest.approx(0.0, abs=1e-9), obj.name
+        np.testing.assert_array_equal(hi - lo, obj.extent_m)      # exactly: the size is the shape's
 
 
 def test_unknown_object_lists_names():

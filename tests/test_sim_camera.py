@@ -15,6 +15,7 @@ from ksyn_sim.camera import (
 )
 from ksyn_sim.models import object_mesh
 from ksyn_sim.scene import DEFAULT_CAM2BASE, cam2base_look_at, load_scene, make_scene, scene_names
+from ksyn_sim.shapes import bounds_m
 
 from ksyn_runtime.clock import ManualClock
 from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
@@ -174,7 +175,7 @@ def test_unknown_scene_name_lists_the_shipped_ones():
 @pytest.mark.parametrize("name", sorted(OBJECTS))
 def test_meshes_fill_the_object_table_bounds(name):
     mesh = object_mesh(name)
-    lo, hi = get_object(name).bounds_m
+    lo, hi = bounds_m(name)
     np.testing.assert_allclose(mesh.get_min_bound(), lo, atol=2e-4)
     np.testing.assert_allclose(mesh.get_max_bound(), hi, atol=2e-4)
     assert mesh.has_vertex_colors()

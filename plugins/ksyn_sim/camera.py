@@ -244,11 +244,11 @@ def object_pixels(scene: dict[str, Any], index: int, *, width: int = 640, height
 
     Corners behind the camera get NaN.
     """
-    from ksyn_runtime.objects import get_object
     from ksyn_sim.models import pose_matrix
+    from ksyn_sim.shapes import bounds_m
 
     obj = scene["objects"][index]
-    lo, hi = get_object(obj["name"]).bounds_m
+    lo, hi = bounds_m(obj["name"])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     T = pose_matrix(obj["x"], obj["y"], obj["yaw_rad"], scene["table"]["height_m"])
     world = corners @ T[:3, :3].T + T[:3, 3]

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from ksyn_runtime.objects import ObjectModel, Part, get_object
+from ksyn_runtime.objects import ObjectModel
+from ksyn_sim.shapes import Part, object_parts
 
 #: Tessellation: segments around a cylinder/cone, sphere resolution (Open3D's meaning).
 CYLINDER_RESOLUTION = 40
@@ -81,10 +82,10 @@ def pose_matrix(x: float, y: float, yaw_rad: float, z0: float = 0.0) -> np.ndarr
 def object_part_meshes(obj: str | ObjectModel, x: float = 0.0, y: float = 0.0, yaw_rad: float = 0.0,
                        z0: float = 0.0) -> list[PartMesh]:
     """The object's primitives as world-frame meshes, standing at (x, y, z0) turned by ``yaw_rad``."""
-    model = get_object(obj) if isinstance(obj, str) else obj
+    name = obj if isinstance(obj, str) else obj.name
     T = pose_matrix(x, y, yaw_rad, z0)
     out = []
-    for part in model.parts:
+    for part in object_parts(name):
         mesh = _primitive(part)
         v = np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3]
         out.append(PartMesh(v.astype(np.float32), np.asarray(mesh.triangles).astype(np.uint32), part.color))
