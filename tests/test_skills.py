@@ -7,11 +7,13 @@ from typing import Any
 import numpy as np
 import py_trees
 import pytest
+from ksyn_inspire.spec import SPEC as hm
 from py_trees.common import Status
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.skills import SKILLS
 from ksyn_runtime.skills.base import HEARTBEAT_PERIOD_S
+from ksyn_runtime.skills.params import published_joint_names
 from ksyn_runtime.testing import E_FAKE, FakeCell, fake_detection
 
 R, S, F, INV = Status.RUNNING, Status.SUCCESS, Status.FAILURE, Status.INVALID
@@ -267,8 +269,8 @@ def test_manipulate_validation_of_band_and_times_and_groups():
                     "via-point times must increase, got [1.0, 0.5]",
                     "via-points must all have the same number of synergy values, got [1, 2]",
                     "finger(s) index in more than one priority group"]
-    # finger names are the cell's hand's: any name passes validation (the synergy model checks it)
-    assert SKILLS["manipulate"].PARAMETERS["priorities"].type.item.fields[0][1].item.choices == ()
+    # finger names are joints of the published hands (the synergy model checks its own hand's)
+    assert set(hm.joint_names) <= set(published_joint_names())
 
 
 def test_manipulate_without_grasp_fails():

@@ -16,12 +16,12 @@ from py_trees.common import Status
 
 from ksyn_runtime.skills.base import NO_STATE
 from ksyn_runtime.skills.grasp import HandGoalWatcher
-from ksyn_runtime.skills.params import Float, ListOf, Param, Record, Str, Vector
+from ksyn_runtime.skills.params import Float, JointName, ListOf, Param, Record, Str, Vector
 
 VIA_POINT = Record((("t", Float(0.0, 600.0, "s"), True), ("e", Vector(None, Float(-5.0, 5.0)), True)),
                    what="a via-point {t: seconds, e: [e1, e2, ...]}")
-#: Finger names are the joints of the cell's hand: the synergy model checks them when it plans.
-PRIORITY = Record((("fingers", ListOf(Str(), min_len=1), True),
+#: Finger names are joints of a published hand; the synergy model checks them against its hand.
+PRIORITY = Record((("fingers", ListOf(JointName(), min_len=1), True),
                    ("weight", Float(0.0, 1.0, exclusive_lo=True), True),
                    ("via_points", ListOf(VIA_POINT, min_len=1), False)),
                   what="a priority {fingers: [...], weight: Υ}")

@@ -133,6 +133,36 @@ class Str(ParamType):
 
 
 @dataclass(frozen=True)
+class JointName(Str):
+    """The name of a joint of some published hand (``ksyn_hands``), with a close-match suggestion.
+
+    A task does not know its cell's hand when it is validated, so any published hand's joint is
+    accepted; the synergy model checks the name against its own hand when it plans.
+    """
+
+    description = "a joint name"
+
+    def check(self, node: Node) -> str:
+        v = super().check(node)
+        joints = published_joint_names()
+        if joints and v not in joints:
+            hint = difflib.get_close_matches(v, joints, n=1)
+            msg = f"unknown value {v!r}; not a joint of any published hand ({', '.join(joints)})"
+            raise node.error(msg + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        return v
+
+
+def published_joint_names() -> tuple[str, ...]:
+    """Every joint name of every published hand, in publication order (empty when none is)."""
+    from ksyn_runtime.registry import default_registry
+
+    out: dict[str, None] = {}
+    for spec in default_registry().hands().values():
+        out.update(dict.fromkeys(spec.joint_names))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class Bool(ParamType):
     description = "true or false"
 
