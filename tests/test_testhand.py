@@ -50,6 +50,10 @@ def test_published_through_the_hook(testhand_registry):
     assert spec is ksyn_testhand.SPEC and spec.n_joints == 9
     assert testhand_registry.hand_plugins()["testhand"] == "testhand"
     assert {"inspire", "testhand"} <= set(testhand_registry.hands())
+    from ksyn_runtime.cli.cmd_plugins import collect
+
+    listed = {h["name"]: h for h in collect(testhand_registry)["hands"]}
+    assert listed["testhand"]["plugin"] == "testhand" and len(listed["testhand"]["joints"]) == 9
 
 
 def test_demonstrations_of_the_test_hand_close_upwards_and_round_trip(testhand_registry, demos):

@@ -1,4 +1,4 @@
-"""The simulated cell: rendered RGB-D camera, INSPIRE-like hand, kinematic arm, demonstrations.
+"""The simulated cell: rendered RGB-D camera, a hand of any published spec, kinematic arm, demonstrations.
 
 Registered under the entry point ``sim`` of group ``ksyn``, like any third-party plugin. With no
 hardware, ``tasks/cells/sim.yaml`` selects these backends. The plugin also provides, for a simulated
@@ -18,7 +18,7 @@ def ksyn_backends():
         BackendSpec(kind="sensor", name="sim", factory=lazy("ksyn_sim.camera:SimCamera"),
                     description="ray-cast RGB-D camera at RealSense D435 intrinsics over a scene YAML"),
         BackendSpec(kind="hand", name="sim", factory=lazy("ksyn_sim.hand:SimHand"),
-                    description="INSPIRE RH56-like hand: first-order actuators, contact forces and currents"),
+                    description="any published hand spec (cell hand.params.spec, default inspire): first-order actuators, contact forces and currents"),
         BackendSpec(kind="arm", name="sim", factory=lazy("ksyn_sim.arm:SimArm"),
                     description="kinematic arm with Cartesian targets and workspace limits"),
     ]
