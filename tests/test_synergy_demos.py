@@ -136,7 +136,7 @@ def test_generator_is_deterministic_per_demo():
 
 
 def test_grasp_ends_near_grasp_posture():
-    """A grasp ends within the demonstrator's noise of hand_model.grasp_posture, inside limits."""
+    """A grasp ends within the demonstrator's noise of the spec's grasp_posture, inside limits."""
     rng = np.random.default_rng(0)
     ends = np.array([demonstrate("cup", "precision", rng).theta[-1] for _ in range(40)])
     width = get_object("cup").grasp_width_m

@@ -27,6 +27,8 @@ def _configure_demos(parser: argparse.ArgumentParser) -> None:
                         help="demonstrations per object and primitive (default 5)")
     parser.add_argument("--objects", nargs="+", metavar="NAME",
                         help="only these objects (default: the 24 training and 6 test objects)")
+    parser.add_argument("--hand", default="inspire", metavar="SPEC",
+                        help="the published hand to demonstrate with (default inspire; see 'ksyn plugins')")
 
 
 def _run_demos(args: argparse.Namespace) -> int:
@@ -34,6 +36,7 @@ def _run_demos(args: argparse.Namespace) -> int:
 
     from ksyn_runtime.objects import OBJECTS
     from ksyn_sim.demos import generate_demos, write_demos
+    from ksyn_sim.hand import resolve_spec
 
     if args.per_object < 1:
         raise UserInputError(f"--per-object must be >= 1, got {args.per_object}")
@@ -44,7 +47,11 @@ def _run_demos(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserInputError("--out must be a folder, not a file", str(out))
-    demos = generate_demos(args.objects, per_object=args.per_object, seed=args.seed)
+    spec = resolve_spec(args.hand)
+    try:
+        demos = generate_demos(args.objects, per_object=args.per_object, seed=args.seed, spec=spec)
+    except ValueError as exc:                 # e.g. a hand without one of the catalogue's grasp types
+        raise UserInputError(f"--hand {spec.name}: {exc}") from None
     paths = write_demos(out, demos)
     n_train = sum(d.meta["split"] == "train" for d in demos)
     print(f"wrote {len(paths)} simulated demonstrations to {out}/ "
