@@ -6,7 +6,7 @@ demonstrator uses for it ("power", "precision" or "tripod"), its size `extent_m`
 lengths of its box, metres, resting on the table), the contact stiffness a simulated hand feels
 (`stiffness_n_per_m`: soft lemon, hard can) and its mass. Sizes are typical of the everyday objects
 named in the paper (a coke can is 66 mm x 122 mm); the paper gives no dimensions. What an object
-looks like (its render geometry) is the simulator's (`ksyn_sim.shapes`).
+looks like (its render geometry) is the simulator's (the sim plugin's object shapes).
 
 Table (name; grasp; split):
 
