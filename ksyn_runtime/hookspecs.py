@@ -45,6 +45,9 @@ class BackendSpec:
     name: str                      # the name a cell file selects it by, e.g. "sim", "inspire"
     factory: Callable[..., Any]    # builds the backend object
     description: str = ""          # one line for `ksyn plugins`
+    #: For a hand backend: the published hand spec (`ksyn_hands`) it drives when the cell's
+    #: `hand.params.spec` names none ("" = a spec named like the backend).
+    hand_spec: str = ""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -10,7 +10,8 @@ from ksyn_inspire import spec as ins
 from ksyn_inspire.spec import SPEC as hm
 
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.hands.spec import HandSpec, cell_hand_name
+from ksyn_runtime.hands.cell import cell_hand_name
+from ksyn_runtime.hands.spec import HandSpec
 from ksyn_runtime.registry import get_plugin_manager
 
 widths = st.floats(min_value=0.0, max_value=0.2, allow_nan=False)
@@ -167,5 +168,7 @@ def test_geometry_is_the_spec_kinematics_at_the_open_posture():
 def test_cell_names_its_hand_spec():
     assert cell_hand_name({"hand": {"plugin": "sim", "params": {"spec": "allegro"}}}) == "allegro"
     assert cell_hand_name({"hand": {"plugin": "inspire", "params": {"port": "/dev/x"}}}) == "inspire"
+    assert cell_hand_name({"hand": {"plugin": "sim"}}) == "inspire"          # the sim hand's default spec
+    assert cell_hand_name({"hand": {"plugin": "shadow"}}) == "shadow"        # not installed: its own name
     with pytest.raises(ValueError, match="names no hand"):
         cell_hand_name({})

@@ -129,7 +129,8 @@ def test_no_import_cycles_in_the_core():
     assert "ksyn_runtime.perception.classifier" in graph["ksyn_runtime.perception.recognition"]
 
 
-_CELL = {"name": "sim", "sensor": {"plugin": "sim"}, "hand": {"plugin": "sim"}, "arm": {"plugin": "sim"}}
+_CELL = {"name": "sim", "sensor": {"plugin": "sim"}, "hand": {"plugin": "sim", "params": {"spec": "inspire"}},
+         "arm": {"plugin": "sim"}}
 _REAL_CELL = {"name": "real", "sensor": {"plugin": "realsense"}, "hand": {"plugin": "inspire"},
               "arm": {"plugin": "ur"}}
 
@@ -218,7 +219,7 @@ def test_a_plugins_default_model_is_what_the_backend_uses(monkeypatch):
     from ksyn_runtime.synergy.backend import KernelizedSynergyBackend
 
     with pytest.raises(UserInputError, match="ksyn train synergies DEMOS --out models/inspire.ksyn.npz"):
-        KernelizedSynergyBackend(cell={"name": "cell-x"}).connect()
+        KernelizedSynergyBackend(cell={"name": "cell-x", "hand": {"plugin": "inspire"}}).connect()
 
 
 def test_plugin_benchmarks_are_registered_by_their_plugins():

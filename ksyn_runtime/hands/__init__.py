@@ -2,6 +2,6 @@
 and command checks every hand backend applies (`goals`), and the one goal-following state machine
 (`tracker`) the simulated and the real hands share."""
 
-from ksyn_runtime.hands.spec import HandSpec, cell_hand_name
+from ksyn_runtime.hands.spec import HandSpec
 
-__all__ = ["HandSpec", "cell_hand_name"]
+__all__ = ["HandSpec"]

@@ -389,21 +389,3 @@ class HandSpec:
                 and np.allclose(self.lower_rad, other.lower_rad) and np.allclose(self.upper_rad, other.upper_rad)
                 and np.array_equal(self.closing_sign, other.closing_sign))
 
-
-def cell_hand_name(cell: Any) -> str:
-    """The name of the hand spec a cell uses: `hand.params.spec`, else the hand plugin's own name.
-
-    `cell` is a `CellConfig` or the dict every backend factory receives. A hand backend that
-    drives one kind of hand (e.g. a vendor's driver) is named like the spec it publishes; a generic
-    one (the simulated hand) takes the spec by name: `hand: {plugin: sim, params: {spec: NAME}}`.
-    """
-    if hasattr(cell, "backends"):
-        b = cell.backends.get("hand")
-        plugin, params = (b.plugin, b.params) if b is not None else ("", {})
-    else:
-        section = (cell or {}).get("hand") or {}
-        plugin, params = section.get("plugin", ""), section.get("params") or {}
-    name = params.get("spec", plugin)
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"the cell names no hand (hand.plugin / hand.params.spec), got {name!r}")
-    return name

@@ -6,7 +6,7 @@ Cell config example::
       backend: kernelized
       params: {model: models/hand.ksyn.npz}   # optional; default: a plugin's default model
 
-The hand is the cell's (``ksyn_runtime.hands.cell_hand_name``: ``hand.params.spec`` or the hand
+The hand is the cell's (``ksyn_runtime.hands.cell.cell_hand_name``: ``hand.params.spec`` or the hand
 plugin's name), or the ``hand`` parameter. Without ``model`` the backend asks the plugins for a
 default model of its hand on this cell (`ksyn_default_model`, kind "synergy"; the sim plugin
 answers for a simulated cell, training it on first use, < 20 s); with no answer `connect()` fails
@@ -78,7 +78,7 @@ class KernelizedSynergyBackend:
 
     def __init__(self, model: str | None = None, hand: str | None = None, dt_s: float = 0.01,
                  clock: Any = None, cell: Any = None, **_ignored: Any) -> None:
-        from ksyn_runtime.hands.spec import cell_hand_name
+        from ksyn_runtime.hands.cell import cell_hand_name
 
         self.model_path = model
         if hand is None and cell:

@@ -12,7 +12,7 @@ from ksyn_runtime.hookspecs import BackendSpec, lazy
 
 @hookimpl
 def ksyn_backends():
-    return [BackendSpec(kind="hand", name="inspire", factory=lazy("ksyn_inspire.backend:InspireHand"),
+    return [BackendSpec(kind="hand", name="inspire", factory=lazy("ksyn_inspire.backend:InspireHand"), hand_spec="inspire",
                         description="INSPIRE RH56 over RS485/pyserial: one-request state reads, force and "
                                     "current stops, watchdog")]
 

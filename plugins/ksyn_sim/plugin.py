@@ -17,7 +17,7 @@ def ksyn_backends():
     return [
         BackendSpec(kind="sensor", name="sim", factory=lazy("ksyn_sim.camera:SimCamera"),
                     description="ray-cast RGB-D camera at RealSense D435 intrinsics over a scene YAML"),
-        BackendSpec(kind="hand", name="sim", factory=lazy("ksyn_sim.hand:SimHand"),
+        BackendSpec(kind="hand", name="sim", factory=lazy("ksyn_sim.hand:SimHand"), hand_spec="inspire",
                     description="any published hand spec (cell hand.params.spec, default inspire): first-order actuators, contact forces and currents"),
         BackendSpec(kind="arm", name="sim", factory=lazy("ksyn_sim.arm:SimArm"),
                     description="kinematic arm with Cartesian targets and workspace limits"),
