@@ -197,14 +197,14 @@ def test_backend_takes_the_default_model_a_plugin_provides(model, tmp_path, monk
     for another hand refused, no answer names `ksyn train synergies`."""
     path = model.save(tmp_path / "provided.npz")
     asked = _registry_with(monkeypatch, str(path))
-    backend = KernelizedSynergyBackend(cell={"name": "c"})
+    backend = KernelizedSynergyBackend(cell={"name": "c", "hand": {"plugin": "inspire"}})
     backend.connect()
     assert asked == [("synergy", "inspire")]
     np.testing.assert_array_equal(backend.model.E, model.E)
     other = SynergyModel(model.subspace, list(model.primitives.values()), hand="allegro")
     _registry_with(monkeypatch, other)
     with pytest.raises(ModelFileError, match="for hand 'allegro', not 'inspire'"):
-        KernelizedSynergyBackend(cell={"name": "c"}).connect()
+        KernelizedSynergyBackend(cell={"name": "c", "hand": {"plugin": "inspire"}}).connect()
     _registry_with(monkeypatch, None)
     with pytest.raises(UserInputError, match=r"ksyn train synergies DEMOS --out models/inspire\.ksyn\.npz"):
-        KernelizedSynergyBackend(cell={"name": "c"}).connect()
+        KernelizedSynergyBackend(cell={"name": "c", "hand": {"plugin": "inspire"}}).connect()

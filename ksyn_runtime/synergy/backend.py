@@ -84,8 +84,8 @@ class KernelizedSynergyBackend:
         if hand is None and cell:
             try:
                 hand = cell_hand_name(cell)
-            except ValueError as exc:
-                raise UserInputError(f"synergy backend: {exc}") from None
+            except ValueError:              # a cell without a hand: only a model file will do
+                hand = None
         self.hand = hand
         self.dt_s = float(dt_s)
         self.cell = cell if isinstance(cell, dict) else None
