@@ -41,8 +41,6 @@ GROUP_HELP = {
     "bench": "benchmarks against a baseline run in the same process",
     "model": "inspect model files",
     "log": "inspect MCAP run logs",
-    "hand": "tools for a real or emulated INSPIRE hand",
-    "sim": "simulated-cell tools (demonstrations)",
 }
 
 

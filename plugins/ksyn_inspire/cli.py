@@ -328,6 +328,7 @@ def _run_bench(args: argparse.Namespace) -> int:
 
 COMMANDS: list[CommandSpec] = [
     CommandSpec(path=("hand", "emulate"), help="serve an emulated RH56 hand on a pseudo-terminal",
+                group_help={"hand": "tools for a real or emulated INSPIRE hand"},
                 configure=_configure_emulate, run=_run_emulate,
                 description="Opens a pseudo-terminal, prints 'PTY <path>' as its first line and answers the RH56 "
                             "protocol at wire speed until SIGINT/SIGTERM."),

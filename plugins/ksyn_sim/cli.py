@@ -137,6 +137,7 @@ def _run_bench_recorder(args: argparse.Namespace) -> int:
 
 COMMANDS = [
     CommandSpec(path=("sim", "demos"), help="write simulated teleoperation demonstrations (CSV)",
+                group_help={"sim": "simulated-cell tools (demonstrations)"},
                 description=__doc__, configure=_configure_demos, run=_run_demos),
     CommandSpec(path=("bench", "perception"),
                 help="detect vs the Open3D tutorial pipeline on a rendered 640x480 frame",
