@@ -172,3 +172,16 @@ def test_cell_names_its_hand_spec():
     assert cell_hand_name({"hand": {"plugin": "shadow"}}) == "shadow"        # not installed: its own name
     with pytest.raises(ValueError, match="names no hand"):
         cell_hand_name({})
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(min_value=0.05, max_value=0.12), grasps)
+def test_eq7_on_the_spec_geometry_closes_the_engaged_digits_onto_the_object(width, grasp):
+    """With every joint a synergy, Eq. 7 on `geometry()` ends where the spec's digits touch the object
+    (up to the linearisation of the tip's arc: under 0.08 rad for these widths)."""
+    from ksyn_runtime.synergy import SynergySubspace, integrate_end_point
+
+    sub = SynergySubspace(np.eye(6), np.zeros(6), joint_names=hm.joint_names)
+    e = integrate_end_point(sub, hm.geometry(), [width, 0.1, 0.1])
+    engaged = hm.engaged_mask(grasp)
+    np.testing.assert_allclose(sub.reconstruct(e)[engaged], hm.contact_posture(width, grasp)[engaged], atol=0.08)
