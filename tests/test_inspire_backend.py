@@ -24,6 +24,12 @@ TIMEOUT_S = 0.3
 CONTACT = (None, None, None, 600, None, None)
 
 
+def FROZEN() -> float:
+    """A watchdog clock that never advances: a loaded machine's pauses never trip the watchdog here
+    (the watchdog has its own test, on a clock the test moves)."""
+    return 0.0
+
+
 def wait_for(hand: InspireHand, pred: Callable[[HandState], bool], timeout_s: float = 4.0,
              heartbeat: bool = True) -> HandState:
     """Poll the state (feeding the watchdog) until ``pred`` holds; fail after ``timeout_s``."""
@@ -56,7 +62,7 @@ def emu() -> Iterator[RH56Emulator]:
 
 @pytest.fixture
 def hand(emu: RH56Emulator) -> Iterator[InspireHand]:
-    h = InspireHand(port=emu.port, fault_retry_s=0.05, timeout_s=TIMEOUT_S)
+    h = InspireHand(port=emu.port, fault_retry_s=0.05, timeout_s=TIMEOUT_S, watchdog_clock=FROZEN)
     h.connect()
     try:
         yield h
@@ -115,7 +121,7 @@ def test_follow_stops_index_on_force_threshold(hand: InspireHand, emu: RH56Emula
 def test_software_current_stop_ends_contact_goal(emu: RH56Emulator) -> None:
     """With the hand's force threshold out of the way (9.8 N), the software current threshold stops the
     index: the goal (stop_on_contact) ends 'contact', well below the hand's own threshold."""
-    hand = InspireHand(port=emu.port, speed=0.25, timeout_s=TIMEOUT_S)
+    hand = InspireHand(port=emu.port, speed=0.25, timeout_s=TIMEOUT_S, watchdog_clock=FROZEN)
     hand.connect()
     try:
         goal = close_goal("pinch", fingers=(INDEX,), force_limit_n=np.full(6, 9.8),

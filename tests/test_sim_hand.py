@@ -364,7 +364,7 @@ def _wait_for(hand: SimHand, goal_id: str, timeout_s: float = 10.0):
 @pytest.mark.parametrize("name", list(hc.PAPER_TASKS))
 def test_the_threaded_backend_on_a_fast_clock_gives_the_same_bands(name, synergies):
     task, E = hc.PAPER_TASKS[name], synergies
-    hand = SimHand(clock=SimClock(rate=20.0), cell={})
+    hand = SimHand(clock=SimClock(rate=20.0), cell={}, watchdog_clock=lambda: 0.0)    # no watchdog trips
     hand.connect()
     try:
         hand.follow(grasp_goal(name))
