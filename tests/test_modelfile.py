@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from ksyn_inspire.spec import JOINT_NAMES as INSPIRE_JOINTS
 
 from ksyn_runtime import modelfile
 from ksyn_runtime.cli import main
 from ksyn_runtime.errors import ModelFileError
-from ksyn_runtime.messages import INSPIRE_JOINTS
 from ksyn_runtime.perception.classifier import Classifier
 from ksyn_runtime.synergy import GMR, Primitive, SynergyModel, SynergySubspace
 
