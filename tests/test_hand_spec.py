@@ -185,3 +185,15 @@ def test_eq7_on_the_spec_geometry_closes_the_engaged_digits_onto_the_object(widt
     e = integrate_end_point(sub, hm.geometry(), [width, 0.1, 0.1])
     engaged = hm.engaged_mask(grasp)
     np.testing.assert_allclose(sub.reconstruct(e)[engaged], hm.contact_posture(width, grasp)[engaged], atol=0.08)
+
+
+def test_a_spec_from_a_file_is_bounded():
+    with pytest.raises(ValueError, match="1..64 unique names"):
+        _opening_up_hand(joint_names=tuple(f"j{i}" for i in range(65)), lower_rad=0.0, upper_rad=1.0,
+                         open_posture_rad=0.0, closing_sign=1, link_length_m=0.05, base_offset_m=0.04,
+                         grasp_fingers={"power": ("j0",)}, grasp_preshape_rad={})
+    with pytest.raises(ValueError, match="at most 64 entries"):
+        _opening_up_hand(finger_groups={f"g{i}": ("a",) for i in range(65)})
+    with pytest.raises(ValueError, match="1..64 characters"):
+        _opening_up_hand(joint_names=("a", "b", "c" * 65), grasp_fingers={"power": ("a", "b")},
+                         grasp_preshape_rad={})

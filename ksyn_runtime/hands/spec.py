@@ -41,6 +41,8 @@ if TYPE_CHECKING:
 #: Bounds on what a spec may hold (a spec can come from a model file's metadata).
 MAX_JOINTS = 64
 MAX_NAME_LEN = 64
+#: Most grasp types, finger groups or URDF joint mappings a spec may name.
+MAX_GROUPS = 64
 
 _ARRAY_FIELDS: tuple[str, ...] = (
     "lower_rad", "upper_rad", "max_speed_rad_s", "open_posture_rad", "closing_sign", "link_length_m",
@@ -104,6 +106,11 @@ class HandSpec:
         joints = tuple(str(j) for j in self.joint_names)
         if not 1 <= len(joints) <= MAX_JOINTS or len(set(joints)) != len(joints):
             raise ValueError(f"hand spec {name!r}: joint_names must be 1..{MAX_JOINTS} unique names, got {joints}")
+        if any(not 1 <= len(j) <= MAX_NAME_LEN for j in joints):
+            raise ValueError(f"hand spec {name!r}: joint names must be 1..{MAX_NAME_LEN} characters")
+        for group in ("grasp_fingers", "grasp_preshape_rad", "finger_groups", "urdf_joints"):
+            if len(getattr(self, group) or ()) > MAX_GROUPS:
+                raise ValueError(f"hand spec {name!r}: {group} may name at most {MAX_GROUPS} entries")
         n = len(joints)
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "joint_names", joints)
