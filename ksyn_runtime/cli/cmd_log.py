@@ -278,6 +278,8 @@ def _run_replay(args: argparse.Namespace) -> int:
 def _configure_layout(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cell", default="sim", metavar="NAME", help="the cell's name (default sim)")
     parser.add_argument("--out", required=True, metavar="FILE", help="the layout JSON to write ('-' for stdout)")
+    parser.add_argument("--hand", metavar="SPEC", help="the published hand whose joints label the plots "
+                                                       "(default: the default cell's hand)")
 
 
 def _run_layout(args: argparse.Namespace) -> int:
@@ -287,7 +289,12 @@ def _run_layout(args: argparse.Namespace) -> int:
 
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", args.cell):
         raise UserInputError(f"--cell {args.cell!r}: a cell name is 1..64 letters, digits, '_' or '-'")
-    text = json.dumps(layout_for(args.cell), indent=2) + "\n"
+    joints = None
+    if args.hand is not None:
+        from ksyn_runtime.registry import default_registry
+
+        joints = tuple(default_registry().hand_spec(args.hand).joint_names)
+    text = json.dumps(layout_for(args.cell, joints), indent=2) + "\n"
     if args.out == "-":
         sys.stdout.write(text)
     else:

@@ -10,8 +10,6 @@ from __future__ import annotations
 from importlib import resources
 from typing import Any
 
-from ksyn_runtime.messages import INSPIRE_JOINTS
-
 COLORS = ("#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1")
 
 
@@ -24,8 +22,24 @@ def _plot(title: str, topic: str, field: str, labels: tuple[str, ...], extra: li
             "sidebarDimension": 240}
 
 
-def layout_for(cell: str, joints: tuple[str, ...] = INSPIRE_JOINTS) -> dict[str, Any]:
-    """The layout JSON (Foxglove's `configById` / `layout` form) for cell `cell`."""
+def default_joints() -> tuple[str, ...]:
+    """The joints of the default cell's hand spec (the plot labels of the shipped layout)."""
+    from ksyn_runtime.cellconfig import load_cell
+    from ksyn_runtime.hands.cell import cell_hand_name
+    from ksyn_runtime.registry import default_registry
+
+    registry = default_registry()
+    return tuple(registry.hand_spec(cell_hand_name(load_cell(None), registry)).joint_names)
+
+
+def layout_for(cell: str, joints: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """The layout JSON (Foxglove's `configById` / `layout` form) for cell `cell`.
+
+    `joints` labels the joint, force and current plots (the hand spec's joint order); None = the
+    default cell's hand's.
+    """
+    if joints is None:
+        joints = default_joints()
     hand = f"/ksyn/{cell}/hand/state"
     config = {
         "3D!cell": {

@@ -63,34 +63,23 @@ class HandDrawing:
 
 def hand_description(cell: Any, registry: Any = None) -> HandDrawing | None:
     """The cell's hand drawing from its `HandSpec` (URDF, joint map, ranges); None without one."""
+    from ksyn_runtime.hands.cell import cell_hand_name
+
     backends = getattr(cell, "backends", {}) or {}
-    hand = backends.get("hand")
-    if hand is None:
+    if backends.get("hand") is None:
         return None
-    if registry is None or not hasattr(registry, "hand_spec"):
-        return _shared_inspire_urdf() if getattr(hand, "plugin", "") in ("sim", "inspire") else None
-    name = (getattr(hand, "params", {}) or {}).get("spec") or getattr(hand, "plugin", "")
+    if registry is None:
+        from ksyn_runtime.registry import default_registry
+
+        registry = default_registry()
     try:
-        spec = registry.hand_spec(str(name))
+        spec = registry.hand_spec(cell_hand_name(cell, registry))
     except Exception:       # a hand without a published spec (e.g. a test fake) is simply not drawn
         return None
     if not getattr(spec, "urdf", None):
         return None
     return HandDrawing(Path(spec.urdf), dict(spec.urdf_joints), tuple(spec.joint_names), np.asarray(spec.lower_rad),
                        np.asarray(spec.upper_rad), np.asarray(spec.open_posture_rad))
-
-
-def _shared_inspire_urdf() -> HandDrawing | None:
-    """Until `HandSpec.urdf` lands: the INSPIRE URDF of ../shared/models, if this checkout has one."""
-    from ksyn_runtime import hand_model as hm
-
-    path = Path(__file__).resolve().parents[2].parent / "shared" / "models" / "inspire_hand" / "inspire_hand_right.urdf"
-    if not path.is_file():
-        return None
-    joints = {"little": "pinky_proximal_joint", "ring": "ring_proximal_joint", "middle": "middle_proximal_joint",
-              "index": "index_proximal_joint", "thumb_bend": "thumb_proximal_pitch_joint",
-              "thumb_rotation": "thumb_proximal_yaw_joint"}
-    return HandDrawing(path, joints, tuple(hm.JOINT_NAMES), hm.LOWER_RAD, hm.UPPER_RAD, hm.OPEN_POSTURE_RAD)
 
 
 def _absolute_meshes(urdf_text: str, base: Path) -> str:
