@@ -67,7 +67,7 @@ def test_foreign_decoder_reads_every_message_kind():
         Cloud(points=np.array([[0.0, 1.0, np.nan]], np.float32), colors=np.array([[1, 2, 3]], np.uint8), width=1,
               height=1),
         DetectResult(detections=[det], plane=np.array([0, 0, 1.0, -0.5]), timing_ms={"total": 3.5}),
-        HandState(stamp_s=1.5, position_rad=np.arange(6.0), target_rad=np.zeros(6), force_n=np.ones(6),
+        HandState(stamp_s=1.5, joint_names=tuple("abcdef"), position_rad=np.arange(6.0), target_rad=np.zeros(6), force_n=np.ones(6),
                   current_a=np.full(6, 0.1), finger_status=["contact"] * 6, grip_force_n=2.38),
         {"tick": 3, "root": {"name": "x", "status": "RUNNING"}, "$weird": [1, (2, 3)]},
         Pose(position_m=np.zeros(3)),
@@ -93,7 +93,7 @@ def test_foreign_decoder_refuses_bad_payloads():
 
 
 def test_encoding_names_type_and_version():
-    st_ = HandState(stamp_s=0.0, position_rad=np.zeros(6), target_rad=np.zeros(6), force_n=np.zeros(6),
+    st_ = HandState(stamp_s=0.0, joint_names=tuple("abcdef"), position_rad=np.zeros(6), target_rad=np.zeros(6), force_n=np.zeros(6),
                     current_a=np.zeros(6), finger_status=["idle"] * 6)
     assert codec.encoding_name(st_) == "application/x-ksyn-codec;v1;HandState"
     assert codec.encoding_name({"tick": 1}, "TreeSnapshot") == "application/x-ksyn-codec;v1;TreeSnapshot"
