@@ -18,6 +18,7 @@ from ksyn_runtime.messages import (
     DetectResult,
     HandCommand,
     HandGoal,
+    HandKeypoints,
     HandState,
     SynergyTrajectory,
 )
@@ -92,10 +93,25 @@ class ArmBackend(Backend, Protocol):
         """The latest feedback."""
 
 
+@runtime_checkable
+class TeleopSource(Backend, Protocol):
+    """A source of tracked human hand keypoints (``ksyn teach``): a recording, a camera, a glove.
+
+    ``finished`` is True once a finite source (a file, a video) has nothing more to give.
+    """
+
+    finished: bool
+
+    def read(self, timeout_s: float = 1.0) -> HandKeypoints | None:
+        """The next frame (blocking up to ``timeout_s``, paced at the source's rate), or None if
+        none came in time or the hand was not detected in it."""
+
+
 PROTOCOLS: dict[str, type] = {
     "sensor": SensorBackend,
     "perception": PerceptionBackend,
     "synergy": SynergyBackend,
     "hand": HandBackend,
     "arm": ArmBackend,
+    "teleop": TeleopSource,
 }

@@ -38,19 +38,19 @@ import numpy as np
 import yaml
 
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.hookspecs import BACKEND_KINDS
+from ksyn_runtime.hookspecs import ALL_KINDS, OPTIONAL_KINDS
 
 #: Default cell file, relative to the project root (``tasks/cells/sim.yaml``).
 DEFAULT_CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "sim.yaml"
 
 #: Keys of a kind's section that are settings of ksyn, not parameters of the backend.
 KIND_KEYS = ("plugin", "params", "rate_hz", "remote")
-TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", *BACKEND_KINDS)
+TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", *ALL_KINDS)
 TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
               "query_timeout_s", "connect_timeout_s", "config")
 #: Default publish rate of each kind's node (Hz); the hand's must be >= 50 (DESIGN.md §4).
-DEFAULT_RATE_HZ = {"sensor": 1.0, "perception": 0.0, "synergy": 0.0, "hand": 100.0, "arm": 50.0}
+DEFAULT_RATE_HZ = {"sensor": 1.0, "perception": 0.0, "synergy": 0.0, "hand": 100.0, "arm": 50.0, "teleop": 30.0}
 
 
 @dataclass
@@ -200,7 +200,7 @@ def parse_cell(text: str, overrides: list[str] | tuple[str, ...] = (), patch: di
 
 def _apply_patch(data: dict[str, Any], patch: dict[str, Any]) -> None:
     for key, value in patch.items():
-        if key in BACKEND_KINDS and isinstance(value, dict):
+        if key in ALL_KINDS and isinstance(value, dict):
             section = data.setdefault(key, {})
             if not isinstance(section, dict):
                 continue            # reported by validation
@@ -233,7 +233,7 @@ def _apply_override(data: dict[str, Any], item: str) -> None:
     head = parts[0]
     if head not in TOP_KEYS:
         raise UserInputError(f"{where}: unknown key {head!r}; known: {', '.join(TOP_KEYS)}")
-    if head in BACKEND_KINDS:
+    if head in ALL_KINDS:
         section = data.setdefault(head, {})
         if not isinstance(section, dict):
             raise UserInputError(f"{where}: section {head!r} of the cell is not a mapping")
@@ -275,8 +275,10 @@ def _validate(data: dict[str, Any], marks: _Marks) -> CellConfig:
         raise marks.error(f"'name' must be a non-empty word without '/', '*', '?', '$', '#' or spaces, "
                           f"got {name!r}", ("name",))
     backends = {}
-    for kind in BACKEND_KINDS:
+    for kind in ALL_KINDS:
         section = data.get(kind)
+        if section is None and kind in OPTIONAL_KINDS:
+            continue
         if section is None:
             raise marks.error(f"missing section {kind!r} (e.g. '{kind}: {{plugin: sim}}')")
         if isinstance(section, str):

@@ -40,7 +40,7 @@ MESSAGE_TYPES: dict[str, type] = {
     cls.__name__: cls
     for cls in (messages.Cloud, messages.Detection, messages.DetectResult, messages.SynergyTrajectory,
                 messages.HandGoal, messages.HandCommand, messages.HandState, messages.Pose,
-                messages.ArmGoal, messages.ArmState)
+                messages.ArmGoal, messages.ArmState, messages.HandKeypoints)
 }
 
 #: dtypes allowed on the wire (no object, no structured dtypes).

@@ -27,6 +27,10 @@ hookspec = pluggy.HookspecMarker("ksyn")
 
 #: The backend kinds a cell is made of (DESIGN.md §3).
 BACKEND_KINDS: tuple[str, ...] = ("sensor", "perception", "synergy", "hand", "arm")
+#: Kinds a cell may name but need not: `teleop` (a source of human hand keypoints, for `ksyn teach`).
+OPTIONAL_KINDS: tuple[str, ...] = ("teleop",)
+#: Every kind a plugin may provide a backend of.
+ALL_KINDS: tuple[str, ...] = BACKEND_KINDS + OPTIONAL_KINDS
 
 #: The kinds of model (and of training data) a plugin may provide through the providing hooks.
 MODEL_KINDS: tuple[str, ...] = ("perception", "synergy")
@@ -41,7 +45,7 @@ class BackendSpec:
     hardware: that happens in ``connect()``.
     """
 
-    kind: str                      # one of BACKEND_KINDS
+    kind: str                      # one of ALL_KINDS
     name: str                      # the name a cell file selects it by, e.g. "sim", "inspire"
     factory: Callable[..., Any]    # builds the backend object
     description: str = ""          # one line for `ksyn plugins`
@@ -177,3 +181,13 @@ def lazy(target: str) -> Callable[..., Any]:
     factory.__qualname__ = factory.__name__ = f"lazy({target})"
     factory.target = target  # type: ignore[attr-defined]
     return factory
+
+
+@hookspec
+def ksyn_retargeting() -> Iterable[Any]:
+    """Return the hand-tracking retargeting setups this plugin publishes, one per hand.
+
+    Each is a `ksyn_runtime.teleop.config.VectorRetargetConfig` naming its hand (the `HandSpec`
+    name): the robot links and human keypoints that span the vectors to match, the scaling from a
+    person's hand, filter settings and the map from URDF joints to the spec's joints.
+    """

@@ -151,6 +151,23 @@ class HandState:
 
 
 @dataclass(kw_only=True)
+class HandKeypoints:
+    """One frame of a tracked human hand (``teleop/keypoints``), from a ``teleop`` source.
+
+    ``points``: shape (21, 3), metres, MediaPipe's order (0 wrist, thumb 1-4, index 5-8, middle 9-12,
+    ring 13-16, pinky 17-20), in the source's frame ``frame_id`` (any wrist pose: the retargeting
+    estimates the wrist frame itself). ``stamp_s``: when the frame was captured (the source's clock).
+    """
+
+    stamp_s: float
+    points: np.ndarray
+    frame_id: str = "camera"
+    seq: int = 0
+    score: float = 1.0
+    side: str = "right"
+
+
+@dataclass(kw_only=True)
 class Pose:
     """A rigid pose: ``position_m`` (3,) and ``orientation`` quaternion (w, x, y, z) (4,)."""
 

@@ -20,7 +20,7 @@ import pluggy
 
 from ksyn_runtime import hookspecs
 from ksyn_runtime.errors import PluginError, UserInputError
-from ksyn_runtime.hookspecs import BACKEND_KINDS, MODEL_KINDS, BackendSpec, CommandSpec
+from ksyn_runtime.hookspecs import ALL_KINDS, MODEL_KINDS, BackendSpec, CommandSpec
 
 ENTRY_POINT_GROUP = "ksyn"
 
@@ -45,6 +45,7 @@ class Registry:
         self._backends: dict[tuple[str, str], tuple[BackendSpec, str]] | None = None
         self._skills: dict[str, tuple[type, str]] | None = None
         self._hands: dict[str, tuple[Any, str]] | None = None
+        self._retarget: dict[str, tuple[Any, str]] | None = None
 
     # -- backends -----------------------------------------------------------------------------
     def backends(self) -> dict[tuple[str, str], tuple[BackendSpec, str]]:
@@ -53,9 +54,9 @@ class Registry:
             found: dict[tuple[str, str], tuple[BackendSpec, str]] = {}
             for plugin, result in self._call_each("ksyn_backends"):
                 for spec in result or ():
-                    if spec.kind not in BACKEND_KINDS:
+                    if spec.kind not in ALL_KINDS:
                         raise PluginError(f"plugin {plugin!r} provides a backend of unknown kind "
-                                          f"{spec.kind!r}; kinds are {', '.join(BACKEND_KINDS)}", plugin)
+                                          f"{spec.kind!r}; kinds are {', '.join(ALL_KINDS)}", plugin)
                     key = (spec.kind, spec.name)
                     if key in found:
                         raise PluginError(f"{spec.kind} backend {spec.name!r} is provided by both "
@@ -69,8 +70,8 @@ class Registry:
 
     def backend(self, kind: str, name: str) -> BackendSpec:
         """The backend spec of ``kind`` called ``name``; an error lists the installed names."""
-        if kind not in BACKEND_KINDS:
-            raise UserInputError(f"unknown backend kind {kind!r}; kinds are {', '.join(BACKEND_KINDS)}")
+        if kind not in ALL_KINDS:
+            raise UserInputError(f"unknown backend kind {kind!r}; kinds are {', '.join(ALL_KINDS)}")
         try:
             return self.backends()[(kind, name)][0]
         except KeyError:
@@ -130,6 +131,28 @@ class Registry:
             if failed:
                 msg += "; plugins that failed to load: " + ", ".join(p.name for p in failed)
             raise UserInputError(msg) from None
+
+    # -- retargeting --------------------------------------------------------------------------
+    def retarget_configs(self) -> dict[str, Any]:
+        """Every published retargeting setup as `{hand_name: VectorRetargetConfig}`."""
+        if self._retarget is None:
+            found: dict[str, tuple[Any, str]] = {}
+            for plugin, result in self._call_each("ksyn_retargeting"):
+                for config in result or ():
+                    if config.hand in found:
+                        raise PluginError(f"retargeting for hand {config.hand!r} is published by both "
+                                          f"{found[config.hand][1]!r} and {plugin!r}", plugin)
+                    found[config.hand] = (config, plugin)
+            self._retarget = found
+        return {name: c for name, (c, _) in self._retarget.items()}
+
+    def retarget_config(self, hand: str) -> Any:
+        """The retargeting setup of hand `hand`; a UserInputError lists the hands that have one."""
+        configs = self.retarget_configs()
+        if hand not in configs:
+            raise UserInputError(f"no retargeting setup for hand {hand!r} (a hand plugin publishes one through "
+                                 f"ksyn_retargeting); hands with one: {', '.join(sorted(configs)) or 'none'}")
+        return configs[hand]
 
     # -- skills and commands ------------------------------------------------------------------
     def skills(self) -> dict[str, type]:

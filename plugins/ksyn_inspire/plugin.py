@@ -29,3 +29,10 @@ def ksyn_commands():
     from ksyn_inspire.cli import COMMANDS
 
     return COMMANDS
+
+
+@hookimpl
+def ksyn_retargeting():
+    from ksyn_inspire.retargeting import make_config
+
+    return [make_config()]

@@ -1,0 +1,50 @@
+"""How a person's hand is retargeted onto the INSPIRE hand (vector retargeting, `ksyn teach`).
+
+The figures are those of dex-retargeting's `inspire_hand_right.yml` teleoperation setup (AnyTeleop,
+Qin et al.; MIT): five vectors from the palm base to the thumb, index, middle, ring and pinky tips,
+human keypoints 0 -> 4, 8, 12, 16, 20, a person's hand scaled by 1.15, Huber delta 0.02 m, norm
+delta 4e-3, low-pass alpha 0.2, the six actuated URDF joints optimised (the others are mimic
+joints). The URDF is the shipped `third_party/inspire_hand` description.
+
+Joint map: the URDF counts each joint from 0 = open (straight fingers, thumb not rotated) to its
+upper limit = closed; the hand's own angles count the other way (open at the upper limit). Each
+spec joint's closure s in [0, 1] corresponds to the URDF angle s * upper.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from ksyn_runtime.teleop.config import VectorRetargetConfig
+
+#: URDF joint per hand joint and its closed angle (the URDF's upper limit), radians.
+_URDF_JOINTS: dict[str, tuple[str, float]] = {
+    "little": ("pinky_proximal_joint", 1.47),
+    "ring": ("ring_proximal_joint", 1.47),
+    "middle": ("middle_proximal_joint", 1.47),
+    "index": ("index_proximal_joint", 1.47),
+    "thumb_bend": ("thumb_proximal_pitch_joint", 0.6),
+    "thumb_rotation": ("thumb_proximal_yaw_joint", 1.308),
+}
+
+
+def urdf_path() -> str | None:
+    """Absolute path of the shipped INSPIRE URDF (None if the package data is missing)."""
+    ref = resources.files("ksyn_inspire").joinpath("third_party", "inspire_hand", "inspire_hand_right.urdf")
+    return str(ref) if ref.is_file() else None
+
+
+def make_config() -> VectorRetargetConfig:
+    """The INSPIRE right hand's vector retargeting setup (see the module docstring)."""
+    return VectorRetargetConfig(
+        hand="inspire",
+        description="dex-retargeting inspire_hand_right (vector): base -> five fingertips, scaling 1.15",
+        target_joints=("pinky_proximal_joint", "ring_proximal_joint", "middle_proximal_joint",
+                       "index_proximal_joint", "thumb_proximal_pitch_joint", "thumb_proximal_yaw_joint"),
+        origin_links=("base", "base", "base", "base", "base"),
+        task_links=("thumb_tip", "index_tip", "middle_tip", "ring_tip", "pinky_tip"),
+        human_indices=((0, 0, 0, 0, 0), (4, 8, 12, 16, 20)),
+        scaling=1.15, huber_delta=0.02, norm_delta=4e-3, low_pass_alpha=0.2, side="right",
+        joint_map={name: (joint, 0.0, closed) for name, (joint, closed) in _URDF_JOINTS.items()},
+        urdf=urdf_path(),
+    )

@@ -1,0 +1,1 @@
+"""Teleoperation sources for `ksyn teach`: recorded keypoints and MediaPipe hand tracking."""
