@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_recognition",  # train perception, eval perception
     "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info
     "ksyn_runtime.cli.cmd_bench",        # bench kmp, bench tree, bench bus
+    "ksyn_runtime.cli.cmd_teach",        # teach, bench teleop
 )
 
 #: Modules that define ``BACKENDS: list[BackendSpec]`` (core backends: perception, synergy).

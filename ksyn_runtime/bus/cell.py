@@ -106,8 +106,8 @@ def live_kinds(session: Any, cell: str, timeout_s: float = 0.5) -> set[str]:
     return found
 
 
-def _find_remote(session: Any, cell: CellConfig) -> list[str]:
-    required = {k for k, b in cell.backends.items() if b.remote}
+def _find_remote(session: Any, cell: CellConfig, kinds: tuple[str, ...] | None = None) -> list[str]:
+    required = {k for k, b in cell.backends.items() if b.remote and (kinds is None or k in kinds)}
     deadline_required = time.monotonic() + cell.zenoh.get("query_timeout_s", 10.0)
     deadline_probe = time.monotonic() + PROBE_S
     seen: set[str] = set()
@@ -122,7 +122,7 @@ def _find_remote(session: Any, cell: CellConfig) -> list[str]:
                            f"(marked remote: true; start it with 'ksyn serve {missing[0]} --plugin "
                            f"{cell.backends[missing[0]].plugin} --listen/--connect ...')")
         time.sleep(0.1)
-    return [k for k in BACKEND_KINDS if k in seen]
+    return [k for k in BACKEND_KINDS if k in seen and (kinds is None or k in kinds)]
 
 
 def create_backend(cell: CellConfig, kind: str, registry: Any, clock: Clock) -> Any:
@@ -135,8 +135,11 @@ def create_backend(cell: CellConfig, kind: str, registry: Any, clock: Clock) -> 
 def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | list[str] | None = None,
               log_path: str | Path | None = None, attachments: dict[str, bytes] | None = None,
               metadata: dict[str, Any] | None = None, registry: Any = None, clock: Clock | None = None,
-              listen: str | list[str] | None = None) -> Iterator[Cell]:
+              listen: str | list[str] | None = None, kinds: tuple[str, ...] | None = None) -> Iterator[Cell]:
     """Open the cell: backends, nodes, clients and (with ``log_path``) the MCAP recorder.
+
+    ``kinds`` limits the backends used to those kinds (None: all); e.g. ``ksyn teach`` opens only the
+    hand, so neither the camera nor a model is started for it.
 
     ``cell_cfg`` is a loaded ``CellConfig`` or a path (None: the default sim cell). ``attachments``
     (name -> bytes, e.g. the task YAML) and ``metadata`` (name -> str-able values, e.g. the seed) go
@@ -160,9 +163,9 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
             handle.recorder = Recorder(log_path, cell, attachments=files, registry=registry,
                                        metadata=_run_metadata(cell, registry, metadata, connect))
             handle.recorder.start(session)
-        handle.remote = _find_remote(session, cell) if connect else []
+        handle.remote = _find_remote(session, cell, kinds) if connect else []
         for kind in CONNECT_ORDER:
-            if kind in handle.remote:
+            if kind in handle.remote or (kinds is not None and kind not in kinds):
                 continue
             backend = create_backend(cell, kind, registry, clock)
             try:

@@ -13,7 +13,8 @@ Every channel has a schema and every bus sample is stored once (docs/wire-format
   `/<cell>/cloud` (`foxglove.PointCloud`, one point per voxel, at the sensor rate),
   `/<cell>/detections` (`foxglove.SceneUpdate`), `/tf` (`foxglove.FrameTransforms`: the static
   base <- marker <- camera and tool <- hand once, the arm's tool pose and the hand's links from
-  its joint angles by URDF forward kinematics), `/robot_description` (the hand's URDF).
+  its joint angles by URDF forward kinematics), `/robot_description` (the hand's URDF),
+  `/<cell>/teleop/keypoints` (`foxglove.PointCloud`: the 21 tracked human hand keypoints of `ksyn teach`).
 
 Crash safety: see `channels`. The zenoh callback only queues the payload; decoding, conversion and
 writing happen in the writer thread, which flushes at least every `flush_interval_s`.
@@ -36,7 +37,7 @@ import numpy as np
 
 from ksyn_runtime import codec
 from ksyn_runtime.bus.keys import cell_prefix
-from ksyn_runtime.messages import ArmState, Cloud, DetectResult, HandState
+from ksyn_runtime.messages import ArmState, Cloud, DetectResult, HandKeypoints, HandState
 from ksyn_runtime.recording import jsonmsg, views
 from ksyn_runtime.recording.channels import LogChannels
 
@@ -271,6 +272,9 @@ class Recorder:
                 self._write_hand_tf(value, t_ns)
             elif isinstance(value, ArmState):
                 self._write_arm_tf(value, t_ns)
+            elif isinstance(value, HandKeypoints):
+                ch = self.channels.typed(f"/{self.cell_name}/teleop/keypoints", "PointCloud", VIEW)
+                self._log(ch, views.points_cloud(value.points, None, value.frame_id or "camera", t_ns), t_ns)
 
     # -- clouds -------------------------------------------------------------------------------------
     def _write_cloud(self, key_expr: str, cloud: Cloud, t_ns: int) -> None:

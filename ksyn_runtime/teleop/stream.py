@@ -14,6 +14,10 @@ import numpy as np
 
 from ksyn_runtime.teleop.config import VectorRetargetConfig
 
+#: A joint beyond the hand's limits by less than this (radians) is clamped without being reported:
+#: the retargeting's bounds are widened by 1e-3 rad, which is not the person asking for more.
+CLAMP_REPORT_RAD = 0.01
+
 
 class JointMap:
     """URDF joints (in `urdf_joint_names` order) -> the hand spec's joints, clamped at its limits.
@@ -49,10 +53,11 @@ class JointMap:
         return np.where(self.mapped, (q[self.urdf_idx] - self.open) / self.span, 0.0)
 
     def __call__(self, q_urdf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The spec joints (n,) for URDF joints `q_urdf`, clamped, and the mask of the clamped joints."""
+        """The spec joints (n,) for URDF joints `q_urdf`, clamped, and the mask of the joints clamped by
+        more than `CLAMP_REPORT_RAD`."""
         theta = np.asarray(self.spec.from_closure(self.closure(q_urdf)), dtype=float)
         clamped = np.clip(theta, self.lower, self.upper)
-        return clamped, np.abs(clamped - theta) > 1e-9
+        return clamped, np.abs(clamped - theta) > CLAMP_REPORT_RAD
 
     def to_urdf(self, theta: np.ndarray, n_urdf: int) -> np.ndarray:
         """URDF target joints (n_urdf,) for spec joints `theta` (the inverse map; others 0)."""
