@@ -82,8 +82,16 @@ def _run_info(args: argparse.Namespace) -> int:
     for p in d["primitives"]:
         print(f"primitive   {p['name']:<12} {p['kind']:<13} {p['n_points']} reference points")
     print(f"objects     {len(d['objects'])}: {', '.join(d['objects'])}")
-    sources = (d.get("extra") or {}).get("sources")
-    if isinstance(sources, list) and sources:
+    extra = d.get("extra") if isinstance(d.get("extra"), dict) else {}
+    counts = extra.get("demo_counts") if isinstance(extra.get("demo_counts"), dict) else {}
+    if isinstance(extra.get("n_demos"), int):
+        print(f"demos       {extra['n_demos']}")
+    for field_name, label in (("object", "of objects"), ("primitive", "primitives"), ("source", "from sources")):
+        group = counts.get(field_name)
+        if isinstance(group, dict) and group:
+            print(f"  {label:<14}" + ", ".join(f"{k} ({v})" for k, v in group.items()))
+    sources = extra.get("sources")
+    if isinstance(sources, list) and sources and not counts:
         print(f"trained on  {'; '.join(str(s) for s in sources)}")
     print("versions    " + ", ".join(f"{k} {v}" for k, v in d["versions"].items()))
     return 0

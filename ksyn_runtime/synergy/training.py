@@ -269,6 +269,16 @@ def fit_geometry(demos: Sequence[Demonstration], spec: HandSpec | None = None):
     return fit_hand_geometry(extents, postures, spec.open_posture_rad, spec.joint_names)
 
 
+def demo_counts(demos: Sequence[Demonstration]) -> dict[str, dict[str, int]]:
+    """How many demonstrations there are per object, per primitive and per source (model metadata)."""
+    out: dict[str, dict[str, int]] = {"object": {}, "primitive": {}, "source": {}}
+    for d in demos:
+        for field_name, value in (("object", d.object), ("primitive", d.primitive),
+                                  ("source", d.meta.get("source", "recorded"))):
+            out[field_name][value] = out[field_name].get(value, 0) + 1
+    return {k: dict(sorted(v.items())) for k, v in out.items()}
+
+
 def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEFAULT_SETTINGS,
                 spec: HandSpec | None = None):
     """Demonstrations → ``SynergyModel`` (steps 1–4 of the module docstring).
@@ -291,6 +301,7 @@ def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEF
         "training": settings_dict(settings),
         "n_demos": len(demos),
         "sources": sorted({d.meta.get("source", "recorded") for d in demos}),
+        "demo_counts": demo_counts(demos),
         "width_maps": {p: {"phases": m.phases.tolist(), "coef": m.coef.tolist(), "cov": m.cov.tolist(),
                            "width_range": list(m.width_range)} for p, m in maps.items()},
     }
