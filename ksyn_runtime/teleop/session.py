@@ -36,6 +36,8 @@ MAX_STATES = 2_000_000
 MAX_FRAMES = 1_000_000
 #: After the last frame, keep recording the hand this long so it reaches the last target.
 SETTLE_S = 0.3
+#: How long to wait for the hand's first state before the first command.
+FIRST_STATE_S = 2.0
 
 
 @dataclass
@@ -177,6 +179,13 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     first = None
     last_stamp: float | None = None
     started = time.monotonic()
+    while not states.snapshot() and time.monotonic() - started < FIRST_STATE_S:
+        time.sleep(0.01)
+    current = states.snapshot()
+    if current:            # the speed limit starts from where the hand is, not from the first frame
+        limiter.last = current[-1][2].copy()
+    else:
+        say(f"no hand state within {FIRST_STATE_S:g} s: the speed limit starts from the first frame")
     quit_requested = False
     try:
         while not source.finished and frames < MAX_FRAMES and not quit_requested:

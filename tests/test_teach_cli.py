@@ -1,0 +1,157 @@
+"""`ksyn teach` end to end on the simulated cell (issue 12): demos written, trained on, hand followed."""
+
+from __future__ import annotations
+
+import json
+import select
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from ksyn_runtime.cli import main
+from ksyn_runtime.synergy.demos import load_demo
+
+HUMAN = SHARED_DATA / "human-hand" / "human_joint_right.npy"
+
+
+def _clip(tmp_path: Path, start: int = 200, n: int = 45) -> Path:
+    if not HUMAN.is_file():
+        pytest.skip(f"test data not available: {HUMAN} is absent (a fresh clone has no ../shared)")
+    path = tmp_path / f"clip{start}.npy"
+    np.save(path, np.load(HUMAN, allow_pickle=False)[start:start + n])
+    return path
+
+
+def _teach(capsys, tmp_path: Path, clip: Path, *extra: str) -> dict:
+    code = main(["teach", "--object", "bulb", "--primitive", "rotation", "--source", f"keypoints:{clip}",
+                 "--rate-hz", "60", "--out", str(tmp_path / "demos"), "--json", "--note", "test operator", *extra])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert code == 0, out
+    return json.loads(out[-1])
+
+
+def test_teach_writes_a_demo_of_measured_joints(tmp_path: Path, capsys) -> None:
+    clip = _clip(tmp_path)
+    result = _teach(capsys, tmp_path, clip)
+    assert {"demos", "frames", "hand_rate_hz", "latency_ms_median"} <= set(result)
+    assert result["frames"] == 45
+    assert result["hand_rate_hz"] >= 30.0
+    assert 0 < result["latency_ms_median"] < 1000
+    [path] = result["demos"]
+    demo = load_demo(path)
+    assert (demo.object, demo.primitive, demo.hand, demo.grasp) == ("bulb", "rotation", "inspire", "tripod")
+    assert demo.meta["teleop"] == f"keypoints:{clip.name}" and demo.meta["operator"] == "test operator"
+    assert Path(tmp_path / "demos" / demo.meta["session"]).is_file()
+    text = Path(path).read_text()
+    assert "# source: human teleoperation (ksyn teach)" in text
+    # measured at the hand's state rate (100 Hz in the sim cell) over the 0.75 s clip and the settling
+    assert len(demo.t) >= 60 and np.median(np.diff(demo.t)) == pytest.approx(0.01, abs=0.003)
+
+
+def test_measured_joints_follow_the_targets_within_the_speed_limits(tmp_path: Path) -> None:
+    from ksyn_runtime.bus.cell import open_cell
+    from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.teleop.hand import build_teaching
+    from ksyn_runtime.teleop.session import TeachSettings, run_session
+    from ksyn_teleop.keypoints import KeypointFile
+
+    clip = _clip(tmp_path, start=240, n=60)
+    reg = default_registry()
+    teaching = build_teaching("inspire", reg)
+    source = KeypointFile(path=str(clip), rate_hz=30.0)
+    source.connect()
+    settings = TeachSettings(object="bulb", primitive="rotation", out_dir=tmp_path / "d", source_label="test")
+    with open_cell(None, registry=reg, kinds=("hand",)) as cell:
+        result = run_session(cell, teaching, source, settings)
+    spec = teaching.spec
+    demo = load_demo(result.demos[0])
+    speed = np.abs(np.diff(demo.theta, axis=0)) / np.diff(demo.t)[:, None]
+    assert np.all(speed <= spec.max_speed_rad_s * 1.05)
+    targets = result.targets
+    dt = np.diff(result.target_times)[:, None]
+    assert np.all(np.abs(np.diff(targets, axis=0)) <= spec.max_speed_rad_s * (dt + 0.01))
+    assert np.abs(demo.theta[-1] - targets[-1]).max() < 0.05      # reached the last target after settling
+    # during the motion, the measured posture tracks the commanded one with a short lag
+    tw = np.array([s[0] for s in result.states])
+    pos = np.array([s[2] for s in result.states])
+    err = [np.abs(pos[np.searchsorted(tw, t + 0.1).clip(0, len(tw) - 1)] - th).max()
+           for t, th in zip(result.target_times, targets, strict=True)]
+    assert np.median(err) < 0.15
+
+
+def test_two_sessions_train_a_synergy_model(tmp_path: Path, capsys) -> None:
+    for start in (100, 400):
+        _teach(capsys, tmp_path, _clip(tmp_path, start=start, n=30))
+    csvs = sorted(str(p) for p in (tmp_path / "demos").glob("*.csv"))
+    assert len(csvs) == 2
+    model = tmp_path / "human.ksyn.npz"
+    assert main(["train", "synergies", *csvs, "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["model", "info", str(model), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    counts = info["extra"]["demo_counts"]
+    assert counts["primitive"] == {"rotation": 2} and counts["object"] == {"bulb": 2}
+    assert counts["source"] == {"human teleoperation (ksyn teach)": 2}
+    assert main(["model", "info", str(model)]) == 0
+    text = capsys.readouterr().out
+    assert "demos       2" in text and "human teleoperation (ksyn teach) (2)" in text
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--source", "glove:x"], "--source must be keypoints:PATH or mediapipe:VIDEO_OR_CAMERA"),
+    (["--source", "keypoints:/nonexistent.npy"], "no such keypoint file"),
+    (["--source", "keypoints:x.npy", "--primitive", "twist"], "--primitive must be one of"),
+])
+def test_teach_user_errors_exit_2(tmp_path: Path, capsys, args: list[str], message: str) -> None:
+    base = {"--object": "bulb", "--primitive": "rotation", "--out": str(tmp_path)}
+    for k, v in zip(args[::2], args[1::2], strict=True):
+        base[k] = v
+    argv = ["teach"] + [x for kv in base.items() for x in kv]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_done_when_command_on_the_whole_human_file(tmp_path: Path) -> None:
+    """The issue's command, verbatim, on all 621 frames at 30 Hz (about 21 s)."""
+    if not HUMAN.is_file():
+        pytest.skip(f"test data not available: {HUMAN} is absent")
+    run = subprocess.run([sys.executable, "-m", "ksyn_runtime", "teach", "--object", "bulb", "--primitive", "rotation",
+                          "--source", f"keypoints:{HUMAN}", "--out", str(tmp_path / "demos"), "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["frames"] == 621 and result["hand_rate_hz"] >= 30
+    assert load_demo(result["demos"][0]).duration_s > 20.0
+
+
+@pytest.mark.slow
+def test_teach_drives_the_emulated_inspire_hand(tmp_path: Path) -> None:
+    clip = _clip(tmp_path, start=240, n=45)
+    emu = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "hand", "emulate"],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        ready, _, _ = select.select([emu.stdout], [], [], 30.0)
+        assert ready, "the emulator printed no PTY line within 30 s"
+        port = emu.stdout.readline().split()[1]
+        run = subprocess.run([sys.executable, "-m", "ksyn_runtime", "teach", "--object", "bulb", "--primitive",
+                              "rotation", "--source", f"keypoints:{clip}", "--set", "hand=inspire", "--set",
+                              f"hand.port={port}", "--out", str(tmp_path / "demos"), "--json"],
+                             capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr[-2000:]
+        result = json.loads(run.stdout.strip().splitlines()[-1])
+        demo = load_demo(result["demos"][0])
+        assert result["frames"] == 45 and result["hand_rate_hz"] >= 30
+        assert np.ptp(demo.theta, axis=0).max() > 0.1          # the emulated hand moved
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        try:
+            emu.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emu.kill()
+            emu.wait()
