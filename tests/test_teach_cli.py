@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_DATA
+
 from ksyn_runtime.cli import main
 from ksyn_runtime.synergy.demos import load_demo
 
@@ -54,11 +54,12 @@ def test_teach_writes_a_demo_of_measured_joints(tmp_path: Path, capsys) -> None:
 
 
 def test_measured_joints_follow_the_targets_within_the_speed_limits(tmp_path: Path) -> None:
+    from ksyn_teleop.keypoints import KeypointFile
+
     from ksyn_runtime.bus.cell import open_cell
     from ksyn_runtime.registry import default_registry
     from ksyn_runtime.teleop.hand import build_teaching
     from ksyn_runtime.teleop.session import TeachSettings, run_session
-    from ksyn_teleop.keypoints import KeypointFile
 
     clip = _clip(tmp_path, start=240, n=60)
     reg = default_registry()

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from ksyn_inspire.retargeting import make_config
 from scipy.spatial.transform import Rotation
 
-from conftest import SHARED_DATA
-from ksyn_inspire.retargeting import make_config
 from ksyn_runtime.teleop.config import VectorRetargetConfig
 from ksyn_runtime.teleop.hand import hand_spec
 from ksyn_runtime.teleop.kinematics import HandKinematics, parse_mimic

@@ -7,11 +7,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from ksyn_teleop.keypoints import KeypointFile
+from ksyn_teleop.mediapipe_source import MediaPipeHands, landmarks_array, pick_hand
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.registry import default_registry
-from ksyn_teleop.keypoints import KeypointFile, load_keypoints
-from ksyn_teleop.mediapipe_source import MediaPipeHands, landmarks_array, pick_hand
+from ksyn_runtime.teleop.keyfile import load_keypoints
 
 
 class ManualClock:

@@ -1,0 +1,103 @@
+"""`ksyn bench teleop`: retargeting throughput and keypoint-to-command latency, against a baseline.
+
+Throughput: frames per second of the sequential vector retargeting (analytic Jacobians, nlopt
+SLSQP) over a keypoint sequence, against the same problem solved the textbook way in the same
+process (scipy's SLSQP with finite-difference gradients, same loss, bounds and warm start); the
+ratio is the headline, with the issue's goal of 200 frames/s beside it. Latency: per frame, the
+whole path from 21 raw keypoints to the encoded hand command (wrist frame, retargeting, joint map,
+clamp, speed limit, codec), median and 95th percentile against the 20 ms goal. The PCA of the
+retargeted joint sequence (variance of the first components) is reported as well.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ksyn_runtime import codec
+from ksyn_runtime.messages import HandCommand
+from ksyn_runtime.teleop.hand import Teaching
+from ksyn_runtime.teleop.retarget import huber
+from ksyn_runtime.teleop.stream import SpeedLimiter
+from ksyn_runtime.teleop.wrist import to_wrist_frame
+
+GOAL_FPS = 200.0
+GOAL_LATENCY_MS = 20.0
+
+
+def synthetic_keypoints(teaching: Teaching, n: int, seed: int = 0) -> np.ndarray:
+    """Keypoints (n, 21, 3) whose wrist-to-tip vectors the robot can make (for a clone without data):
+    a smooth random joint path, its fingertip vectors divided by the scaling, other points filled in."""
+    r = teaching.retargeter
+    rng = np.random.default_rng(seed)
+    u = np.clip(0.5 + np.cumsum(rng.normal(0, 0.05, (n, len(r.lower))), axis=0), 0, 1)
+    out = np.zeros((n, 21, 3))
+    for k in range(n):
+        v = r.robot_vectors(r.lower + u[k] * (r.upper - r.lower)) / teaching.config.scaling
+        out[k, r.human_task] = v
+        out[k, 5] = [0.0, 0.0, 0.02] + 0.3 * v[1]
+        out[k, 9] = [0.0, 0.0, 0.0] + 0.3 * v[2]
+    return out
+
+
+def _baseline(teaching: Teaching, vectors: np.ndarray) -> float:
+    """Seconds per frame of the same retargeting with scipy SLSQP and finite-difference gradients."""
+    from scipy.optimize import minimize
+
+    r, cfg = teaching.retargeter, teaching.config
+    bounds = list(zip(r.lower - 1e-3, r.upper + 1e-3, strict=True))
+    last = (r.lower + r.upper) / 2
+    t0 = time.perf_counter()
+    for v in vectors:
+        target = v * cfg.scaling
+        prev = last.copy()
+
+        def loss(x: np.ndarray, target=target, prev=prev) -> float:
+            d = np.linalg.norm(r.robot_vectors(x) - target, axis=1)
+            return float(huber(d, cfg.huber_delta).mean() + cfg.norm_delta * np.sum((x - prev) ** 2))
+
+        last = minimize(loss, np.clip(prev, r.lower, r.upper), method="SLSQP", bounds=bounds,
+                        options={"ftol": 1e-6, "maxiter": 100}).x
+    return (time.perf_counter() - t0) / len(vectors)
+
+
+def run(teaching: Teaching, keypoints: np.ndarray, baseline_frames: int = 60, rounds: int = 3) -> dict[str, Any]:
+    """The benchmark on `keypoints` (T, 21, 3); see the module docstring for what is measured."""
+    r, jm = teaching.retargeter, teaching.joint_map
+    frames = [to_wrist_frame(k, teaching.config.side) for k in keypoints]
+    vectors = np.array([r.human_vectors(k) for k in frames])
+    per_frame = []
+    thetas = residual = None
+    for _ in range(rounds):
+        r.reset()
+        t0 = time.perf_counter()
+        results = [r.retarget(v) for v in vectors]
+        per_frame.append((time.perf_counter() - t0) / len(vectors))
+        residual = np.array([res.residual_m.mean() for res in results])
+        thetas = np.array([jm(res.q)[0] for res in results])
+    ours = float(np.median(per_frame))
+    base = _baseline(teaching, vectors[:baseline_frames])
+    r.reset()
+    limiter = SpeedLimiter(teaching.spec.max_speed_rad_s)
+    latency = []
+    for k in keypoints:
+        t0 = time.perf_counter()
+        res = r.retarget_keypoints(k)
+        theta, _ = jm(res.q)
+        theta, _ = limiter(theta, 1 / 30)
+        codec.encode(HandCommand(mode="position", position_rad=theta))
+        latency.append((time.perf_counter() - t0) * 1e3)
+    centred = thetas - thetas.mean(axis=0)
+    var = np.linalg.svd(centred, compute_uv=False) ** 2
+    evr = (var / var.sum()).tolist() if var.sum() > 0 else []
+    fps = 1.0 / ours
+    return {"frames": len(keypoints), "fps": round(fps, 1), "baseline_fps": round(1.0 / base, 1),
+            "ratio": round(base / ours, 2), "goal_fps": GOAL_FPS, "fps_over_goal": round(fps / GOAL_FPS, 2),
+            "latency_ms_median": round(float(np.median(latency)), 3),
+            "latency_ms_p95": round(float(np.percentile(latency, 95)), 3), "goal_latency_ms": GOAL_LATENCY_MS,
+            "residual_mm_median": round(1e3 * float(np.median(residual)), 2),
+            "residual_mm_max": round(1e3 * float(residual.max()), 2),
+            "pca_explained_variance_ratio": [round(v, 4) for v in evr],
+            "baseline": "scipy SLSQP, finite-difference gradients, same loss and bounds"}
