@@ -36,7 +36,7 @@ class Backend(Protocol):
 @runtime_checkable
 class SensorBackend(Backend, Protocol):
     def read(self, timeout_s: float = 1.0) -> Cloud | None:
-        """The next frame (blocking up to ``timeout_s``), or None if none came in time."""
+        """The next frame (blocking up to `timeout_s`), or None if none came in time."""
 
 
 @runtime_checkable
@@ -95,15 +95,15 @@ class ArmBackend(Backend, Protocol):
 
 @runtime_checkable
 class TeleopSource(Backend, Protocol):
-    """A source of tracked human hand keypoints (``ksyn teach``): a recording, a camera, a glove.
+    """A source of tracked human hand keypoints (`ksyn teach`): a recording, a camera, a glove.
 
-    ``finished`` is True once a finite source (a file, a video) has nothing more to give.
+    `finished` is True once a finite source (a file, a video) has nothing more to give.
     """
 
     finished: bool
 
     def read(self, timeout_s: float = 1.0) -> HandKeypoints | None:
-        """The next frame (blocking up to ``timeout_s``, paced at the source's rate), or None if
+        """The next frame (blocking up to `timeout_s`, paced at the source's rate), or None if
         none came in time or the hand was not detected in it."""
 
 

@@ -152,11 +152,11 @@ class HandState:
 
 @dataclass(kw_only=True)
 class HandKeypoints:
-    """One frame of a tracked human hand (``teleop/keypoints``), from a ``teleop`` source.
+    """One frame of a tracked human hand (`teleop/keypoints`), from a `teleop` source.
 
-    ``points``: shape (21, 3), metres, MediaPipe's order (0 wrist, thumb 1-4, index 5-8, middle 9-12,
-    ring 13-16, pinky 17-20), in the source's frame ``frame_id`` (any wrist pose: the retargeting
-    estimates the wrist frame itself). ``stamp_s``: when the frame was captured (the source's clock).
+    `points`: shape (21, 3), metres, MediaPipe's order (0 wrist, thumb 1-4, index 5-8, middle 9-12,
+    ring 13-16, pinky 17-20), in the source's frame `frame_id` (any wrist pose: the retargeting
+    estimates the wrist frame itself). `stamp_s`: when the frame was captured (the source's clock).
     """
 
     stamp_s: float

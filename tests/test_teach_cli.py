@@ -74,15 +74,20 @@ def test_measured_joints_follow_the_targets_within_the_speed_limits(tmp_path: Pa
     speed = np.abs(np.diff(demo.theta, axis=0)) / np.diff(demo.t)[:, None]
     assert np.all(speed <= spec.max_speed_rad_s * 1.05)
     targets = result.targets
-    dt = np.diff(result.target_times)[:, None]
-    assert np.all(np.abs(np.diff(targets, axis=0)) <= spec.max_speed_rad_s * (dt + 0.01))
+    dt = result.target_dt[1:, None]          # the frame intervals the speed limit used
+    assert np.all(np.abs(np.diff(targets, axis=0)) <= spec.max_speed_rad_s * dt + 1e-9)
     assert np.abs(demo.theta[-1] - targets[-1]).max() < 0.05      # reached the last target after settling
-    # during the motion, the measured posture tracks the commanded one with a short lag
+    # during the motion the measured posture tracks the commanded one: a few tens of ms behind it
+    # (the hand's actuator lag), the median error is small against a motion of about a radian
     tw = np.array([s[0] for s in result.states])
     pos = np.array([s[2] for s in result.states])
-    err = [np.abs(pos[np.searchsorted(tw, t + 0.1).clip(0, len(tw) - 1)] - th).max()
-           for t, th in zip(result.target_times, targets, strict=True)]
-    assert np.median(err) < 0.15
+
+    def median_error(lag: float) -> float:
+        idx = np.searchsorted(tw, result.target_times + lag).clip(0, len(tw) - 1)
+        return float(np.median(np.abs(pos[idx] - targets).max(axis=1)))
+
+    assert np.ptp(targets, axis=0).max() > 0.8
+    assert min(median_error(lag) for lag in np.arange(0.0, 0.2, 0.01)) < 0.05
 
 
 def test_two_sessions_train_a_synergy_model(tmp_path: Path, capsys) -> None:
@@ -156,3 +161,14 @@ def test_teach_drives_the_emulated_inspire_hand(tmp_path: Path) -> None:
         except subprocess.TimeoutExpired:
             emu.kill()
             emu.wait()
+
+
+def test_bench_teleop_reports_against_its_baseline_and_goals(capsys) -> None:
+    assert main(["bench", "teleop", "--frames", "20", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["frames"] == 20 and result["goal_fps"] == 200 and result["goal_latency_ms"] == 20
+    assert result["ratio"] > 0 and result["fps"] > 0 and result["latency_ms_median"] > 0
+    # synthetic keypoints are made by the robot itself: they retarget with a small residual
+    assert result["residual_mm_median"] < 10
+    assert len(result["pca_explained_variance_ratio"]) == 6
+    assert sum(result["pca_explained_variance_ratio"]) == pytest.approx(1.0, abs=1e-3)

@@ -138,7 +138,7 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
               listen: str | list[str] | None = None, kinds: tuple[str, ...] | None = None) -> Iterator[Cell]:
     """Open the cell: backends, nodes, clients and (with ``log_path``) the MCAP recorder.
 
-    ``kinds`` limits the backends used to those kinds (None: all); e.g. ``ksyn teach`` opens only the
+    `kinds` limits the backends used to those kinds (None: all); e.g. `ksyn teach` opens only the
     hand, so neither the camera nor a model is started for it.
 
     ``cell_cfg`` is a loaded ``CellConfig`` or a path (None: the default sim cell). ``attachments``

@@ -1,6 +1,6 @@
-"""``ksyn teach``: teleoperate the cell's hand by hand tracking and record demonstrations.
+"""`ksyn teach`: teleoperate the cell's hand by hand tracking and record demonstrations.
 
-Examples::
+Examples:
 
     ksyn teach --object bulb --primitive rotation \\
         --source keypoints:../shared/data/human-hand/human_joint_right.npy --out /tmp/demos --json

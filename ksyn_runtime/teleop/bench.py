@@ -29,7 +29,9 @@ GOAL_LATENCY_MS = 20.0
 
 def synthetic_keypoints(teaching: Teaching, n: int, seed: int = 0) -> np.ndarray:
     """Keypoints (n, 21, 3) whose wrist-to-tip vectors the robot can make (for a clone without data):
-    a smooth random joint path, its fingertip vectors divided by the scaling, other points filled in."""
+    a smooth random joint path, its fingertip vectors divided by the scaling, the index and middle
+    knuckles where a right hand's are in the MANO wrist frame (so the wrist frame estimated from them
+    is the identity), the other points at the wrist."""
     r = teaching.retargeter
     rng = np.random.default_rng(seed)
     u = np.clip(0.5 + np.cumsum(rng.normal(0, 0.05, (n, len(r.lower))), axis=0), 0, 1)
@@ -37,8 +39,8 @@ def synthetic_keypoints(teaching: Teaching, n: int, seed: int = 0) -> np.ndarray
     for k in range(n):
         v = r.robot_vectors(r.lower + u[k] * (r.upper - r.lower)) / teaching.config.scaling
         out[k, r.human_task] = v
-        out[k, 5] = [0.0, 0.0, 0.02] + 0.3 * v[1]
-        out[k, 9] = [0.0, 0.0, 0.0] + 0.3 * v[2]
+        out[k, 5] = [0.0, 0.025, 0.088]
+        out[k, 9] = [0.0, 0.0, 0.092]
     return out
 
 

@@ -69,6 +69,7 @@ class TeachResult:
     missed_reads: int
     targets: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     target_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    target_dt: np.ndarray = field(default_factory=lambda: np.zeros(0))
     states: list[tuple[float, float, np.ndarray]] = field(default_factory=list)
 
     @property
@@ -175,6 +176,7 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     residual: list[float] = []
     targets: list[np.ndarray] = []
     target_t: list[float] = []
+    target_dt: list[float] = []
     clamped = limited = missed = frames = 0
     first = None
     last_stamp: float | None = None
@@ -187,46 +189,56 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     else:
         say(f"no hand state within {FIRST_STATE_S:g} s: the speed limit starts from the first frame")
     quit_requested = False
+    told: set[str] = set()
     try:
-        while not source.finished and frames < MAX_FRAMES and not quit_requested:
-            if time.monotonic() - started > settings.max_duration_s:
-                say(f"session longer than {settings.max_duration_s:g} s: stopping")
-                break
-            if keys is not None:
-                while (k := keys()) is not None:
-                    action = KEYS.get(k.lower())
-                    if action == "quit":
-                        quit_requested = True
-                    elif action is not None:
-                        say(segmenter.event(action, time.monotonic()))
-            frame = source.read(timeout_s=0.5)
-            if frame is None:
-                missed += 1
-                continue
-            t_in = time.perf_counter()
-            if not isinstance(frame, HandKeypoints):
-                raise TypeError(f"teleop source returned {type(frame).__name__}, not HandKeypoints")
-            try:
-                result = retargeter.retarget_keypoints(frame.points)
-            except ValueError as exc:        # a degenerate detection (collinear knuckles): skip it
-                missed += 1
-                log.debug("frame %d skipped: %s", frame.seq, exc)
-                continue
-            theta, was_clamped = joint_map(result.q)
-            dt = 0.0 if last_stamp is None else max(frame.stamp_s - last_stamp, 0.0)
-            last_stamp = frame.stamp_s
-            theta, was_limited = limiter(theta, dt)
-            cell.hand.command(HandCommand(mode="position", position_rad=theta, speed=1.0))
-            latency.append((time.perf_counter() - t_in) * 1e3)
-            kp_pub.put(codec.encode(frame))
-            now = time.monotonic()
-            first = now if first is None else first
-            frames += 1
-            clamped += bool(was_clamped.any())
-            limited += bool(was_limited)
-            residual.append(float(result.residual_m.mean()))
-            targets.append(theta)
-            target_t.append(now)
+        try:
+            while not source.finished and frames < MAX_FRAMES and not quit_requested:
+                if time.monotonic() - started > settings.max_duration_s:
+                    say(f"session longer than {settings.max_duration_s:g} s: stopping")
+                    break
+                if keys is not None:
+                    while (k := keys()) is not None:
+                        action = KEYS.get(k.lower())
+                        if action == "quit":
+                            quit_requested = True
+                        elif action is not None:
+                            say(segmenter.event(action, time.monotonic()))
+                frame = source.read(timeout_s=0.5)
+                if frame is None:
+                    missed += 1
+                    continue
+                t_in = time.perf_counter()
+                if not isinstance(frame, HandKeypoints):
+                    raise TypeError(f"teleop source returned {type(frame).__name__}, not HandKeypoints")
+                try:
+                    result = retargeter.retarget_keypoints(frame.points)
+                except ValueError as exc:        # a degenerate detection (collinear knuckles): skip it
+                    missed += 1
+                    log.debug("frame %d skipped: %s", frame.seq, exc)
+                    continue
+                theta, was_clamped = joint_map(result.q)
+                dt = 0.0 if last_stamp is None else max(frame.stamp_s - last_stamp, 0.0)
+                last_stamp = frame.stamp_s
+                theta, was_limited = limiter(theta, dt)
+                cell.hand.command(HandCommand(mode="position", position_rad=theta, speed=1.0))
+                latency.append((time.perf_counter() - t_in) * 1e3)
+                kp_pub.put(codec.encode(frame))
+                now = time.monotonic()
+                first = now if first is None else first
+                frames += 1
+                clamped += bool(was_clamped.any())
+                newly = [n for n, c in zip(spec.joint_names, was_clamped, strict=True) if c and n not in told]
+                if newly:
+                    told.update(newly)
+                    say(f"frame {frame.seq}: the person asks for more than the hand's range: {', '.join(newly)} "
+                        f"clamped at its limits")
+                limited += bool(was_limited)
+                residual.append(float(result.residual_m.mean()))
+                targets.append(theta)
+                target_t.append(now)
+                target_dt.append(dt)
+        except KeyboardInterrupt:  # Ctrl-C ends the session like q: what was recorded is kept
+            say("interrupted: writing what was recorded")
         if first is not None:
             time.sleep(SETTLE_S)
         end = time.monotonic()
@@ -258,4 +270,5 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     in_session = [s for s in samples if first is not None and first <= s[0] <= end]
     return TeachResult(demos=written, frames=frames, hand_rate_hz=hand_rate_hz(in_session), latency_ms=latency,
                        residual_m=residual, clamped_frames=clamped, limited_frames=limited, missed_reads=missed,
-                       targets=np.array(targets), target_times=np.array(target_t), states=samples)
+                       targets=np.array(targets), target_times=np.array(target_t), target_dt=np.array(target_dt),
+                       states=samples)
