@@ -172,3 +172,16 @@ def test_bench_teleop_reports_against_its_baseline_and_goals(capsys) -> None:
     assert result["residual_mm_median"] < 10
     assert len(result["pca_explained_variance_ratio"]) == 6
     assert sum(result["pca_explained_variance_ratio"]) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_teach_with_mediapipe_names_the_missing_model(tmp_path: Path, capsys) -> None:
+    """`--set teleop.params.model_file=...` reaches the source; a missing model is a one-line error."""
+    video = tmp_path / "hand.mp4"
+    video.write_bytes(b"\0")
+    code = main(["teach", "--object", "bulb", "--primitive", "tripod", "--source", f"mediapipe:{video}",
+                 "--set", f"teleop.params.model_file={tmp_path / 'none.task'}", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and "model file not found" in err and "hand_landmarker.task" in err
+    assert main(["teach", "--object", "bulb", "--primitive", "tripod", "--source", f"mediapipe:{video}",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "no model file" in capsys.readouterr().err
