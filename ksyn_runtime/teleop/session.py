@@ -262,7 +262,7 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     settings.out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for k, (t0, t1) in enumerate(segments, start=1):
-        demo = demo_from_states(samples, t0, t1, teaching, settings, {**meta, "frames": str(frames)})
+        demo = demo_from_states(samples, t0, t1, teaching, settings, {**meta, "session_frames": str(frames)})
         if demo is None:
             say(f"demonstration {k}: fewer than two hand states, not written")
             continue
