@@ -1,9 +1,10 @@
-"""``ksyn bench kmp``, ``ksyn bench tree`` and ``ksyn bench bus``: the core's benchmarks.
+"""``ksyn bench kmp``, ``ksyn bench tree``, ``ksyn bench bus`` and ``ksyn bench teleop``: the core's benchmarks.
 
 Examples:
     ksyn bench kmp [--json] [--check]     # KMP query/adaptation vs a naive implementation
     ksyn bench tree [--json]              # task tree tick cost vs a bare py_trees tree
     ksyn bench bus [--repeat N] [--json]  # codec and query round trips vs in-process baselines
+    ksyn bench teleop [--keypoints F]     # retargeting frames/s vs finite-difference SLSQP, latency
 
 The measuring lives in ``ksyn_runtime.bench`` (one module per benchmark, one timing helper); this
 module only parses and prints. Benchmarks that need a plugin are registered by that plugin.
@@ -90,7 +91,48 @@ def _run_bus(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- bench teleop --------------------------------------------------------------------------------
+def _configure_teleop(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--keypoints", metavar="PATH", help="keypoint file (.npy or .csv); default: a synthetic sequence")
+    p.add_argument("--hand", default="inspire", help="hand spec to retarget onto (default inspire)")
+    p.add_argument("--frames", type=int, default=600, metavar="N", help="synthetic frames without --keypoints")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def _run_teleop(args: argparse.Namespace) -> int:
+    from ksyn_runtime.bench import teleop as bench
+    from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.teleop.hand import build_teaching
+
+    if not 10 <= args.frames <= 100_000:
+        raise UserInputError(f"--frames must be in 10..100000, got {args.frames}")
+    teaching = build_teaching(args.hand, default_registry())
+    if args.keypoints:
+        from ksyn_runtime.teleop.keyfile import load_keypoints
+
+        keypoints = load_keypoints(args.keypoints)[0]
+    else:
+        keypoints = bench.synthetic_keypoints(teaching, args.frames)
+    result = bench.run(teaching, keypoints)
+    result["input"] = args.keypoints or f"synthetic ({args.frames} frames)"
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"retargeting  {result['fps']:.0f} frames/s ({result['fps_over_goal']:.2f}x the 200 frames/s goal), "
+          f"{result['ratio']:.1f}x the baseline ({result['baseline']}: {result['baseline_fps']:.0f} frames/s)")
+    print(f"latency      keypoints -> command median {result['latency_ms_median']:.2f} ms, p95 "
+          f"{result['latency_ms_p95']:.2f} ms (goal <= 20 ms)")
+    print(f"residual     median {result['residual_mm_median']:.1f} mm, max {result['residual_mm_max']:.1f} mm a vector")
+    evr = result["pca_explained_variance_ratio"]
+    print("pca          " + ", ".join(f"{100 * v:.1f} %" for v in evr[:3]) + " of the variance (first components)")
+    return 0
+
+
 COMMANDS = [
+    CommandSpec(path=("bench", "teleop"), help="retargeting throughput and keypoint-to-command latency",
+                description="Retargeting frames per second against a finite-difference SLSQP baseline run in the "
+                            "same process, and the keypoint-to-command latency, against the issue's goals.",
+                configure=_configure_teleop, run=_run_teleop),
     CommandSpec(path=("bench", "kmp"), help="KMP query/adaptation speed vs a naive implementation",
                 configure=_configure_kmp, run=_run_kmp, description=__doc__.split("\n\n")[0]),
     CommandSpec(path=("bench", "tree"), help="task tree tick cost vs a bare py_trees tree",

@@ -193,42 +193,6 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result.demos else 1
 
 
-def _configure_bench(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--keypoints", metavar="PATH", help="keypoint file (.npy or .csv); default: a synthetic sequence")
-    p.add_argument("--hand", default="inspire", help="hand spec to retarget onto (default inspire)")
-    p.add_argument("--frames", type=int, default=600, metavar="N", help="synthetic frames without --keypoints")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-
-
-def _run_bench(args: argparse.Namespace) -> int:
-    from ksyn_runtime.registry import default_registry
-    from ksyn_runtime.teleop import bench
-    from ksyn_runtime.teleop.hand import build_teaching
-
-    if not 10 <= args.frames <= 100_000:
-        raise UserInputError(f"--frames must be in 10..100000, got {args.frames}")
-    teaching = build_teaching(args.hand, default_registry())
-    if args.keypoints:
-        from ksyn_runtime.teleop.keyfile import load_keypoints
-
-        keypoints = load_keypoints(args.keypoints)[0]
-    else:
-        keypoints = bench.synthetic_keypoints(teaching, args.frames)
-    result = bench.run(teaching, keypoints)
-    result["input"] = args.keypoints or f"synthetic ({args.frames} frames)"
-    if args.json:
-        print(json.dumps(result))
-        return 0
-    print(f"retargeting  {result['fps']:.0f} frames/s ({result['fps_over_goal']:.2f}x the 200 frames/s goal), "
-          f"{result['ratio']:.1f}x the baseline ({result['baseline']}: {result['baseline_fps']:.0f} frames/s)")
-    print(f"latency      keypoints -> command median {result['latency_ms_median']:.2f} ms, p95 "
-          f"{result['latency_ms_p95']:.2f} ms (goal <= 20 ms)")
-    print(f"residual     median {result['residual_mm_median']:.1f} mm, max {result['residual_mm_max']:.1f} mm a vector")
-    evr = result["pca_explained_variance_ratio"]
-    print("pca          " + ", ".join(f"{100 * v:.1f} %" for v in evr[:3]) + " of the variance (first components)")
-    return 0
-
-
 def _median(values: list[float]) -> float:
     import numpy as np
 
@@ -238,8 +202,4 @@ def _median(values: list[float]) -> float:
 COMMANDS = [
     CommandSpec(path=("teach",), help="teleoperate the hand by hand tracking and record demonstrations",
                 description=__doc__, configure=_configure, run=_run),
-    CommandSpec(path=("bench", "teleop"), help="retargeting throughput and keypoint-to-command latency",
-                description="Retargeting frames per second against a finite-difference SLSQP baseline run in the "
-                            "same process, and the keypoint-to-command latency, against the issue's goals.",
-                configure=_configure_bench, run=_run_bench),
 ]

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ksyn_runtime import codec
+from ksyn_runtime.bench.timing import Stopwatch, gc_paused
 from ksyn_runtime.messages import HandCommand
 from ksyn_runtime.teleop.hand import Teaching
 from ksyn_runtime.teleop.retarget import huber
@@ -51,18 +52,18 @@ def _baseline(teaching: Teaching, vectors: np.ndarray) -> float:
     r, cfg = teaching.retargeter, teaching.config
     bounds = list(zip(r.lower - 1e-3, r.upper + 1e-3, strict=True))
     last = (r.lower + r.upper) / 2
-    t0 = time.perf_counter()
-    for v in vectors:
-        target = v * cfg.scaling
-        prev = last.copy()
+    with gc_paused(), Stopwatch() as sw:
+        for v in vectors:
+            target = v * cfg.scaling
+            prev = last.copy()
 
-        def loss(x: np.ndarray, target=target, prev=prev) -> float:
-            d = np.linalg.norm(r.robot_vectors(x) - target, axis=1)
-            return float(huber(d, cfg.huber_delta).mean() + cfg.norm_delta * np.sum((x - prev) ** 2))
+            def loss(x: np.ndarray, target=target, prev=prev) -> float:
+                d = np.linalg.norm(r.robot_vectors(x) - target, axis=1)
+                return float(huber(d, cfg.huber_delta).mean() + cfg.norm_delta * np.sum((x - prev) ** 2))
 
-        last = minimize(loss, np.clip(prev, r.lower, r.upper), method="SLSQP", bounds=bounds,
-                        options={"ftol": 1e-6, "maxiter": 100}).x
-    return (time.perf_counter() - t0) / len(vectors)
+            last = minimize(loss, np.clip(prev, r.lower, r.upper), method="SLSQP", bounds=bounds,
+                            options={"ftol": 1e-6, "maxiter": 100}).x
+    return sw.s / len(vectors)
 
 
 def run(teaching: Teaching, keypoints: np.ndarray, baseline_frames: int = 60, rounds: int = 3) -> dict[str, Any]:
@@ -74,9 +75,9 @@ def run(teaching: Teaching, keypoints: np.ndarray, baseline_frames: int = 60, ro
     thetas = residual = None
     for _ in range(rounds):
         r.reset()
-        t0 = time.perf_counter()
-        results = [r.retarget(v) for v in vectors]
-        per_frame.append((time.perf_counter() - t0) / len(vectors))
+        with gc_paused(), Stopwatch() as sw:
+            results = [r.retarget(v) for v in vectors]
+        per_frame.append(sw.s / len(vectors))
         residual = np.array([res.residual_m.mean() for res in results])
         thetas = np.array([jm(res.q)[0] for res in results])
     ours = float(np.median(per_frame))
@@ -84,13 +85,14 @@ def run(teaching: Teaching, keypoints: np.ndarray, baseline_frames: int = 60, ro
     r.reset()
     limiter = SpeedLimiter(teaching.spec.max_speed_rad_s)
     latency = []
-    for k in keypoints:
-        t0 = time.perf_counter()
-        res = r.retarget_keypoints(k)
-        theta, _ = jm(res.q)
-        theta, _ = limiter(theta, 1 / 30)
-        codec.encode(HandCommand(mode="position", position_rad=theta))
-        latency.append((time.perf_counter() - t0) * 1e3)
+    with gc_paused():
+        for k in keypoints:
+            t0 = time.perf_counter()
+            res = r.retarget_keypoints(k)
+            theta, _ = jm(res.q)
+            theta, _ = limiter(theta, 1 / 30)
+            codec.encode(HandCommand(mode="position", position_rad=theta))
+            latency.append((time.perf_counter() - t0) * 1e3)
     centred = thetas - thetas.mean(axis=0)
     var = np.linalg.svd(centred, compute_uv=False) ** 2
     evr = (var / var.sum()).tolist() if var.sum() > 0 else []
