@@ -185,3 +185,39 @@ def test_teach_with_mediapipe_names_the_missing_model(tmp_path: Path, capsys) ->
     assert main(["teach", "--object", "bulb", "--primitive", "tripod", "--source", f"mediapipe:{video}",
                  "--out", str(tmp_path / "o")]) == 2
     assert "no model file" in capsys.readouterr().err
+
+
+def test_keys_cut_the_session_into_demonstrations(tmp_path: Path) -> None:
+    """Start / stop / discard keys during a session: kept segments become demos, a discarded one not."""
+    from ksyn_teleop.keypoints import KeypointFile
+
+    from ksyn_runtime.bus.cell import open_cell
+    from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.teleop.hand import build_teaching
+    from ksyn_runtime.teleop.session import TeachSettings, run_session
+
+    clip = _clip(tmp_path, start=300, n=40)
+    reg = default_registry()
+    teaching = build_teaching("inspire", reg)
+    source = KeypointFile(path=str(clip), rate_hz=40.0)
+    source.connect()
+    script = {3: "s", 12: "e", 15: "s", 20: "d", 24: "s", 34: "e"}
+    sent: set[int] = set()
+
+    def keys() -> str | None:
+        n = source.index
+        if n in script and n not in sent:
+            sent.add(n)
+            return script[n]
+        return None
+
+    said: list[str] = []
+    settings = TeachSettings(object="lemon", primitive="tripod", out_dir=tmp_path / "d", source_label="test",
+                             segment="keys")
+    with open_cell(None, registry=reg, kinds=("hand",)) as cell:
+        result = run_session(cell, teaching, source, settings, keys=keys, say=said.append)
+    assert "discarded the demonstration being recorded" in said
+    assert len(result.demos) == 2
+    durations = [load_demo(p).duration_s for p in result.demos]
+    assert all(0.1 < d < 0.4 for d in durations)          # 9 and 10 frames at 40 Hz
+    assert all(load_demo(p).grasp is None for p in result.demos)
