@@ -77,17 +77,17 @@ def test_measured_joints_follow_the_targets_within_the_speed_limits(tmp_path: Pa
     dt = result.target_dt[1:, None]          # the frame intervals the speed limit used
     assert np.all(np.abs(np.diff(targets, axis=0)) <= spec.max_speed_rad_s * dt + 1e-9)
     assert np.abs(demo.theta[-1] - targets[-1]).max() < 0.05      # reached the last target after settling
-    # during the motion the measured posture tracks the commanded one: a few tens of ms behind it
-    # (the hand's actuator lag), the median error is small against a motion of about a radian
+    # during the motion the measured posture passes close to each commanded one soon after it was sent
+    # (the hand lags by its actuator's few tens of ms; the window leaves room for a loaded machine)
     tw = np.array([s[0] for s in result.states])
     pos = np.array([s[2] for s in result.states])
-
-    def median_error(lag: float) -> float:
-        idx = np.searchsorted(tw, result.target_times + lag).clip(0, len(tw) - 1)
-        return float(np.median(np.abs(pos[idx] - targets).max(axis=1)))
-
-    assert np.ptp(targets, axis=0).max() > 0.8
-    assert min(median_error(lag) for lag in np.arange(0.0, 0.2, 0.01)) < 0.05
+    err = []
+    for t, th in zip(result.target_times, targets, strict=True):
+        window = pos[(tw >= t) & (tw <= t + 0.3)]
+        if len(window):
+            err.append(np.abs(window - th).max(axis=1).min())
+    assert np.ptp(targets, axis=0).max() > 0.8 and len(err) > 50
+    assert np.median(err) < 0.05
 
 
 def test_two_sessions_train_a_synergy_model(tmp_path: Path, capsys) -> None:

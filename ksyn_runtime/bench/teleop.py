@@ -18,8 +18,7 @@ import numpy as np
 
 from ksyn_runtime import codec
 from ksyn_runtime.bench.timing import Stopwatch, gc_paused
-from ksyn_runtime.messages import HandCommand
-from ksyn_runtime.teleop.hand import Teaching
+from ksyn_runtime.teleop.hand import Teaching, position_command
 from ksyn_runtime.teleop.retarget import huber
 from ksyn_runtime.teleop.stream import SpeedLimiter
 from ksyn_runtime.teleop.wrist import to_wrist_frame
@@ -91,7 +90,7 @@ def run(teaching: Teaching, keypoints: np.ndarray, baseline_frames: int = 60, ro
             res = r.retarget_keypoints(k)
             theta, _ = jm(res.q)
             theta, _ = limiter(theta, 1 / 30)
-            codec.encode(HandCommand(mode="position", position_rad=theta))
+            codec.encode(position_command(teaching.spec, theta))
             latency.append((time.perf_counter() - t0) * 1e3)
     centred = thetas - thetas.mean(axis=0)
     var = np.linalg.svd(centred, compute_uv=False) ** 2

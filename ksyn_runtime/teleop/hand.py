@@ -8,6 +8,7 @@ The one place that obtains the hand's joint names, limits, speeds, closure map a
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.messages import HandCommand
 from ksyn_runtime.teleop.config import VectorRetargetConfig
 from ksyn_runtime.teleop.kinematics import MAX_URDF_BYTES, HandKinematics
 from ksyn_runtime.teleop.retarget import VectorRetargeter
@@ -65,6 +67,13 @@ def hand_spec(name: str, registry: Any) -> Any:
                        upper_rad=np.asarray(hm.UPPER_RAD), max_speed_rad_s=np.asarray(hm.MAX_SPEED_RAD_S))
 
 
+def position_command(spec: Any, theta: np.ndarray) -> HandCommand:
+    """A position command for the spec's joints (naming them where the message carries joint names)."""
+    if "joint_names" in {f.name for f in dataclasses.fields(HandCommand)}:
+        return HandCommand(mode="position", position_rad=theta, speed=1.0, joint_names=tuple(spec.joint_names))
+    return HandCommand(mode="position", position_rad=theta, speed=1.0)
+
+
 def read_urdf(path: str | Path) -> str:
     """The URDF text at `path` (bounded in size); UserInputError names the file."""
     path = Path(path)
@@ -99,8 +108,6 @@ def build_teaching(hand: str, registry: Any, overrides: dict[str, Any] | None = 
     spec = hand_spec(hand, registry)
     config = registry.retarget_config(hand)
     if overrides:
-        import dataclasses
-
         bad = sorted(set(overrides) - {"scaling", "low_pass_alpha", "huber_delta", "norm_delta"})
         if bad:
             raise UserInputError(f"retargeting: unknown setting(s) {', '.join(bad)}; known: scaling, "

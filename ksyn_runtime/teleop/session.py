@@ -23,9 +23,9 @@ import numpy as np
 
 from ksyn_runtime import codec
 from ksyn_runtime.bus.keys import key
-from ksyn_runtime.messages import HandCommand, HandKeypoints, HandState
+from ksyn_runtime.messages import HandKeypoints, HandState
 from ksyn_runtime.synergy.demos import Demonstration, write_demo
-from ksyn_runtime.teleop.hand import Teaching
+from ksyn_runtime.teleop.hand import Teaching, position_command
 from ksyn_runtime.teleop.segment import KEYS, Segmenter
 from ksyn_runtime.teleop.stream import SpeedLimiter
 
@@ -220,7 +220,7 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
                 dt = 0.0 if last_stamp is None else max(frame.stamp_s - last_stamp, 0.0)
                 last_stamp = frame.stamp_s
                 theta, was_limited = limiter(theta, dt)
-                cell.hand.command(HandCommand(mode="position", position_rad=theta, speed=1.0))
+                cell.hand.command(position_command(spec, theta))
                 latency.append((time.perf_counter() - t_in) * 1e3)
                 kp_pub.put(codec.encode(frame))
                 now = time.monotonic()
