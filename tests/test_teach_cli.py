@@ -49,6 +49,12 @@ def test_teach_writes_a_demo_of_measured_joints(tmp_path: Path, capsys) -> None:
     assert Path(tmp_path / "demos" / demo.meta["session"]).is_file()
     text = Path(path).read_text()
     assert "# source: human teleoperation (ksyn teach)" in text
+    capsys.readouterr()
+    assert main(["log", "info", result["session"], "--json"]) == 0
+    channels = {c["topic"]: c for c in json.loads(capsys.readouterr().out)["channels"]}
+    assert channels["/sim/teleop/keypoints"]["schema"] == "foxglove.PointCloud"
+    assert channels["/sim/teleop/keypoints"]["count"] == 45
+    assert channels["/ksyn/sim/hand/command"]["count"] == 45 and channels["/ksyn/sim/hand/state"]["count"] > 30
     # measured at the hand's state rate (100 Hz in the sim cell) over the 0.75 s clip and the settling
     assert len(demo.t) >= 60 and np.median(np.diff(demo.t)) == pytest.approx(0.01, abs=0.003)
 
