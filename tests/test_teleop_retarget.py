@@ -8,10 +8,10 @@ from conftest import SHARED_DATA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from ksyn_inspire.retargeting import make_config
+from ksyn_inspire.spec import SPEC
 from scipy.spatial.transform import Rotation
 
 from ksyn_runtime.teleop.config import VectorRetargetConfig
-from ksyn_runtime.teleop.hand import hand_spec
 from ksyn_runtime.teleop.kinematics import HandKinematics, parse_mimic
 from ksyn_runtime.teleop.retarget import LowPassFilter, VectorRetargeter, huber
 from ksyn_runtime.teleop.segment import Segmenter
@@ -24,7 +24,7 @@ HUMAN = SHARED_DATA / "human-hand" / "human_joint_right.npy"
 
 @pytest.fixture(scope="module")
 def kin() -> HandKinematics:
-    with open(CONFIG.urdf, encoding="utf-8") as f:
+    with open(SPEC.urdf, encoding="utf-8") as f:
         return HandKinematics(f.read())
 
 
@@ -35,9 +35,7 @@ def human() -> np.ndarray:
 
 
 def spec():
-    class _Reg:
-        pass
-    return hand_spec("inspire", _Reg())
+    return SPEC
 
 
 # ---- wrist frame ---------------------------------------------------------------------------------

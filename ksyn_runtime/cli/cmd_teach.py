@@ -137,7 +137,7 @@ def _run(args: argparse.Namespace) -> int:
     source_params = dict(teleop_cfg.params)
     retarget_overrides = {k: source_params.pop(k) for k in ("scaling", "low_pass_alpha", "huber_delta", "norm_delta")
                           if k in source_params}
-    teaching = build_teaching(cell_hand_name(cell), registry, retarget_overrides)
+    teaching = build_teaching(cell_hand_name(cell, registry), registry, retarget_overrides)
     source = registry.create("teleop", teleop_cfg.plugin, clock=WallClock(), cell=cell.to_dict(), **source_params)
     interactive = sys.stdin.isatty()
     segment = args.segment or ("keys" if interactive and kind == "mediapipe" else "whole")

@@ -1,9 +1,7 @@
 """Where teaching meets the cell's hand: its spec, its robot description and its retargeting setup.
 
-The one place that obtains the hand's joint names, limits, speeds, closure map and URDF (the
-`HandSpec` contract of `ksyn_runtime.hands`), reads the URDF file and builds the retargeter. Until
-`ksyn_runtime.hands` is on main this module carries a stand-in built from `ksyn_runtime.hand_model`
-(the INSPIRE only); it is the only file that changes when the shared spec lands.
+The one place that obtains the hand's `HandSpec` (joint names, limits, speeds, closure map, URDF),
+reads the URDF file and builds the retargeter, so the rest of `ksyn_runtime.teleop` stays pure.
 """
 
 from __future__ import annotations
@@ -16,6 +14,8 @@ from typing import Any
 import numpy as np
 
 from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.hands.cell import cell_hand_name as _cell_hand_name
+from ksyn_runtime.hands.spec import HandSpec
 from ksyn_runtime.messages import HandCommand
 from ksyn_runtime.teleop.config import VectorRetargetConfig
 from ksyn_runtime.teleop.kinematics import MAX_URDF_BYTES, HandKinematics
@@ -23,55 +23,15 @@ from ksyn_runtime.teleop.retarget import VectorRetargeter
 from ksyn_runtime.teleop.stream import JointMap
 
 
-@dataclass(frozen=True)
-class _LegacySpec:
-    """The few `HandSpec` names teaching reads, for the INSPIRE hand of `hand_model` (stand-in)."""
-
-    name: str
-    joint_names: tuple[str, ...]
-    lower_rad: np.ndarray
-    upper_rad: np.ndarray
-    max_speed_rad_s: np.ndarray
-    urdf: str | None = None
-
-    def closure(self, theta: Any) -> np.ndarray:
-        return (self.upper_rad - np.asarray(theta, dtype=float)) / (self.upper_rad - self.lower_rad)
-
-    def from_closure(self, s: Any) -> np.ndarray:
-        return self.upper_rad - np.asarray(s, dtype=float) * (self.upper_rad - self.lower_rad)
+def cell_hand_name(cell: Any, registry: Any = None) -> str:
+    """The hand spec a cell's hand backend drives (`ksyn_runtime.hands.cell.cell_hand_name`)."""
+    return _cell_hand_name(cell, registry)
 
 
-def cell_hand_name(cell: Any) -> str:
-    """The hand spec a cell's hand backend drives: `hand.params.spec`, else the hand plugin's name."""
-    try:
-        from ksyn_runtime.hands import cell_hand_name as shared
-    except ImportError:
-        shared = None
-    if shared is not None:
-        return shared(cell)
-    b = cell.backends["hand"]
-    name = b.params.get("spec", b.plugin)
-    return "inspire" if name == "sim" else str(name)
-
-
-def hand_spec(name: str, registry: Any) -> Any:
-    """The `HandSpec` called `name` (UserInputError if no plugin publishes it)."""
-    lookup = getattr(registry, "hand_spec", None)
-    if lookup is not None:
-        return lookup(name)
-    if name != "inspire":
-        raise UserInputError(f"no hand spec named {name!r}; published: inspire")
-    from ksyn_runtime import hand_model as hm
-
-    return _LegacySpec(name="inspire", joint_names=tuple(hm.JOINT_NAMES), lower_rad=np.asarray(hm.LOWER_RAD),
-                       upper_rad=np.asarray(hm.UPPER_RAD), max_speed_rad_s=np.asarray(hm.MAX_SPEED_RAD_S))
-
-
-def position_command(spec: Any, theta: np.ndarray) -> HandCommand:
-    """A position command for the spec's joints (naming them where the message carries joint names)."""
-    if "joint_names" in {f.name for f in dataclasses.fields(HandCommand)}:
-        return HandCommand(mode="position", position_rad=theta, speed=1.0, joint_names=tuple(spec.joint_names))
-    return HandCommand(mode="position", position_rad=theta, speed=1.0)
+def position_command(spec: HandSpec, theta: np.ndarray) -> HandCommand:
+    """A position command for the spec's joints, at full speed (the speed limit is applied before)."""
+    return HandCommand(mode="position", position_rad=np.asarray(theta, dtype=float), speed=1.0,
+                       joint_names=tuple(spec.joint_names))
 
 
 def read_urdf(path: str | Path) -> str:
@@ -92,11 +52,20 @@ def read_urdf(path: str | Path) -> str:
 class Teaching:
     """Everything needed to turn keypoints into commands for one hand."""
 
-    spec: Any
+    spec: HandSpec
     config: VectorRetargetConfig
     retargeter: VectorRetargeter
     joint_map: JointMap
     urdf: str
+
+
+def _check_against_spec(spec: HandSpec, config: VectorRetargetConfig) -> None:
+    """The configuration's joint map must name the URDF joints the spec says its joints are."""
+    for joint, (urdf_joint, _, _) in config.joint_map.items():
+        named = dict(spec.urdf_joints).get(joint)
+        if named is not None and named != urdf_joint:
+            raise UserInputError(f"retargeting {config.hand!r}: joint {joint!r} maps to URDF joint {urdf_joint!r}, "
+                                 f"but hand spec {spec.name!r} says {named!r}")
 
 
 def build_teaching(hand: str, registry: Any, overrides: dict[str, Any] | None = None) -> Teaching:
@@ -105,7 +74,7 @@ def build_teaching(hand: str, registry: Any, overrides: dict[str, Any] | None = 
     `overrides` may replace `scaling`, `low_pass_alpha`, `huber_delta` or `norm_delta` (e.g. from
     `--set teleop.params.scaling=1.2`).
     """
-    spec = hand_spec(hand, registry)
+    spec = registry.hand_spec(hand)
     config = registry.retarget_config(hand)
     if overrides:
         bad = sorted(set(overrides) - {"scaling", "low_pass_alpha", "huber_delta", "norm_delta"})
@@ -116,7 +85,8 @@ def build_teaching(hand: str, registry: Any, overrides: dict[str, Any] | None = 
             config = dataclasses.replace(config, **overrides)
         except (TypeError, ValueError) as exc:
             raise UserInputError(f"retargeting: {exc}") from None
-    urdf = config.urdf or getattr(spec, "urdf", None)
+    _check_against_spec(spec, config)
+    urdf = config.urdf or spec.urdf
     if not urdf:
         raise UserInputError(f"hand {hand!r} publishes no robot description (HandSpec.urdf): it cannot be "
                              f"taught by hand tracking")

@@ -4,7 +4,7 @@ The figures are those of dex-retargeting's `inspire_hand_right.yml` teleoperatio
 Qin et al.; MIT): five vectors from the palm base to the thumb, index, middle, ring and pinky tips,
 human keypoints 0 -> 4, 8, 12, 16, 20, a person's hand scaled by 1.15, Huber delta 0.02 m, norm
 delta 4e-3, low-pass alpha 0.2, the six actuated URDF joints optimised (the others are mimic
-joints). The URDF is the shipped `third_party/inspire_hand` description.
+joints). The URDF is the spec's (`SPEC.urdf`, the shipped `third_party/inspire_hand` description).
 
 Joint map: the URDF counts each joint from 0 = open (straight fingers, thumb not rotated) to its
 upper limit = closed; the hand's own angles count the other way (open at the upper limit). Each
@@ -12,8 +12,6 @@ spec joint's closure s in [0, 1] corresponds to the URDF angle s * upper.
 """
 
 from __future__ import annotations
-
-from importlib import resources
 
 from ksyn_runtime.teleop.config import VectorRetargetConfig
 
@@ -28,12 +26,6 @@ _URDF_JOINTS: dict[str, tuple[str, float]] = {
 }
 
 
-def urdf_path() -> str | None:
-    """Absolute path of the shipped INSPIRE URDF (None if the package data is missing)."""
-    ref = resources.files("ksyn_inspire").joinpath("third_party", "inspire_hand", "inspire_hand_right.urdf")
-    return str(ref) if ref.is_file() else None
-
-
 def make_config() -> VectorRetargetConfig:
     """The INSPIRE right hand's vector retargeting setup (see the module docstring)."""
     return VectorRetargetConfig(
@@ -46,5 +38,4 @@ def make_config() -> VectorRetargetConfig:
         human_indices=((0, 0, 0, 0, 0), (4, 8, 12, 16, 20)),
         scaling=1.15, huber_delta=0.02, norm_delta=4e-3, low_pass_alpha=0.2, side="right",
         joint_map={name: (joint, 0.0, closed) for name, (joint, closed) in _URDF_JOINTS.items()},
-        urdf=urdf_path(),
     )
