@@ -1,4 +1,5 @@
-"""`ksyn log info|cat|export|replay FILE`: read a run log, print it, export a channel, play it back.
+"""`ksyn log info|cat|export|replay|recover FILE`: read a run log, print it, export a channel, play it
+back, repair it.
 
 Examples:
 
@@ -6,12 +7,18 @@ Examples:
     ksyn log cat runs/x.mcap --topic '/ksyn/sim/hand/*' --json      # one JSON object a line
     ksyn log export runs/x.mcap --topic /ksyn/sim/hand/state --csv hand.csv
     ksyn log replay runs/x.mcap --rate 2 --listen tcp/127.0.0.1:7447 --topics 'ksyn/sim/sensor/*'
+    ksyn log recover runs/x.mcap [-o fixed.mcap] [--json]
 
 Every command reads files of killed runs too (the readable prefix). `replay` re-publishes the
 recorded bus samples on their keys with their encodings and the recorded timing (scaled by
 `--rate`); every sample comes back exactly except clouds (1 mm depth, JPEG colour) and log-line
 stamps (nanoseconds). Samples that move something (`*/command`, `*/stop`) are left out unless
 `--topics` names them, so a replay next to a served hand or arm never drives it.
+
+A damaged chunk is skipped, counted and reported (`info`: `corrupt_chunks`); a file without its
+closing footer and magic is incomplete. `recover` writes a valid, indexed MCAP file (chunk indexes,
+summary, footer, CRCs) from a killed or damaged one of any writer, next to it by default
+(`x.recovered.mcap`); the input is never overwritten.
 """
 
 from __future__ import annotations
@@ -37,6 +44,12 @@ def render(info: dict[str, Any]) -> str:
     if info["truncated"]:
         cut = f" ({info['error']})" if info["error"] else ""
         lines.append(f"status:    TRUNCATED: the writer did not finish; recovered the readable prefix{cut}")
+    if info.get("corrupt_chunks"):
+        lines.append(f"damage:    {info['corrupt_chunks']} of {info['chunks']} chunk(s) corrupt, skipped "
+                     f"({info['skipped_bytes']} bytes; first at byte {info['damage'][0]['offset']}: "
+                     f"{info['damage'][0]['reason']})")
+    elif info.get("damage"):
+        lines.append(f"damage:    {len(info['damage'])} unreadable record(s) skipped ({info['skipped_bytes']} bytes)")
     lines.append(f"outcome:   {info['outcome']}" + (f": {info['reason']}" if info["reason"] else "")
                  + (f" [failed node: {info['failed_node']}]" if info["failed_node"] else ""))
     for k in ("task", "cell", "seed", "started_utc"):
@@ -67,9 +80,36 @@ def _run_info(args: argparse.Namespace) -> int:
 
     path = Path(args.file)
     if not path.is_file():
-        raise UserInputError("no such log file", str(path))
+        raise UserInputError("no such log file" if not path.exists() else "not a regular file", str(path))
     info = summarize(path)
     print(json.dumps(info, indent=2) if args.json else render(info))
+    return 0
+
+
+def _configure_recover(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="an MCAP file, e.g. the log of a killed run")
+    parser.add_argument("-o", "--output", metavar="OUT",
+                        help="where to write (default FILE's name with .recovered.mcap, beside it)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _run_recover(args: argparse.Namespace) -> int:
+    from ksyn_runtime.recording.recover import recover
+
+    res = recover(args.file, args.output)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return 0
+    state = "complete" if res["input_complete"] else f"incomplete ({res['input_error']})" \
+        if res["input_error"] else "damaged"
+    print(f"{res['input']}: {state}")
+    print(f"recovered {res['messages']} messages on {res['channels']} channels, {res['metadata']} metadata, "
+          f"{res['attachments']} attachments -> {res['output']} ({res['bytes']} bytes)")
+    if res["corrupt_chunks"] or res["damage"]:
+        print(f"skipped {res['corrupt_chunks']} corrupt chunk(s) of {res['chunks']} ({res['skipped_bytes']} bytes)")
+    if res["orphan_messages"]:
+        print(f"kept {res['orphan_messages']} messages of {res['lost_channels']} channel(s) whose record was lost "
+              "with a damaged chunk on /ksyn/recovered/channel_<id>")
     return 0
 
 
@@ -314,4 +354,6 @@ COMMANDS = [
                 description=__doc__, configure=_configure_replay, run=_run_replay),
     CommandSpec(path=("log", "layout"), help="write the Foxglove layout (3D, plots, log, tree) for a cell",
                 description=__doc__, configure=_configure_layout, run=_run_layout),
+    CommandSpec(path=("log", "recover"), help="rewrite a killed or damaged log as a valid, indexed MCAP file",
+                description=__doc__, configure=_configure_recover, run=_run_recover),
 ]

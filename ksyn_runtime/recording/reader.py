@@ -1,8 +1,8 @@
 """Reading run logs, complete or cut short by a crash.
 
 A killed writer leaves no summary section, so the seeking reader finds nothing; this module walks
-the file with mcap's non-seeking ``StreamReader`` and stops cleanly at the cut, keeping the prefix
-(DESIGN.md §10). ``summarize`` is what ``ksyn log info`` prints; ``iter_messages`` and
+the file with `ksyn_runtime.recording.scan.walk`, which stops cleanly at the cut, keeping the
+prefix (DESIGN.md §10), and skips (and counts) damaged chunks instead of stopping at them. ``summarize`` is what ``ksyn log info`` prints; ``iter_messages`` and
 ``iter_samples`` are for tests and tools that need the recorded values (e.g. the synergy trajectory
 or the hand's grip force of a run).
 """
@@ -18,8 +18,8 @@ from typing import Any
 from mcap.decoder import DecoderFactory
 
 from ksyn_runtime import codec
-from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.recording import jsonmsg, views
+from ksyn_runtime.recording.scan import Scan, open_mcap, walk
 
 LEGACY_ENCODING = "ksyn-codec"      # raw codec channels of logs written before foxglove-sdk
 
@@ -43,43 +43,29 @@ class _Scan:
     attachments: list[dict[str, Any]] = field(default_factory=list)
     complete: bool = False
     error: str = ""
+    walk: Scan = field(default_factory=Scan)
 
 
 def _records(path: Path, scan: _Scan) -> Iterator[Any]:
-    """Every record of ``path`` in file order; a cut file ends the iteration and sets ``scan.error``."""
+    """Every readable record of `path` in file order; damage and the cut are noted in `scan`."""
     from mcap import records as r
-    from mcap.exceptions import McapError
-    from mcap.stream_reader import StreamReader
 
-    try:
-        f = open(path, "rb")  # noqa: SIM115 - closed in finally
-    except OSError as exc:
-        raise UserInputError(f"cannot open log: {exc.strerror}", str(path)) from None
-    try:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False)
-        try:
-            for rec in reader.records:
-                if isinstance(rec, r.Schema):
-                    scan.schemas[rec.id] = rec.name
-                    scan.schema_records[rec.id] = rec
-                elif isinstance(rec, r.Channel):
-                    scan.channels[rec.id] = {"topic": rec.topic, "message_encoding": rec.message_encoding,
-                                             "schema": scan.schemas.get(rec.schema_id, ""),
-                                             "schema_id": rec.schema_id, "metadata": dict(rec.metadata)}
-                elif isinstance(rec, r.Metadata):
-                    scan.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, r.Attachment):
-                    scan.attachments.append({"name": rec.name, "media_type": rec.media_type, "bytes": len(rec.data),
-                                             "data": rec.data})
-                elif isinstance(rec, r.Footer):
-                    scan.complete = True
-                yield rec
-        except (McapError, EOFError, ValueError, OSError, KeyError) as exc:
-            scan.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        except Exception as exc:  # a corrupt chunk may raise anything from a decompressor
-            scan.error = f"{type(exc).__name__}: {exc}"
-    finally:
-        f.close()
+    for rec in walk(path, scan.walk):
+        if isinstance(rec, r.Schema):
+            scan.schemas.setdefault(rec.id, rec.name)
+            scan.schema_records.setdefault(rec.id, rec)
+        elif isinstance(rec, r.Channel):
+            scan.channels.setdefault(rec.id, {"topic": rec.topic, "message_encoding": rec.message_encoding,
+                                              "schema": scan.schemas.get(rec.schema_id, ""),
+                                              "schema_id": rec.schema_id, "metadata": dict(rec.metadata)})
+        elif isinstance(rec, r.Metadata):
+            scan.metadata[rec.name] = dict(rec.metadata)
+        elif isinstance(rec, r.Attachment):
+            scan.attachments.append({"name": rec.name, "media_type": rec.media_type, "bytes": len(rec.data),
+                                     "data": rec.data})
+        yield rec
+    scan.complete = scan.walk.complete
+    scan.error = scan.walk.error
 
 
 class KsynDecoderFactory(DecoderFactory):
@@ -111,13 +97,7 @@ def _ksyn_json(data: bytes) -> Any:
 
 
 def _check_magic(path: Path) -> None:
-    try:
-        with open(path, "rb") as f:
-            head = f.read(8)
-    except OSError as exc:
-        raise UserInputError(f"cannot open log: {exc.strerror}", str(path)) from None
-    if head[:5] != b"\x89MCAP":
-        raise UserInputError("not an MCAP file (bad magic)", str(path))
+    open_mcap(path).close()
 
 
 def iter_messages(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[Message]:
@@ -307,6 +287,10 @@ def summarize(path: str | Path) -> dict[str, Any]:
         "complete": scan.complete,
         "truncated": not scan.complete,
         "error": scan.error,
+        "chunks": scan.walk.chunks,
+        "corrupt_chunks": scan.walk.corrupt_chunks,
+        "skipped_bytes": scan.walk.skipped_bytes,
+        "damage": list(scan.walk.corrupt),
         "messages": sum(counts.values()),
         "start_ns": first,
         "end_ns": last,
