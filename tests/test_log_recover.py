@@ -6,6 +6,7 @@ import json
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -13,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -166,7 +168,7 @@ def test_sigkilled_recording_recovers_for_mcaps_indexed_reader(tmp_path, capsys)
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    with open(path, "rb") as f, pytest.raises(Exception):     # the problem: no summary, no footer
+    with open(path, "rb") as f, pytest.raises((McapError, EOFError, ValueError, struct.error)):  # the problem: no summary, no footer
         list(make_reader(f).iter_messages())
     info = summarize(path)
     assert not info["complete"] and info["messages"] >= flushed
