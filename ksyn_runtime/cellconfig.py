@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import ALL_KINDS, OPTIONAL_KINDS
 
@@ -45,7 +46,7 @@ DEFAULT_CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "sim.ya
 
 #: Keys of a kind's section that are settings of ksyn, not parameters of the backend.
 KIND_KEYS = ("plugin", "params", "rate_hz", "remote")
-TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", *ALL_KINDS)
+TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", "allow_dirs", *ALL_KINDS)
 TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
               "query_timeout_s", "connect_timeout_s", "config")
@@ -77,6 +78,15 @@ class CellConfig:
     path: str = "<cell>"
     text: str = ""                             # the YAML source, for the log's attachments
     overrides: list[str] = field(default_factory=list)
+    allow_dirs: list[str] = field(default_factory=list)   # folders files named in the cell may come from
+
+    def file_roots(self) -> list[str]:
+        """Where files named by the cell's settings (a scene...) may be: the cell file's folder, the
+        shipped task library, `allow_dirs` (cell key and `--allow-dir`)."""
+        roots = [str(safeyaml.shipped_library())]
+        if self.path and not self.path.startswith("<"):
+            roots.insert(0, str(Path(self.path).resolve().parent))
+        return [*roots, *(d for d in self.allow_dirs if d not in roots)]
 
     @property
     def cam2base(self) -> np.ndarray:
@@ -91,6 +101,7 @@ class CellConfig:
             "clock": dict(self.clock),
             "zenoh": copy.deepcopy(self.zenoh),
             "recording": dict(self.recording),
+            "allow_dirs": self.file_roots(),
             "transforms": {**{k: v.copy() for k, v in self.transforms.items()}, "cam2base": self.cam2base},
             **{k: {"plugin": b.plugin, "params": copy.deepcopy(b.params), "rate_hz": b.rate_hz,
                    "remote": b.remote} for k, b in self.backends.items()},
@@ -100,6 +111,7 @@ class CellConfig:
         """The effective config (after overrides) as YAML, for logs and ``--set`` debugging."""
         data = self.to_dict()
         data.pop("path")
+        data["allow_dirs"] = list(self.allow_dirs)
         data["transforms"] = {k: np.round(v, 9).tolist() for k, v in data["transforms"].items()
                               if k in TRANSFORM_NAMES}
         return yaml.safe_dump(data, sort_keys=False)
@@ -112,6 +124,7 @@ class _Marks:
     def __init__(self, path: str) -> None:
         self.path = path
         self.at: dict[tuple, tuple[int, int]] = {}
+        self.budget = safeyaml.Budget(path)
 
     def error(self, msg: str, keys: tuple = ()) -> UserInputError:
         for n in range(len(keys), -1, -1):
@@ -122,6 +135,7 @@ class _Marks:
 
 
 def _construct(node: yaml.Node, keys: tuple, marks: _Marks) -> Any:
+    marks.budget.spend(node)
     marks.at.setdefault(keys, (node.start_mark.line + 1, node.start_mark.column + 1))
     if isinstance(node, yaml.MappingNode):
         out: dict[str, Any] = {}
@@ -151,12 +165,8 @@ def _scalar(node: yaml.Node, marks: _Marks) -> Any:
 
 def _parse(text: str, path: str) -> tuple[Any, _Marks]:
     marks = _Marks(path)
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        raise UserInputError(f"YAML syntax error: {exc.problem or exc}", path,
-                             mark.line + 1 if mark else None, mark.column + 1 if mark else None) from None
+    node, loader = safeyaml.compose(text, path)
+    loader.dispose()
     if node is None:
         raise UserInputError("the cell file is empty", path)
     return _construct(node, (), marks), marks
@@ -173,12 +183,7 @@ def load_cell(path: str | Path | None = None, overrides: list[str] | tuple[str, 
     ``KEY.SUBKEY=YAML-VALUE`` strings.
     """
     path = Path(path) if path is not None else DEFAULT_CELL
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserInputError("cell file not found", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserInputError(f"cannot read cell file: {exc}", str(path)) from None
+    text = safeyaml.read_text(path, "cell file")
     return parse_cell(text, overrides, patch, path=str(path))
 
 
@@ -225,10 +230,7 @@ def _apply_override(data: dict[str, Any], item: str) -> None:
     key = key.strip()
     if not eq or not key:
         raise UserInputError(f"{where}: expected KEY=VALUE, e.g. hand=inspire or hand.port=/dev/ttyUSB0")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError as exc:
-        raise UserInputError(f"{where}: value is not valid YAML: {exc}") from None
+    value = safeyaml.load_value(raw, where) if raw.strip() else ""
     parts = key.split(".")
     head = parts[0]
     if head not in TOP_KEYS:
@@ -310,7 +312,23 @@ def _validate(data: dict[str, Any], marks: _Marks) -> CellConfig:
     transforms = _transforms(data.get("transforms") or {}, marks)
     return CellConfig(name=name, backends=backends, transforms=transforms,
                       zenoh=_zenoh(data.get("zenoh") or {}, marks), clock=_clock(data.get("clock"), marks),
-                      recording=_mapping(data.get("recording") or {}, "recording", marks), path=marks.path)
+                      recording=_mapping(data.get("recording") or {}, "recording", marks), path=marks.path,
+                      allow_dirs=_allow_dirs(data.get("allow_dirs") or [], marks))
+
+
+def _allow_dirs(value: Any, marks: _Marks) -> list[str]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise marks.error("'allow_dirs' must be a list of folders", ("allow_dirs",))
+    base = Path(marks.path).parent if not marks.path.startswith("<") else Path.cwd()
+    out = []
+    for i, d in enumerate(value):
+        folder = (base / d).resolve()
+        if not folder.is_dir():
+            raise marks.error(f"allow_dirs: no such folder {d!r} (looked for {folder})", ("allow_dirs", i))
+        out.append(str(folder))
+    return out
 
 
 def _mapping(value: Any, key: str, marks: _Marks) -> dict[str, Any]:

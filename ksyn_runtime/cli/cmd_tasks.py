@@ -20,23 +20,21 @@ from typing import Any
 from ksyn_runtime.hookspecs import CommandSpec
 
 _PARAM_HELP = "override a task parameter (value parsed as YAML), e.g. --param label=lemon"
+_ALLOW_HELP = ("a folder includes and scenes may also come from (besides the task's folder and the shipped "
+               "library); repeatable")
 
 
 def parse_params(items: list[str] | None) -> dict[str, Any]:
     """``["label=lemon", "n=3"]`` -> ``{"label": "lemon", "n": 3}`` (values parsed as YAML)."""
-    import yaml
-
     from ksyn_runtime.errors import UserInputError
+    from ksyn_runtime.safeyaml import load_value
 
     out: dict[str, Any] = {}
     for item in items or ():
         name, eq, text = item.partition("=")
         if not eq or not name.strip():
-            raise UserInputError(f"--param {item!r}: expected NAME=VALUE")
-        try:
-            out[name.strip()] = yaml.safe_load(text) if text.strip() else ""
-        except yaml.YAMLError as exc:
-            raise UserInputError(f"--param {item!r}: value is not valid YAML: {exc}") from None
+            raise UserInputError(f"--param {item[:60]!r}: expected NAME=VALUE")
+        out[name.strip()] = load_value(text, f"--param {name.strip()[:60]}") if text.strip() else ""
     return out
 
 
@@ -49,6 +47,7 @@ def _print_errors(errors: list) -> None:
 def _configure_validate(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="task files")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
+    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
 
 
 def _run_validate(args: argparse.Namespace) -> int:
@@ -57,7 +56,7 @@ def _run_validate(args: argparse.Namespace) -> int:
     params = parse_params(args.param)
     failed = 0
     for f in args.files:
-        spec, errors = check_task(f, params)
+        spec, errors = check_task(f, params, allow_dirs=args.allow_dirs)
         if errors:
             failed += 1
             _print_errors(errors)
@@ -74,13 +73,14 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE", help="task file")
     p.add_argument("--dot", action="store_true", help="print Graphviz dot instead of text")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
+    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
 
 
 def _run_show(args: argparse.Namespace) -> int:
     from ksyn_runtime.tasks.render import render_dot, render_text
     from ksyn_runtime.tasks.validate import check_task
 
-    spec, errors = check_task(args.file, parse_params(args.param))
+    spec, errors = check_task(args.file, parse_params(args.param), allow_dirs=args.allow_dirs)
     if errors:
         _print_errors(errors)
         return 2
@@ -107,6 +107,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override the cell: --set hand=inspire, --set hand.port=/dev/ttyUSB0")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
+    p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
     p.add_argument("--connect", metavar="EP", help="zenoh endpoint of served backends, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--log-dir", default="runs", metavar="DIR", help="where the MCAP log goes (default runs/)")
     p.add_argument("--quiet", action="store_true", help="no live progress on stderr")
@@ -130,7 +131,8 @@ def _run_run(args: argparse.Namespace) -> int:
         result = run_task(args.task, cell_path=args.cell, overrides=args.overrides,
                           params=parse_params(args.param), connect=args.connect, log_dir=args.log_dir,
                           seed=args.seed, rate=args.rate, period_s=args.period_ms / 1000.0,
-                          max_duration_s=args.max_duration_s, progress=None if args.quiet else sys.stderr)
+                          max_duration_s=args.max_duration_s, progress=None if args.quiet else sys.stderr,
+                          allow_dirs=args.allow_dirs)
     except ValidationErrors as exc:
         _print_errors(exc.errors)
         return 2

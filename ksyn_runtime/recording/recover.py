@@ -1,9 +1,9 @@
-"""Rewrite a killed or damaged MCAP file as a valid, indexed one (``ksyn log recover``).
+"""Rewrite a killed or damaged MCAP file as a valid, indexed one (`ksyn log recover`).
 
-The input is walked twice with ``ksyn_runtime.recording.scan.walk`` (any MCAP file, whoever wrote
+The input is walked twice with `ksyn_runtime.recording.scan.walk` (any MCAP file, whoever wrote
 it): first for its schemas and channels, then for messages, metadata and attachments, which go into
-a new file through mcap's own ``Writer``, so the output has chunk indexes, a summary, statistics, a
-footer and CRCs and ``mcap.reader.make_reader(f).iter_messages()`` reads it. Damaged chunks are
+a new file through mcap's own `Writer`, so the output has chunk indexes, a summary, statistics, a
+footer and CRCs and `mcap.reader.make_reader(f).iter_messages()` reads it. Damaged chunks are
 skipped and counted; messages whose channel was lost with a damaged chunk are counted, not written.
 The output is written next to its final name and renamed into place; the input is never touched.
 """
@@ -19,7 +19,7 @@ from ksyn_runtime.recording.scan import Scan, open_mcap, walk
 
 
 def default_output(path: Path) -> Path:
-    """``run.mcap`` -> ``run.recovered.mcap`` beside it (``run.recovered-2.mcap``... if taken)."""
+    """`run.mcap` -> `run.recovered.mcap` beside it (`run.recovered-2.mcap`... if taken)."""
     stem = path.name[:-5] if path.name.endswith(".mcap") else path.name
     out = path.with_name(f"{stem}.recovered.mcap")
     n = 2
@@ -37,7 +37,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def recover(path: str | Path, out: str | Path | None = None) -> dict[str, Any]:
-    """Write the readable records of ``path`` to ``out`` as a complete MCAP file; returns the figures."""
+    """Write the readable records of `path` to `out` as a complete MCAP file; returns the figures."""
     from mcap import records as r
     from mcap.writer import CompressionType, Writer
 

@@ -75,7 +75,7 @@ def _parse(opcode: int, body: bytes) -> Any:
 
 
 def chunk_records(chunk: Any) -> list[Any]:
-    """The records inside ``chunk``, its CRC checked; raises on any damage."""
+    """The records inside `chunk`, its CRC checked; raises on any damage."""
     from mcap import records as r
     from mcap.data_stream import ReadDataStream
 
@@ -137,7 +137,7 @@ def _plausible_chunk(f: BinaryIO, offset: int, size: int) -> bool:
 
 
 def _resync(f: BinaryIO, start: int, size: int) -> int | None:
-    """The offset of the next plausible chunk record after ``start``, or None."""
+    """The offset of the next plausible chunk record after `start`, or None."""
     pos = start
     limit = min(size, start + MAX_RESYNC_BYTES)
     block = 1 << 20
@@ -154,7 +154,7 @@ def _resync(f: BinaryIO, start: int, size: int) -> int | None:
 
 
 def open_mcap(path: Path) -> BinaryIO:
-    """``path`` opened for reading after checking it is a regular file starting with the MCAP magic."""
+    """`path` opened for reading after checking it is a regular file starting with the MCAP magic."""
     if not path.exists():
         raise UserInputError("no such log file", str(path))
     if not path.is_file():
@@ -170,10 +170,10 @@ def open_mcap(path: Path) -> BinaryIO:
 
 
 def walk(path: str | Path, scan: Scan, *, chunks_raw: bool = False) -> Iterator[Any]:
-    """Every readable record of ``path`` in file order (the records of intact chunks in place of them).
+    """Every readable record of `path` in file order (the records of intact chunks in place of them).
 
-    With ``chunks_raw`` the Chunk records themselves are yielded too (before their contents).
-    Damage is counted in ``scan``; the iteration ends at the end of the file or at a cut.
+    With `chunks_raw` the Chunk records themselves are yielded too (before their contents).
+    Damage is counted in `scan`; the iteration ends at the end of the file or at a cut.
     """
     path = Path(path)
     f = open_mcap(path)

@@ -259,14 +259,22 @@ def _noting_patch(exc: UserInputError, task: TaskSpec) -> UserInputError:
 
 
 def prepare_cell(task: TaskSpec, cell_path: str | Path | None, overrides: list[str], seed: int | None,
-                 rate: float | None) -> Any:
-    """The cell config for ``task``: its ``cell:`` patch, then ``--set`` overrides, seed and rate."""
+                 rate: float | None, allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> Any:
+    """The cell config for ``task``: its ``cell:`` patch, then ``--set`` overrides, seed and rate.
+
+    Files the cell's settings name (a scene) may come from the task's folder, the cell's, the shipped
+    library and ``allow_dirs``.
+    """
     from ksyn_runtime.cellconfig import load_cell
+    from ksyn_runtime.tasks.validate import task_roots
 
     try:
         cfg = load_cell(cell_path, list(overrides), task.cell_patch or None)
     except UserInputError as exc:
         raise _noting_patch(exc, task) from None
+    for root in task_roots(task.file, allow_dirs):
+        if str(root) not in cfg.allow_dirs:
+            cfg.allow_dirs.append(str(root))
     if rate is not None:
         if not rate > 0:
             raise UserInputError(f"--rate must be > 0, got {rate:g}")
@@ -287,14 +295,18 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
              log_dir: str | Path = "runs", log_path: str | Path | None = None, seed: int | None = None,
              rate: float | None = None, period_s: float = DEFAULT_PERIOD_S,
              max_duration_s: float = DEFAULT_MAX_DURATION_S, progress: TextIO | None = sys.stderr,
-             open_cell: Any = None) -> RunResult:
-    """Check ``task_path``, open the cell, run the tree with an MCAP log; ``UserInputError`` on bad input."""
+             open_cell: Any = None, allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> RunResult:
+    """Check ``task_path``, open the cell, run the tree with an MCAP log; ``UserInputError`` on bad input.
+
+    ``allow_dirs`` (``--allow-dir``) are folders besides the task's own and the shipped library that
+    includes and scenes may come from.
+    """
     from ksyn_runtime.registry import default_registry
     from ksyn_runtime.tasks.validate import load_task
 
     registry = default_registry()
-    task = load_task(task_path, params, registry.skills())
-    cfg = prepare_cell(task, cell_path, list(overrides), seed, rate)
+    task = load_task(task_path, params, registry.skills(), allow_dirs)
+    cfg = prepare_cell(task, cell_path, list(overrides), seed, rate, allow_dirs)
     tree = build_tree(task, registry.skills())
     log = Path(log_path) if log_path is not None else default_log_path(log_dir, task.name)
     attachments = {}

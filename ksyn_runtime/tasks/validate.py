@@ -18,6 +18,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError, ValidationErrors
 from ksyn_runtime.hookspecs import BACKEND_KINDS
 from ksyn_runtime.skills.params import Bool, Float, Int, Str, check_params
@@ -32,7 +33,14 @@ from ksyn_runtime.tasks.spec import (
     NodeSpec,
     TaskSpec,
 )
-from ksyn_runtime.tasks.yamlmarks import Node, load_marked
+from ksyn_runtime.tasks.yamlmarks import Node, loads_marked
+
+#: Most include expansions in one task (an include used twice counts twice: diamonds multiply).
+MAX_INCLUDES = 256
+#: Deepest chain of includes (a includes b includes c ...).
+MAX_INCLUDE_DEPTH = 16
+#: Most bytes of YAML read for one task, over every file and include expansion.
+MAX_TASK_BYTES = 8 << 20
 
 _REF = re.compile(r"\$\{([^}]*)\}")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -68,10 +76,14 @@ def _suggest(word: str, options: list[str] | tuple[str, ...]) -> str:
 class _Checker:
     """Walks one task and its includes, collecting errors instead of stopping at the first."""
 
-    def __init__(self, skills: dict[str, type]) -> None:
+    def __init__(self, skills: dict[str, type], roots: list[Path] | None = None) -> None:
         self.skills = skills
         self.errors: list[UserInputError] = []
         self.files: list[str] = []
+        self.roots = roots or []
+        self.includes = 0
+        self.bytes_read = 0
+        self.stopped = False                 # a limit was hit: the rest of the walk is skipped
 
     def err(self, error: UserInputError) -> None:
         key = (error.path, error.line, error.col, error.message)
@@ -83,8 +95,15 @@ class _Checker:
                    stack: tuple[Path, ...]) -> tuple[NodeSpec | None, dict[str, Any], Node | None]:
         """Check one file; ``given`` are the parameter values an include passes (``site``)."""
         try:
-            doc = load_marked(path)
+            text = safeyaml.read_text(path)
+            self.bytes_read += len(text)
+            if self.bytes_read > MAX_TASK_BYTES:
+                raise UserInputError(f"the task and its includes are over {MAX_TASK_BYTES} bytes of YAML "
+                                     "(the limit)", str(path))
+            doc = loads_marked(text, str(path))
         except UserInputError as exc:
+            if self.bytes_read > MAX_TASK_BYTES:
+                self.stopped = True
             if site is not None and exc.line is None:  # the include's target cannot be read
                 self.err(site.error(f"include {str(path)!r}: {exc.message}"))
             else:
@@ -358,8 +377,24 @@ class _Checker:
         if not isinstance(target.value, str) or not target.value.strip():
             self.err(target.error(f"include takes a file path, got {target.type_name()}"))
             return None
+        if self.stopped:
+            return None
         path = Path(os.path.normpath(Path(node.file).parent / target.value))   # as the user sees it
         resolved = path.resolve()
+        if self.roots and safeyaml.confine(path, self.roots) is None:
+            self.err(target.error(f"include {target.value!r} resolves to {resolved}, outside the folders "
+                                  f"tasks may read ({safeyaml.describe_roots(self.roots)}); allow its "
+                                  "folder with --allow-dir DIR"))
+            return None
+        if len(stack) > MAX_INCLUDE_DEPTH:
+            self.err(target.error(f"includes nested more than {MAX_INCLUDE_DEPTH} deep (the limit)"))
+            return None
+        self.includes += 1
+        if self.includes > MAX_INCLUDES:
+            self.err(target.error(f"more than {MAX_INCLUDES} include expansions in one task (the limit; "
+                                  "an include used by several nodes counts once per use)"))
+            self.stopped = True
+            return None
         if resolved in stack:
             chain = " -> ".join(p.name for p in (*stack[stack.index(resolved):], resolved))
             self.err(target.error(f"include cycle: {chain}"))
@@ -426,19 +461,31 @@ def _check_blackboard(spec: NodeSpec, skills: dict[str, type], errors: list[User
                     n.file, n.line, n.col))
 
 
+def task_roots(path: Path | str, allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> list[Path]:
+    """The folders a task's includes and scenes may come from: its own folder, the shipped task library
+    and ``allow_dirs`` (``--allow-dir``); a folder that does not exist is a UserInputError."""
+    roots = [Path(path).resolve().parent, safeyaml.shipped_library()]
+    for d in allow_dirs:
+        if not Path(d).is_dir():
+            raise UserInputError(f"--allow-dir {d}: no such folder")
+        roots.append(Path(d).resolve())
+    return roots
+
+
 def check_task(path: Path | str, params: dict[str, Any] | None = None,
-               skills: dict[str, type] | None = None) -> tuple[TaskSpec | None, list[UserInputError]]:
+               skills: dict[str, type] | None = None,
+               allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> tuple[TaskSpec | None, list[UserInputError]]:
     """Check the task file ``path``; returns (spec or None, every error).
 
     ``params`` override the task's parameters (e.g. ``--param label=lemon``); ``skills`` defaults to
-    the skills of every loaded plugin.
+    the skills of every loaded plugin. Includes must resolve inside ``task_roots(path, allow_dirs)``.
     """
     if skills is None:
         from ksyn_runtime.registry import default_registry
 
         skills = default_registry().skills()
     path = Path(path)
-    checker = _Checker(skills)
+    checker = _Checker(skills, task_roots(path, allow_dirs))
     given = {k: Node.from_plain(v, f"--param {k}") for k, v in (params or {}).items()}
     root, values, doc = checker.check_file(path, given, None, (path.resolve(),))
     errors = checker.errors
@@ -455,9 +502,10 @@ def check_task(path: Path | str, params: dict[str, Any] | None = None,
 
 
 def load_task(path: Path | str, params: dict[str, Any] | None = None,
-              skills: dict[str, type] | None = None) -> TaskSpec:
+              skills: dict[str, type] | None = None,
+              allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> TaskSpec:
     """Check and return the task; raises ``ValidationErrors`` with every error found."""
-    spec, errors = check_task(path, params, skills)
+    spec, errors = check_task(path, params, skills, allow_dirs)
     if errors:
         raise ValidationErrors(errors)
     assert spec is not None

@@ -23,6 +23,7 @@ from typing import Any
 
 import yaml
 
+from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 
 
@@ -120,7 +121,7 @@ def yaml_type_name(value: Any) -> str:
     return type(value).__name__
 
 
-class _Loader(yaml.SafeLoader):
+class _Loader(safeyaml.Loader):
     """PyYAML's safe loader, plus YAML 1.2 floats: ``1e-3`` is a number, not the string "1e-3"."""
 
 
@@ -131,45 +132,33 @@ _Loader.add_implicit_resolver(
 
 
 def loads_marked(text: str, file: str = "<string>") -> Node:
-    """Parse YAML ``text`` into a marked :class:`Node` tree; an empty document is ``Node(None)``."""
-    loader = _Loader(text)
+    """Parse YAML ``text`` into a marked :class:`Node` tree; an empty document is ``Node(None)``.
+
+    The limits of ``ksyn_runtime.safeyaml`` apply: characters, size, depth, and at most
+    ``safeyaml.MAX_NODES`` values once aliases are expanded.
+    """
+    root, loader = safeyaml.compose(text, file, _Loader)
     try:
-        root = loader.get_single_node()
         if root is None:
             return Node(None, file, 1, 1)
-        return _convert(root, loader, file)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        problem = exc.problem or exc.context or "invalid YAML"
-        if exc.context and exc.problem and exc.context not in problem:
-            ctx = exc.context_mark
-            opened = f" started at line {ctx.line + 1}" if ctx is not None and mark is not None and \
-                ctx.line != mark.line else ""
-            problem = f"{problem} ({exc.context}{opened})"
-        line = mark.line + 1 if mark else None
-        col = mark.column + 1 if mark else None
-        raise UserInputError(f"YAML syntax error: {problem}", file, line, col) from None
+        return _convert(root, loader, file, safeyaml.Budget(file))
     except yaml.YAMLError as exc:
-        raise UserInputError(f"YAML error: {exc}", file) from None
+        raise safeyaml.yaml_error(exc, file) from None
     finally:
         loader.dispose()
 
 
 def load_marked(path: Path | str) -> Node:
-    """Read and parse the YAML file ``path``; a missing or unreadable file is a UserInputError."""
+    """Read and parse the YAML file ``path``; a missing, non-regular or oversized file is a UserInputError."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserInputError("file not found", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserInputError(f"cannot read file: {exc}", str(path)) from None
-    return loads_marked(text, str(path))
+    return loads_marked(safeyaml.read_text(path), str(path))
 
 
-def _convert(node: yaml.Node, loader: yaml.SafeLoader, file: str) -> Node:
+def _convert(node: yaml.Node, loader: yaml.SafeLoader, file: str, budget: safeyaml.Budget) -> Node:
+    budget.spend(node)
     line, col = node.start_mark.line + 1, node.start_mark.column + 1
     if isinstance(node, yaml.MappingNode):
+        safeyaml.check_merges(node, budget)
         loader.flatten_mapping(node)          # resolve "<<" merge keys as PyYAML's loader does
         out: dict[str, Node] = {}
         marks: dict[str, tuple[int, int]] = {}
@@ -183,10 +172,10 @@ def _convert(node: yaml.Node, loader: yaml.SafeLoader, file: str) -> Node:
                 first = marks[key][0]
                 raise UserInputError(f"duplicate key {key!r} (first given on line {first})", file, kline, kcol)
             marks[key] = (kline, kcol)
-            out[key] = _convert(value_node, loader, file)
+            out[key] = _convert(value_node, loader, file, budget)
         return Node(out, file, line, col, marks)
     if isinstance(node, yaml.SequenceNode):
-        return Node([_convert(v, loader, file) for v in node.value], file, line, col)
+        return Node([_convert(v, loader, file, budget) for v in node.value], file, line, col)
     try:
         value = loader.construct_object(node)
     except yaml.constructor.ConstructorError as exc:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.objects import OBJECTS
 
@@ -49,7 +50,7 @@ class _Sequence(list):
     start: tuple[int, int]
 
 
-class _LineLoader(yaml.SafeLoader):
+class _LineLoader(safeyaml.Loader):
     pass
 
 
@@ -172,7 +173,9 @@ def load_scene(name_or_path: str | Path) -> dict[str, Any]:
     path = resolve_scene_path(name_or_path)
     chk = _Checker(path)
     try:
-        doc = yaml.load(path.read_text(), Loader=_LineLoader)  # noqa: S506 - SafeLoader subclass
+        text = safeyaml.read_text(path, "scene file")
+        safeyaml.check_characters(text, str(path))
+        doc = yaml.load(text, Loader=_LineLoader)  # noqa: S506 - SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = (mark.line + 1, mark.column + 1) if mark else None
