@@ -225,7 +225,7 @@ def _apply_patch(data: dict[str, Any], patch: dict[str, Any]) -> None:
 
 
 def _apply_override(data: dict[str, Any], item: str) -> None:
-    where = f"--set {item}"
+    where = f"--set {item if len(item) <= 80 else item[:77] + '...'}"
     key, eq, raw = item.partition("=")
     key = key.strip()
     if not eq or not key:

@@ -399,7 +399,7 @@ class _Checker:
             chain = " -> ".join(p.name for p in (*stack[stack.index(resolved):], resolved))
             self.err(target.error(f"include cycle: {chain}"))
             return None
-        if not path.is_file():
+        if not path.exists():
             self.err(target.error(f"include file not found: {target.value!r} (looked for {path})"))
             return None
         given: dict[str, Node] = {}
