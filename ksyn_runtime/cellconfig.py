@@ -50,6 +50,8 @@ TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", "allow_dirs", *
 TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
               "query_timeout_s", "connect_timeout_s", "config")
+#: Longest bus timeout a cell may set (s): past this a stuck peer looks like a hang.
+MAX_TIMEOUT_S = 600.0
 #: Default publish rate of each kind's node (Hz); the hand's must be >= 50 (DESIGN.md §4).
 DEFAULT_RATE_HZ = {"sensor": 1.0, "perception": 0.0, "synergy": 0.0, "hand": 100.0, "arm": 50.0, "teleop": 30.0}
 
@@ -380,8 +382,9 @@ def _zenoh(value: Any, marks: _Marks) -> dict[str, Any]:
         out[key] = flag
     for key in ("query_timeout_s", "connect_timeout_s"):
         timeout = value.get(key, 10.0)
-        if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not timeout > 0:
-            raise marks.error(f"zenoh: '{key}' must be a number of seconds > 0, got {timeout!r}", ("zenoh", key))
+        if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not 0 < timeout <= MAX_TIMEOUT_S:
+            raise marks.error(f"zenoh: '{key}' must be a number of seconds in (0, {MAX_TIMEOUT_S:g}], got {timeout!r}",
+                              ("zenoh", key))
         out[key] = float(timeout)
     out["config"] = _mapping(value.get("config") or {}, "zenoh", marks)
     return out

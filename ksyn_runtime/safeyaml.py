@@ -32,12 +32,13 @@ import yaml
 
 from ksyn_runtime.errors import UserInputError
 
-#: Largest YAML file ksyn reads (task, include, cell, scene): 1 MiB, far above any real task.
-MAX_FILE_BYTES = 1 << 20
+#: Largest YAML file ksyn reads (task, include, cell, scene): 256 KiB, 100 times a real task (PyYAML
+#: parses about 100 KiB a second, so this also bounds the time).
+MAX_FILE_BYTES = 256 << 10
 #: Deepest nesting of mappings and lists in one document.
 MAX_DEPTH = 64
 #: Most values one document may stand for once its aliases are expanded.
-MAX_NODES = 100_000
+MAX_NODES = 50_000
 #: Largest YAML text given on the command line (`--set`, `--param`).
 MAX_VALUE_BYTES = 64 << 10
 
@@ -185,13 +186,22 @@ class Budget:
         self.file = file
         self.limit = limit
         self.used = 0
+        self._seen: set[int] = set()
+        self.repeats = 0                  # values reached again through an alias
 
     def spend(self, node: Any, n: int = 1) -> None:
         self.used += n
+        if n == 1:
+            if id(node) in self._seen:
+                self.repeats += 1
+            else:
+                self._seen.add(id(node))
         if self.used > self.limit:
             line, col = _mark(node)
-            raise UserInputError(f"more than {self.limit} values once aliases are expanded (the limit; "
-                                 "an alias bomb?)", self.file, line, col)
+            if self.repeats or n > 1:
+                raise UserInputError(f"more than {self.limit} values once aliases are expanded (the limit; "
+                                     "an alias bomb?)", self.file, line, col)
+            raise UserInputError(f"more than {self.limit} values in one document (the limit)", self.file, line, col)
 
 
 def check_merges(node: yaml.MappingNode, budget: Budget, memo: dict[int, int] | None = None) -> None:

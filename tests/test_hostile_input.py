@@ -115,7 +115,7 @@ def deep_flow(tmp: Path) -> list[str]:
 
 
 def deep_block(tmp: Path) -> list[str]:
-    text = "root:\n" + "".join(" " * (i + 1) + f"k{i}:\n" for i in range(1100))
+    text = "root:\n  " + "- " * 1100 + "x\n"          # block sequences nested 1100 deep on one line
     return ["validate", str(_write(tmp / "deep.yaml", text))]
 
 
@@ -245,3 +245,106 @@ def test_limits_leave_ordinary_yaml_alone():
     data = safeyaml.load_value("{a: &x [1, 2, 3], b: *x, c: {<<: {d: 1}, e: 2}}", "--set t")
     assert data == {"a": [1, 2, 3], "b": [1, 2, 3], "c": {"d": 1, "e": 2}}
     assert safeyaml.load_value("[" * 60 + "]" * 60, "--set t") is not None
+
+
+# -- semantics against the cell's model and hand, flags --------------------------------------------
+BAD_VALUES = """\
+task: bad
+root:
+  sequence:
+    memory: true
+    children:
+      - detect: {label: bulb}
+      - pre_grasp: {preshape: PRESHAPE}
+      - synergy_grasp: {primitive: tripod, end_point: END}
+      - manipulate:
+          primitive: rotation
+          via_points: VIAS
+"""
+GOOD = {"PRESHAPE": "tripod", "END": "[-0.5, 0.2]", "VIAS": "[{t: 0.0, e: [-0.19, 0.21]}, {t: 2.0, e: [-0.05, 0.37]}]"}
+
+
+def _values_task(tmp: Path, **bad: str) -> Path:
+    text = BAD_VALUES
+    for key, value in {**GOOD, **bad}.items():
+        text = text.replace(key, value)
+    return _write(tmp / "values.yaml", text)
+
+
+SEMANTICS = {
+    "preshape_1000d": ({"PRESHAPE": "[" + ", ".join(["0.1"] * 1000) + "]"}, (7, 31), "expected at most 64 numbers"),
+    "preshape_5d": ({"PRESHAPE": "[0.1, 0.2, 0.3, 0.4, 0.5]"}, (7, 9), "preshape has 5 synergy value(s)"),
+    "end_point_11d": ({"END": "[" + ", ".join(["0.0"] * 11) + "]"}, (8, 9), "end_point has 11 synergy value(s)"),
+    "via_point_5d": ({"VIAS": "[{t: 0.0, e: [0.1, 0.1, 0.1, 0.1, 0.1]}]"}, (9, 9), "via-point 1 has 5 synergy value(s)"),
+    "via_point_10x_range": ({"VIAS": "[{t: 0.0, e: [5, -5]}]"}, (9, 9), "outside the range"),
+    "via_point_e2_far": ({"VIAS": "[{t: 0.0, e: [0.1, 2.5]}]"}, (9, 9), "e2 = 2.5 is outside the range"),
+    "via_points_1000": ({"VIAS": "[" + ", ".join(f"{{t: {i * 0.01:.2f}, e: [0.1, 0.1]}}" for i in range(1000))
+                         + "]"}, (11, 23), "expected at most 200 item(s)"),
+    "via_points_20000": ({"VIAS": "[" + ", ".join(f"{{t: {i * 0.01:.2f}, e: [0.1, 0.1]}}" for i in range(20000))
+                          + "]"}, None, "bytes; the limit is"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SEMANTICS))
+def test_values_are_checked_against_the_cells_model_at_validate_time(name, tmp_path, capsys):
+    bad, where, words = SEMANTICS[name]
+    task = _values_task(tmp_path, **bad)
+    assert main(["validate", str(task)]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+    if where is not None:
+        m = _LOCATION.match(err.splitlines()[0])
+        assert m and (int(m["line"]), int(m["col"])) == where, err
+
+
+def test_good_values_pass_and_syntax_only_skips_the_model(tmp_path, capsys):
+    assert main(["validate", str(_values_task(tmp_path))]) == 0
+    bad = _values_task(tmp_path, VIAS="[{t: 0.0, e: [5, -5]}]")
+    assert main(["validate", str(bad), "--syntax-only"]) == 0
+
+
+def test_run_refuses_bad_values_before_opening_the_cell(tmp_path, capsys):
+    bad = _values_task(tmp_path, END="[" + ", ".join(["0.0"] * 11) + "]")
+    assert main(["run", str(bad), "--log-dir", str(tmp_path / "runs"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "end_point has 11 synergy value(s)" in err and "opening cell" not in err
+    assert not (tmp_path / "runs").exists()      # nothing was opened, nothing logged
+
+
+FLAGS = {
+    "rate_inf": (["run", "TASK", "--rate", "inf"], "--rate: must be a finite number in (0, 1000]"),
+    "rate_nan": (["run", "TASK", "--rate", "nan"], "--rate: must be a finite number"),
+    "rate_zero": (["run", "TASK", "--rate", "0"], "--rate: must be a finite number"),
+    "max_duration_inf": (["run", "TASK", "--max-duration-s", "inf"], "--max-duration-s: must be a finite number"),
+    "max_duration_negative": (["run", "TASK", "--max-duration-s", "-1"], "--max-duration-s: must be a finite"),
+    "period_nan": (["run", "TASK", "--period-ms", "nan"], "--period-ms: must be a finite number"),
+    "seed_negative": (["run", "TASK", "--seed", "-3"], "--seed: must be an integer"),
+    "timeout_ms_inf": (["hand", "status", "--port", "/dev/null", "--timeout-ms", "inf"], "--timeout-ms: must be"),
+    "timeout_ms_1e7": (["hand", "status", "--port", "/dev/null", "--timeout-ms", "1e7"], "--timeout-ms: must be"),
+    "scan_timeout_ms_1e7": (["hand", "scan", "--port", "/dev/null", "--timeout-ms", "1e7"], "--timeout-ms: must be"),
+    "scan_ids_huge": (["hand", "scan", "--port", "/dev/null", "--ids", "1-100000000"], "IDs must be 1..254"),
+    "scan_ids_backwards": (["hand", "scan", "--port", "/dev/null", "--ids", "9-3"], "ends before it starts"),
+    "emulate_latency_inf": (["hand", "emulate", "--latency-ms", "inf"], "--latency-ms: must be"),
+    "bench_seconds_inf": (["bench", "hand", "--seconds", "inf"], "--seconds: must be"),
+    "hand_id_huge": (["hand", "status", "--port", "/dev/null", "--id", "99999999999999999999999"], "--id: must be"),
+    "watchdog_5s": (["run", "TASK", "--set", "hand.watchdog_s=5"], "watchdog_s must be a number of seconds in (0, 1]"),
+    "safety_force_100n": (["run", "TASK", "--set", "hand.safety_force_n=100"], "safety_force_n must be in (0, 12]"),
+    "zenoh_timeout_inf": (["run", "TASK", "--set", "zenoh.query_timeout_s=.inf"], "query_timeout_s' must be a number"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FLAGS))
+def test_bad_flags_are_one_line_and_exit_2(name, tmp_path, capsys):
+    argv, words = FLAGS[name]
+    task = str(ROOT / "tasks" / "mount_bulb.yaml")
+    argv = [task if a == "TASK" else a for a in argv]
+    if argv[0] == "run":
+        argv += ["--log-dir", str(tmp_path), "--quiet"]
+    try:
+        code = main(argv)
+    except SystemExit as exc:      # argparse's own errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err

@@ -202,7 +202,7 @@ def test_deterministic_given_a_seed():
 
 def test_threaded_hand_on_a_fast_clock_matches_the_model():
     clock = SimClock(rate=20.0)
-    hand = SimHand(clock=clock, cell={}, watchdog_s=5.0)
+    hand = SimHand(clock=clock, cell={}, watchdog_s=1.0)
     hand.connect()
     try:
         hand.follow(grasp_goal("bulb"))

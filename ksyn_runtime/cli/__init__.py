@@ -51,10 +51,11 @@ def plain_text(doc: str) -> str:
 
 def build_parser(registry=None) -> argparse.ArgumentParser:
     """The argparse tree of every command the loaded plugins provide."""
+    from ksyn_runtime.cli.flags import OneLineParser
     from ksyn_runtime.registry import default_registry
 
     registry = registry or default_registry()
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="ksyn", description=DESCRIPTION, epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     from ksyn_runtime import __version__

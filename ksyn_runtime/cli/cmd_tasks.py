@@ -17,6 +17,7 @@ import logging
 import sys
 from typing import Any
 
+from ksyn_runtime.cli.flags import count, number
 from ksyn_runtime.hookspecs import CommandSpec
 
 _PARAM_HELP = "override a task parameter (value parsed as YAML), e.g. --param label=lemon"
@@ -48,15 +49,42 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="task files")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
+    p.add_argument("--cell", metavar="FILE", help="check against this cell's model (default tasks/cells/sim.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override the cell, as for ksyn run")
+    p.add_argument("--syntax-only", action="store_true",
+                   help="skip the checks against the cell (synergy counts and ranges of its model)")
+
+
+def _check_against_cell(spec: Any, args: argparse.Namespace, skills: dict[str, type], memo: dict) -> list:
+    """The task's values against the cell it would run on (`ksyn run`'s cell and model)."""
+    from ksyn_runtime.errors import UserInputError
+    from ksyn_runtime.tasks.runner import prepare_cell
+    from ksyn_runtime.tasks.semantics import cell_limits, check_against_cell
+
+    try:
+        cfg = prepare_cell(spec, args.cell, list(args.overrides), None, None, args.allow_dirs)
+        synergy = cfg.backends.get("synergy")
+        key = (synergy.plugin, str(synergy.params.get("model"))) if synergy else None
+        if key not in memo:
+            memo[key] = cell_limits(cfg)
+    except UserInputError as exc:
+        return [exc]
+    return check_against_cell(spec, memo[key], skills)
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    from ksyn_runtime.registry import default_registry
     from ksyn_runtime.tasks.validate import check_task
 
     params = parse_params(args.param)
+    skills = default_registry().skills()
     failed = 0
+    memo: dict = {}
     for f in args.files:
-        spec, errors = check_task(f, params, allow_dirs=args.allow_dirs)
+        spec, errors = check_task(f, params, skills, allow_dirs=args.allow_dirs)
+        if not errors and not args.syntax_only:
+            errors = _check_against_cell(spec, args, skills, memo)
         if errors:
             failed += 1
             _print_errors(errors)
@@ -112,11 +140,13 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-dir", default="runs", metavar="DIR", help="where the MCAP log goes (default runs/)")
     p.add_argument("--quiet", action="store_true", help="no live progress on stderr")
     p.add_argument("--json", action="store_true", help="end stdout with one JSON line of the result")
-    p.add_argument("--seed", type=int, metavar="N", help="seed of the simulated backends' noise")
-    p.add_argument("--rate", type=float, metavar="R", help="simulated clock speed-up (sim cells only)")
-    p.add_argument("--period-ms", type=float, default=20.0, metavar="MS", help="tick period (default 20)")
-    p.add_argument("--max-duration-s", type=float, default=600.0, metavar="S",
-                   help="fail a task still running after this much cell time (default 600)")
+    p.add_argument("--seed", type=count(0, 2**32 - 1), metavar="N", help="seed of the simulated backends' noise")
+    p.add_argument("--rate", type=number(0, 1000, lo_open=True), metavar="R",
+                   help="simulated clock speed-up, (0, 1000] (sim cells only)")
+    p.add_argument("--period-ms", type=number(0, 1000, lo_open=True, unit="ms"), default=20.0, metavar="MS",
+                   help="tick period, (0, 1000] ms (default 20)")
+    p.add_argument("--max-duration-s", type=number(0, 86400, lo_open=True, unit="s"), default=600.0, metavar="S",
+                   help="fail a task still running after this much cell time, (0, 86400] s (default 600)")
 
 
 def _run_run(args: argparse.Namespace) -> int:

@@ -115,6 +115,16 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
         "timeout_s": Param(Float(0.0, 600.0, "s", exclusive_lo=True), 30.0, "time allowed for the approach"),
     }
 
+    @classmethod
+    def check_cell(cls, values: dict[str, Any], limits: Any) -> list[tuple[str, str]]:
+        """An explicit preshape must be synergy values of the cell's model."""
+        preshape = values.get("preshape")
+        if isinstance(preshape, list):
+            problem = limits.synergy_problem(preshape, "preshape")
+            if problem:
+                return [("preshape", problem)]
+        return []
+
     def initialise(self) -> None:
         self.t0 = self.clock.now()
         self.deadline = self.t0 + self.params["timeout_s"]
@@ -231,6 +241,15 @@ class CloseHandOnSynergy(HandGoalWatcher):
     def check_combination(cls, values: dict[str, Any]) -> list[tuple[str, str]]:
         if values.get("force_threshold_n") is not None and values.get("current_threshold_a") is not None:
             return [("current_threshold_a", "give at most one of 'force_threshold_n' and 'current_threshold_a'")]
+        return []
+
+    @classmethod
+    def check_cell(cls, values: dict[str, Any], limits: Any) -> list[tuple[str, str]]:
+        """An explicit end-point must be synergy values of the cell's model."""
+        if values.get("end_point") is not None:
+            problem = limits.synergy_problem(values["end_point"], "end_point")
+            if problem:
+                return [("end_point", problem)]
         return []
 
     def initialise(self) -> None:

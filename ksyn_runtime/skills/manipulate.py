@@ -18,12 +18,15 @@ from ksyn_runtime.skills.base import NO_STATE
 from ksyn_runtime.skills.grasp import HandGoalWatcher
 from ksyn_runtime.skills.params import Float, JointName, ListOf, Param, Record, Str, Vector
 
+#: Most via-points of one plan (or one priority group): a plan is computed while the hand waits.
+MAX_VIA_POINTS = 200
+
 VIA_POINT = Record((("t", Float(0.0, 600.0, "s"), True), ("e", Vector(None, Float(-5.0, 5.0)), True)),
                    what="a via-point {t: seconds, e: [e1, e2, ...]}")
 #: Finger names are joints of a published hand; the synergy model checks them against its hand.
 PRIORITY = Record((("fingers", ListOf(JointName(), min_len=1), True),
                    ("weight", Float(0.0, 1.0, exclusive_lo=True), True),
-                   ("via_points", ListOf(VIA_POINT, min_len=1), False)),
+                   ("via_points", ListOf(VIA_POINT, min_len=1, max_len=MAX_VIA_POINTS), False)),
                   what="a priority {fingers: [...], weight: Υ}")
 
 
@@ -37,7 +40,8 @@ class ManipulateInSynergySpace(HandGoalWatcher):
     WRITES = ("output",)
     PARAMETERS = {
         "primitive": Param(Str(), help="manipulation primitive, e.g. rotation or translation"),
-        "via_points": Param(ListOf(VIA_POINT, min_len=1), help="[{t: s, e: [e1, e2]}] in synergy space"),
+        "via_points": Param(ListOf(VIA_POINT, min_len=1, max_len=MAX_VIA_POINTS),
+                            help="[{t: s, e: [e1, e2]}] in synergy space"),
         "priorities": Param(ListOf(PRIORITY), [], "[{fingers: [index, thumb_bend], weight: 0.5}] (Eq. 3)"),
         "force_band": Param(Vector(2, Float(0.0, 100.0, "N")), [0.0, 20.0],
                             "[lo, hi] grip force (N) that must hold during the motion"),
@@ -65,6 +69,23 @@ class ManipulateInSynergySpace(HandGoalWatcher):
         dup = sorted({f for f in groups if groups.count(f) > 1})
         if dup:
             out.append(("priorities", f"finger(s) {', '.join(dup)} in more than one priority group"))
+        return out
+
+    @classmethod
+    def check_cell(cls, values: dict[str, Any], limits: Any) -> list[tuple[str, str]]:
+        """Via-points against the cell's model: as many values as it has synergies, inside its range."""
+        out: list[tuple[str, str]] = []
+        for i, v in enumerate(values.get("via_points") or ()):
+            problem = limits.synergy_problem(v["e"], f"via-point {i + 1}")
+            if problem:
+                out.append(("via_points", problem))
+                break
+        for g, group in enumerate(values.get("priorities") or ()):
+            for i, v in enumerate(group.get("via_points") or ()):
+                problem = limits.synergy_problem(v["e"], f"priority {g + 1} via-point {i + 1}")
+                if problem:
+                    out.append(("priorities", problem))
+                    break
         return out
 
     def request(self, grasp: dict[str, Any]) -> dict[str, Any]:

@@ -177,11 +177,12 @@ class Bool(ParamType):
 
 @dataclass(frozen=True)
 class Vector(ParamType):
-    """A list of numbers of length ``n`` (any length >= ``min_len`` when ``n`` is None)."""
+    """A list of numbers of length ``n`` (any length in [``min_len``, ``max_len``] when ``n`` is None)."""
 
     n: int | None = None
     item: Float = Float()
     min_len: int = 1
+    max_len: int = 64
 
     @property
     def description(self) -> str:  # type: ignore[override]
@@ -194,12 +195,13 @@ class Vector(ParamType):
             raise node.error(f"expected {self.n} numbers, got {len(node.value)}")
         if len(node.value) < self.min_len:
             raise node.error(f"expected at least {self.min_len} numbers, got {len(node.value)}")
+        if self.n is None and len(node.value) > self.max_len:
+            raise node.error(f"expected at most {self.max_len} numbers, got {len(node.value)}")
         return [self.item.check(v) for v in node.value]
 
     def schema(self) -> dict[str, Any]:
         s: dict[str, Any] = {"type": "array", "items": self.item.schema(), "minItems": self.n or self.min_len}
-        if self.n:
-            s["maxItems"] = self.n
+        s["maxItems"] = self.n or self.max_len
         return s
 
 
@@ -209,6 +211,7 @@ class ListOf(ParamType):
 
     item: ParamType
     min_len: int = 0
+    max_len: int = 10_000
 
     @property
     def description(self) -> str:  # type: ignore[override]
@@ -219,10 +222,12 @@ class ListOf(ParamType):
             raise self._wrong(node)
         if len(node.value) < self.min_len:
             raise node.error(f"expected at least {self.min_len} item(s), got {len(node.value)}")
+        if len(node.value) > self.max_len:
+            raise node.error(f"expected at most {self.max_len} item(s), got {len(node.value)}")
         return [self.item.check(v) for v in node.value]
 
     def schema(self) -> dict[str, Any]:
-        return {"type": "array", "items": self.item.schema(), "minItems": self.min_len}
+        return {"type": "array", "items": self.item.schema(), "minItems": self.min_len, "maxItems": self.max_len}
 
 
 @dataclass(frozen=True)

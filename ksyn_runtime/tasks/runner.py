@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import sys
 import time
 import traceback
@@ -276,8 +277,8 @@ def prepare_cell(task: TaskSpec, cell_path: str | Path | None, overrides: list[s
         if str(root) not in cfg.allow_dirs:
             cfg.allow_dirs.append(str(root))
     if rate is not None:
-        if not rate > 0:
-            raise UserInputError(f"--rate must be > 0, got {rate:g}")
+        if not (math.isfinite(rate) and 0 < rate <= 1000):
+            raise UserInputError(f"--rate must be a finite number in (0, 1000], got {rate:g}")
         if cfg.clock.get("type") != "sim":
             raise UserInputError(f"--rate {rate:g} needs a simulated clock; cell {cfg.name!r} runs on "
                                  f"{cfg.clock.get('type', 'wall')} time", cfg.path)
@@ -301,12 +302,20 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
     ``allow_dirs`` (``--allow-dir``) are folders besides the task's own and the shipped library that
     includes and scenes may come from.
     """
+    from ksyn_runtime.errors import ValidationErrors
     from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.tasks.semantics import cell_limits, check_against_cell
     from ksyn_runtime.tasks.validate import load_task
 
+    for name, value, hi in (("period", period_s, 1.0), ("max_duration_s", max_duration_s, 86400.0)):
+        if not (isinstance(value, int | float) and math.isfinite(value) and 0 < value <= hi):
+            raise UserInputError(f"{name} must be a finite number of seconds in (0, {hi:g}], got {value!r}")
     registry = default_registry()
     task = load_task(task_path, params, registry.skills(), allow_dirs)
     cfg = prepare_cell(task, cell_path, list(overrides), seed, rate, allow_dirs)
+    errors = check_against_cell(task, cell_limits(cfg), registry.skills())   # before anything moves
+    if errors:
+        raise ValidationErrors(errors)
     tree = build_tree(task, registry.skills())
     log = Path(log_path) if log_path is not None else default_log_path(log_dir, task.name)
     attachments = {}

@@ -23,17 +23,22 @@ import sys
 from typing import Any
 
 from ksyn_inspire.spec import JOINT_NAMES
+from ksyn_runtime.cli.flags import count, number
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
+
+#: Longest reply deadline or latency a flag may ask for (ms): a serial reply comes in milliseconds.
+MAX_TIMEOUT_MS = 10_000.0
 
 
 # -- shared argument helpers ------------------------------------------------------------------
 def _add_link(parser: argparse.ArgumentParser, port_required: bool = True) -> None:
     parser.add_argument("--port", required=port_required,
                         help="serial device, e.g. /dev/ttyUSB0, or the PTY printed by 'ksyn hand emulate'")
-    parser.add_argument("--id", type=int, default=1, dest="hand_id", help="hand ID on the bus (default 1)")
-    parser.add_argument("--baud", type=int, default=115200, help="line rate in bit/s (default 115200)")
-    parser.add_argument("--timeout-ms", type=float, default=50.0, help="reply deadline per attempt (default 50)")
+    parser.add_argument("--id", type=count(1, 254), default=1, dest="hand_id", help="hand ID on the bus (default 1)")
+    parser.add_argument("--baud", type=count(1, 10_000_000), default=115200, help="line rate in bit/s (default 115200)")
+    parser.add_argument("--timeout-ms", type=number(0, MAX_TIMEOUT_MS, lo_open=True, unit="ms"), default=50.0,
+                        help=f"reply deadline per attempt, (0, {MAX_TIMEOUT_MS:g}] ms (default 50)")
     parser.add_argument("--modbus", action="store_true",
                         help="speak Modbus RTU (RH56DFTP, Modbus-only units) instead of the EB 90 protocol")
 
@@ -77,23 +82,32 @@ def _six(option: str, text: str | None, register: str) -> list[int] | None:
 def _id_range(text: str) -> list[int]:
     """``1-10`` or ``1,3,5`` (or a mix) as a list of IDs 1..254."""
     ids: list[int] = []
-    try:
-        for part in text.split(","):
-            lo, _, hi = part.strip().partition("-")
-            ids.extend(range(int(lo), int(hi or lo) + 1))
-    except ValueError:
-        raise UserInputError(f"--ids: {text!r} is not an ID range like 1-10 or 1,2,5") from None
-    bad = [i for i in ids if not 1 <= i <= 254]
-    if bad or not ids:
-        raise UserInputError(f"--ids: IDs must be 1..254, got {text!r}")
+    shown = text if len(text) <= 40 else text[:37] + "..."
+    if len(text) > 2000:
+        raise UserInputError(f"--ids: {shown!r} is too long")
+    for part in text.split(","):
+        lo_text, _, hi_text = part.strip().partition("-")
+        try:
+            lo, hi = int(lo_text), int(hi_text or lo_text)
+        except ValueError:
+            raise UserInputError(f"--ids: {shown!r} is not an ID range like 1-10 or 1,2,5") from None
+        if not (1 <= lo <= 254 and 1 <= hi <= 254):      # checked before the range is built
+            raise UserInputError(f"--ids: IDs must be 1..254, got {part.strip()!r}")
+        if hi < lo:
+            raise UserInputError(f"--ids: range {part.strip()!r} ends before it starts")
+        ids.extend(i for i in range(lo, hi + 1) if i not in ids)
+    if not ids:
+        raise UserInputError(f"--ids: no IDs in {shown!r}")
     return ids
 
 
 # -- ksyn hand emulate ------------------------------------------------------------------------
 def _configure_emulate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--id", type=int, default=1, dest="hand_id", help="the emulated hand's ID (default 1)")
-    p.add_argument("--wire-baud", type=int, default=115200, help="paced line rate, bit/s (default 115200)")
-    p.add_argument("--latency-ms", type=float, default=2.0, help="reply latency after a request (default 2)")
+    p.add_argument("--id", type=count(1, 254), default=1, dest="hand_id", help="the emulated hand's ID (default 1)")
+    p.add_argument("--wire-baud", type=count(0, 10_000_000), default=115200,
+                   help="paced line rate, bit/s (default 115200)")
+    p.add_argument("--latency-ms", type=number(0, MAX_TIMEOUT_MS, unit="ms"), default=2.0,
+                   help="reply latency after a request (default 2)")
     p.add_argument("--echo", action="store_true", help="echo every request first, like an adapter with RE enabled")
     p.add_argument("--modbus", action="store_true", help="answer Modbus RTU only (EB 90 frames get no reply)")
     p.add_argument("--contact", default=None, metavar="ANGLES",
@@ -250,8 +264,9 @@ def _run_set(args: argparse.Namespace) -> int:
 def _configure_scan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", required=True, help="serial device or PTY")
     p.add_argument("--ids", default="1-10", help="IDs to try: 1-10 (default), or 1,2,5")
-    p.add_argument("--baud", type=int, default=115200, help="line rate in bit/s (default 115200)")
-    p.add_argument("--timeout-ms", type=float, default=20.0, help="deadline per attempt, 2 per ID (default 20)")
+    p.add_argument("--baud", type=count(1, 10_000_000), default=115200, help="line rate in bit/s (default 115200)")
+    p.add_argument("--timeout-ms", type=number(0, MAX_TIMEOUT_MS, lo_open=True, unit="ms"), default=20.0,
+                   help=f"deadline per attempt, 2 per ID, (0, {MAX_TIMEOUT_MS:g}] ms (default 20)")
 
 
 def _run_scan(args: argparse.Namespace) -> int:
@@ -295,8 +310,9 @@ def _run_clear(args: argparse.Namespace) -> int:
 # -- ksyn bench hand --------------------------------------------------------------------------
 def _configure_bench(p: argparse.ArgumentParser) -> None:
     _add_link(p, port_required=False)
-    p.add_argument("--seconds", type=float, default=3.0, help="total measuring time, split over the 4 loops")
-    p.add_argument("--latency-ms", type=float, default=2.0,
+    p.add_argument("--seconds", type=number(0, 600, lo_open=True, unit="s"), default=3.0,
+                   help="total measuring time, split over the 4 loops")
+    p.add_argument("--latency-ms", type=number(0, MAX_TIMEOUT_MS, unit="ms"), default=2.0,
                    help="the hand's reply latency, for the wire-limit figure (and the in-process emulator's)")
     p.add_argument("--json", action="store_true", help="one JSON object")
 

@@ -26,8 +26,8 @@ class InspireDriverConfig:
         if int(self.baudrate) not in BAUD_CODES.values():
             raise ValueError(f"baudrate {self.baudrate} is not one the hand supports: "
                              f"{', '.join(str(b) for b in sorted(BAUD_CODES.values()))}")
-        if not self.timeout_s > 0:
-            raise ValueError(f"timeout_s must be > 0, got {self.timeout_s}")
+        if not 0 < self.timeout_s <= 10:
+            raise ValueError(f"timeout_s must be in (0, 10] s, got {self.timeout_s}")
         if int(self.retries) < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
 
@@ -49,8 +49,11 @@ class InspireHandConfig(InspireDriverConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not self.watchdog_s > 0:
-            raise ValueError(f"watchdog_s must be > 0, got {self.watchdog_s}")
+        if not 0 < self.watchdog_s <= 1:
+            raise ValueError(f"watchdog_s must be in (0, 1] s, got {self.watchdog_s}")
+        for name in ("idle_period_s", "fault_retry_s"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1] s, got {getattr(self, name)}")
         if not 0 < self.force_limit_n <= 9.80665:
             raise ValueError(f"force_limit_n must be in (0, 9.81] N (1000 g), got {self.force_limit_n}")
         for name in ("current_limit_a", "contact_current_a"):

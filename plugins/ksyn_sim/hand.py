@@ -452,13 +452,20 @@ class SimHand:
         if unknown:
             raise UserInputError(f"hand sim: unknown parameter(s) {', '.join(unknown)}; known: "
                                  f"{', '.join(sorted(known | {'watchdog_s', 'poll_s'}))}")
-        if not (isinstance(watchdog_s, int | float) and watchdog_s > 0):
-            raise UserInputError(f"hand sim: watchdog_s must be a number of seconds > 0, got {watchdog_s!r}")
+        if isinstance(watchdog_s, bool) or not (isinstance(watchdog_s, int | float) and 0 < watchdog_s <= 1):
+            raise UserInputError(f"hand sim: watchdog_s must be a number of seconds in (0, 1], got {watchdog_s!r}")
+        poll = poll_s
+        if isinstance(poll, bool) or not (isinstance(poll, int | float) and 0 < poll <= 0.1):
+            raise UserInputError(f"hand sim: poll_s must be a number of seconds in (0, 0.1], got {poll!r}")
         try:
             self.sim = HandSim(watchdog_s=watchdog_s, watchdog_clock=watchdog_clock, **params)
         except (TypeError, ValueError) as exc:
             raise UserInputError(str(exc)) from None
         self.spec = self.sim.spec
+        force, most = params.get("safety_force_n", 8.0), float(np.min(self.spec.max_force_n))
+        if isinstance(force, bool) or not (isinstance(force, int | float) and 0 < force <= most):
+            raise UserInputError(f"hand sim: safety_force_n must be in (0, {most:.3g}] N (the {self.spec.name} "
+                                 f"hand's maximum), got {force!r}")
         self.joint_names = self.spec.joint_names
         self.clock: Clock = clock or WallClock()
         self.watchdog_s = float(watchdog_s)

@@ -1,0 +1,120 @@
+"""Checks of a task against the cell it will run on: the synergy model's size and trained range.
+
+`ksyn validate` and `ksyn run` call `check_against_cell` before anything moves, so a via-point
+with 5 synergy values for a 2-synergy model, or values 10 times outside what the model was trained
+on, is a `file:line:col: message` error (exit 2) instead of a failure after the hand has moved or a
+run that "succeeds" clamped far from what the task asked.
+
+Skills take part by a classmethod `check_cell(values, limits) -> [(param, message)]`; the limits
+come from the model the cell's synergy backend will load (`cell_model`), obtained the same way the
+backend obtains it.
+
+    limits = cell_limits(cfg)                     # None when the cell's synergy backend is not ours
+    errors = check_against_cell(spec, limits, skills)
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.tasks.spec import TaskSpec
+
+log = logging.getLogger("ksyn.tasks")
+
+#: Synergy values may go this share of the trained span beyond the trained range (per synergy).
+RANGE_MARGIN = 0.5
+#: ...and at least this much (for a synergy the demonstrations barely moved).
+MIN_MARGIN = 0.1
+
+
+@dataclass(frozen=True)
+class CellLimits:
+    """What a task's synergy values must fit: the model's synergy count and allowed range."""
+
+    n_synergies: int
+    trained_lo: np.ndarray
+    trained_hi: np.ndarray
+    model: str = "the cell's synergy model"
+
+    @property
+    def lo(self) -> np.ndarray:
+        span = self.trained_hi - self.trained_lo
+        return self.trained_lo - np.maximum(RANGE_MARGIN * span, MIN_MARGIN)
+
+    @property
+    def hi(self) -> np.ndarray:
+        span = self.trained_hi - self.trained_lo
+        return self.trained_hi + np.maximum(RANGE_MARGIN * span, MIN_MARGIN)
+
+    def synergy_problem(self, values: Sequence[float], what: str) -> str | None:
+        """Why ``values`` cannot be synergy values of this model, or None if they can."""
+        e = np.asarray(values, float)
+        if e.shape != (self.n_synergies,):
+            names = ", ".join(f"e{i + 1}" for i in range(self.n_synergies)) if self.n_synergies <= 4 else \
+                f"e1, ..., e{self.n_synergies}"
+            return (f"{what} has {e.size} synergy value(s); {self.model} has {self.n_synergies} synergies "
+                    f"(write [{names}])")
+        out = np.flatnonzero((e < self.lo) | (e > self.hi))
+        if out.size:
+            i = int(out[0])
+            return (f"{what}: e{i + 1} = {e[i]:g} is outside the range {self.model} was trained on "
+                    f"[{self.trained_lo[i]:.3g}, {self.trained_hi[i]:.3g}] with its margin "
+                    f"([{self.lo[i]:.3g}, {self.hi[i]:.3g}])")
+        return None
+
+
+def cell_model(cfg: Any) -> Any:
+    """The synergy model the cell's synergy backend will load, or None if it is not the `kernelized` one.
+
+    The one place that knows how `ksyn run` obtains its model: the backend's `model` parameter, else
+    the default model.
+    """
+    synergy = cfg.backends.get("synergy")
+    if synergy is None or synergy.plugin != "kernelized":
+        return None
+    path = synergy.params.get("model")
+    if path:
+        from ksyn_runtime.synergy.model import SynergyModel
+
+        return SynergyModel.load(path, hand=synergy.params.get("hand", "inspire"))
+    from ksyn_runtime.synergy.training import default_model
+
+    return default_model(progress=log.info)
+
+
+def limits_of(model: Any, name: str = "the cell's synergy model") -> CellLimits:
+    """The limits of a loaded `SynergyModel`: its synergy count and the range of its primitives' means."""
+    means = np.concatenate([np.asarray(p.mean, float) for p in model.primitives.values()])
+    return CellLimits(int(model.subspace.n_components), means.min(axis=0), means.max(axis=0), name)
+
+
+def cell_limits(cfg: Any) -> CellLimits | None:
+    """`limits_of(cell_model(cfg))`, or None when the cell's synergy backend is another plugin."""
+    model = cell_model(cfg)
+    if model is None:
+        return None
+    synergy = cfg.backends["synergy"]
+    name = f"model {synergy.params['model']}" if synergy.params.get("model") else "the default synergy model"
+    return limits_of(model, name)
+
+
+def check_against_cell(spec: TaskSpec, limits: CellLimits | None, skills: dict[str, type]) -> list[UserInputError]:
+    """Every problem of ``spec``'s skill values against ``limits``, located at the skill's node."""
+    if limits is None:
+        return []
+    errors: list[UserInputError] = []
+    for node in spec.root.walk():
+        if node.kind != "skill":
+            continue
+        check = getattr(skills.get(node.skill), "check_cell", None)
+        if check is None:
+            continue
+        for param, message in check(node.params, limits):
+            errors.append(UserInputError(f"{node.skill}: {param!r}: {message}", node.file, node.line, node.col))
+    return errors
