@@ -6,7 +6,8 @@ Every node follows the same rules (DESIGN.md §4, §9):
   latest raw sample; a worker thread decodes and calls the backend, so a slow backend never blocks
   zenoh's threads;
 * a malformed payload is dropped, counted in ``node.stats`` and logged on ``ksyn/<cell>/log``,
-  never raised into the node;
+  never raised into the node; repeated warnings of one cause are rate-limited (``LogLimiter``: the
+  first in full, then one counted summary per ``WARN_INTERVAL_S``), so a flood stays out of the log;
 * the node declares a liveliness token ``ksyn/<cell>/<kind>/alive`` so a ``--connect`` run can see it.
 
 The hand node never feeds the hand's watchdog on its own: only commands arriving over the bus do, so
@@ -27,9 +28,13 @@ from typing import Any
 from ksyn_runtime import codec
 from ksyn_runtime.bus import wire
 from ksyn_runtime.bus.keys import alive_key, key
+from ksyn_runtime.bus.ratelimit import LogLimiter
 from ksyn_runtime.messages import ArmGoal, Cloud, HandCommand, HandGoal
 
 log = logging.getLogger("ksyn.bus")
+
+#: Interval of the counted summaries of a repeated warning (s).
+WARN_INTERVAL_S = 5.0
 
 
 @dataclass
@@ -63,6 +68,7 @@ class Node:
         self._threads: list[threading.Thread] = []
         self._log_pub = session.declare_publisher(key(cell, "log"))
         self._declared.append(self._log_pub)
+        self._limiter = LogLimiter(WARN_INTERVAL_S)
 
     # -- helpers used by subclasses -------------------------------------------------------------
     def key(self, *parts: str) -> str:
@@ -86,7 +92,9 @@ class Node:
         except codec.CodecError as exc:
             self.stats.malformed += 1
             self.stats.last_error = str(exc)
-            self.log("warning", f"dropped malformed payload on {self.key(topic)}: {exc}")
+            where = self.key(topic)
+            self.warn(f"malformed {where}", f"dropped malformed payload on {where}: {exc}",
+                      f"malformed samples on {where}")
             return None
         return value
 
@@ -103,6 +111,11 @@ class Node:
                                             "node": f"{self.cell}/{self.kind}", "message": message}, "LogLine")
         except Exception:  # the session is closing; the local log has it
             pass
+
+    def warn(self, cause: str, message: str, what: str = "", level: str = "warning") -> None:
+        """A warning rate-limited per ``cause``: the first in full, then counted summaries."""
+        for line in self._limiter.note(cause, message, what):
+            self.log(level, line)
 
     def _thread(self, target: Callable[[], None], name: str) -> None:
         t = threading.Thread(target=self._guard(target), name=f"ksyn-{self.kind}-{name}", daemon=True)
@@ -136,7 +149,8 @@ class Node:
         except Exception as exc:
             self.stats.errors += 1
             self.stats.last_error = f"{type(exc).__name__}: {exc}"
-            self.log("error", f"backend call failed: {self.stats.last_error}")
+            self.warn(f"call {type(exc).__name__}", f"backend call failed: {self.stats.last_error}",
+                      f"failed backend calls ({type(exc).__name__})", "error")
 
     def _reply_query(self, query: Any, compute: Callable[[], Any]) -> None:
         """Answer ``query`` with ``compute()``'s value, or with the error as a reply error."""
@@ -146,7 +160,8 @@ class Node:
         except Exception as exc:
             self.stats.errors += 1
             self.stats.last_error = f"{type(exc).__name__}: {exc}"
-            self.log("warning", f"query on {query.key_expr} failed: {self.stats.last_error}")
+            self.warn(f"query {query.key_expr}", f"query on {query.key_expr} failed: {self.stats.last_error}",
+                      f"failed queries on {query.key_expr}")
             try:
                 err = {"error": type(exc).__name__, "message": str(exc)}
                 query.reply_err(codec.encode(err), encoding=wire.encoding(err, "Error"))
@@ -188,6 +203,8 @@ class Node:
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=2.0)
+        for line in self._limiter.flush():      # the counts still held back
+            self.log("warning", line)
         for d in reversed(self._declared):
             try:
                 d.undeclare()

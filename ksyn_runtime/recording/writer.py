@@ -37,6 +37,7 @@ import numpy as np
 
 from ksyn_runtime import codec
 from ksyn_runtime.bus.keys import cell_prefix
+from ksyn_runtime.bus.ratelimit import LogLimiter
 from ksyn_runtime.messages import ArmState, Cloud, DetectResult, HandKeypoints, HandState
 from ksyn_runtime.recording import jsonmsg, views
 from ksyn_runtime.recording.channels import LogChannels
@@ -121,6 +122,7 @@ class Recorder:
         self.dropped = 0
         self.errors = 0
         self.cpu_s = 0.0                     # thread CPU time spent converting and writing
+        self._limiter = LogLimiter(5.0)      # one warning per channel, then counted summaries
         self._queued_bytes = 0
         self._lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
@@ -219,7 +221,9 @@ class Recorder:
             self._write_sample(key_expr, data, t_ns)
         except Exception as exc:  # one bad sample must not stop the log
             self.errors += 1
-            log.warning("recorder: could not write %s: %s", key_expr, exc)
+            for line in self._limiter.note(f"write {key_expr}", f"recorder: could not write {key_expr}: {exc}",
+                                           f"samples not written on {key_expr}"):
+                log.warning("%s", line)
 
     def _log(self, ch: Any, msg: Any, t_ns: int, latch: bool = False) -> None:
         ch.log(msg, log_time=t_ns)
@@ -404,6 +408,8 @@ class Recorder:
             self._thread.join()
         else:
             self._drain()
+        for line in self._limiter.flush():
+            log.warning("%s", line)
         self._mcap.write_metadata("ksyn.outcome", {str(k): str(v) for k, v in (outcome or {}).items()} or
                                   {"status": "unknown"})
         wall = max(time.monotonic() - self._started, 1e-9)
