@@ -161,6 +161,9 @@ def _scalar(node: yaml.Node, marks: _Marks) -> Any:
     loader = yaml.SafeLoader("")
     try:
         return loader.construct_object(node, deep=True)
+    except yaml.YAMLError as exc:
+        raise UserInputError(f"bad YAML value: {getattr(exc, 'problem', None) or exc}", marks.path,
+                             node.start_mark.line + 1, node.start_mark.column + 1) from None
     finally:
         loader.dispose()
 

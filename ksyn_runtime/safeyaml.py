@@ -247,7 +247,9 @@ def to_plain(node: yaml.Node, loader: Loader, budget: Budget) -> Any:
     try:
         return loader.construct_object(node, deep=True)
     except yaml.YAMLError as exc:
-        raise yaml_error(exc, budget.file) from None
+        line, col = _mark(node)
+        raise UserInputError(f"bad YAML value: {getattr(exc, 'problem', None) or exc}", budget.file, line,
+                             col) from None
 
 
 def load_value(text: str, where: str, loader_cls: type[Loader] = Loader) -> Any:
@@ -262,6 +264,8 @@ def load_value(text: str, where: str, loader_cls: type[Loader] = Loader) -> Any:
         return None if node is None else to_plain(node, loader, Budget(where))
     except UserInputError as exc:
         raise UserInputError(f"{where}: {exc.message}") from None
+    except yaml.YAMLError as exc:          # e.g. a `<<` merge of a scalar
+        raise UserInputError(f"{where}: {yaml_error(exc, where).message}") from None
     finally:
         loader.dispose()
 

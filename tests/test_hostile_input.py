@@ -11,10 +11,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ksyn_runtime import safeyaml
+from ksyn_runtime.cellconfig import parse_cell
 from ksyn_runtime.cli import main
-from ksyn_runtime.tasks.validate import MAX_INCLUDES
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.tasks.validate import MAX_INCLUDES, check_task
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = """\
@@ -348,3 +352,34 @@ def test_bad_flags_are_one_line_and_exit_2(name, tmp_path, capsys):
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1, err
+
+
+# -- fuzz: any text is a task (or an error), never an exception of another kind ----------------------
+_YAML_BITS = st.sampled_from(["root:", " ", "\n", "  ", "- ", "&a ", "*a", "<<: ", "{", "}", "[", "]", ",", ":",
+                              "detect: {label: bulb}", "include: x.yaml", "sequence:", "memory: true",
+                              "children:", "${p}", "params: {p: 1}", "!!python/object:os.system", "? ", "|",
+                              "'", '"', "#", "\t", "\x00", "\x07", "é", "1e3", ".inf", "~", "---", "...", "%YAML 1.1"])
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(_YAML_BITS, max_size=60).map("".join))
+def test_any_text_is_a_task_or_located_errors(tmp_path, text):
+    f = tmp_path / "fuzz.yaml"
+    f.write_text(text, encoding="utf-8")
+    spec, errors = check_task(f)
+    assert (spec is None) == bool(errors)
+    for e in errors:
+        assert isinstance(e, UserInputError) and e.message
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(_YAML_BITS, max_size=60).map("".join))
+def test_any_text_is_a_cell_or_a_user_error(text):
+    try:
+        parse_cell(text, path="fuzz.yaml")
+    except UserInputError as exc:
+        assert str(exc).startswith("fuzz.yaml")
+    try:
+        safeyaml.load_value(text, "--set x")
+    except UserInputError as exc:
+        assert str(exc).startswith("--set x")

@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
@@ -181,3 +183,39 @@ def test_sigkilled_recording_recovers_for_mcaps_indexed_reader(tmp_path, capsys)
         assert reader.get_summary().statistics.message_count == res["messages"]
     assert len(msgs) == res["messages"]
     assert summarize(res["output"])["complete"]
+
+
+_SMALL = {}
+
+
+def _small_file() -> bytes:
+    if "data" not in _SMALL:
+        import io
+
+        buf = io.BytesIO()
+        w = Writer(buf, chunk_size=512, compression=CompressionType.ZSTD)
+        w.start(profile="", library="test")
+        cid = w.register_channel("/a", "raw", w.register_schema("s", "jsonschema", b"{}"))
+        for i in range(200):
+            w.add_message(cid, log_time=i, data=random.Random(i).randbytes(40), publish_time=i)
+        w.finish()
+        _SMALL["data"] = buf.getvalue()
+    return _SMALL["data"]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 255)), max_size=6), cut=st.floats(0.05, 1.0))
+def test_any_damage_is_read_past_and_recovers_to_a_file_mcaps_reader_accepts(tmp_path, flips, cut):
+    data = bytearray(_small_file())
+    for where, value in flips:
+        data[8 + int(where * (len(data) - 9))] = value
+    data = data[:max(8, int(cut * len(data)))]
+    src = tmp_path / "damaged.mcap"
+    src.write_bytes(bytes(data))
+    info = summarize(src)
+    assert 0 <= info["messages"] <= 200
+    out = tmp_path / "fixed.mcap"
+    res = recover(src, out)
+    assert res["messages"] + res["orphan_messages"] == info["messages"]
+    assert len(_indexed(out)) == res["messages"]
+    assert summarize(out)["complete"]
