@@ -216,6 +216,24 @@ def test_any_damage_is_read_past_and_recovers_to_a_file_mcaps_reader_accepts(tmp
     assert 0 <= info["messages"] <= 200
     out = tmp_path / "fixed.mcap"
     res = recover(src, out)
-    assert res["messages"] + res["orphan_messages"] == info["messages"]
+    assert res["messages"] == info["messages"] and res["orphan_messages"] <= res["messages"]
     assert len(_indexed(out)) == res["messages"]
     assert summarize(out)["complete"]
+
+
+def test_messages_whose_channel_record_was_lost_are_kept_on_a_placeholder_channel(tmp_path):
+    src = tmp_path / "a.mcap"
+    payloads = _write_mcap(src, n=600)
+    chunks = _chunks(src)
+    first = chunks[0]                      # the Python writer puts the channel records in the first chunk
+    data = bytearray(src.read_bytes()[:chunks[-1].chunk_start_offset + chunks[-1].chunk_length])   # killed: no summary
+    data[first.chunk_start_offset + first.chunk_length // 2] ^= 0xFF
+    src.write_bytes(bytes(data))
+    res = recover(src, tmp_path / "fixed.mcap")
+    n_lost = first.message_end_time - first.message_start_time + 1
+    assert res["corrupt_chunks"] == 1 and res["lost_channels"] == 2
+    assert res["messages"] == res["orphan_messages"] == 600 - n_lost
+    with open(tmp_path / "fixed.mcap", "rb") as f:
+        got = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert {t for t, _ in got} == {"/ksyn/recovered/channel_1", "/ksyn/recovered/channel_2"}
+    assert [d for _, d in got] == payloads[n_lost:]

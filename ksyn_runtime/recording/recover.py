@@ -4,7 +4,8 @@ The input is walked twice with `ksyn_runtime.recording.scan.walk` (any MCAP file
 it): first for its schemas and channels, then for messages, metadata and attachments, which go into
 a new file through mcap's own `Writer`, so the output has chunk indexes, a summary, statistics, a
 footer and CRCs and `mcap.reader.make_reader(f).iter_messages()` reads it. Damaged chunks are
-skipped and counted; messages whose channel was lost with a damaged chunk are counted, not written.
+skipped and counted; messages whose channel record was lost with a damaged chunk are kept on a
+placeholder channel `/ksyn/recovered/channel_<id>` (message encoding unknown) and counted.
 The output is written next to its final name and renamed into place; the input is never touched.
 """
 
@@ -55,8 +56,11 @@ def recover(path: str | Path, out: str | Path | None = None) -> dict[str, Any]:
     schemas: dict[int, Any] = {}
     channels: dict[int, Any] = {}
     header: Any = None
+    used: set[int] = set()
     for rec in walk(path, first):
-        if isinstance(rec, r.Schema):
+        if isinstance(rec, r.Message):
+            used.add(rec.channel_id)
+        elif isinstance(rec, r.Schema):
             schemas.setdefault(rec.id, rec)
         elif isinstance(rec, r.Channel):
             channels.setdefault(rec.id, rec)
@@ -65,7 +69,8 @@ def recover(path: str | Path, out: str | Path | None = None) -> dict[str, Any]:
 
     tmp = out.with_name(f".{out.name}.part")
     scan = Scan()
-    counts = {"messages": 0, "orphan_messages": 0, "metadata": 0, "attachments": 0, "schemas_lost": 0}
+    counts = {"messages": 0, "orphan_messages": 0, "lost_channels": 0, "metadata": 0, "attachments": 0,
+              "schemas_lost": 0}
     try:
         with open(tmp, "wb") as f:
             writer = Writer(f, compression=CompressionType.ZSTD)
@@ -79,12 +84,16 @@ def recover(path: str | Path, out: str | Path | None = None) -> dict[str, Any]:
                     counts["schemas_lost"] += 1
                 channel_ids[cid] = writer.register_channel(c.topic, c.message_encoding,
                                                            schema_ids.get(c.schema_id, 0), dict(c.metadata))
+            for cid in sorted(used - set(channels)):         # the channel record was in a damaged chunk
+                channel_ids[cid] = writer.register_channel(
+                    f"/ksyn/recovered/channel_{cid}", "", 0,
+                    {"ksyn.recovered": f"channel {cid}: its record was lost in a damaged chunk"})
+                counts["lost_channels"] += 1
             for rec in walk(path, scan):
                 if isinstance(rec, r.Message):
-                    new = channel_ids.get(rec.channel_id)
-                    if new is None:
+                    new = channel_ids[rec.channel_id]
+                    if rec.channel_id not in channels:
                         counts["orphan_messages"] += 1
-                        continue
                     writer.add_message(new, rec.log_time, rec.data, rec.publish_time, rec.sequence)
                     counts["messages"] += 1
                 elif isinstance(rec, r.Metadata):
