@@ -211,16 +211,18 @@ def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str
     return _Head(hand, spec, obj, primitive, grasp, order, lineno)
 
 
+#: Largest demonstration CSV read (a 60 s recording at 1 kHz of 6 joints is about 3 MB).
+MAX_DEMO_BYTES = 64 << 20
+
+
 def load_demo(path: str | Path, spec_of: SpecLookup | None = None) -> Demonstration:
     """Read one demonstration CSV; errors name the file and line."""
+    from ksyn_runtime.safeyaml import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UserInputError("no such file", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserInputError(f"cannot read demonstration: {exc}", str(path)) from exc
-    return parse_demo(text, str(path), spec_of)
+    if not path.exists():
+        raise UserInputError("no such file", str(path))
+    return parse_demo(read_text(path, "demonstration", MAX_DEMO_BYTES), str(path), spec_of)
 
 
 def find_demo_files(paths: Iterable[str | Path]) -> list[Path]:
