@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from ksyn_runtime.cli.flags import count
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -23,7 +24,7 @@ from ksyn_runtime.hookspecs import CommandSpec
 def _configure_kmp(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--repeats", type=int, default=20, help="runs per figure (median taken; default 20)")
-    parser.add_argument("--blas-threads", type=int, default=1,
+    parser.add_argument("--blas-threads", type=count(0, 256), default=1,
                         help="BLAS threads while measuring (default 1; 0 = library default)")
     parser.add_argument("--check", action="store_true", help="exit 1 if any budget is missed")
 
@@ -31,6 +32,8 @@ def _configure_kmp(parser: argparse.ArgumentParser) -> None:
 def _run_kmp(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise UserInputError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.repeats > 10_000:
+        raise UserInputError(f"--repeats must be <= 10000, got {args.repeats}")
     if args.blas_threads < 0:
         raise UserInputError(f"--blas-threads must be >= 0, got {args.blas_threads}")
     from ksyn_runtime.bench.kmp import format_report, run_kmp_bench
@@ -45,8 +48,8 @@ def _configure_tree(p: argparse.ArgumentParser) -> None:
     from ksyn_runtime.bench.tree import DEFAULT_TASK
 
     p.add_argument("--task", default=str(DEFAULT_TASK), help="task file (default tasks/mount_bulb.yaml)")
-    p.add_argument("--cycles", type=int, default=1, help="task cycles per round (default 1)")
-    p.add_argument("--rounds", type=int, default=40, help="rounds, alternating the two trees (default 40)")
+    p.add_argument("--cycles", type=count(1, 1000), default=1, help="task cycles per round (default 1)")
+    p.add_argument("--rounds", type=count(1, 10_000), default=40, help="rounds, alternating the two trees (default 40)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
 
 
@@ -71,7 +74,7 @@ def _run_tree(args: argparse.Namespace) -> int:
 
 # ---- bench bus -----------------------------------------------------------------------------------
 def _configure_bus(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--repeat", type=int, default=50, metavar="N", help="repetitions (default 50)")
+    parser.add_argument("--repeat", type=count(3, 100_000), default=50, metavar="N", help="repetitions (default 50)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 

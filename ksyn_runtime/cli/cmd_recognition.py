@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from ksyn_runtime.cli.flags import count
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -48,7 +49,7 @@ def _int_at_least(minimum: int):
 
 def _configure_train(p) -> None:
     p.add_argument("--out", required=True, metavar="FILE", help="where to write the model (.npz, no pickle)")
-    p.add_argument("--seed", type=int, default=0, help="seed of positions, yaws and noise (default 0)")
+    p.add_argument("--seed", type=count(0, 2**32 - 1), default=0, help="seed of positions, yaws and noise (default 0)")
     p.add_argument("--orientations", type=_int_at_least(2), default=10, metavar="N",
                    help="instances per object, >= 2 (default 10, as the paper: 24 x 10 = 240)")
     _add_segmentation(p, "how training instances are segmented")
@@ -87,7 +88,7 @@ def _configure_eval(p) -> None:
     p.add_argument("model", metavar="FILE", help="a model from 'ksyn train perception'")
     p.add_argument("--plot", metavar="PNG", help="write the normalised confusion matrix as a PNG")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=count(0, 2**32 - 1), default=None,
                    help="seed of the fresh renders (default: the training seed + 1000)")
     p.add_argument("--orientations", type=_int_at_least(1), default=10, metavar="N",
                    help="fresh instances per object (default 10)")

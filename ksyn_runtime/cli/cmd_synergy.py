@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 
+from ksyn_runtime.cli.flags import count
 from ksyn_runtime.errors import ModelFileError, UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -29,8 +30,8 @@ def _progress(quiet: bool):
 def _configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("demos", nargs="+", metavar="DEMOS", help="demonstration CSV files or folders of them")
     p.add_argument("--out", required=True, metavar="FILE", help="model file to write (.npz)")
-    p.add_argument("--components", type=int, default=2, metavar="N", help="synergies kept (default 2)")
-    p.add_argument("--gaussians", type=int, default=6, metavar="K", help="GMR components per primitive (default 6)")
+    p.add_argument("--components", type=count(1, 64), default=2, metavar="N", help="synergies kept (default 2)")
+    p.add_argument("--gaussians", type=count(1, 100), default=6, metavar="K", help="GMR components per primitive (default 6)")
 
 
 def _run_train(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 
+from ksyn_runtime.cli.flags import count
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -25,9 +26,9 @@ def _progress(msg: str) -> None:
 def _configure_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--plot", metavar="FILE.png", help="write a Fig. 7-like plot of NSE and PA")
-    p.add_argument("--per-object", type=int, default=5, metavar="K",
+    p.add_argument("--per-object", type=count(1, 1000), default=5, metavar="K",
                    help="simulated demonstrations per object and primitive (default 5)")
-    p.add_argument("--components", type=int, nargs="+", metavar="N", default=list(range(1, 9)),
+    p.add_argument("--components", type=count(1, 64), nargs="+", metavar="N", default=list(range(1, 9)),
                    help="numbers of components to compare (default 1..8)")
     p.add_argument("--quiet", action="store_true", help="no progress messages")
 

@@ -16,14 +16,15 @@ import argparse
 import json
 import sys
 
+from ksyn_runtime.cli.flags import count
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
 
 def _configure_demos(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the CSV files into")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--per-object", type=int, default=5, metavar="K",
+    parser.add_argument("--seed", type=count(0, 2**32 - 1), default=0, help="random seed (default 0)")
+    parser.add_argument("--per-object", type=count(1, 1000), default=5, metavar="K",
                         help="demonstrations per object and primitive (default 5)")
     parser.add_argument("--objects", nargs="+", metavar="NAME",
                         help="only these objects (default: the 24 training and 6 test objects)")
@@ -62,12 +63,12 @@ def _run_demos(args: argparse.Namespace) -> int:
 # ---- bench perception ----------------------------------------------------------------------------
 def _configure_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--repeat", type=int, default=35, metavar="N", help="timed ksyn detect runs (default 35)")
-    p.add_argument("--baseline-repeat", type=int, default=7, metavar="N",
+    p.add_argument("--repeat", type=count(1, 10_000), default=35, metavar="N", help="timed ksyn detect runs (default 35)")
+    p.add_argument("--baseline-repeat", type=count(1, 10_000), default=7, metavar="N",
                    help="timed Open3D tutorial pipeline runs (default 7)")
-    p.add_argument("--warmup", type=int, default=3, metavar="N",
+    p.add_argument("--warmup", type=count(0, 1000), default=3, metavar="N",
                    help="untimed runs of each pipeline first (imports, caches, allocator; default 3 and 1)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed of the rendered frame")
+    p.add_argument("--seed", type=count(0, 2**32 - 1), default=0, help="noise seed of the rendered frame")
     p.add_argument("--model", metavar="M", help="recognition model (default: the cached default model)")
 
 
