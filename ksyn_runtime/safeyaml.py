@@ -67,6 +67,22 @@ def check_characters(text: str, file: str) -> None:
     raise UserInputError(f"character U+{code:04X} ({name}) is not allowed in YAML", file, line, col)
 
 
+def regular_file(path: str | Path, what: str = "file", max_bytes: int | None = None) -> Path:
+    """`path` if it is a regular file (at most `max_bytes`), else a UserInputError; never blocks on a FIFO."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise UserInputError(f"{what} not found", str(path)) from None
+    except OSError as exc:
+        raise UserInputError(f"cannot read {what}: {exc.strerror}", str(path)) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise UserInputError(f"{what} is not a regular file", str(path))
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise UserInputError(f"{what} is {st.st_size} bytes; the limit is {max_bytes} bytes", str(path))
+    return path
+
+
 def read_text(path: str | Path, what: str = "file", max_bytes: int = MAX_FILE_BYTES) -> str:
     """The UTF-8 text of the regular file `path`, at most `max_bytes` long; else a UserInputError.
 

@@ -383,3 +383,10 @@ def test_any_text_is_a_cell_or_a_user_error(text):
         safeyaml.load_value(text, "--set x")
     except UserInputError as exc:
         assert str(exc).startswith("--set x")
+
+
+def test_a_fifo_as_the_synergy_model_is_refused_not_waited_on(tmp_path, capsys):
+    os.mkfifo(tmp_path / "model.npz")
+    task = str(ROOT / "tasks" / "mount_bulb.yaml")
+    assert main(["validate", task, "--set", f"synergy.model={tmp_path / 'model.npz'}"]) == 2
+    assert "synergy model file is not a regular file" in capsys.readouterr().err

@@ -96,9 +96,10 @@ class KernelizedSynergyBackend:
         if self.model is not None:
             return
         if self.model_path:
+            from ksyn_runtime.safeyaml import regular_file
             from ksyn_runtime.synergy.model import SynergyModel
 
-            self.model = SynergyModel.load(self.model_path, hand=self.hand)
+            self.model = SynergyModel.load(regular_file(self.model_path, "synergy model file"), hand=self.hand)
         else:
             if self.hand is None:
                 raise UserInputError("synergy backend: no hand to make the default model for; give hand=NAME "

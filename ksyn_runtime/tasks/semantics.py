@@ -80,9 +80,12 @@ def cell_model(cfg: Any) -> Any:
         return None
     path = synergy.params.get("model")
     if path:
+        from ksyn_runtime.safeyaml import regular_file
         from ksyn_runtime.synergy.model import SynergyModel
 
-        return SynergyModel.load(path, hand=synergy.params.get("hand", "inspire"))
+        if not isinstance(path, str):
+            raise UserInputError(f"synergy: 'model' must be a file path, got {path!r}")
+        return SynergyModel.load(regular_file(path, "synergy model file"), hand=synergy.params.get("hand", "inspire"))
     from ksyn_runtime.synergy.training import default_model
 
     return default_model(progress=log.info)
