@@ -237,3 +237,30 @@ def test_messages_whose_channel_record_was_lost_are_kept_on_a_placeholder_channe
         got = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
     assert {t for t, _ in got} == {"/ksyn/recovered/channel_1", "/ksyn/recovered/channel_2"}
     assert [d for _, d in got] == payloads[n_lost:]
+
+
+@pytest.mark.parametrize("options", [
+    {"compression": CompressionType.NONE}, {"compression": CompressionType.LZ4},
+    {"compression": CompressionType.ZSTD, "enable_crcs": False}, {"use_chunking": False},
+], ids=["uncompressed", "lz4", "no-crcs", "unchunked"])
+def test_files_of_other_writer_settings_read_and_recover(tmp_path, options):
+    src = tmp_path / "a.mcap"
+    rng = random.Random(1)
+    payloads = [rng.randbytes(100) for _ in range(500)]
+    with open(src, "wb") as f:
+        w = Writer(f, chunk_size=2048, **options)
+        w.start(profile="x", library="other")
+        cid = w.register_channel("/c", "raw", 0)
+        for i, p in enumerate(payloads):
+            w.add_message(cid, log_time=i, data=p, publish_time=i)
+        w.finish()
+    data = src.read_bytes()
+    killed = tmp_path / "killed.mcap"
+    killed.write_bytes(data[:int(len(data) * 0.6)])
+    for path in (src, killed):
+        info = summarize(path)
+        assert info["complete"] == (path == src) and info["corrupt_chunks"] == 0
+        res = recover(path, tmp_path / f"{path.stem}.fixed.mcap")
+        got = _indexed(Path(res["output"]))
+        assert len(got) > 100 and got == payloads[:len(got)] and res["messages"] == len(got) == info["messages"]
+    assert summarize(src)["messages"] == 500
