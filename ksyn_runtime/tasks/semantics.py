@@ -53,7 +53,7 @@ class CellLimits:
         return self.trained_hi + np.maximum(RANGE_MARGIN * span, MIN_MARGIN)
 
     def synergy_problem(self, values: Sequence[float], what: str) -> str | None:
-        """Why ``values`` cannot be synergy values of this model, or None if they can."""
+        """Why `values` cannot be synergy values of this model, or None if they can."""
         e = np.asarray(values, float)
         if e.shape != (self.n_synergies,):
             names = ", ".join(f"e{i + 1}" for i in range(self.n_synergies)) if self.n_synergies <= 4 else \
@@ -108,7 +108,7 @@ def cell_limits(cfg: Any) -> CellLimits | None:
 
 
 def check_against_cell(spec: TaskSpec, limits: CellLimits | None, skills: dict[str, type]) -> list[UserInputError]:
-    """Every problem of ``spec``'s skill values against ``limits``, located at the skill's node."""
+    """Every problem of `spec`'s skill values against `limits`, located at the skill's node."""
     if limits is None:
         return []
     errors: list[UserInputError] = []
