@@ -87,11 +87,24 @@ def build_parser(registry=None) -> argparse.ArgumentParser:
     return parser
 
 
+class _StderrHandler(logging.StreamHandler):
+    """A stream handler writing to whatever `sys.stderr` is now (not the one it was made with, which a
+    test harness or a redirect may have closed since: that is a "Logging error" traceback)."""
+
+    @property  # type: ignore[override]
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
 def configure_logging(level: int = logging.INFO) -> None:
     """Send ksyn's log records (progress of long work, device warnings) to stderr as ``ksyn: ...``."""
     logger = logging.getLogger("ksyn")
     if not any(getattr(h, "_ksyn", False) for h in logger.handlers):
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("ksyn: %(message)s"))
         handler._ksyn = True  # type: ignore[attr-defined]
         logger.addHandler(handler)

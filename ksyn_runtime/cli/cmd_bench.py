@@ -74,7 +74,7 @@ def _run_tree(args: argparse.Namespace) -> int:
 
 # ---- bench bus -----------------------------------------------------------------------------------
 def _configure_bus(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--repeat", type=count(3, 100_000), default=50, metavar="N", help="repetitions (default 50)")
+    parser.add_argument("--repeat", type=int, default=50, metavar="N", help="repetitions (default 50)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -83,6 +83,8 @@ def _run_bus(args: argparse.Namespace) -> int:
 
     if args.repeat < 3:
         raise UserInputError(f"--repeat must be >= 3, got {args.repeat}")
+    if args.repeat > 100_000:
+        raise UserInputError(f"--repeat must be <= 100000, got {args.repeat}")
     out = run_bus_bench(args.repeat)
     if args.json:
         print(json.dumps(out))

@@ -73,7 +73,7 @@ def cell_model(cfg: Any) -> Any:
     """The synergy model the cell's synergy backend will load, or None if it is not the `kernelized` one.
 
     The one place that knows how `ksyn run` obtains its model: the backend's `model` parameter, else
-    the default model.
+    the default model a plugin provides for the cell (`ksyn_default_model`, as the backend asks).
     """
     synergy = cfg.backends.get("synergy")
     if synergy is None or synergy.plugin != "kernelized":
@@ -86,9 +86,9 @@ def cell_model(cfg: Any) -> Any:
         if not isinstance(path, str):
             raise UserInputError(f"synergy: 'model' must be a file path, got {path!r}")
         return SynergyModel.load(regular_file(path, "synergy model file"), hand=synergy.params.get("hand", "inspire"))
-    from ksyn_runtime.synergy.training import default_model
+    from ksyn_runtime.synergy.backend import default_model
 
-    return default_model(progress=log.info)
+    return default_model(synergy.params.get("hand", "inspire"), cfg.to_dict(), progress=log.info)
 
 
 def limits_of(model: Any, name: str = "the cell's synergy model") -> CellLimits:
