@@ -390,3 +390,13 @@ def test_a_fifo_as_the_synergy_model_is_refused_not_waited_on(tmp_path, capsys):
     task = str(ROOT / "tasks" / "mount_bulb.yaml")
     assert main(["validate", task, "--set", f"synergy.model={tmp_path / 'model.npz'}"]) == 2
     assert "synergy model file is not a regular file" in capsys.readouterr().err
+
+
+def test_serve_confines_scenes_and_takes_allow_dir(tmp_path, capsys):
+    scene = _write(tmp_path / "elsewhere" / "s.yaml", "not: a scene\n")
+    argv = ["serve", "sensor", "--set", f"sensor.scene={scene}", "--listen", "tcp/127.0.0.1:0"]
+    assert main(argv) == 2
+    assert "outside the folders" in capsys.readouterr().err
+    assert main([*argv, "--allow-dir", str(scene.parent)]) == 2        # allowed: now read, and checked as a scene
+    err = capsys.readouterr().err
+    assert "outside the folders" not in err and "s.yaml" in err and "Traceback" not in err

@@ -19,6 +19,7 @@ import argparse
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import BACKEND_KINDS, CommandSpec
@@ -34,6 +35,8 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cell", metavar="FILE", help="cell file (default tasks/cells/sim.yaml)")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[], dest="overrides",
                         help="override the cell, e.g. --set hand.port=/dev/ttyUSB0 (repeatable)")
+    parser.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs",
+                        help="a folder files named in the cell (a scene) may also come from; repeatable")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -45,6 +48,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.plugin:
         overrides.insert(0, f"{args.kind}={args.plugin}")
     cell = load_cell(args.cell, overrides)
+    for d in args.allow_dirs:
+        if not Path(d).is_dir():
+            raise UserInputError(f"--allow-dir {d}: no such folder")
+        cell.allow_dirs.append(str(Path(d).resolve()))
     if not (args.listen or args.connect or cell.zenoh["listen"] or cell.zenoh["connect"]):
         raise UserInputError("ksyn serve needs --listen EP or --connect EP (e.g. tcp/127.0.0.1:7447): "
                              "an in-process session would serve nobody")
