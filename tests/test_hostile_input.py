@@ -400,3 +400,17 @@ def test_serve_confines_scenes_and_takes_allow_dir(tmp_path, capsys):
     assert main([*argv, "--allow-dir", str(scene.parent)]) == 2        # allowed: now read, and checked as a scene
     err = capsys.readouterr().err
     assert "outside the folders" not in err and "s.yaml" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("setting, words", [
+    ("hand.watchdog_s=5", "watchdog_s must be a number of seconds in (0, 1]"),
+    ("hand.safety_force_n=100", "safety_force_n must be in (0, 12]"),
+    ("sensor.scene=/etc/hostname", "outside the folders"),
+])
+def test_backend_settings_are_checked_by_validate_and_before_the_cell_opens(setting, words, tmp_path, capsys):
+    task = str(ROOT / "tasks" / "mount_bulb.yaml")
+    assert main(["validate", task, "--set", setting]) == 2
+    assert words in capsys.readouterr().err
+    assert main(["run", task, "--set", setting, "--log-dir", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "opening cell" not in err and not (tmp_path / "runs").exists()

@@ -56,11 +56,13 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
                    help="skip the checks against the cell (synergy counts and ranges of its model)")
 
 
-def _check_against_cell(spec: Any, args: argparse.Namespace, skills: dict[str, type], memo: dict) -> list:
-    """The task's values against the cell it would run on (`ksyn run`'s cell and model)."""
+def _check_against_cell(spec: Any, args: argparse.Namespace, registry: Any, memo: dict) -> list:
+    """The task's values against the cell it would run on (`ksyn run`'s cell, model and backends)."""
     from ksyn_runtime.errors import UserInputError
     from ksyn_runtime.tasks.runner import prepare_cell
-    from ksyn_runtime.tasks.semantics import cell_limits, check_against_cell
+    from ksyn_runtime.tasks.semantics import cell_limits, check_against_cell, check_backends
+
+    skills = registry.skills()
 
     try:
         cfg = prepare_cell(spec, args.cell, list(args.overrides), None, None, args.allow_dirs)
@@ -70,7 +72,7 @@ def _check_against_cell(spec: Any, args: argparse.Namespace, skills: dict[str, t
             memo[key] = cell_limits(cfg)
     except UserInputError as exc:
         return [exc]
-    return check_against_cell(spec, memo[key], skills)
+    return check_against_cell(spec, memo[key], skills) + check_backends(cfg, registry)
 
 
 def _run_validate(args: argparse.Namespace) -> int:
@@ -78,13 +80,14 @@ def _run_validate(args: argparse.Namespace) -> int:
     from ksyn_runtime.tasks.validate import check_task
 
     params = parse_params(args.param)
-    skills = default_registry().skills()
+    registry = default_registry()
+    skills = registry.skills()
     failed = 0
     memo: dict = {}
     for f in args.files:
         spec, errors = check_task(f, params, skills, allow_dirs=args.allow_dirs)
         if not errors and not args.syntax_only:
-            errors = _check_against_cell(spec, args, skills, memo)
+            errors = _check_against_cell(spec, args, registry, memo)
         if errors:
             failed += 1
             _print_errors(errors)

@@ -304,7 +304,7 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
     """
     from ksyn_runtime.errors import ValidationErrors
     from ksyn_runtime.registry import default_registry
-    from ksyn_runtime.tasks.semantics import cell_limits, check_against_cell
+    from ksyn_runtime.tasks.semantics import cell_limits, check_against_cell, check_backends
     from ksyn_runtime.tasks.validate import load_task
 
     for name, value, hi in (("period", period_s, 1.0), ("max_duration_s", max_duration_s, 86400.0)):
@@ -314,6 +314,7 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
     task = load_task(task_path, params, registry.skills(), allow_dirs)
     cfg = prepare_cell(task, cell_path, list(overrides), seed, rate, allow_dirs)
     errors = check_against_cell(task, cell_limits(cfg), registry.skills())   # before anything moves
+    errors += check_backends(cfg, registry)
     if errors:
         raise ValidationErrors(errors)
     tree = build_tree(task, registry.skills())

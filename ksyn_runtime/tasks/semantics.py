@@ -121,3 +121,31 @@ def check_against_cell(spec: TaskSpec, limits: CellLimits | None, skills: dict[s
         for param, message in check(node.params, limits):
             errors.append(UserInputError(f"{node.skill}: {param!r}: {message}", node.file, node.line, node.col))
     return errors
+
+
+#: Kinds whose backends are built (never connected) before a run, so their parameter checks run first.
+PRECHECKED_KINDS = ("sensor", "hand", "arm")
+
+
+def check_backends(cfg: Any, registry: Any, kinds: Sequence[str] = PRECHECKED_KINDS) -> list[UserInputError]:
+    """The parameter errors of the cell's local sensor, hand and arm backends (safety settings, scene files).
+
+    Each backend is built with its factory, which the plugin contract forbids to touch hardware, and
+    dropped unconnected; kinds served by another process (`remote`) are left to that process. A
+    plugin that cannot be loaded, or a factory failing otherwise, is left for opening the cell to report.
+    """
+    from ksyn_runtime.bus.cell import create_backend, make_clock
+
+    errors: list[UserInputError] = []
+    clock = make_clock(cfg)
+    for kind in kinds:
+        b = cfg.backends.get(kind)
+        if b is None or b.remote:
+            continue
+        try:
+            create_backend(cfg, kind, registry, clock)
+        except UserInputError as exc:
+            errors.append(exc)
+        except Exception:  # noqa: BLE001 - a missing plugin or other failure: open_cell reports it in context
+            continue
+    return errors
