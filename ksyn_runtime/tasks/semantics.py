@@ -69,26 +69,31 @@ class CellLimits:
         return None
 
 
-def cell_model(cfg: Any) -> Any:
+def cell_model(cfg: Any, registry: Any = None) -> Any:
     """The synergy model the cell's synergy backend will load, or None if it is not the `kernelized` one.
 
-    The one place that knows how `ksyn run` obtains its model: the backend's `model` parameter, else
-    the default model a plugin provides for the cell (`ksyn_default_model`, as the backend asks).
+    Obtained exactly as `ksyn run` obtains it: the cell's synergy backend is built and connected
+    (it loads `synergy.params.model`, else the default model a plugin provides for the cell's hand,
+    `ksyn_default_model`), then disconnected again.
     """
     synergy = cfg.backends.get("synergy")
     if synergy is None or synergy.plugin != "kernelized":
         return None
     path = synergy.params.get("model")
-    if path:
-        from ksyn_runtime.safeyaml import regular_file
-        from ksyn_runtime.synergy.model import SynergyModel
+    if path is not None and not isinstance(path, str):
+        raise UserInputError(f"synergy: 'model' must be a file path, got {path!r}")
+    from ksyn_runtime.bus.cell import create_backend, make_clock
 
-        if not isinstance(path, str):
-            raise UserInputError(f"synergy: 'model' must be a file path, got {path!r}")
-        return SynergyModel.load(regular_file(path, "synergy model file"), hand=synergy.params.get("hand", "inspire"))
-    from ksyn_runtime.synergy.backend import default_model
+    if registry is None:
+        from ksyn_runtime.registry import default_registry
 
-    return default_model(synergy.params.get("hand", "inspire"), cfg.to_dict(), progress=log.info)
+        registry = default_registry()
+    backend = create_backend(cfg, "synergy", registry, make_clock(cfg))
+    backend.connect()
+    try:
+        return backend.model
+    finally:
+        backend.disconnect()
 
 
 def limits_of(model: Any, name: str = "the cell's synergy model") -> CellLimits:
