@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_plugins",      # plugins
     "ksyn_runtime.cli.cmd_serve",        # serve
     "ksyn_runtime.cli.cmd_log",          # log info
+    "ksyn_runtime.cli.cmd_monitor",      # monitor
     "ksyn_runtime.cli.cmd_perception",   # detect, eval segmentation
     "ksyn_runtime.cli.cmd_recognition",  # train perception, eval perception
     "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info

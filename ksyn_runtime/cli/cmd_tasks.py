@@ -148,6 +148,14 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="simulated clock speed-up, (0, 1000] (sim cells only)")
     p.add_argument("--period-ms", type=number(0, 1000, lo_open=True, unit="ms"), default=20.0, metavar="MS",
                    help="tick period, (0, 1000] ms (default 20)")
+    p.add_argument("--monitor", metavar="HOST:PORT",
+                   help="serve the live tree page for this run, e.g. 127.0.0.1:8080 (read-only)")
+    p.add_argument("--allow-remote-http", action="store_true",
+                   help="allow a non-loopback --monitor address (the page is unauthenticated)")
+    p.add_argument("--live", action="store_true",
+                   help="stream the log's channels to the Foxglove app (WebSocket on 127.0.0.1)")
+    p.add_argument("--live-port", type=count(0, 65535), default=8765, metavar="PORT",
+                   help="port of the --live WebSocket server (default 8765)")
     p.add_argument("--max-duration-s", type=number(0, 86400, lo_open=True, unit="s"), default=600.0, metavar="S",
                    help="fail a task still running after this much cell time, (0, 86400] s (default 600)")
 
@@ -165,7 +173,8 @@ def _run_run(args: argparse.Namespace) -> int:
                           params=parse_params(args.param), connect=args.connect, log_dir=args.log_dir,
                           seed=args.seed, rate=args.rate, period_s=args.period_ms / 1000.0,
                           max_duration_s=args.max_duration_s, progress=None if args.quiet else sys.stderr,
-                          allow_dirs=args.allow_dirs)
+                          allow_dirs=args.allow_dirs, monitor=args.monitor,
+                          allow_remote_http=args.allow_remote_http, live_port=args.live_port if args.live else None)
     except ValidationErrors as exc:
         _print_errors(exc.errors)
         return 2

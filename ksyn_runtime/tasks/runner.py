@@ -15,6 +15,7 @@ as one line per skill that starts or ends. A failed run names the deepest failed
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import sys
@@ -85,11 +86,37 @@ def raising_node(tree: BuiltTree, exc: BaseException) -> Behaviour:
     return found or tree.root.tip() or tree.root
 
 
+#: Bounds of the blackboard part of a snapshot: entries, and characters of each entry's summary.
+BLACKBOARD_MAX_KEYS = 64
+BLACKBOARD_MAX_CHARS = 200
+
+
+def summarize_value(value: Any, limit: int = BLACKBOARD_MAX_CHARS) -> str:
+    """A short one-line text of a blackboard value (arrays by shape and first entries), at most `limit` chars."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        head = np.array2string(value.reshape(-1)[:6], precision=3, separator=", ")
+        text = f"array{tuple(value.shape)} {head}"
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        parts = []
+        for f in dataclasses.fields(value)[:8]:
+            v = getattr(value, f.name)
+            parts.append(f"{f.name}={summarize_value(v, 40) if isinstance(v, np.ndarray) else repr(v)[:40]}")
+        text = f"{type(value).__name__}({', '.join(parts)})"
+    else:
+        text = repr(value)
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 class Snapshots:
     """Builds the per-tick tree snapshot: one entry per node, in depth-first order.
 
-    ``{"task", "tick", "t_s", "status", "nodes": [{"name", "kind", "parent", "status", "feedback"}]}``
-    where ``parent`` is the index of the parent node (-1 for the root).
+    `{"task", "tick", "t_s", "status", "nodes": [{"name", "kind", "parent", "status", "feedback"}],
+    "blackboard": {key: summary}}` where `parent` is the index of the parent node (-1 for the root)
+    and the blackboard holds the tree's own keys (namespace stripped) as short texts, at most
+    `BLACKBOARD_MAX_KEYS` of them; a summary is recomputed only when its key holds a new object.
     """
 
     def __init__(self, tree: BuiltTree, task: str) -> None:
@@ -98,12 +125,33 @@ class Snapshots:
         index = {b.id: i for i, b in enumerate(self.behaviours)}
         self.static = [(b.name, _kind_of(tree, b), index[b.parent.id] if b.parent is not None and
                         b.parent.id in index else -1) for b in self.behaviours]
+        self.namespace = tree.namespace.rstrip("/") + "/"
+        self._summaries: dict[str, tuple[int, str]] = {}
+
+    def blackboard(self) -> dict[str, str]:
+        """The tree's blackboard entries as short texts (bounded; cached per stored object)."""
+        from py_trees.blackboard import Blackboard
+
+        out: dict[str, str] = {}
+        ns = self.namespace
+        for k, v in list(Blackboard.storage.items()):
+            if not k.startswith(ns):
+                continue
+            if len(out) >= BLACKBOARD_MAX_KEYS:
+                break
+            name = k[len(ns):]
+            cached = self._summaries.get(name)
+            if cached is None or cached[0] != id(v):
+                cached = self._summaries[name] = (id(v), summarize_value(v))
+            out[name] = cached[1]
+        return out
 
     def take(self, tick: int, t_s: float, status: Status) -> dict[str, Any]:
         return {"task": self.task, "tick": tick, "t_s": round(t_s, 4), "status": status.name,
                 "nodes": [{"name": n, "kind": k, "parent": p, "status": b.status.name,
                            "feedback": b.feedback_message}
-                          for (n, k, p), b in zip(self.static, self.behaviours, strict=True)]}
+                          for (n, k, p), b in zip(self.static, self.behaviours, strict=True)],
+                "blackboard": self.blackboard()}
 
 
 class Progress:
@@ -296,11 +344,14 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
              log_dir: str | Path = "runs", log_path: str | Path | None = None, seed: int | None = None,
              rate: float | None = None, period_s: float = DEFAULT_PERIOD_S,
              max_duration_s: float = DEFAULT_MAX_DURATION_S, progress: TextIO | None = sys.stderr,
-             open_cell: Any = None, allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> RunResult:
-    """Check ``task_path``, open the cell, run the tree with an MCAP log; ``UserInputError`` on bad input.
+             open_cell: Any = None, allow_dirs: list[str | Path] | tuple[str | Path, ...] = (),
+             monitor: str | None = None, allow_remote_http: bool = False, live_port: int | None = None) -> RunResult:
+    """Check `task_path`, open the cell, run the tree with an MCAP log; `UserInputError` on bad input.
 
-    ``allow_dirs`` (``--allow-dir``) are folders besides the task's own and the shipped library that
-    includes and scenes may come from.
+    `allow_dirs` (`--allow-dir`) are folders besides the task's own and the shipped library that
+    includes and scenes may come from. `monitor` (`HOST:PORT`, loopback unless `allow_remote_http`)
+    serves the live tree page for this run, listening before the cell opens so a browser can wait
+    for it; `live_port` starts Foxglove's WebSocket server on the log's channels (127.0.0.1).
     """
     from ksyn_runtime.errors import ValidationErrors
     from ksyn_runtime.registry import default_registry
@@ -330,10 +381,29 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
                 "period_s": period_s}
     if open_cell is None:
         from ksyn_runtime.bus import open_cell
+    monitor_address = None
+    if monitor is not None:
+        from ksyn_runtime.monitor import parse_address
+
+        monitor_address = parse_address(monitor, allow_remote_http, "--monitor")
+    if live_port is not None:
+        from ksyn_runtime.monitor.live import require_live
+
+        require_live()
     if progress is not None:      # backends may load (or first train) their models: say what is slow
         kinds = ", ".join(f"{k} {b.plugin}" for k, b in cfg.backends.items())
         print(f"ksyn: opening cell {cfg.name!r} ({kinds})", file=progress, flush=True)
     with contextlib.ExitStack() as stack:
+        feed = None
+        if monitor_address is not None:
+            from ksyn_runtime.monitor import BusFeed, MonitorServer, MonitorState
+
+            state = MonitorState("live", f"ksyn run {task.name}")
+            server = MonitorServer(*monitor_address, state=state).start()
+            stack.callback(server.stop)
+            feed = BusFeed(state, cfg.name)
+            if progress is not None:
+                print(f"ksyn: monitor at {server.url}", file=progress, flush=True)
         try:
             cell = stack.enter_context(open_cell(cfg, connect=connect, log_path=log, attachments=attachments,
                                                  metadata=metadata))
@@ -344,6 +414,16 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
                 traceback.print_exc(file=progress)
             return RunResult("FAILURE", task.name, None, 0.0, 0, None,
                              f"cell {cfg.name!r} could not be opened: {type(exc).__name__}: {exc}")
+        if feed is not None:
+            feed.attach(cell.session)
+            stack.callback(feed.close)
+        if live_port is not None:
+            from ksyn_runtime.monitor.live import attach_live
+
+            live = attach_live(cell.recorder, live_port)
+            if progress is not None:
+                print(f"ksyn: Foxglove live view at ws://127.0.0.1:{getattr(live, 'port', live_port)}",
+                      file=progress, flush=True)
         if progress is not None:
             print(f"ksyn: running {task.name} on cell {cfg.name!r} (log {log})", file=progress, flush=True)
         return run_tree(tree, cell, task=task.name, log=str(log), period_s=period_s,
