@@ -116,6 +116,9 @@ class Timeline:
         if prev is not None and tl.snaps and tl.snaps[-1] is not prev:      # the final state is always kept
             tl.snap_t.append(tl.duration_s)
             tl.snaps.append(prev)
+        for times, items in ((tl.snap_t, tl.snaps), (tl.hand_t, tl.hands), (tl.event_t, tl.events)):
+            order = sorted(range(len(times)), key=times.__getitem__)     # file order is near, not exactly, time order
+            times[:], items[:] = [times[i] for i in order], [items[i] for i in order]
         return tl
 
     def _event(self, t: float, level: str, node: str, message: str) -> None:

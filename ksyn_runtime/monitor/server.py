@@ -78,6 +78,16 @@ class BusFeed:
             return
         self.state.on_value(parts[1], value, time.monotonic(), parts[0])
 
+    def wait_tick(self, tick: int, timeout_s: float = 1.0) -> bool:
+        """Wait until the snapshot of `tick` (the run's last) has arrived (True if it did in time)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            snap = self.state.snapshot
+            if snap is not None and snap["tick"] >= tick:
+                return True
+            time.sleep(0.01)
+        return False
+
     def close(self) -> None:
         for sub in self.subs:
             try:
@@ -87,15 +97,19 @@ class BusFeed:
         self.subs.clear()
 
 
-def make_app(state: MonitorState | None = None, timeline: Any = None, stopping: threading.Event | None = None) -> Any:
-    """The Starlette app for a live `state` or a finished log's `timeline`."""
+def make_app(state: MonitorState | None = None, timeline: Any = None, stopping: threading.Event | None = None,
+             sent: dict[int, int] | None = None) -> Any:
+    """The Starlette app for a live `state` or a finished log's `timeline`.
+
+    `sent` (stream id -> last version sent) lets the owner wait until every browser has the final state.
+    """
     from starlette.applications import Starlette
     from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
     from starlette.routing import Mount, Route
     from starlette.staticfiles import StaticFiles
 
     stopping = stopping or threading.Event()
-    clients = {"n": 0}
+    sent = {} if sent is None else sent
 
     async def index(request: Any) -> Any:
         return FileResponse(STATIC / "index.html", media_type="text/html")
@@ -112,11 +126,12 @@ def make_app(state: MonitorState | None = None, timeline: Any = None, stopping: 
     async def api_stream(request: Any) -> Any:
         if timeline is not None:
             return JSONResponse({"error": "a log has no stream; use /api/state?t=S"}, status_code=404)
-        if clients["n"] >= MAX_CLIENTS:
+        if len(sent) >= MAX_CLIENTS:
             return JSONResponse({"error": f"at most {MAX_CLIENTS} browsers at once"}, status_code=503)
 
         async def events() -> Any:
-            clients["n"] += 1
+            me = id(request)
+            sent[me] = -1
             try:
                 last, quiet = -1, 0.0
                 while not stopping.is_set():
@@ -124,18 +139,22 @@ def make_app(state: MonitorState | None = None, timeline: Any = None, stopping: 
                     if version != last:
                         last, quiet = version, 0.0
                         yield f"data: {text}\n\n"
+                        sent[me] = version
                     elif quiet >= 5.0:
                         quiet = 0.0
                         yield ": keep-alive\n\n"
                     await asyncio.sleep(1.0 / PUSH_HZ)
                     quiet += 1.0 / PUSH_HZ
             finally:
-                clients["n"] -= 1
+                sent.pop(me, None)
 
         return StreamingResponse(events(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
-    return Starlette(routes=[Route("/", index), Route("/api/state", api_state), Route("/api/stream", api_stream),
+    async def favicon(request: Any) -> Any:
+        return Response(status_code=204)
+
+    return Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", api_state), Route("/api/stream", api_stream),
                              Mount("/static", app=StaticFiles(directory=STATIC), name="static")])
 
 
@@ -147,13 +166,15 @@ class MonitorServer:
 
         self.stopping = threading.Event()
         self.state = state
-        app = make_app(state, timeline, self.stopping)
+        self.sent: dict[int, int] = {}
+        app = make_app(state, timeline, self.stopping, self.sent)
         config = uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False, lifespan="off",
                                 timeout_graceful_shutdown=1, ws="none")
         self.server = uvicorn.Server(config)
         self.host = host
         self.port = port
         self._thread: threading.Thread | None = None
+        self._sock: Any = None
 
     @property
     def url(self) -> str:
@@ -161,22 +182,46 @@ class MonitorServer:
         return f"http://{host}:{self.port}/"
 
     def start(self, timeout_s: float = 10.0) -> MonitorServer:
-        """Serve in the background; `UserInputError` if the address cannot be bound."""
-        self._thread = threading.Thread(target=self.server.run, name="ksyn-monitor-http", daemon=True)
+        """Bind, then serve in the background; `UserInputError` if the address cannot be bound."""
+        import socket
+
+        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((self.host, self.port))
+            sock.listen(64)
+        except OSError as exc:
+            sock.close()
+            raise UserInputError(f"the monitor could not listen on {self.host}:{self.port}: {exc.strerror}") from None
+        self.port = int(sock.getsockname()[1])
+        self._sock = sock
+        self._thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]},
+                                        name="ksyn-monitor-http", daemon=True)
         self._thread.start()
         deadline = time.monotonic() + timeout_s
         while not self.server.started:
             if not self._thread.is_alive() or time.monotonic() > deadline:
-                raise UserInputError(f"the monitor could not listen on {self.host}:{self.port} "
-                                     "(address in use or not allowed?)")
+                raise UserInputError(f"the monitor could not start serving on {self.host}:{self.port}")
             time.sleep(0.02)
-        sockets = [s for srv in getattr(self.server, "servers", []) for s in getattr(srv, "sockets", [])]
-        if sockets:
-            self.port = int(sockets[0].getsockname()[1])
         return self
+
+    def wait_sent(self, timeout_s: float = 1.0) -> bool:
+        """Wait until every connected browser was sent the current state (True if all were in time)."""
+        if self.state is None:
+            return True
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            version = self.state.current()[0]
+            if all(v >= version for v in list(self.sent.values())):
+                return True
+            time.sleep(0.01)
+        return False
 
     def stop(self) -> None:
         self.stopping.set()
         self.server.should_exit = True
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        if self._sock is not None:
+            self._sock.close()

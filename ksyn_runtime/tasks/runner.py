@@ -426,5 +426,9 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
                       file=progress, flush=True)
         if progress is not None:
             print(f"ksyn: running {task.name} on cell {cfg.name!r} (log {log})", file=progress, flush=True)
-        return run_tree(tree, cell, task=task.name, log=str(log), period_s=period_s,
-                        max_duration_s=max_duration_s, progress=progress)
+        result = run_tree(tree, cell, task=task.name, log=str(log), period_s=period_s,
+                          max_duration_s=max_duration_s, progress=progress)
+        if feed is not None:        # the page shows how the run ended before the server goes
+            feed.wait_tick(result.ticks)
+            server.wait_sent()
+        return result

@@ -1,0 +1,110 @@
+"""The monitor page in a real browser (headless Chromium) during `ksyn run tasks/mount_bulb.yaml --monitor`."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = os.environ.get("KSYN_CHROMIUM", "/usr/bin/chromium")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+# Records, in the page, each (node, status) as it first appears, with the number of updates applied so far.
+OBSERVER = """
+window.ksynSeen = [];
+new MutationObserver((records) => {
+  const n = window.ksynUpdates || 0;
+  for (const r of records) {
+    const targets = r.type === "attributes" ? [r.target] :
+      [...r.addedNodes].flatMap((a) => a.querySelectorAll ? [...a.querySelectorAll("[data-node]")] : []);
+    for (const t of targets) {
+      if (t.dataset && t.dataset.node) window.ksynSeen.push([t.dataset.node, t.dataset.status, n]);
+    }
+  }
+}).observe(document, {subtree: true, childList: true, attributes: true, attributeFilter: ["data-status"]});
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_http(url: str, proc: subprocess.Popen, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"ksyn run ended before the monitor answered: {proc.stderr.read()}")
+        try:
+            urllib.request.urlopen(url, timeout=1).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+    raise AssertionError(f"the monitor at {url} did not answer within {timeout_s} s")
+
+
+@pytest.mark.slow
+def test_chromium_sees_the_tree_run_in_order_and_draws_the_page(tmp_path):
+    if not (Path(CHROMIUM).is_file() or shutil.which(CHROMIUM)):
+        pytest.skip(f"Chromium is absent ({CHROMIUM}; Debian package 'chromium', installed by .ci/run)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (the [browser-tests] extra) is absent")
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}/"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "run", "tasks/mount_bulb.yaml", "--monitor",
+                             f"127.0.0.1:{port}", "--log-dir", str(tmp_path), "--json", "--quiet"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_http(url + "api/state", proc, 300)
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1200, "height": 900})
+                page.add_init_script(OBSERVER)
+                page.goto(url)
+                page.wait_for_selector('[data-node="screw bulb in"][data-status="SUCCESS"]', timeout=180_000)
+                seen = page.evaluate("window.ksynSeen")
+                updates = page.evaluate("window.ksynUpdates")
+                root_status = page.get_attribute('[data-node="mount bulb"]', "data-status")
+                shot = tmp_path / "monitor.png"
+                page.screenshot(path=str(shot), full_page=True)
+                events = page.inner_text("#events")
+            finally:
+                browser.close()
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert '"status": "SUCCESS"' in out.strip().splitlines()[-1]
+    first: dict[tuple[str, str], int] = {}
+    for node, status, n in seen:
+        first.setdefault((node, status), n)
+
+    def at(node: str, status: str) -> int:
+        assert (node, status) in first, f"never saw {node!r} {status}; saw {sorted(first)}"
+        return first[(node, status)]
+
+    # Statuses change in the order of the tree: each skill ends before the next starts.
+    assert at("find bulb", "SUCCESS") <= at("approach bulb", "RUNNING") < at("approach bulb", "SUCCESS")
+    assert at("approach bulb", "SUCCESS") <= at("grasp bulb", "RUNNING") < at("grasp bulb", "SUCCESS")
+    assert at("grasp bulb", "SUCCESS") <= at("carry", "RUNNING") < at("carry", "SUCCESS")
+    assert at("carry", "SUCCESS") <= at("screw bulb in", "RUNNING") < at("screw bulb in", "SUCCESS")
+    assert root_status == "SUCCESS" and updates > 20
+    assert "+ grasp bulb: grasped" in events
+    from PIL import Image
+
+    pixels = np.asarray(Image.open(shot).convert("L"), float)
+    assert pixels.shape[0] >= 900 and pixels.std() > 10.0          # not a blank page
