@@ -37,6 +37,11 @@ class UserInputError(KsynError, ValueError):
         return f"{where}: {self.message}"
 
 
+class ReportedError(UserInputError):
+    """A user mistake whose details the command has already printed; the CLI only exits 2 (and, with
+    `--json`, ends stdout with the error line)."""
+
+
 class ValidationErrors(UserInputError):
     """Several user-input errors found in one pass (e.g. every error of a task file)."""
 

@@ -14,12 +14,13 @@ User mistakes exit 2 with one line naming the file and the problem; a failed tas
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import re
 import sys
 from collections.abc import Sequence
 
-from ksyn_runtime.errors import KsynError, UserInputError
+from ksyn_runtime.errors import KsynError, ReportedError, UserInputError
 
 DESCRIPTION = ("ksyn: grasp and manipulate objects with vision-adapted kernelized synergies.\n"
                "Task trees in YAML, backends as plugins, a zenoh bus, every run logged to MCAP.")
@@ -112,9 +113,27 @@ def configure_logging(level: int = logging.INFO) -> None:
     logger.setLevel(level)
 
 
+def error_line(message: str, code: int) -> str:
+    """The last stdout line of a command run with `--json` that ends in an error."""
+    return json.dumps({"status": "ERROR", "error": message, "exit": code})
+
+
+def _failed(args: argparse.Namespace | None, argv: list[str], message: str, code: int) -> int:
+    wants_json = bool(getattr(args, "json", False)) if args is not None else "--json" in argv
+    if wants_json:
+        print(error_line(message, code), flush=True)
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``ksyn`` console script; returns the exit code."""
+    """Entry point of the `ksyn` console script; returns the exit code.
+
+    Every error leaves through here: a user mistake exits 2 with one line on stderr, a device or bus
+    fault exits 1; with `--json` the last stdout line is then `{"status": "ERROR", "error", "exit"}`.
+    """
     configure_logging()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = None
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -123,12 +142,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.print_help()
             return 2
         return int(run(args) or 0)
+    except ReportedError as exc:
+        return _failed(args, argv, str(exc), 2)
     except UserInputError as exc:
         print(f"ksyn: error: {exc}", file=sys.stderr)
-        return 2
+        return _failed(args, argv, str(exc), 2)
     except KsynError as exc:
         print(f"ksyn: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
+        return _failed(args, argv, f"{type(exc).__name__}: {exc}", 1)
     except KeyboardInterrupt:
         print("ksyn: interrupted", file=sys.stderr)
         return 130

@@ -54,6 +54,7 @@ def _configure_train(p) -> None:
                    help="instances per object, >= 2 (default 10, as the paper: 24 x 10 = 240)")
     _add_segmentation(p, "how training instances are segmented")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
 def _add_segmentation(p, what: str) -> None:
@@ -79,6 +80,11 @@ def _run_train(args) -> int:
         clf.save(out)
     except OSError as exc:
         raise UserInputError(f"cannot write the model: {exc.strerror or exc}", str(out)) from None
+    if args.json:
+        print(json.dumps({"status": "OK", "out": str(out), "instances": len(data.y), "objects": len(clf.classes),
+                          "support_vectors": int(clf.arrays["n_support"].sum()),
+                          "seconds": round(time.perf_counter() - t0, 3)}))
+        return 0
     print(f"trained on {len(data.y)} instances of {len(clf.classes)} objects in {time.perf_counter() - t0:.1f} s; "
           f"{int(clf.arrays['n_support'].sum())} support vectors; wrote {out}")
     return 0

@@ -32,6 +32,7 @@ def _configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="FILE", help="model file to write (.npz)")
     p.add_argument("--components", type=count(1, 64), default=2, metavar="N", help="synergies kept (default 2)")
     p.add_argument("--gaussians", type=count(1, 100), default=6, metavar="K", help="GMR components per primitive (default 6)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
 def _run_train(args: argparse.Namespace) -> int:
@@ -45,6 +46,12 @@ def _run_train(args: argparse.Namespace) -> int:
     model = train_model(demos, settings, published_spec(demos[0].hand))
     path = model.save(args.out)
     sub = model.subspace
+    if args.json:
+        print(json.dumps({"status": "OK", "out": str(path), "demos": len(demos), "objects": len(model.objects),
+                          "components": sub.n_components,
+                          "explained_variance": float(sub.explained_variance_ratio_total),
+                          "primitives": list(model.primitives)}))
+        return 0
     print(f"trained on {len(demos)} demonstrations of {len(model.objects)} objects: "
           f"{sub.n_components} synergies explain {100 * sub.explained_variance_ratio_total:.1f} % of the variance; "
           f"primitives {', '.join(model.primitives)}")

@@ -18,6 +18,7 @@ import sys
 from typing import Any
 
 from ksyn_runtime.cli.flags import count, number
+from ksyn_runtime.errors import ReportedError
 from ksyn_runtime.hookspecs import CommandSpec
 
 _PARAM_HELP = "override a task parameter (value parsed as YAML), e.g. --param label=lemon"
@@ -44,6 +45,18 @@ def _print_errors(errors: list) -> None:
         print(str(e), file=sys.stderr)
 
 
+def _error_json(e: Any) -> dict[str, Any]:
+    return {"file": getattr(e, "path", None), "line": getattr(e, "line", None), "col": getattr(e, "col", None),
+            "message": getattr(e, "message", str(e))}
+
+
+def _reported(errors: list, what: str) -> ReportedError:
+    """The CLI's exit-2 error for `errors` already printed: the first one, and how many there are."""
+    first = str(errors[0]) if errors else what
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return ReportedError(f"{what}: {first}{more}")
+
+
 # -- validate ----------------------------------------------------------------------------------------
 def _configure_validate(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="task files")
@@ -54,6 +67,7 @@ def _configure_validate(p: argparse.ArgumentParser) -> None:
                    help="override the cell, as for ksyn run")
     p.add_argument("--syntax-only", action="store_true",
                    help="skip the checks against the cell (synergy counts and ranges of its model)")
+    p.add_argument("--json", action="store_true", help="print one JSON object of every file's result")
 
 
 def _check_against_cell(spec: Any, args: argparse.Namespace, registry: Any, memo: dict) -> list:
@@ -82,7 +96,7 @@ def _run_validate(args: argparse.Namespace) -> int:
     params = parse_params(args.param)
     registry = default_registry()
     skills = registry.skills()
-    failed = 0
+    failed, results, all_errors = 0, [], []
     memo: dict = {}
     for f in args.files:
         spec, errors = check_task(f, params, skills, allow_dirs=args.allow_dirs)
@@ -90,13 +104,21 @@ def _run_validate(args: argparse.Namespace) -> int:
             errors = _check_against_cell(spec, args, registry, memo)
         if errors:
             failed += 1
+            all_errors.extend(errors)
             _print_errors(errors)
+            results.append({"file": f, "ok": False, "errors": [_error_json(e) for e in errors]})
         else:
             n = sum(1 for _ in spec.walk())
-            print(f"{f}: ok ({n} nodes, {len(spec.files) - 1} included file(s))")
+            results.append({"file": f, "ok": True, "nodes": n, "included": len(spec.files) - 1})
+            if not args.json:
+                print(f"{f}: ok ({n} nodes, {len(spec.files) - 1} included file(s))")
+    if args.json:
+        print(json.dumps({"status": "ERROR" if failed else "OK", "files": results}))
     if failed:
-        print(f"ksyn validate: {failed} of {len(args.files)} file(s) have errors", file=sys.stderr)
-    return 2 if failed else 0
+        summary = f"ksyn validate: {failed} of {len(args.files)} file(s) have errors"
+        print(summary, file=sys.stderr)
+        raise _reported(all_errors, summary)
+    return 0
 
 
 # -- show ----------------------------------------------------------------------------------------------
@@ -105,6 +127,7 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dot", action="store_true", help="print Graphviz dot instead of text")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
+    p.add_argument("--json", action="store_true", help="print the tree as one JSON object (nodes depth first)")
 
 
 def _run_show(args: argparse.Namespace) -> int:
@@ -114,9 +137,28 @@ def _run_show(args: argparse.Namespace) -> int:
     spec, errors = check_task(args.file, parse_params(args.param), allow_dirs=args.allow_dirs)
     if errors:
         _print_errors(errors)
-        return 2
+        raise _reported(errors, f"ksyn show: {args.file} has errors")
+    if args.json:
+        print(json.dumps({"status": "OK", "task": spec.name, "file": args.file, "nodes": tree_json(spec)},
+                         default=str))
+        return 0
     print(render_dot(spec) if args.dot else render_text(spec))
     return 0
+
+
+def tree_json(spec: Any) -> list[dict[str, Any]]:
+    """The task's nodes depth first, each with its parent's index (-1 for the root), kind, skill and values."""
+    out: list[dict[str, Any]] = []
+
+    def visit(node: Any, parent: int) -> None:
+        me = len(out)
+        out.append({"name": node.name, "kind": node.kind, "skill": node.skill, "parent": parent,
+                    "params": node.params, "where": node.where})
+        for child in node.children:
+            visit(child, me)
+
+    visit(spec.root, -1)
+    return out
 
 
 # -- schema --------------------------------------------------------------------------------------------
@@ -177,7 +219,7 @@ def _run_run(args: argparse.Namespace) -> int:
                           allow_remote_http=args.allow_remote_http, live_port=args.live_port if args.live else None)
     except ValidationErrors as exc:
         _print_errors(exc.errors)
-        return 2
+        raise _reported(exc.errors, f"ksyn run: {args.task} has errors") from None
     summary = (f"{result.status} {result.task} in {result.duration_s:.2f} s ({result.ticks} ticks)"
                + (f": {result.reason}" if result.status != "SUCCESS" else "") + f"; log {result.log}")
     if args.json:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Callable
 
 
@@ -57,4 +58,8 @@ class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser whose mistakes are one line (`ksyn run: error: ... (see 'ksyn run --help')`), exit 2."""
 
     def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        """Print the one line, then leave through the CLI's error path (exit 2; with `--json`, the error line)."""
+        from ksyn_runtime.errors import ReportedError
+
+        print(f"{self.prog}: error: {message} (see '{self.prog} --help')", file=sys.stderr)
+        raise ReportedError(f"{self.prog}: {message}")

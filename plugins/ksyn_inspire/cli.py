@@ -117,6 +117,7 @@ def _configure_emulate(p: argparse.ArgumentParser) -> None:
                    help="place a virtual object from the object table (e.g. bulb) where its grasp's digits "
                         "touch it; overrides --contact")
     p.add_argument("--extra-ids", default="", help="more hands on the same bus, e.g. 2,3")
+    p.add_argument("--json", action="store_true", help="print the PTY line and the final count as JSON lines")
     _accept_negative_lists(p)
 
 
@@ -151,7 +152,8 @@ def _run_emulate(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        print(f"PTY {emu.port}", flush=True)
+        print(json.dumps({"status": "READY", "pty": emu.port, "hand_id": args.hand_id}) if args.json
+              else f"PTY {emu.port}", flush=True)
         where = ", ".join(f"{JOINT_NAMES[i]} at {a}" for i, a in enumerate(contact) if a is not None)
         print(f"emulating INSPIRE RH56 hand {args.hand_id} ({'Modbus RTU' if args.modbus else 'EB 90 protocol'}) "
               f"at {args.wire_baud} baud, latency {args.latency_ms:g} ms"
@@ -163,6 +165,8 @@ def _run_emulate(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
         emu.stop()
     print(f"served {emu.requests} requests", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"status": "OK", "requests": emu.requests}), flush=True)
     return 0
 
 
@@ -210,6 +214,7 @@ def _configure_set(p: argparse.ArgumentParser) -> None:
     p.add_argument("--save", action="store_true", help="SAVE the parameters to flash (needs --yes)")
     p.add_argument("--reset-params", action="store_true", help="RESET_PARA: factory parameters (needs --yes)")
     p.add_argument("--yes", action="store_true", help="confirm writing ID, baud, SAVE or RESET_PARA")
+    p.add_argument("--json", action="store_true", help="one JSON object")
 
 
 def _run_set(args: argparse.Namespace) -> int:
@@ -255,8 +260,13 @@ def _run_set(args: argparse.Namespace) -> int:
             done.append("saved to flash" if ok else "SAVE FAILED (the hand reported an error)")
             if not ok:
                 print(f"hand {args.hand_id}: " + "; ".join(done), file=sys.stderr)
+                if args.json:
+                    print(json.dumps({"status": "FAILURE", "hand_id": args.hand_id, "done": done}))
                 return 1
-    print(f"hand {args.hand_id} on {args.port}: " + "; ".join(done))
+    if args.json:
+        print(json.dumps({"status": "OK", "hand_id": args.hand_id, "port": args.port, "done": done}))
+    else:
+        print(f"hand {args.hand_id} on {args.port}: " + "; ".join(done))
     return 0
 
 
@@ -267,6 +277,7 @@ def _configure_scan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baud", type=count(1, 10_000_000), default=115200, help="line rate in bit/s (default 115200)")
     p.add_argument("--timeout-ms", type=number(0, MAX_TIMEOUT_MS, lo_open=True, unit="ms"), default=20.0,
                    help=f"deadline per attempt, 2 per ID, (0, {MAX_TIMEOUT_MS:g}] ms (default 20)")
+    p.add_argument("--json", action="store_true", help="one JSON object")
 
 
 def _run_scan(args: argparse.Namespace) -> int:
@@ -280,7 +291,10 @@ def _run_scan(args: argparse.Namespace) -> int:
             with InspireDriver(args.port, hand_id=hid, baudrate=args.baud, retries=1) as probe:
                 if probe.ping(timeout_s=args.timeout_ms / 1e3, retries=1):
                     found.append(hid)
-                    print(f"hand {hid} answers on {args.port}")
+                    if not args.json:
+                        print(f"hand {hid} answers on {args.port}")
+    if args.json:
+        print(json.dumps({"status": "OK" if found else "FAILURE", "port": args.port, "ids": found}))
     if not found:
         print(f"no hand answered on {args.port} (IDs {args.ids}, {args.timeout_ms:g} ms each); check wiring, "
               f"baud ({args.baud}) and power", file=sys.stderr)
@@ -290,6 +304,7 @@ def _run_scan(args: argparse.Namespace) -> int:
 
 def _configure_clear(p: argparse.ArgumentParser) -> None:
     _add_link(p)
+    p.add_argument("--json", action="store_true", help="one JSON object")
 
 
 def _run_clear(args: argparse.Namespace) -> int:
@@ -299,6 +314,9 @@ def _run_clear(args: argparse.Namespace) -> int:
         hand.clear_error()
         fb = hand.read_state()
     left = [f"{JOINT_NAMES[i]}: {', '.join(decode_error(e))}" for i, e in enumerate(fb.error) if e]
+    if args.json:
+        print(json.dumps({"status": "FAILURE" if left else "OK", "hand_id": args.hand_id, "errors_left": left}))
+        return 1 if left else 0
     if left:
         print(f"hand {args.hand_id}: errors cleared; still present (over-temperature clears itself once cool): "
               + "; ".join(left))

@@ -30,6 +30,7 @@ def _configure_demos(parser: argparse.ArgumentParser) -> None:
                         help="only these objects (default: the 24 training and 6 test objects)")
     parser.add_argument("--hand", default="inspire", metavar="SPEC",
                         help="the published hand to demonstrate with (default inspire; see 'ksyn plugins')")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
 def _run_demos(args: argparse.Namespace) -> int:
@@ -55,6 +56,10 @@ def _run_demos(args: argparse.Namespace) -> int:
         raise UserInputError(f"--hand {spec.name}: {exc}") from None
     paths = write_demos(out, demos)
     n_train = sum(d.meta["split"] == "train" for d in demos)
+    if args.json:
+        print(json.dumps({"status": "OK", "out": str(out), "files": len(paths), "train": n_train,
+                          "test": len(paths) - n_train}))
+        return 0
     print(f"wrote {len(paths)} simulated demonstrations to {out}/ "
           f"({n_train} of training objects in train/, {len(paths) - n_train} of test objects in test/)")
     return 0
