@@ -54,7 +54,9 @@ def _load_model(model: str | None):
     from ksyn_runtime.perception.backend import load_classifier
 
     if model == "default":
-        return load_classifier(None, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+        from ksyn_runtime.progress import reporter
+
+        return load_classifier(None, progress=reporter(sys.stderr))
     if not Path(model).is_file():
         raise UserInputError("model file not found", model)
     return load_classifier(model)

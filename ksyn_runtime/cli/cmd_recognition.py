@@ -27,10 +27,9 @@ from ksyn_runtime.hookspecs import CommandSpec
 
 
 def _progress(quiet: bool):
-    def report(message: str) -> None:
-        if not quiet:
-            print(f"  {message}", file=sys.stderr, flush=True)
-    return report
+    from ksyn_runtime.progress import reporter
+
+    return reporter(sys.stderr, quiet)
 
 
 def _int_at_least(minimum: int):

@@ -21,9 +21,9 @@ from ksyn_runtime.hookspecs import CommandSpec
 
 
 def _progress(quiet: bool):
-    if quiet:
-        return None
-    return lambda msg: print(f"  {msg}", file=sys.stderr)
+    from ksyn_runtime.progress import reporter
+
+    return reporter(sys.stderr, quiet)
 
 
 # ---- train synergies -----------------------------------------------------------------------------

@@ -106,7 +106,9 @@ class KsynPerception:
     def connect(self) -> None:
         with self._lock:
             if not self._connected:
-                self.classifier = load_classifier(self.model, progress=log.info, cell=self.cell)
+                from ksyn_runtime.progress import log_reporter
+
+                self.classifier = load_classifier(self.model, progress=log_reporter(log), cell=self.cell)
                 self._connected = True
 
     def disconnect(self) -> None:

@@ -104,7 +104,9 @@ class KernelizedSynergyBackend:
             if self.hand is None:
                 raise UserInputError("synergy backend: no hand to make the default model for; give hand=NAME "
                                      "(a published hand, see 'ksyn plugins') or a model= file")
-            self.model = default_model(self.hand, self.cell, progress=log.info)
+            from ksyn_runtime.progress import log_reporter
+
+            self.model = default_model(self.hand, self.cell, progress=log_reporter(log))
 
     def disconnect(self) -> None:
         self.model = None

@@ -18,10 +18,6 @@ from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
 
-def _progress(msg: str) -> None:
-    print(f"  {msg}", file=sys.stderr)
-
-
 # ---- bench synergies -----------------------------------------------------------------------------
 def _configure_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -46,7 +42,9 @@ def _run_bench(args: argparse.Namespace) -> int:
     bad = [n for n in args.components if n < 1]
     if bad:
         raise UserInputError(f"--components must be >= 1, got {bad[0]}")
-    progress = None if args.quiet or args.json else _progress
+    from ksyn_runtime.progress import reporter
+
+    progress = reporter(sys.stderr, quiet=args.quiet or args.json)
     train, test = comparison.default_comparison_demos(args.per_object, progress=progress)
     result = comparison.compare(train, test, components=sorted(set(args.components)), progress=progress)
     if args.plot:

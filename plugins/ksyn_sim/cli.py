@@ -83,7 +83,9 @@ def _run_bench(args: argparse.Namespace) -> int:
 
     if args.repeat < 1 or args.baseline_repeat < 1:
         raise UserInputError("--repeat and --baseline-repeat must be >= 1")
-    classifier = load_classifier(args.model, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    from ksyn_runtime.progress import reporter
+
+    classifier = load_classifier(args.model, progress=reporter(sys.stderr))
     doc = bench_perception(repeat=args.repeat, baseline_repeat=args.baseline_repeat, warmup=args.warmup,
                            seed=args.seed, classifier=classifier)
     details = doc.pop("_details")

@@ -59,6 +59,7 @@ import numpy as np
 
 from ksyn_runtime.hands.spec import HandSpec
 from ksyn_runtime.objects import OBJECTS, get_object
+from ksyn_runtime.progress import report_count
 from ksyn_runtime.synergy.demos import GRASPS, MANIPULATIONS, PRIMITIVES, Demonstration, write_demo
 from ksyn_sim.hand import DEFAULT_SPEC, resolve_spec
 
@@ -183,11 +184,10 @@ def generate_demos(objects: Iterable[str] | None = None, per_object: int = 5, se
     names = list(objects) if objects is not None else [n for n, o in OBJECTS.items() if o.split != "prop"]
     order = {n: i for i, n in enumerate(OBJECTS)}
     out: list[Demonstration] = []
-    for name in names:
+    for done, name in enumerate(names, 1):
         get_object(name)
         plan = [p for p in plan_for(name) if primitives is None or p in primitives]
-        if progress is not None:
-            progress(f"demonstrating {name}: {', '.join(plan)}")
+        report_count(progress, done, len(names), "demonstrated objects")
         for primitive in plan:
             for k in range(per_object):
                 rng = np.random.default_rng((seed, order[name], PRIMITIVES.index(primitive), k))

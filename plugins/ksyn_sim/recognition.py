@@ -32,6 +32,7 @@ from ksyn_runtime.objects import TRAINING_OBJECTS
 from ksyn_runtime.perception.classifier import Classifier
 from ksyn_runtime.perception.features import MIN_POINTS, N_FEATURES, compute_features
 from ksyn_runtime.perception.recognition import DEFAULT_C, SEGMENTATIONS, VIEWPOINTS, Dataset
+from ksyn_runtime.progress import report_count
 from ksyn_sim import camera
 from ksyn_sim import scene as scene_mod
 
@@ -202,6 +203,7 @@ def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int 
             segs = render_segments(name, px, py, yaw, int(rng.integers(2**31)), pipeline=segmentation == "pipeline",
                                    cam2base=cam2base)
             done = i * n_orientations + k + 1
+            report_count(progress, done, total, "rendered instances")
             seg = segs[segmentation]
             if seg is not None and len(seg[0]) >= MIN_POINTS:
                 feats = segs["pipeline_features"] if segmentation == "pipeline" else ground_truth_features(seg)
@@ -215,8 +217,6 @@ def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int 
             y.append(name)
             poses.append((float(px), float(py), float(yaw)))
             counts.append(len(seg[0]))
-            if progress and (done % 24 == 0 or done == total):
-                progress(f"rendered {done}/{total} instances")
     return Dataset(np.asarray(X).reshape(-1, N_FEATURES), y, poses, counts, missed)
 
 
