@@ -85,9 +85,9 @@ def test_detect_exits_2_naming_the_file_and_the_problem(capsys, tmp_path, conten
     path = tmp_path / "broken.pcd"
     path.write_bytes(content)
     code, out, err = _run(capsys, "detect", path, "--json")
-    assert code == 2 and out == ""
     errors = [line for line in err.splitlines() if line.startswith("ksyn: error: ")]
     assert len(errors) == 1 and str(path) in errors[0] and problem in errors[0]
+    assert code == 2 and json.loads(out) == {"status": "ERROR", "error": errors[0][len("ksyn: error: "):], "exit": 2}
     assert "Traceback" not in err
 
 

@@ -216,8 +216,7 @@ def test_cli_train_and_eval(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["eval", "perception", str(tmp_path / "nope.npz")]) == 2
     assert "nope.npz: no such perception model file" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["train", "perception", "--out", str(out), "--orientations", "1"])
+    assert main(["train", "perception", "--out", str(out), "--orientations", "1"]) == 2      # argparse's check
     assert "expected an integer >= 2, got 1" in capsys.readouterr().err
 
 
