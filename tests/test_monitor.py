@@ -236,3 +236,38 @@ def test_a_busy_port_is_a_user_error():
         s.listen()
         with pytest.raises(UserInputError, match="could not listen"):
             MonitorServer("127.0.0.1", s.getsockname()[1], state=MonitorState()).start()
+
+
+def test_monitor_connect_serves_a_cell_published_by_another_process(tmp_path):
+    """`ksyn monitor --connect EP` in its own process shows what this process publishes on the bus."""
+    import subprocess
+    import sys
+    import time
+
+    import zenoh
+
+    from ksyn_runtime.bus.session import make_config
+
+    ep, port = f"tcp/127.0.0.1:{_free_port()}", _free_port()
+    session = zenoh.open(make_config({}, listen=ep))
+    proc = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "monitor", "--connect", ep, "--http",
+                             f"127.0.0.1:{port}", "--cell", "t", "--for-s", "60", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = json.loads(proc.stdout.readline())
+        assert ready == {"status": "READY", "url": f"http://127.0.0.1:{port}/", "live": None}
+        got = None
+        for i in range(200):
+            session.put("ksyn/t/tree", codec.encode(snap(i + 1, RUN[1], "looking")))
+            session.put("ksyn/other/tree", codec.encode(snap(i + 1, RUN[3])))          # another cell: not shown
+            got = json.loads(urllib.request.urlopen(ready["url"] + "api/state", timeout=5).read())
+            if got["tree"] is not None:
+                break
+            time.sleep(0.05)
+        assert got["cell"] == "t" and got["running"]["name"] == "find"
+        assert [n["status"] for n in got["tree"]["nodes"]] == RUN[1]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+        session.close()
+    assert proc.returncode == 0
