@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -108,3 +109,71 @@ def test_chromium_sees_the_tree_run_in_order_and_draws_the_page(tmp_path):
 
     pixels = np.asarray(Image.open(shot).convert("L"), float)
     assert pixels.shape[0] >= 900 and pixels.std() > 10.0          # not a blank page
+
+
+# In the page: connect to Foxglove's WebSocket server as the Foxglove app does, subscribe to a few
+# channels, and count the messages of each for a while.
+FOXGLOVE_CLIENT = """async ([port, wanted, seconds]) => {
+  const ws = new WebSocket("ws://127.0.0.1:" + port, ["foxglove.sdk.v1", "foxglove.websocket.v1"]);
+  ws.binaryType = "arraybuffer";
+  const topics = {}, bySub = {}, counts = {};
+  let server = null, next = 1;
+  ws.onmessage = (ev) => {
+    if (typeof ev.data === "string") {
+      const m = JSON.parse(ev.data);
+      if (m.op === "serverInfo") server = m.name;
+      if (m.op === "advertise") for (const c of m.channels) {
+        topics[c.id] = [c.topic, c.schemaName];
+        if (wanted.includes(c.topic)) {
+          bySub[next] = c.topic;
+          ws.send(JSON.stringify({op: "subscribe", subscriptions: [{id: next++, channelId: c.id}]}));
+        }
+      }
+    } else {
+      const v = new DataView(ev.data);
+      if (v.getUint8(0) === 1) { const t = bySub[v.getUint32(1, true)]; counts[t] = (counts[t] || 0) + 1; }
+    }
+  };
+  await new Promise((resolve) => setTimeout(resolve, seconds * 1000));
+  ws.close();
+  return {server, topics: Object.values(topics), counts};
+}"""
+
+
+@pytest.mark.slow
+def test_the_foxglove_live_view_streams_the_logs_channels(tmp_path):
+    """`ksyn run --live`: a WebSocket client sees the log's channels, live samples and the once-only calibration."""
+    if not (Path(CHROMIUM).is_file() or shutil.which(CHROMIUM)):
+        pytest.skip(f"Chromium is absent ({CHROMIUM}; Debian package 'chromium', installed by .ci/run)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (the [browser-tests] extra) is absent")
+    from ksyn_runtime.recording import summarize
+
+    live, http = _free_port(), _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "run", "tasks/mount_bulb.yaml", "--live",
+                             "--live-port", str(live), "--monitor", f"127.0.0.1:{http}", "--log-dir", str(tmp_path),
+                             "--json", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wanted = ["/ksyn/sim/hand/state", "/ksyn/sim/tree", "/sim/camera/calibration"]
+    try:
+        _wait_http(f"http://127.0.0.1:{http}/api/state", proc, 300)
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+            try:
+                page = browser.new_page()
+                page.goto(f"http://127.0.0.1:{http}/")     # a loopback page may open a loopback WebSocket
+                page.wait_for_selector('[data-node="approach bulb"]', timeout=180_000)
+                got = page.evaluate(FOXGLOVE_CLIENT, [live, wanted, 3])
+            finally:
+                browser.close()
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    log = json.loads(out.strip().splitlines()[-1])["log"]
+    channels = {c["topic"]: c["schema"] for c in summarize(log)["channels"]}
+    assert got["server"] == "ksyn"
+    advertised = {t: s for t, s in got["topics"]}
+    assert set(wanted) <= set(advertised) and all(channels[t] == s for t, s in advertised.items())
+    assert got["counts"].get("/ksyn/sim/hand/state", 0) > 10 and got["counts"].get("/ksyn/sim/tree", 0) > 10
+    assert got["counts"].get("/sim/camera/calibration", 0) >= 1, err   # written once, before this client came

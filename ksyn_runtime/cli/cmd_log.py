@@ -192,12 +192,15 @@ def _configure_export(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", help="an MCAP run log")
     parser.add_argument("--topic", metavar="T", required=True, help="the channel, e.g. /ksyn/sim/hand/state")
     parser.add_argument("--csv", metavar="OUT", required=True, help="the CSV file to write ('-' for stdout)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object of what was written")
 
 
 def _run_export(args: argparse.Namespace) -> int:
     from ksyn_runtime.recording import iter_decoded, summarize
 
     path = _log_file(args.file)
+    if args.json and args.csv == "-":
+        raise UserInputError("--json with --csv -: the CSV goes to stdout; write it to a file to get the JSON")
     topics = {c["topic"] for c in summarize(path)["channels"]}
     topic = args.topic if args.topic in topics else "/" + args.topic if "/" + args.topic in topics else None
     if topic is None:
@@ -221,7 +224,10 @@ def _run_export(args: argparse.Namespace) -> int:
     finally:
         if out is not sys.stdout:
             out.close()
-    if args.csv != "-":
+    if args.json:
+        print(json.dumps({"status": "OK", "out": args.csv, "topic": topic, "rows": len(rows),
+                          "columns": len(columns)}))
+    elif args.csv != "-":
         print(f"{args.csv}: {len(rows)} rows x {len(columns)} columns from {topic}")
     return 0
 
@@ -237,17 +243,35 @@ def _configure_replay(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="end with one JSON line of what was published")
 
 
+def _log_span_s(path: Path) -> float | None:
+    """Seconds from the log's first to its last message, from its summary (None for a cut file)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            stats = make_reader(f).get_summary().statistics
+        return (stats.message_end_time - stats.message_start_time) / 1e9
+    except Exception:  # no summary (a killed run's log): replay without a known length
+        return None
+
+
 def replay(path: Path, session: Any, rate: float = 1.0, match: Any = None,
-           sleep: Any = time.sleep, clock: Any = time.monotonic) -> dict[str, int]:
-    """Publish the log's bus samples on `session` with the recorded spacing / `rate`; counts per key."""
+           sleep: Any = time.sleep, clock: Any = time.monotonic, progress: Any = None) -> dict[str, int]:
+    """Publish the log's bus samples on `session` with the recorded spacing / `rate`; counts per key.
+
+    `progress` (see `ksyn_runtime.progress`) hears how many seconds of the log are done.
+    """
     from ksyn_runtime import codec
     from ksyn_runtime.bus import wire
+    from ksyn_runtime.progress import report_count
     from ksyn_runtime.recording import iter_bus
 
     pubs: dict[str, Any] = {}
     counts: dict[str, int] = {}
     encodings = _recorded_encodings(path)
     t0_log = t0_wall = None
+    span = _log_span_s(path) if progress is not None else None
+    total = max(1, int(span)) if span else 0
     try:
         for s in iter_bus(path, match=match):
             if t0_log is None:
@@ -260,6 +284,10 @@ def replay(path: Path, session: Any, rate: float = 1.0, match: Any = None,
                 pub = pubs[s.key] = session.declare_publisher(s.key)
             wire.put_bytes(pub, codec.encode(s.value), encodings.get(s.key) or codec.encoding_name(s.value))
             counts[s.key] = counts.get(s.key, 0) + 1
+            if total:
+                report_count(progress, min(total, int((s.log_time_ns - t0_log) / 1e9)), total, "replayed s of the log")
+        if total:
+            report_count(progress, total, total, "replayed s of the log")
     finally:
         for pub in pubs.values():
             pub.undeclare()
@@ -303,7 +331,9 @@ def _run_replay(args: argparse.Namespace) -> int:
     session = acquire_session({}, listen=args.listen, connect=args.connect)
     try:
         t0 = time.monotonic()
-        counts = replay(path, session, args.rate, key_match)
+        from ksyn_runtime.progress import reporter
+
+        counts = replay(path, session, args.rate, key_match, progress=reporter(sys.stderr, quiet=args.json))
     finally:
         release_session()
     doc = {"file": str(path), "samples": sum(counts.values()), "keys": counts,
@@ -320,6 +350,7 @@ def _configure_layout(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="FILE", help="the layout JSON to write ('-' for stdout)")
     parser.add_argument("--hand", metavar="SPEC", help="the published hand whose joints label the plots "
                                                        "(default: the default cell's hand)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object of what was written")
 
 
 def _run_layout(args: argparse.Namespace) -> int:
@@ -329,6 +360,8 @@ def _run_layout(args: argparse.Namespace) -> int:
 
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", args.cell):
         raise UserInputError(f"--cell {args.cell!r}: a cell name is 1..64 letters, digits, '_' or '-'")
+    if args.json and args.out == "-":
+        raise UserInputError("--json with --out -: the layout itself is JSON on stdout; drop --json")
     joints = None
     if args.hand is not None:
         from ksyn_runtime.registry import default_registry
@@ -339,6 +372,9 @@ def _run_layout(args: argparse.Namespace) -> int:
         sys.stdout.write(text)
     else:
         Path(args.out).write_text(text)
+        if args.json:
+            print(json.dumps({"status": "OK", "out": args.out, "cell": args.cell}))
+            return 0
         print(f"{args.out}: Foxglove layout for cell {args.cell!r} (Layouts > Import from file)")
     return 0
 

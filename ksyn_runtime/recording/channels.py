@@ -37,11 +37,17 @@ class LogChannels:
                                 compression_threads=0)
         return foxglove.open_mcap(path, allow_overwrite=True, context=self.context, writer_options=opts)
 
-    def start_live(self, port: int = 8765, host: str = "127.0.0.1", name: str = "ksyn") -> Any:
-        """Attach Foxglove's WebSocket server (loopback only): the app sees the same channels as the log."""
+    def start_live(self, port: int = 8765, host: str = "127.0.0.1", name: str = "ksyn",
+                   server_listener: Any = None) -> Any:
+        """Attach Foxglove's WebSocket server (loopback only): the app sees the same channels as the log.
+
+        `server_listener` (a `foxglove.websocket.ServerListener`) hears subscriptions, e.g. to re-send
+        the once-only messages to a client that subscribes late.
+        """
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise ValueError(f"the live view listens on loopback only, not {host!r}")
-        server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+        server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
+                                       server_listener=server_listener)
         self.servers.append(server)
         return server
 

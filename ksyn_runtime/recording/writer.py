@@ -94,8 +94,27 @@ def _absolute_meshes(urdf_text: str, base: Path) -> str:
     return re.sub(r'(filename=)"([^"]*)"', fix, urdf_text)
 
 
+class _NoFile:
+    """The MCAP sink of a recorder without a file (`path=None`: a live view only)."""
+
+    def attach(self, **_: Any) -> None:
+        pass
+
+    def write_metadata(self, *_: Any) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 class Recorder:
     """Record a cell's bus to `path`; `start(session)` subscribes, `close(outcome)` finalises.
+
+    With `path=None` nothing is written: the channels only feed other sinks (the live server of
+    `ksyn monitor --connect EP --live-port P`).
 
     `channels` (a `LogChannels`) may be given to share the SDK context with a live WebSocket
     server: `rec = Recorder(path, cell); rec.channels.start_live(8765)` streams what is logged.
@@ -103,11 +122,12 @@ class Recorder:
     `latched`; `send_latched(sink_id)` re-sends them to one sink, e.g. a client that subscribes late.
     """
 
-    def __init__(self, path: str | Path, cell: Any, attachments: dict[str, bytes] | None = None,
+    def __init__(self, path: str | Path | None, cell: Any, attachments: dict[str, bytes] | None = None,
                  metadata: dict[str, dict[str, str]] | None = None, flush_interval_s: float = 0.25,
                  registry: Any = None, channels: LogChannels | None = None) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(path) if path is not None else None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         self.cell = cell
         self.cell_name = cell.name if hasattr(cell, "name") else str(cell)
         self.transforms = getattr(cell, "transforms", None)
@@ -127,7 +147,7 @@ class Recorder:
         self._lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
         self.channels = channels or LogChannels()
-        self._mcap = self.channels.open_mcap(self.path)
+        self._mcap = self.channels.open_mcap(self.path) if self.path is not None else _NoFile()
         self._last_view_ns = -1
         self._last_hand_tf_ns = -1
         self._last_arm_tf_ns = -1
@@ -239,6 +259,20 @@ class Recorder:
             latched = list(self.latched)
         for ch, msg, t_ns in latched:
             ch.log(msg, log_time=t_ns, sink_id=sink_id)
+
+    def relog_latched(self, topic: str) -> int:
+        """Log the once-only messages of `topic` again, to every sink (a late live subscriber needs them).
+
+        The SDK's server does not name its sink, so the file (if any) gets them again too: a few
+        small messages per late subscription. Returns how many were sent.
+        """
+        with self._lock:
+            latched = [(ch, msg, t_ns) for ch, msg, t_ns in self.latched if ch.topic() == topic]
+            if self._closed:
+                return 0
+        for ch, msg, _ in latched:
+            ch.log(msg, log_time=time.time_ns())
+        return len(latched)
 
     def _bus_meta(self, key_expr: str, value: Any = None) -> dict[str, str]:
         enc = self._encodings.get(key_expr) or codec.encoding_name(value)

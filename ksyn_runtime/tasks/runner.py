@@ -386,10 +386,8 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
         from ksyn_runtime.monitor import parse_address
 
         monitor_address = parse_address(monitor, allow_remote_http, "--monitor")
-    if live_port is not None:
-        from ksyn_runtime.monitor.live import require_live
-
-        require_live()
+    if live_port is not None and not 0 <= live_port <= 65535:
+        raise UserInputError(f"--live-port {live_port}: expected a port 0..65535")
     if progress is not None:      # backends may load (or first train) their models: say what is slow
         kinds = ", ".join(f"{k} {b.plugin}" for k, b in cfg.backends.items())
         print(f"ksyn: opening cell {cfg.name!r} ({kinds})", file=progress, flush=True)
