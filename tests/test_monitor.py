@@ -271,3 +271,23 @@ def test_monitor_connect_serves_a_cell_published_by_another_process(tmp_path):
         proc.wait(timeout=20)
         session.close()
     assert proc.returncode == 0
+
+
+def test_the_relay_streams_a_cell_without_writing_a_file(tmp_path, monkeypatch):
+    """`ksyn monitor --connect EP --live-port P`: a file-less recorder, only subscribing, serving 127.0.0.1."""
+    from ksyn_runtime.monitor.live import start_relay
+
+    monkeypatch.chdir(tmp_path)
+    session = OnlySubscribes()
+    with pytest.raises(UserInputError, match="--cell"):
+        start_relay(session, None, 0)
+    relay = start_relay(session, "t", 0)
+    try:
+        assert session.keys == ["ksyn/t/**"] and relay.port > 0
+        socket.create_connection(("127.0.0.1", relay.port), timeout=5).close()
+        relay.recorder.record("ksyn/t/tree", codec.encode(snap(1, RUN[0])))
+        assert relay.recorder.flush()
+        assert relay.recorder.counts == {"/ksyn/t/tree": 1}
+    finally:
+        relay.close()
+    assert list(tmp_path.iterdir()) == []

@@ -16,8 +16,9 @@ from typing import Any
 from ksyn_runtime.errors import UserInputError
 
 LIVE_HOST = "127.0.0.1"
-#: Delay before re-sending once-only messages to a new subscriber (its subscription must be in place).
-RELATCH_DELAY_S = 0.2
+#: Delays after which once-only messages are re-sent to a new subscriber (its subscription must be in
+#: place first; the second send covers a subscription the server completes late). Harmless twice.
+RELATCH_DELAYS_S = (0.2, 1.0)
 
 
 class _Relatch:
@@ -27,9 +28,10 @@ class _Relatch:
         self.recorder = recorder
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        timer = threading.Timer(RELATCH_DELAY_S, self.recorder.relog_latched, args=(str(channel.topic),))
-        timer.daemon = True
-        timer.start()
+        for delay in RELATCH_DELAYS_S:
+            timer = threading.Timer(delay, self.recorder.relog_latched, args=(str(channel.topic),))
+            timer.daemon = True
+            timer.start()
 
 
 def attach_live(recorder: Any, port: int) -> Any:
