@@ -89,6 +89,8 @@ def raising_node(tree: BuiltTree, exc: BaseException) -> Behaviour:
 #: Bounds of the blackboard part of a snapshot: entries, and characters of each entry's summary.
 BLACKBOARD_MAX_KEYS = 64
 BLACKBOARD_MAX_CHARS = 200
+#: The blackboard summary is refreshed every this many ticks (and on the last one), reused in between.
+BLACKBOARD_EVERY_TICKS = 5
 
 
 def summarize_value(value: Any, limit: int = BLACKBOARD_MAX_CHARS) -> str:
@@ -116,7 +118,8 @@ class Snapshots:
     `{"task", "tick", "t_s", "status", "nodes": [{"name", "kind", "parent", "status", "feedback"}],
     "blackboard": {key: summary}}` where `parent` is the index of the parent node (-1 for the root)
     and the blackboard holds the tree's own keys (namespace stripped) as short texts, at most
-    `BLACKBOARD_MAX_KEYS` of them; a summary is recomputed only when its key holds a new object.
+    `BLACKBOARD_MAX_KEYS` of them, refreshed every `BLACKBOARD_EVERY_TICKS` ticks and when the tree
+    ends; a summary is recomputed only when its key holds a new object.
     """
 
     def __init__(self, tree: BuiltTree, task: str) -> None:
@@ -127,6 +130,9 @@ class Snapshots:
                         b.parent.id in index else -1) for b in self.behaviours]
         self.namespace = tree.namespace.rstrip("/") + "/"
         self._summaries: dict[str, tuple[int, str]] = {}
+        self._board: dict[str, str] = {}
+        self._board_tick = -BLACKBOARD_EVERY_TICKS
+        self._last_status = Status.INVALID
 
     def blackboard(self) -> dict[str, str]:
         """The tree's blackboard entries as short texts (bounded; cached per stored object)."""
@@ -147,11 +153,15 @@ class Snapshots:
         return out
 
     def take(self, tick: int, t_s: float, status: Status) -> dict[str, Any]:
+        ended = status is not Status.RUNNING and self._last_status is Status.RUNNING
+        self._last_status = status
+        if ended or not 0 <= tick - self._board_tick < BLACKBOARD_EVERY_TICKS:
+            self._board, self._board_tick = self.blackboard(), tick
         return {"task": self.task, "tick": tick, "t_s": round(t_s, 4), "status": status.name,
                 "nodes": [{"name": n, "kind": k, "parent": p, "status": b.status.name,
                            "feedback": b.feedback_message}
                           for (n, k, p), b in zip(self.static, self.behaviours, strict=True)],
-                "blackboard": self.blackboard()}
+                "blackboard": self._board}
 
 
 class Progress:
