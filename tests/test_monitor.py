@@ -291,3 +291,31 @@ def test_the_relay_streams_a_cell_without_writing_a_file(tmp_path, monkeypatch):
     finally:
         relay.close()
     assert list(tmp_path.iterdir()) == []
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_leaf = st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=400)
+_node = st.dictionaries(st.sampled_from(["name", "kind", "parent", "status", "feedback"]),
+                        _leaf | st.sampled_from(["RUNNING", "SUCCESS"]), max_size=5)
+_snapshot = st.fixed_dictionaries({}, optional={
+    "task": _leaf, "tick": st.integers(-5, 10**6) | _leaf, "t_s": st.floats() | _leaf, "status": _leaf,
+    "nodes": st.lists(_node | _leaf, max_size=6) | _leaf,
+    "blackboard": st.dictionaries(st.text(max_size=5), _leaf, max_size=4) | _leaf})
+
+
+@settings(max_examples=150, deadline=None)
+@given(_snapshot)
+def test_any_bus_value_on_the_tree_key_is_refused_or_bounded(value):
+    """Whatever arrives on `ksyn/<cell>/tree`, the state neither raises nor grows past its bounds."""
+    state = MonitorState()
+    try:
+        state.on_value("tree", value, 0.0)
+    except (TypeError, ValueError, OverflowError):
+        pytest.fail("the monitor must not raise on a malformed snapshot")
+    text = state.current()[1]
+    snap = json.loads(text)["tree"]
+    if snap is not None:
+        assert all(len(n["feedback"]) <= 300 and n["status"] in ("INVALID", "RUNNING", "SUCCESS", "FAILURE")
+                   for n in snap["nodes"])

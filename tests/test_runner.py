@@ -84,6 +84,21 @@ def test_snapshot_lists_every_node_with_parent_and_status():
     json.dumps(cell.snapshots[-1])
 
 
+def test_snapshots_carry_the_trees_blackboard_as_short_texts():
+    """The detection written by 'find bulb' shows from the next refresh on; each text is bounded."""
+    from ksyn_runtime.tasks.runner import BLACKBOARD_EVERY_TICKS, BLACKBOARD_MAX_CHARS
+
+    _, cell = run_on_fake(MOUNT_BULB)
+    boards = [s["blackboard"] for s in cell.snapshots]
+    assert boards[0] == {}
+    first = next(i for i, b in enumerate(boards) if "detection" in b)
+    assert boards[first]["detection"].startswith("Detection(label='bulb'")
+    assert first < next(i for i, s in enumerate(cell.snapshots)
+                        if s["nodes"][3]["status"] == "SUCCESS") + BLACKBOARD_EVERY_TICKS
+    assert set(boards[-1]) >= {"detection", "grasp"} and not any(k.startswith("/") for k in boards[-1])
+    assert all(len(v) <= BLACKBOARD_MAX_CHARS for b in boards for v in b.values())
+
+
 def test_progress_lines_on_the_stream():
     stream = io.StringIO()
     run_on_fake(MOUNT_BULB, progress=stream)

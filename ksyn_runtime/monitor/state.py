@@ -47,6 +47,10 @@ def _numbers(value: Any) -> list[float | None]:
     return [round(float(x), 5) if math.isfinite(x) else None for x in arr.reshape(-1)[:32]]
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and -2**53 < value < 2**53
+
+
 def clean_snapshot(snap: Any) -> dict[str, Any] | None:
     """A tree snapshot reduced to what the page draws (None if it is not one); statuses checked, texts bounded."""
     if not isinstance(snap, dict) or not isinstance(snap.get("nodes"), list):
@@ -57,13 +61,16 @@ def clean_snapshot(snap: Any) -> dict[str, Any] | None:
             return None
         status = str(n.get("status", "INVALID"))
         parent = n.get("parent", -1)
+        parent = parent if _is_int(parent) and 0 <= parent < len(nodes) else -1     # parents come first
         nodes.append({"name": _text(n.get("name", "")), "kind": _text(n.get("kind", "")),
-                      "parent": parent if isinstance(parent, int) else -1,
+                      "parent": parent,
                       "status": status if status in STATUSES else "INVALID", "feedback": _text(n.get("feedback", ""))})
     board = snap.get("blackboard") if isinstance(snap.get("blackboard"), dict) else {}
     status = str(snap.get("status", "INVALID"))
-    return {"task": _text(snap.get("task", "")), "tick": int(snap.get("tick", 0) or 0),
-            "t_s": float(snap.get("t_s", 0.0) or 0.0), "status": status if status in STATUSES else "INVALID",
+    tick, t_s = snap.get("tick"), snap.get("t_s")
+    return {"task": _text(snap.get("task", "")), "tick": tick if _is_int(tick) else 0,
+            "t_s": float(t_s) if isinstance(t_s, int | float) and not isinstance(t_s, bool) and math.isfinite(t_s)
+            else 0.0, "status": status if status in STATUSES else "INVALID",
             "nodes": nodes, "blackboard": {_text(k): _text(v) for k, v in list(board.items())[:64]}}
 
 

@@ -34,7 +34,7 @@
       li.appendChild(span);
       nodeElements.push(span);
       let parentList = top;
-      if (n.parent >= 0 && nodeElements[n.parent]) {
+      if (n.parent >= 0 && n.parent < i) {
         if (!lists[n.parent]) {
           lists[n.parent] = el("ul");
           nodeElements[n.parent].parentNode.appendChild(lists[n.parent]);
