@@ -110,6 +110,36 @@ def test_chromium_sees_the_tree_run_in_order_and_draws_the_page(tmp_path):
     pixels = np.asarray(Image.open(shot).convert("L"), float)
     assert pixels.shape[0] >= 900 and pixels.std() > 10.0          # not a blank page
 
+    # The same page over the finished log: the slider goes back to the grasp.
+    log = json.loads(out.strip().splitlines()[-1])["log"]
+    port = _free_port()
+    viewer = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "monitor", "--log", log, "--http",
+                               f"127.0.0.1:{port}", "--for-s", "120"], cwd=ROOT, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        assert viewer.stdout.readline().strip() == f"READY http://127.0.0.1:{port}/"
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+            try:
+                page = browser.new_page()
+                page.goto(f"http://127.0.0.1:{port}/")
+                page.wait_for_selector("#timebar:not([hidden])")
+                duration = float(page.get_attribute("#slider", "max"))
+                statuses = {}
+                for t in (0.0, duration):
+                    page.evaluate("(t) => { const s = document.getElementById('slider'); s.value = String(t); "
+                                  "s.dispatchEvent(new Event('input')); }", t)
+                    page.wait_for_function("(t) => Math.abs(Number(document.getElementById('t-label')"
+                                           ".textContent) - t) < 0.05", arg=t)
+                    page.wait_for_timeout(300)
+                    statuses[t] = page.get_attribute('[data-node="screw bulb in"]', "data-status")
+            finally:
+                browser.close()
+    finally:
+        viewer.terminate()
+        viewer.wait(timeout=20)
+    assert duration > 5.0 and statuses == {0.0: "INVALID", duration: "SUCCESS"}
+
 
 # In the page: connect to Foxglove's WebSocket server as the Foxglove app does, subscribe to a few
 # channels, and count the messages of each for a while.

@@ -66,7 +66,7 @@ def bus_samples(path: str | Path) -> Iterator[tuple[str, int, Any]]:
 
 @dataclass
 class Timeline:
-    """Tree snapshots, hand samples and events of one log, on the log's clock from its first sample."""
+    """Tree snapshots, hand samples and events of one log, on the log's clock from its first tree snapshot."""
 
     source: str = ""
     cell: str = ""
@@ -116,9 +116,15 @@ class Timeline:
         if prev is not None and tl.snaps and tl.snaps[-1] is not prev:      # the final state is always kept
             tl.snap_t.append(tl.duration_s)
             tl.snaps.append(prev)
+        start = min(tl.snap_t) if tl.snap_t else 0.0          # the run starts with its first snapshot
         for times, items in ((tl.snap_t, tl.snaps), (tl.hand_t, tl.hands), (tl.event_t, tl.events)):
-            order = sorted(range(len(times)), key=times.__getitem__)     # file order is near, not exactly, time order
-            times[:], items[:] = [times[i] for i in order], [items[i] for i in order]
+            order = sorted((i for i in range(len(times)) if times[i] >= start), key=times.__getitem__)
+            times[:], items[:] = [round(times[i] - start, 6) for i in order], [items[i] for i in order]
+        for h, t in zip(tl.hands, tl.hand_t, strict=True):
+            h["t_s"] = round(t, 3)
+        for seq, (e, t) in enumerate(zip(tl.events, tl.event_t, strict=True), 1):
+            e["t_s"], e["seq"] = round(t, 3), seq
+        tl.duration_s = max(0.0, tl.duration_s - start)
         return tl
 
     def _event(self, t: float, level: str, node: str, message: str) -> None:
