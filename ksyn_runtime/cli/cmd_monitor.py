@@ -1,7 +1,7 @@
 """`ksyn monitor`: watch a running cell (or a finished log) in the browser, read-only.
 
     ksyn monitor --connect tcp/127.0.0.1:7447 --http 127.0.0.1:8080
-    ksyn monitor --connect tcp/127.0.0.1:7447 --live-port 8765     # Foxglove app: ws://127.0.0.1:8765
+    ksyn monitor --connect tcp/127.0.0.1:7447 --live-port 8765 --cell sim   # Foxglove: ws://127.0.0.1:8765
     ksyn monitor --log runs/x.mcap --http 127.0.0.1:8080           # the same page, with a time slider
 
 The page shows the task's tree (each node with its status), the running skill's feedback, the
@@ -33,7 +33,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--http", metavar="HOST:PORT", help=f"serve the page here (default {DEFAULT_HTTP} "
                    "unless only --live-port is given)")
     p.add_argument("--live-port", type=int, metavar="PORT",
-                   help="also start Foxglove's WebSocket server on 127.0.0.1:PORT (e.g. 8765)")
+                   help="also start Foxglove's WebSocket server on 127.0.0.1:PORT (e.g. 8765; needs --cell)")
     p.add_argument("--cell", metavar="NAME", help="watch only this cell (default: any cell on the bus)")
     p.add_argument("--allow-remote-http", action="store_true",
                    help="allow a non-loopback --http address (the page is read-only but unauthenticated)")

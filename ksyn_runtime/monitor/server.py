@@ -162,7 +162,12 @@ class MonitorServer:
     """uvicorn serving `make_app(...)` on `host:port` in a daemon thread; `start()` returns once it listens."""
 
     def __init__(self, host: str, port: int, state: MonitorState | None = None, timeline: Any = None) -> None:
-        import uvicorn
+        try:
+            import starlette  # noqa: F401
+            import uvicorn
+        except ImportError as exc:
+            raise UserInputError(f"the monitor page needs the [monitor] extra ({exc.name} is missing): "
+                                 "pip install 'ksyn[monitor]'") from None
 
         self.stopping = threading.Event()
         self.state = state
