@@ -21,6 +21,7 @@ from ksyn_runtime.monitor.state import MAX_EVENTS, PLOT_WINDOW_S, clean_snapshot
 pytest.importorskip("starlette", reason="the monitor needs the [monitor] extra (starlette, uvicorn)")
 
 NAMES = ["root", "open", "find", "grasp"]
+JOINTS = ("little", "ring", "middle", "index", "thumb_bend", "thumb_rotation")
 KINDS = ["sequence", "open_hand", "detect", "synergy_grasp"]
 
 
@@ -40,7 +41,7 @@ RUN = [["RUNNING", "RUNNING", "INVALID", "INVALID"],
 def hand(i: int, grip: float) -> HandState:
     q = np.full(6, 0.1 * i)
     return HandState(stamp_s=i * 0.01, position_rad=q, target_rad=q, force_n=np.zeros(6), current_a=np.zeros(6),
-                     finger_status=["idle"] * 6, grip_force_n=grip)
+                     finger_status=["idle"] * 6, grip_force_n=grip, joint_names=JOINTS)
 
 
 def test_state_follows_the_tree_and_logs_each_leaf_transition_once():
