@@ -20,6 +20,7 @@ import sys
 import threading
 from pathlib import Path
 
+from ksyn_runtime.cli.flags import count, number
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -32,22 +33,19 @@ def _configure(p: argparse.ArgumentParser) -> None:
     src.add_argument("--log", metavar="FILE", help="a finished MCAP run log (the page gets a time slider)")
     p.add_argument("--http", metavar="HOST:PORT", help=f"serve the page here (default {DEFAULT_HTTP} "
                    "unless only --live-port is given)")
-    p.add_argument("--live-port", type=int, metavar="PORT",
+    p.add_argument("--live-port", type=count(0, 65535), metavar="PORT",
                    help="also start Foxglove's WebSocket server on 127.0.0.1:PORT (e.g. 8765; needs --cell)")
     p.add_argument("--cell", metavar="NAME", help="watch only this cell (default: any cell on the bus)")
     p.add_argument("--allow-remote-http", action="store_true",
                    help="allow a non-loopback --http address (the page is read-only but unauthenticated)")
-    p.add_argument("--for-s", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--for-s", type=number(0, 7 * 86400, lo_open=True, unit="s"), metavar="S",
+                   help="stop after S seconds, at most a week (default: until Ctrl-C)")
     p.add_argument("--json", action="store_true", help="print READY as one JSON line")
 
 
 def _run(args: argparse.Namespace) -> int:
     from ksyn_runtime.monitor import BusFeed, MonitorServer, MonitorState, Timeline, parse_address
 
-    if args.for_s is not None and not args.for_s > 0:
-        raise UserInputError(f"--for-s must be > 0, got {args.for_s:g}")
-    if args.live_port is not None and not 0 <= args.live_port <= 65535:
-        raise UserInputError(f"--live-port {args.live_port}: expected a port 0..65535")
     if args.log and args.live_port is not None:
         raise UserInputError("--live-port streams a running cell; open a log in the Foxglove app directly "
                              "(or replay it onto a bus and monitor that)")
