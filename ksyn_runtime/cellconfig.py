@@ -13,8 +13,10 @@ A cell file (default ``tasks/cells/sim.yaml``)::
     transforms:                            # P_o^b = T_m^b T_c^m P_o^c (Eq. 6)
       cam2marker: {xyz: [0, -0.45, 0.5], rpy: [-2.408, 0, 0]}
       marker2base: [[1,0,0,0.55],[0,1,0,0],[0,0,1,0],[0,0,0,1]]
+    world: {scene: mount_bulb, timestep_s: 0.002}   # a simulated world's settings (physics cells)
 
-Per kind: ``plugin`` (the backend name in the registry), ``params`` (keyword arguments of its
+The ``world`` mapping is passed on as it is (``cell["world"]``); the plugin that builds the world
+checks it. Per kind: ``plugin`` (the backend name in the registry), ``params`` (keyword arguments of its
 factory), ``rate_hz`` (how often its node publishes state or frames) and ``remote`` (with
 ``--connect``, this kind must be served by another process). Overrides, as on the command line::
 
@@ -46,7 +48,7 @@ DEFAULT_CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "sim.ya
 
 #: Keys of a kind's section that are settings of ksyn, not parameters of the backend.
 KIND_KEYS = ("plugin", "params", "rate_hz", "remote")
-TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", "allow_dirs", *ALL_KINDS)
+TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", "allow_dirs", "world", *ALL_KINDS)
 TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
               "query_timeout_s", "connect_timeout_s", "config")
@@ -77,6 +79,8 @@ class CellConfig:
     zenoh: dict[str, Any]
     clock: dict[str, Any]
     recording: dict[str, Any] = field(default_factory=dict)
+    #: Settings of a simulated world (e.g. the MuJoCo plugin's), checked by the plugin that builds it.
+    world: dict[str, Any] = field(default_factory=dict)
     path: str = "<cell>"
     text: str = ""                             # the YAML source, for the log's attachments
     overrides: list[str] = field(default_factory=list)
@@ -104,6 +108,7 @@ class CellConfig:
             "zenoh": copy.deepcopy(self.zenoh),
             "recording": dict(self.recording),
             "allow_dirs": self.file_roots(),
+            "world": copy.deepcopy(self.world),
             "transforms": {**{k: v.copy() for k, v in self.transforms.items()}, "cam2base": self.cam2base},
             **{k: {"plugin": b.plugin, "params": copy.deepcopy(b.params), "rate_hz": b.rate_hz,
                    "remote": b.remote} for k, b in self.backends.items()},
@@ -318,6 +323,7 @@ def _validate(data: dict[str, Any], marks: _Marks) -> CellConfig:
     return CellConfig(name=name, backends=backends, transforms=transforms,
                       zenoh=_zenoh(data.get("zenoh") or {}, marks), clock=_clock(data.get("clock"), marks),
                       recording=_mapping(data.get("recording") or {}, "recording", marks), path=marks.path,
+                      world=_mapping(data.get("world") or {}, "world", marks),
                       allow_dirs=_allow_dirs(data.get("allow_dirs") or [], marks))
 
 

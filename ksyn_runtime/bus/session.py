@@ -137,3 +137,11 @@ def release_session() -> None:
                 _session.close()
             finally:
                 _session = None
+
+
+def current_session():
+    """The process's open zenoh session, or None; takes no use of it (for publishers that live with it)."""
+    with _lock:
+        if _session is not None and not _session.is_closed():
+            return _session
+        return None

@@ -1,0 +1,55 @@
+"""The world's truth for the log: object poses and per-finger contact forces, on `ksyn/<cell>/world/objects`.
+
+One sample per `world.log_hz` of sim time (20 Hz by default) while the process has a zenoh session
+(the cell's): `{"stamp_s", "transforms": [foxglove.FrameTransform-shaped dicts, parent "base",
+child the object label], "finger_force_n": {joint: N}, "tool_m": [x, y, z]}`. The recorder stores
+it like every `ksyn/<cell>/**` sample. This is the only place the plugin logs the world.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ksyn_runtime import codec
+from ksyn_runtime.bus.keys import key
+from ksyn_runtime.bus.session import current_session
+
+
+def frame_transform(label: str, position: Any, quaternion: Any, stamp_s: float) -> dict[str, Any]:
+    """A `foxglove.FrameTransform` (JSON form) of an object in the base frame; quaternion (w, x, y, z) in."""
+    sec = int(stamp_s)
+    w, x, y, z = (float(v) for v in quaternion)
+    return {"timestamp": {"sec": sec, "nsec": int(round((stamp_s - sec) * 1e9))}, "parent_frame_id": "base",
+            "child_frame_id": label, "translation": {"x": float(position[0]), "y": float(position[1]),
+                                                     "z": float(position[2])},
+            "rotation": {"x": x, "y": y, "z": z, "w": w}}
+
+
+def snapshot(world: Any) -> dict[str, Any]:
+    """The log sample of `world` now (lock held by the caller)."""
+    stamp = world.stamp()
+    transforms = [frame_transform(label, *world.object_pose(label), stamp) for label in world.object_labels]
+    forces = world.digit_forces()
+    tool, _ = world.tool_pose()
+    return {"stamp_s": stamp, "transforms": transforms,
+            "finger_force_n": {n: float(f) for n, f in zip(world.facts.joint_names, forces, strict=True)},
+            "tool_m": [float(v) for v in tool]}
+
+
+class WorldLog:
+    """A world listener that publishes `snapshot`s while a session is open."""
+
+    def __init__(self, cell_name: str) -> None:
+        self.key = key(cell_name, "world", "objects")
+        self._pub: Any = None
+        self._session: Any = None
+
+    def __call__(self, world: Any) -> None:
+        session = current_session()
+        if session is None:
+            self._pub = self._session = None
+            return
+        if session is not self._session:
+            self._pub = session.declare_publisher(self.key)
+            self._session = session
+        self._pub.put(codec.encode(snapshot(world)))

@@ -1,0 +1,41 @@
+# The physics cell: hand, arm and camera over one MuJoCo world (plugin mujoco), perception and synergies
+# from the core, all in one process by default. The tasks are the sim cell's.
+# Override per run: ksyn run TASK --cell tasks/cells/mujoco.yaml --set world.objects.bulb.mass_kg=5
+name: mujoco
+clock: {type: sim, rate: 1.0}          # simulated time; rate > 1 runs faster than real time
+zenoh:                                 # in-process by default: no sockets, no scouting
+  mode: auto                           # router when listening, client when only connecting, else peer
+  listen: []
+  connect: []
+  multicast_scouting: false
+  gossip_scouting: false
+  query_timeout_s: 10.0                # how long a detect or plan query may take
+  connect_timeout_s: 10.0              # with --connect: how long to wait for the listener
+world:                                 # the MuJoCo world (plugins/ksyn_mujoco/world.py)
+  scene: mount_bulb                    # a scene of plugins/ksyn_sim/scenes/ (a task's sensor scene wins)
+  timestep_s: 0.002                    # physics step, s
+  log_hz: 20                           # object poses and finger forces on ksyn/<cell>/world/objects
+  objects:                             # per label: mass_kg, friction (default: the catalogue's, 0.8)
+    bulb: {mass_kg: 0.03, friction: 0.8}
+sensor:
+  plugin: mujoco
+  params: {scene: mount_bulb}
+  rate_hz: 1                           # frames published per second (wall time); each is 4.6 MB in the log
+perception:
+  plugin: ksyn
+synergy:
+  plugin: kernelized
+hand:
+  plugin: mujoco
+  rate_hz: 100                         # hand/state publish rate, >= 50
+arm:
+  plugin: mujoco
+  rate_hz: 50
+# P_o^b = T_m^b T_c^m P_o^c (Eq. 6). The marker lies on the table centre; the camera is the sim
+# scenes' default: 0.55 m above and behind the marker, looking down at 45 degrees.
+transforms:
+  cam2marker: {xyz: [0.55, 0.0, 0.55], rpy: [-2.35619449, 0.0, 1.57079633]}
+  marker2base: {xyz: [0.45, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
+recording:
+  foxglove_cloud_hz: 1.0               # clouds converted to foxglove.PointCloud at most this often
+  foxglove_cloud_points: 60000         # and subsampled to at most this many points
