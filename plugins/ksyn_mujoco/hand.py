@@ -65,6 +65,7 @@ class MujocoHand:
         self.squeeze_speed = min(float(squeeze_speed), 1.0)
         n = self.facts.n_joints
         self.reference = self.facts.open_posture_rad.copy()
+        self.target = self.reference.copy()          # a command's target, reached at the joint speeds
         self.stopped = np.zeros(n, bool)
         self.force = np.zeros(n)
         self.force_limit = np.full(n, self.safety_force_n)
@@ -126,6 +127,7 @@ class MujocoHand:
             self.squeezing = closing if g.stop_on_contact else np.zeros(n, bool)
             self.stopped[:] = False
             self.speed, self.commanded, self.fault = 1.0, True, ""
+            self.target = self.reference.copy()
             self.synergy = g.synergy
 
     def command(self, cmd: HandCommand) -> None:
@@ -139,9 +141,9 @@ class MujocoHand:
             if cmd.mode == "open":
                 target = self.facts.open_posture_rad.copy()
             elif cmd.mode == "hold":
-                target = self.reference.copy()
+                target = self.world.hand_position()
             self._end_goal("aborted")
-            self.reference = np.asarray(target, float)
+            self.target = np.asarray(target, float)
             n = self.facts.n_joints
             self.force_limit = np.full(n, self.safety_force_n)
             self.current_limit = np.full(n, np.inf)
@@ -160,7 +162,7 @@ class MujocoHand:
             position = w.hand_position()
             velocity = w.hand_velocity()
             force = self.force.copy()
-            moving = np.abs(velocity) > MOVING_EPS_RAD_S
+            moving = (np.abs(velocity) > MOVING_EPS_RAD_S) & (np.abs(self.reference - position) > REACHED_TOL_RAD)
             current = self.facts.current_from_force(force, moving)
             status = []
             for i in range(self.facts.n_joints):
@@ -187,6 +189,10 @@ class MujocoHand:
         self.force = w.digit_forces()
         if self.goal_status == "active":
             ref = self._goal_reference(t)
+            self.reference = np.where(self.stopped, self.reference, ref)
+        else:
+            step = self.facts.max_speed_rad_s * self.speed * model.opt.timestep
+            ref = self.reference + np.clip(self.target - self.reference, -step, step)
             self.reference = np.where(self.stopped, self.reference, ref)
         moving = np.abs(velocity) > MOVING_EPS_RAD_S
         current = self.facts.current_from_force(self.force, moving)
@@ -245,6 +251,7 @@ class MujocoHand:
 
     def _hold(self, status: str, fault: str = "") -> None:
         self.reference = np.where(self.stopped, self.reference, self.world.hand_position())
+        self.target = self.reference.copy()
         self._end_goal(status)
         if fault:
             self.fault = fault
@@ -253,6 +260,7 @@ class MujocoHand:
         if self.goal is not None and self.goal_status == "active":
             self.goal_status = status
             self.goal_end_t = self.world.t
+            self.target = self.reference.copy()      # stay where the goal left the hand
 
 
 def _joint_names(names: tuple[str, ...]) -> dict[str, Any]:

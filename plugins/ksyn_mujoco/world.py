@@ -52,6 +52,10 @@ TCP_IN_HAND_M = (0.068, 0.020, 0.165)
 HAND_IN_TOOL_QUAT = (0.0, 0.0, 1.0, 0.0)
 #: Lever from an actuated joint to its fingertip contact, metres (torque limit = force rating x lever).
 LEVER_M = 0.05
+#: Finger joints' reflected rotor inertia (kg m^2) and viscous damping (N m s/rad): the INSPIRE's
+#: linear drives are geared and back-drive stiffly; chosen for a stable, well-damped position loop.
+JOINT_ARMATURE = 0.001
+JOINT_DAMPING = 0.05
 #: World settings a cell may give under `world:`.
 WORLD_KEYS = ("scene", "timestep_s", "objects", "log_hz", "hand", "friction")
 OBJECT_KEYS = ("mass_kg", "friction")
@@ -217,6 +221,8 @@ class World:
         for g in hand.geoms:
             g.contype, g.conaffinity = 2, 1          # hand touches objects and table, never itself
             g.friction = [s.friction, 0.005, 0.0001]
+        for j in hand.joints:                          # geared finger drives: reflected inertia and friction
+            j.armature, j.damping = JOINT_ARMATURE, np.array([JOINT_DAMPING, 0.0, 0.0])
         frame.attach_body(hand.body("base"), "hand/", "")
         weld = spec.add_equality(type=mj.mjtEq.mjEQ_WELD, name1="wrist_target", name2="wrist",
                                  objtype=mj.mjtObj.mjOBJ_BODY)

@@ -1,0 +1,164 @@
+"""The MuJoCo cell: the world built from the INSPIRE URDF, its settings, the wrist carried by physics,
+contact forces and currents from the physics, the world log. Short simulations only (a few seconds
+of sim time, stepped explicitly on a manual clock)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+from ksyn_runtime.cellconfig import load_cell  # noqa: E402
+from ksyn_runtime.clock import ManualClock  # noqa: E402
+from ksyn_runtime.errors import UserInputError  # noqa: E402
+from ksyn_runtime.messages import ArmGoal, HandCommand, Pose  # noqa: E402
+
+CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "mujoco.yaml"
+
+if not Path(hand_facts().urdf).is_file():
+    pytest.skip(f"the INSPIRE URDF is absent ({hand_facts().urdf})", allow_module_level=True)
+
+_count = iter(range(10**6))
+
+
+def cell_dict(*overrides: str) -> dict:
+    d = load_cell(CELL, overrides=list(overrides)).to_dict()
+    d["name"] = f"test-mujoco-{next(_count)}"          # a world of its own per test
+    return d
+
+
+@pytest.fixture
+def backends():
+    from ksyn_mujoco.arm import MujocoArm
+    from ksyn_mujoco.hand import MujocoHand
+
+    made = []
+
+    def make(*overrides: str, **hand_params):
+        cell, clock = cell_dict(*overrides), ManualClock()
+        arm = MujocoArm(clock=clock, cell=cell)
+        hand = MujocoHand(clock=clock, cell=cell, watchdog_s=1e9, **hand_params)
+        made.extend([hand, arm])
+        return hand, arm, hand.world
+
+    yield make
+    for b in made:
+        b.disconnect()
+
+
+def test_world_from_urdf_has_mimic_equalities_actuators_and_objects(backends):
+    import mujoco
+
+    hand, arm, world = backends()
+    m = world.model
+    assert arm.world is world                                  # one world shared by the backends
+    assert m.nu == 6
+    joint_eq = [i for i in range(m.neq) if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT]
+    assert len(joint_eq) == 6                                  # the URDF's six mimic joints
+    assert sum(m.eq_type[i] == mujoco.mjtEq.mjEQ_WELD for i in range(m.neq)) == 1
+    assert world.object_labels == ["bulb", "socket", "cube", "coke_can"]
+    bulb = m.body("bulb").id
+    assert m.body_subtreemass[bulb] == pytest.approx(0.03, rel=1e-6)
+    torque = m.actuator_forcerange[:, 1]
+    assert np.allclose(torque, 12.0 * 0.05)                   # 12 N rated fingertip force at 5 cm
+    assert world.build_s < 5.0
+
+
+def test_mass_and_friction_overrides_from_the_command_line(backends):
+    _, _, world = backends("world.objects.bulb.mass_kg=5", "world.objects.bulb.friction=0.05")
+    m = world.model
+    bulb = m.body("bulb").id
+    assert m.body_subtreemass[bulb] == pytest.approx(5.0)
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == bulb]
+    assert np.allclose(m.geom_friction[geoms, 0], 0.05)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("world.objects.bulb.mass_kg=-1", "mass_kg must be a number"),
+    ("world.objects.unicorn.mass_kg=1", "unknown object 'unicorn'"),
+    ("world.timestep_s=1", "timestep_s"),
+    ("world.gravity=0", "unknown key 'gravity'"),
+])
+def test_bad_world_settings_are_clear_errors(override, message):
+    from ksyn_mujoco.world import WorldSettings
+
+    with pytest.raises(UserInputError, match=message):
+        WorldSettings.from_cell(cell_dict(override))
+
+
+def test_the_wrist_is_carried_by_physics_within_the_speed_limit(backends):
+    _, arm, world = backends()
+    start = arm.state().pose.position_m.copy()
+    goal = start + np.array([0.10, 0.0, -0.05])
+    arm.move(ArmGoal(goal_id="g", pose=Pose(position_m=goal), speed_mps=0.2))
+    path = []
+    for _ in range(60):                                       # 1.2 s of sim time in 20 ms slices
+        world.step(10)
+        path.append(arm.state().pose.position_m.copy())
+    path = np.array(path)
+    speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.02
+    assert speed.max() < 0.2 * 1.1                            # the goal's speed, within the weld's lag
+    assert np.linalg.norm(path[-1] - goal) < 0.005
+    assert arm.state().goal_status == "done"
+
+
+def test_an_unreachable_goal_is_aborted_with_a_reason(backends):
+    _, arm, _ = backends()
+    arm.move(ArmGoal(goal_id="far", pose=Pose(position_m=np.array([2.0, 0.0, 0.3]))))
+    state = arm.state()
+    assert state.goal_status == "aborted" and "reach" in state.fault
+
+
+def test_contact_forces_and_currents_come_from_the_physics(backends):
+    """The open hand lowered fingers-first onto the table: the fingers that touch it feel its push."""
+    hand, arm, world = backends()
+    free = hand.state()
+    assert np.all(free.force_n == 0.0) and free.grip_force_n == 0.0
+    tool = arm.state().pose.position_m
+    arm.move(ArmGoal(goal_id="down", pose=Pose(position_m=np.array([tool[0], tool[1], 0.035])), speed_mps=0.3))
+    world.step(750)
+    state = hand.state()
+    assert state.force_n.max() > 0.5                         # the table pushes back on some digit
+    touching = state.force_n > 0.05
+    loaded = hand.facts.current_from_force(state.force_n, False)
+    extra = state.current_a - loaded                          # the free current of a moving digit, or 0
+    assert np.all(np.isclose(extra, 0.0) | np.isclose(extra, hand.facts.free_current_a))
+    assert np.all(state.current_a[touching] > hand.facts.free_current_a[touching])
+
+
+def test_a_position_command_closes_the_hand_at_the_spec_speed(backends):
+    hand, _, world = backends()
+    facts = hand.facts
+    closed = facts.lower_rad + 0.5 * (facts.upper_rad - facts.lower_rad)
+    hand.command(HandCommand(mode="position", position_rad=closed, speed=1.0))
+    world.step(50)                                            # 0.1 s
+    moved = np.abs(hand.state().position_rad - facts.open_posture_rad)
+    assert np.all(moved <= facts.max_speed_rad_s * 0.1 + 0.05)
+    world.step(500)
+    assert np.allclose(hand.state().position_rad, closed, atol=0.08)
+
+
+def test_the_world_log_sample_has_frame_transforms_and_finger_forces(backends):
+    from ksyn_mujoco.worldlog import snapshot
+
+    _, _, world = backends()
+    world.step(5)
+    sample = snapshot(world)
+    children = [t["child_frame_id"] for t in sample["transforms"]]
+    assert children == world.object_labels
+    assert {t["parent_frame_id"] for t in sample["transforms"]} == {"base"}
+    bulb = sample["transforms"][0]["translation"]
+    assert (bulb["x"], bulb["y"]) == pytest.approx((0.45, 0.10), abs=1e-3)
+    assert set(sample["finger_force_n"]) == set(world.facts.joint_names)
+
+
+def test_the_plugin_answers_default_model_hooks_only_for_a_mujoco_cell():
+    from ksyn_mujoco.plugin import mujoco_cell
+
+    assert mujoco_cell(cell_dict())
+    assert not mujoco_cell(load_cell(None).to_dict())
+    assert not mujoco_cell(None)
