@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+
 from ksyn_runtime.cellconfig import load_cell  # noqa: E402
 from ksyn_runtime.clock import ManualClock  # noqa: E402
 from ksyn_runtime.errors import UserInputError  # noqa: E402
