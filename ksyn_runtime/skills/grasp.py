@@ -295,11 +295,14 @@ class CloseHandOnSynergy(HandGoalWatcher):
         self._quiet_state = NO_STATE
         status, state = self.goal_status_of(state)
         force = 0.0 if state is None else float(state.grip_force_n)
-        if status == "contact" or (status == "done" and force > 0.0):
+        if status in ("contact", "done") and force > 0.0:
             synergy = state.synergy if state.synergy is not None else self.plan.mean[-1]
             self.write("output", {"plan": self.plan, "synergy": np.asarray(synergy, float),
                                   "grip_force_n": force, "goal_id": self.hand_goal_id})
             return self.succeed(f"grasped, grip force {force:.2f} N")
+        if status == "contact":          # the digits stopped on contact, yet nothing presses now
+            return self.fail("grip lost: the fingers stopped on contact but no grip force remains "
+                             "(the object slipped out or was pushed away)")
         if status == "done":
             return self.fail("hand closed along the whole plan without touching the object")
         if status in ("aborted", "watchdog"):

@@ -87,6 +87,9 @@ class MoveArm(ArmGoalWatcher):
         "orientation": Param(Vector(4), None, "tool orientation quaternion (w, x, y, z); default: keep"),
         "speed_mps": Param(Float(0.0, 2.0, "m/s", exclusive_lo=True), 0.25, "tool speed"),
         "timeout_s": Param(Float(0.0, 600.0, "s", exclusive_lo=True), 30.0, "time allowed for the move"),
+        "grip_min_n": Param(Float(0.0, 50.0, "N"), None,
+                            "fail when the hand's grip force stays below this (N) while moving: the object is not held"),
+        "grip_grace_s": Param(Float(0.0, 10.0, "s"), 0.2, "how long the grip may stay below grip_min_n"),
     }
 
     def __init__(self, name: str | None = None, **params: Any) -> None:
@@ -108,6 +111,7 @@ class MoveArm(ArmGoalWatcher):
         self.arm_goal_id = ""
         self._quiet_arm = NO_STATE
         self.problem = ""
+        self.low_since = None
         p = self.params
         if p["position"] is not None:
             target = np.asarray(p["position"], float)
@@ -132,6 +136,10 @@ class MoveArm(ArmGoalWatcher):
     def update(self) -> Status:
         if self.problem:
             return self.fail(self.problem)
+        lost = self.grip_lost()
+        if lost:
+            self.cell.arm.stop()
+            return self.fail(lost)
         state = self.cell.arm.state()
         if state is self._quiet_arm and self.clock.now() <= self.deadline:
             return Status.RUNNING              # no news from the arm: nothing to re-evaluate
@@ -148,6 +156,26 @@ class MoveArm(ArmGoalWatcher):
         if state is not None and state.goal_id == self.arm_goal_id:
             self._quiet_arm = state
         return Status.RUNNING
+
+    def grip_lost(self) -> str:
+        """Why the move must stop because the hand no longer holds (with `grip_min_n`), or ""."""
+        limit = self.params["grip_min_n"]
+        if limit is None:
+            return ""
+        hand = self.poll_hand()
+        force = 0.0 if hand is None else float(hand.grip_force_n)
+        now = self.clock.now()
+        if force >= limit:
+            self.low_since = None
+            return ""
+        if getattr(self, "low_since", None) is None:
+            self.low_since = now
+        if now - self.low_since <= self.params["grip_grace_s"]:
+            return ""
+        where = self.current_position()
+        at = "" if where is None else f" at z = {where[2]:.3f} m"
+        return (f"grip lost while moving{at}: grip force {force:.2f} N below {limit:g} N for more than "
+                f"{self.params['grip_grace_s']:g} s (the object slipped or was not lifted)")
 
     def terminate(self, new_status: Status) -> None:
         if new_status == Status.INVALID:

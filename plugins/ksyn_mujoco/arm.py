@@ -7,7 +7,9 @@ at the goal (v <= sqrt(2 a d)); the orientation turns along the shortest arc at 
 `max_angular_speed_rad_s`. The state reports the physical wrist (the tool frame), not the target:
 a hand blocked by the table or pulled by a heavy object lags its target. A goal ends "done" once
 the target is there and the wrist within `reach_tol_m` of it. Workspace limits and goal checks are
-the kinematic arm's (`ksyn_sim.arm.SimArm.workspace_problem`, shared by import).
+the kinematic arm's (`ksyn_sim.arm.SimArm.workspace_problem`, shared by import). With `approach:
+from_above` a goal below the tool is reached over the goal first, then straight down (the fingers
+come down around an object instead of sweeping into it); other goals go in a straight line.
 """
 
 from __future__ import annotations
@@ -34,13 +36,17 @@ class MujocoArm:
 
     def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, home_m: Any = (0.30, 0.0, 0.40),
                  max_speed_mps: float = 1.0, max_accel_mps2: float = 2.0, max_angular_speed_rad_s: float = 2.0,
-                 reach_tol_m: float = 0.005, **workspace: Any) -> None:
+                 reach_tol_m: float = 0.005, approach: str = "straight", **workspace: Any) -> None:
         from ksyn_sim.arm import SimArm
 
         for name, value in (("max_speed_mps", max_speed_mps), ("max_accel_mps2", max_accel_mps2),
                             ("max_angular_speed_rad_s", max_angular_speed_rad_s), ("reach_tol_m", reach_tol_m)):
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise UserInputError(f"arm mujoco: {name} must be a number > 0, got {value!r}")
+        if approach not in ("straight", "from_above"):
+            raise UserInputError(f"arm mujoco: approach must be 'straight' or 'from_above', got {approach!r}")
+        self.approach = approach
+        self.waypoints: list[np.ndarray] = []
         self.limits = SimArm(clock=clock, home_m=home_m, max_speed_mps=max_speed_mps,
                              max_angular_speed_rad_s=max_angular_speed_rad_s, **workspace)
         self.max_speed, self.max_accel = float(max_speed_mps), float(max_accel_mps2)
@@ -75,18 +81,23 @@ class MujocoArm:
             self.goal_id = goal.goal_id
             if problem:
                 self.goal_p, self.goal_q, self.v = self.target_p.copy(), self.target_q.copy(), 0.0
+                self.waypoints = [self.goal_p]
                 self.status, self.fault = "aborted", f"arm goal {goal.goal_id!r}: {problem}"
                 return
             q = np.asarray(goal.pose.orientation, float)
             self.goal_p = np.asarray(goal.pose.position_m, float).reshape(3).copy()
             self.goal_q = q / np.linalg.norm(q)
             self.speed = min(float(goal.speed_mps), self.max_speed)
+            self.waypoints = [self.goal_p]
+            if self.approach == "from_above" and self.goal_p[2] < self.target_p[2] - 0.01:
+                self.waypoints = [np.array([self.goal_p[0], self.goal_p[1], self.target_p[2]]), self.goal_p]
             self.status, self.fault = "active", ""
 
     def stop(self) -> None:
         """Stop the target where it is; an active goal ends "aborted"."""
         with self.world.lock:
             self.goal_p, self.goal_q, self.v = self.target_p.copy(), self.target_q.copy(), 0.0
+            self.waypoints = [self.goal_p]
             if self.status == "active":
                 self.status, self.fault = "aborted", "stopped"
 
@@ -100,7 +111,10 @@ class MujocoArm:
         from ksyn_sim.arm import quaternion_slerp, rotation_angle_rad
 
         dt = model.opt.timestep
-        d = self.goal_p - self.target_p
+        if len(self.waypoints) > 1 and float(np.linalg.norm(self.waypoints[0] - self.target_p)) <= 1e-9:
+            self.waypoints.pop(0)
+        aim = self.waypoints[0] if self.waypoints else self.goal_p
+        d = aim - self.target_p
         dist = float(np.linalg.norm(d))
         if dist > 1e-9:
             v_max = min(self.speed if self.status == "active" else self.max_speed, math.sqrt(2 * self.max_accel * dist))
@@ -113,7 +127,7 @@ class MujocoArm:
         if angle > 1e-6:
             self.target_q = quaternion_slerp(self.target_q, self.goal_q, min(1.0, self.max_angular * dt / angle))
         self.world.set_wrist_target(self.target_p, self.target_q)
-        if self.status == "active" and dist <= 1e-9 and angle <= 1e-3:
+        if self.status == "active" and len(self.waypoints) <= 1 and dist <= 1e-9 and angle <= 1e-3:
             p, _ = self.world.tool_pose()
             if float(np.linalg.norm(p - self.goal_p)) <= self.reach_tol:
                 self.status = "done"

@@ -9,7 +9,11 @@ Built with `mujoco.MjSpec`:
 - the wrist: a free body carrying the hand, held by a weld equality to a mocap body that the arm
   backend moves (`World.set_wrist_target`): the hand is carried by the physics, not teleported.
   The tool frame (the pose the arm reports and takes) is the grasp centre between thumb and fingers
-  (`TCP_IN_HAND_M`), with the fingers pointing down at the identity orientation.
+  (`TCP_IN_HAND_M`), with the fingers pointing down at the identity orientation, shifted to
+  `world.grasp_centre_in_tool_m` (tool frame, m). The tasks approach to 8 cm above the detected
+  centroid and close there (their tool frame is the kinematic cell's, whose hand holds the object
+  8 cm below it), so the physics cell file puts the grasp centre 8 cm below the tool; see the cell
+  file for the rest of its value (a calibration of where perception's centroid lies).
 - the table (a box whose top is the scene's table height) and the scene's objects as free bodies,
   one geom per render primitive of the catalogue (cones become cylinders), with the catalogue's mass
   (split over the primitives by volume), friction, and the cell's `world.objects.<label>` overrides.
@@ -45,9 +49,10 @@ from ksyn_runtime.objects import OBJECTS
 log = logging.getLogger("ksyn.mujoco.world")
 
 #: The grasp centre between thumb and fingers in the hand's URDF base frame, metres: the midpoint of
-#: thumb tip and index/middle tips where they are 6 cm apart on a tripod closure (computed once from
-#: the URDF's kinematics).
-TCP_IN_HAND_M = (0.068, 0.020, 0.165)
+#: thumb tip and index/middle tips where they are 6 cm apart on a tripod closure with the thumb
+#: rotation the trained tripod plans use (117 degrees, URDF yaw 0.84), from the URDF's kinematics;
+#: checked in simulation: the bulb held 1.5 cm off it in y slips out (tests/test_mujoco.py).
+TCP_IN_HAND_M = (0.068, 0.035, 0.165)
 #: Hand base orientation in the tool frame (w, x, y, z): half a turn about y, fingers point down (-z).
 HAND_IN_TOOL_QUAT = (0.0, 0.0, 1.0, 0.0)
 #: Lever from an actuated joint to its fingertip contact, metres (torque limit = force rating x lever).
@@ -57,11 +62,11 @@ LEVER_M = 0.05
 JOINT_ARMATURE = 0.001
 JOINT_DAMPING = 0.05
 #: World settings a cell may give under `world:`.
-WORLD_KEYS = ("scene", "timestep_s", "objects", "log_hz", "hand", "friction")
+WORLD_KEYS = ("scene", "timestep_s", "objects", "log_hz", "hand", "friction", "grasp_centre_in_tool_m")
 OBJECT_KEYS = ("mass_kg", "friction")
 DEFAULT_FRICTION = 0.8
 #: Most physics steps done while holding the lock once.
-MAX_STEPS_PER_LOCK = 50
+MAX_STEPS_PER_LOCK = 10
 
 Controller = Callable[[Any, Any, float], None]
 
@@ -76,6 +81,7 @@ class WorldSettings:
     log_hz: float = 20.0
     hand: str = "inspire"
     friction: float = DEFAULT_FRICTION
+    grasp_centre_in_tool_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any] | None) -> WorldSettings:
@@ -99,6 +105,11 @@ class WorldSettings:
             raise UserInputError(f"world.log_hz must be a number in [1, 200], got {log_hz!r}")
         friction = raw.get("friction", DEFAULT_FRICTION)
         _check_number(friction, "world.friction", 0.0, 5.0)
+        centre = raw.get("grasp_centre_in_tool_m", [0.0, 0.0, 0.0])
+        if not isinstance(centre, list | tuple) or len(centre) != 3:
+            raise UserInputError(f"world.grasp_centre_in_tool_m must be 3 numbers (m), got {centre!r}")
+        for i, v in enumerate(centre):
+            _check_number(v, f"world.grasp_centre_in_tool_m[{i}]", -0.5, 0.5)
         objects = raw.get("objects") or {}
         if not isinstance(objects, dict) or len(objects) > 100:
             raise UserInputError("world.objects must be a mapping {label: {mass_kg, friction}} of at most 100 labels")
@@ -117,7 +128,8 @@ class WorldSettings:
                 _check_number(values["friction"], f"world.objects.{label}.friction", 0.0, 5.0)
             checked[label] = {k: float(v) for k, v in values.items()}
         return cls(scene=str(scene), timestep_s=float(dt), objects=checked, log_hz=float(log_hz),
-                   hand=str(raw.get("hand", "inspire")), friction=float(friction))
+                   hand=str(raw.get("hand", "inspire")), friction=float(friction),
+                   grasp_centre_in_tool_m=tuple(float(v) for v in centre))
 
 
 def _check_number(value: Any, name: str, lo: float, hi: float) -> None:
@@ -216,7 +228,8 @@ class World:
         wrist.add_freejoint(name="wrist_free")
         wrist.add_geom(type=mj.mjtGeom.mjGEOM_SPHERE, size=[0.01], mass=0.05, contype=0, conaffinity=0)
         q_hand = np.asarray(HAND_IN_TOOL_QUAT, float)
-        frame = wrist.add_frame(pos=(-_rotate(q_hand, np.asarray(TCP_IN_HAND_M))).tolist(), quat=q_hand.tolist())
+        tcp = np.asarray(s.grasp_centre_in_tool_m) - _rotate(q_hand, np.asarray(TCP_IN_HAND_M))
+        frame = wrist.add_frame(pos=tcp.tolist(), quat=q_hand.tolist())
         hand = mj.MjSpec.from_string(_hand_urdf_text(self.facts.urdf))
         for g in hand.geoms:
             g.contype, g.conaffinity = 2, 1          # hand touches objects and table, never itself
@@ -419,8 +432,7 @@ class World:
                 log.error("world step failed: %s", exc)
                 self._running.clear()
                 return
-            if there:
-                time.sleep(0.001)
+            time.sleep(0.001 if there else 0.0)     # let the tree and the nodes in between batches
 
 
 # ---- one world per cell per process -------------------------------------------------------------

@@ -14,6 +14,12 @@ zenoh:                                 # in-process by default: no sockets, no s
 world:                                 # the MuJoCo world (plugins/ksyn_mujoco/world.py)
   scene: mount_bulb                    # a scene of plugins/ksyn_sim/scenes/ (a task's sensor scene wins)
   timestep_s: 0.002                    # physics step, s
+  # Where the hand's grasp centre is in the tool frame (m). z: the tasks' tool frame is 8 cm above the
+  # object they grasp (lib/pick.yaml approach_m), plus 0.7 cm; x: 1.5 cm. Together: a calibration of
+  # perception's bias in this camera pose: a detection's centroid is the centroid of the surface the
+  # camera sees, about r/2 towards the camera (+x, up) from a round object's centre (bulb r = 3 cm).
+  # The tripod grasp of the bulb holds within about 1 cm of its centre (tests/test_mujoco.py).
+  grasp_centre_in_tool_m: [-0.015, 0.0, -0.087]
   log_hz: 20                           # object poses and finger forces on ksyn/<cell>/world/objects
   objects:                             # per label: mass_kg, friction (default: the catalogue's, 0.8)
     bulb: {mass_kg: 0.03, friction: 0.8}
@@ -30,6 +36,7 @@ hand:
   rate_hz: 100                         # hand/state publish rate, >= 50
 arm:
   plugin: mujoco
+  params: {approach: from_above}     # over the goal, then down: the fingers come down around the object
   rate_hz: 50
 # P_o^b = T_m^b T_c^m P_o^c (Eq. 6). The marker lies on the table centre; the camera is the sim
 # scenes' default: 0.55 m above and behind the marker, looking down at 45 degrees.
