@@ -163,3 +163,54 @@ def test_the_plugin_answers_default_model_hooks_only_for_a_mujoco_cell():
     assert mujoco_cell(cell_dict())
     assert not mujoco_cell(load_cell(None).to_dict())
     assert not mujoco_cell(None)
+
+
+# ---- end to end: mount_bulb on the physics cell, judged from the log's world truth ----------------
+TASK = Path(__file__).resolve().parents[1] / "tasks" / "mount_bulb.yaml"
+
+
+def world_samples(log: str, cell: str = "mujoco") -> list[dict]:
+    from ksyn_runtime.recording.reader import iter_samples
+
+    return [s for _, s in iter_samples(log, f"ksyn/{cell}/world/objects")]
+
+
+def bulb_track(samples: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    stamps = np.array([s["stamp_s"] for s in samples])
+    bulb = np.array([[t["translation"][k] for k in "xyz"] for s in samples for t in s["transforms"]
+                     if t["child_frame_id"] == "bulb"])
+    tool = np.array([s["tool_m"] for s in samples])
+    return stamps, bulb, tool
+
+
+@pytest.mark.slow
+def test_mount_bulb_carries_the_bulb_physically(tmp_path):
+    """The grasp holds by physics: during the carry the bulb is well above the table and moves with the palm."""
+    from ksyn_runtime.tasks.runner import run_task
+
+    log = tmp_path / "run.mcap"
+    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None)
+    samples = world_samples(str(log))
+    assert len(samples) >= 10 * 5                              # >= 10 Hz of sim time over the run
+    _, bulb, tool = bulb_track(samples)
+    start_z = bulb[0, 2]
+    lifted = bulb[:, 2] > start_z + 0.03                        # >= 3 cm above where it stood
+    assert lifted.sum() >= 10, f"the bulb was never lifted (run: {result.status} {result.reason})"
+    carried = lifted & (tool[:, 2] >= tool[lifted, 2].max() - 0.02)  # lift and carry, not the lowering at the socket
+    assert carried.sum() >= 10, f"the bulb was not carried (run: {result.status} {result.reason})"
+    offset = bulb[carried] - tool[carried]
+    slip = np.linalg.norm(offset - offset[0], axis=1)
+    assert slip.max() < 0.01                                   # moves with the palm: < 1 cm slip
+    assert np.ptp(tool[carried][:, 1]) > 0.15                  # while the arm carried it to the socket
+
+
+@pytest.mark.slow
+def test_a_bulb_too_heavy_to_hold_fails_the_task_with_a_sensed_reason(tmp_path):
+    from ksyn_runtime.tasks.runner import run_task
+
+    log = tmp_path / "heavy.mcap"
+    result = run_task(TASK, cell_path=CELL, overrides=["world.objects.bulb.mass_kg=5"], log_path=log, progress=None)
+    assert result.status == "FAILURE"
+    assert "grip lost" in result.reason
+    _, bulb, _ = bulb_track(world_samples(str(log)))
+    assert bulb[:, 2].max() < bulb[0, 2] + 0.03                # the world agrees: never lifted
