@@ -214,3 +214,29 @@ def test_a_bulb_too_heavy_to_hold_fails_the_task_with_a_sensed_reason(tmp_path):
     assert "grip lost" in result.reason
     _, bulb, _ = bulb_track(world_samples(str(log)))
     assert bulb[:, 2].max() < bulb[0, 2] + 0.03                # the world agrees: never lifted
+
+
+def test_the_recorder_writes_world_objects_as_foxglove_frame_transforms(tmp_path, backends):
+    import json
+
+    import jsonschema
+
+    from ksyn_mujoco.worldlog import snapshot
+    from ksyn_runtime import codec
+    from ksyn_runtime.bus.keys import key
+    from ksyn_runtime.recording import Recorder, schemas
+    from ksyn_runtime.recording.reader import iter_messages
+
+    _, _, world = backends()
+    path = tmp_path / "world.mcap"
+    rec = Recorder(path, "mujoco").start()
+    for _ in range(3):
+        world.step(25)
+        rec.record(key("mujoco", "world", "objects"), codec.encode(snapshot(world)))
+    rec.close()
+    msgs = list(iter_messages(path, ["/world/objects"]))
+    assert len(msgs) == 3 * len(world.object_labels)
+    assert {m.schema_name for m in msgs} == {"foxglove.FrameTransform"}
+    for m in msgs:
+        jsonschema.validate(json.loads(m.data), schemas.SCHEMAS["foxglove.FrameTransform"])
+    assert [json.loads(m.data)["child_frame_id"] for m in msgs[:4]] == world.object_labels

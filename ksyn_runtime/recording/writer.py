@@ -14,7 +14,9 @@ Every channel has a schema and every bus sample is stored once (docs/wire-format
   `/<cell>/detections` (`foxglove.SceneUpdate`), `/tf` (`foxglove.FrameTransforms`: the static
   base <- marker <- camera and tool <- hand once, the arm's tool pose and the hand's links from
   its joint angles by URDF forward kinematics), `/robot_description` (the hand's URDF),
-  `/<cell>/teleop/keypoints` (`foxglove.PointCloud`: the 21 tracked human hand keypoints of `ksyn teach`).
+  `/<cell>/teleop/keypoints` (`foxglove.PointCloud`: the 21 tracked human hand keypoints of `ksyn teach`),
+  `/world/objects` (`foxglove.FrameTransform` per object, parent `base`: a simulated world's truth,
+  from `ksyn/<cell>/world/objects`, e.g. the MuJoCo cell's).
 
 Crash safety: see `channels`. The zenoh callback only queues the payload; decoding, conversion and
 writing happen in the writer thread, which flushes at least every `flush_interval_s`.
@@ -310,9 +312,19 @@ class Recorder:
                 self._write_hand_tf(value, t_ns)
             elif isinstance(value, ArmState):
                 self._write_arm_tf(value, t_ns)
+            elif tail == "world/objects" and isinstance(value, dict):
+                self._write_world(value, t_ns)
             elif isinstance(value, HandKeypoints):
                 ch = self.channels.typed(f"/{self.cell_name}/teleop/keypoints", "PointCloud", VIEW)
                 self._log(ch, views.points_cloud(value.points, None, value.frame_id or "camera", t_ns), t_ns)
+
+    def _write_world(self, value: dict[str, Any], t_ns: int) -> None:
+        """A simulated world's truth (e.g. the MuJoCo cell's): one `foxglove.FrameTransform` per object."""
+        ch = self.channels.typed("/world/objects", "FrameTransform", VIEW)
+        for tf in value.get("transforms") or ():
+            p, q = tf["translation"], tf["rotation"]
+            T = views.pose_matrix([p["x"], p["y"], p["z"]], [q["w"], q["x"], q["y"], q["z"]])
+            self._log(ch, views.frame_transform(tf["parent_frame_id"], tf["child_frame_id"], T, t_ns), t_ns)
 
     # -- clouds -------------------------------------------------------------------------------------
     def _write_cloud(self, key_expr: str, cloud: Cloud, t_ns: int) -> None:
