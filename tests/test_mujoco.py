@@ -220,8 +220,8 @@ def test_the_recorder_writes_world_objects_as_foxglove_frame_transforms(tmp_path
     import json
 
     import jsonschema
-
     from ksyn_mujoco.worldlog import snapshot
+
     from ksyn_runtime import codec
     from ksyn_runtime.bus.keys import key
     from ksyn_runtime.recording import Recorder, schemas
