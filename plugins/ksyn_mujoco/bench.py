@@ -2,7 +2,8 @@
 
 Three runs of the same simulated duration on one world: bare `mj_step` (the baseline), the cell's
 hand and arm controllers stepping with the hand closing and the wrist moving, and the same with a
-camera frame every 1/`sensor.rate_hz` simulated seconds (the rate detect uses). The real-time factor
+camera frame every 1/`sensor.rate_hz` simulated seconds (the rate detect uses; the ray cast is made
+once before, its time is `camera_cast_s`, and again only when an object moved). The real-time factor
 is simulated seconds per wall second; `ratio_vs_bare` compares each run to the baseline.
 """
 
@@ -57,6 +58,9 @@ def bench_mujoco(seconds: float = 5.0, cell_path: str | None = None) -> dict[str
         per = max(1, n // frames)
         camera._connected = True
         t = time.perf_counter()
+        camera._renderer_now()                 # the first cast (again whenever an object moves)
+        cast_s = time.perf_counter() - t
+        t = time.perf_counter()
         done = 0
         while done < n:
             world.step(min(per, n - done))
@@ -74,4 +78,4 @@ def bench_mujoco(seconds: float = 5.0, cell_path: str | None = None) -> dict[str
 
     return {"sim_seconds": round(sim_s, 3), "timestep_s": dt, "startup_s": round(startup_s, 3),
             "bare": run(bare), "controllers": run(controlled), "with_camera": run(with_camera),
-            "camera_frames": frames}
+            "camera_frames": frames, "camera_cast_s": round(cast_s, 3)}
