@@ -135,7 +135,7 @@ def test_a_position_command_closes_the_hand_at_the_spec_speed(backends):
     hand, _, world = backends()
     facts = hand.facts
     closed = facts.lower_rad + 0.5 * (facts.upper_rad - facts.lower_rad)
-    hand.command(HandCommand(mode="position", position_rad=closed, speed=1.0))
+    hand.command(HandCommand(mode="position", position_rad=closed, speed=1.0, joint_names=facts.joint_names))
     world.step(50)                                            # 0.1 s
     moved = np.abs(hand.state().position_rad - facts.open_posture_rad)
     assert np.all(moved <= facts.max_speed_rad_s * 0.1 + 0.05)
@@ -217,26 +217,25 @@ def test_a_bulb_too_heavy_to_hold_fails_the_task_with_a_sensed_reason(tmp_path):
 
 
 def test_the_recorder_writes_world_objects_as_foxglove_frame_transforms(tmp_path, backends):
-    import json
-
-    import jsonschema
     from ksyn_mujoco.worldlog import snapshot
 
     from ksyn_runtime import codec
     from ksyn_runtime.bus.keys import key
-    from ksyn_runtime.recording import Recorder, schemas
-    from ksyn_runtime.recording.reader import iter_messages
+    from ksyn_runtime.recording import Recorder
+    from ksyn_runtime.recording.reader import iter_decoded
 
     _, _, world = backends()
     path = tmp_path / "world.mcap"
-    rec = Recorder(path, "mujoco").start()
+    rec = Recorder(path, load_cell(CELL)).start()
     for _ in range(3):
         world.step(25)
         rec.record(key("mujoco", "world", "objects"), codec.encode(snapshot(world)))
     rec.close()
-    msgs = list(iter_messages(path, ["/world/objects"]))
-    assert len(msgs) == 3 * len(world.object_labels)
-    assert {m.schema_name for m in msgs} == {"foxglove.FrameTransform"}
-    for m in msgs:
-        jsonschema.validate(json.loads(m.data), schemas.SCHEMAS["foxglove.FrameTransform"])
-    assert [json.loads(m.data)["child_frame_id"] for m in msgs[:4]] == world.object_labels
+    decoded = list(iter_decoded(path, ["/world/objects"]))
+    assert len(decoded) == 3 * len(world.object_labels)
+    assert {m.schema_name for m, _ in decoded} == {"foxglove.FrameTransform"}
+    first = [v for _, v in decoded[:len(world.object_labels)]]
+    assert [v.child_frame_id for v in first] == world.object_labels
+    assert {v.parent_frame_id for v in first} == {"base"}
+    bulb = first[0].translation
+    assert (bulb.x, bulb.y) == pytest.approx((0.45, 0.10), abs=1e-3)

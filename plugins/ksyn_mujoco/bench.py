@@ -48,7 +48,7 @@ def bench_mujoco(seconds: float = 5.0, cell_path: str | None = None) -> dict[str
             mujoco.mj_step(world.model, world.data)
         bare = time.perf_counter() - t
         closed = hand.facts.lower_rad + 0.6 * (hand.facts.upper_rad - hand.facts.lower_rad)
-        hand.command(HandCommand(mode="position", position_rad=closed, speed=0.5))
+        hand.command(HandCommand(mode="position", position_rad=closed, speed=0.5, joint_names=hand.joint_names))
         arm.move(ArmGoal(goal_id="bench", pose=Pose(position_m=np.array([0.45, 0.0, 0.30])), speed_mps=0.25))
         t = time.perf_counter()
         world.step(n)

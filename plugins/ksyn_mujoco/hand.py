@@ -179,7 +179,7 @@ class MujocoHand:
             return HandState(stamp_s=w.stamp(), position_rad=position, target_rad=self.reference.copy(),
                              force_n=force, current_a=current, finger_status=status, goal_id=self.goal_id,
                              goal_status=self.goal_status, grip_force_n=grip, synergy=self._synergy(),
-                             fault=self.fault, **_joint_names(self.joint_names))
+                             fault=self.fault, joint_names=self.joint_names)
 
     # ---- the controller (world thread, lock held) ---------------------------------------------------
     def _control(self, model: Any, data: Any, t: float) -> None:
@@ -262,9 +262,3 @@ class MujocoHand:
             self.goal_end_t = self.world.t
             self.target = self.reference.copy()      # stay where the goal left the hand
 
-
-def _joint_names(names: tuple[str, ...]) -> dict[str, Any]:
-    """`joint_names=` for `HandState` where the message has the field (the hand spec adds it)."""
-    from dataclasses import fields
-
-    return {"joint_names": names} if any(f.name == "joint_names" for f in fields(HandState)) else {}

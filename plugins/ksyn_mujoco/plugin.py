@@ -21,7 +21,8 @@ def ksyn_backends():
         BackendSpec(kind="sensor", name="mujoco", factory=lazy("ksyn_mujoco.camera:MujocoCamera"),
                     description="ray-cast RGB-D camera at D435 intrinsics over the MuJoCo world's objects"),
         BackendSpec(kind="hand", name="mujoco", factory=lazy("ksyn_mujoco.hand:MujocoHand"),
-                    description="INSPIRE RH56 from its URDF in MuJoCo: position actuators, contact forces, currents"),
+                    description="a published hand (default INSPIRE RH56) from its URDF in MuJoCo: position "
+                                "actuators, contact forces, currents", hand_spec="inspire"),
         BackendSpec(kind="arm", name="mujoco", factory=lazy("ksyn_mujoco.arm:MujocoArm"),
                     description="wrist welded to a mocap target moved under speed and acceleration limits"),
     ]

@@ -62,7 +62,7 @@ LEVER_M = 0.05
 JOINT_ARMATURE = 0.001
 JOINT_DAMPING = 0.05
 #: World settings a cell may give under `world:`.
-WORLD_KEYS = ("scene", "timestep_s", "objects", "log_hz", "hand", "friction", "grasp_centre_in_tool_m")
+WORLD_KEYS = ("scene", "timestep_s", "objects", "log_hz", "friction", "grasp_centre_in_tool_m")
 OBJECT_KEYS = ("mass_kg", "friction")
 DEFAULT_FRICTION = 0.8
 #: Most physics steps done while holding the lock once.
@@ -128,8 +128,18 @@ class WorldSettings:
                 _check_number(values["friction"], f"world.objects.{label}.friction", 0.0, 5.0)
             checked[label] = {k: float(v) for k, v in values.items()}
         return cls(scene=str(scene), timestep_s=float(dt), objects=checked, log_hz=float(log_hz),
-                   hand=str(raw.get("hand", "inspire")), friction=float(friction),
+                   hand=_hand_name(cell), friction=float(friction),
                    grasp_centre_in_tool_m=tuple(float(v) for v in centre))
+
+
+def _hand_name(cell: dict[str, Any]) -> str:
+    """The cell's hand spec (`hand.params.spec`, else the hand backend's declared spec, e.g. inspire)."""
+    from ksyn_runtime.hands.cell import cell_hand_name
+
+    section = cell.get("hand")
+    if not isinstance(section, dict) or not section.get("plugin"):
+        return "inspire"
+    return cell_hand_name(cell)
 
 
 def _check_number(value: Any, name: str, lo: float, hi: float) -> None:
