@@ -44,6 +44,8 @@ def backends():
         arm = MujocoArm(clock=clock, cell=cell)
         hand = MujocoHand(clock=clock, cell=cell, watchdog_s=1e9, **hand_params)
         made.extend([hand, arm])
+        arm.connect()                            # the manual clock never moves: the world steps only here
+        hand.connect()
         return hand, arm, hand.world
 
     yield make
@@ -212,6 +214,9 @@ def test_a_bulb_too_heavy_to_hold_fails_the_task_with_a_sensed_reason(tmp_path):
     result = run_task(TASK, cell_path=CELL, overrides=["world.objects.bulb.mass_kg=5"], log_path=log, progress=None)
     assert result.status == "FAILURE"
     assert "grip lost" in result.reason
+    from ksyn_mujoco.world import _worlds
+
+    assert "mujoco" not in _worlds                             # the run's world is gone with its cell
     _, bulb, _ = bulb_track(world_samples(str(log)))
     assert bulb[:, 2].max() < bulb[0, 2] + 0.03                # the world agrees: never lifted
 

@@ -52,30 +52,48 @@ class MujocoArm:
         self.max_speed, self.max_accel = float(max_speed_mps), float(max_accel_mps2)
         self.max_angular = float(max_angular_speed_rad_s)
         self.reach_tol = float(reach_tol_m)
-        self.world = acquire_world(cell, clock, self)
+        from ksyn_mujoco.world import WorldSettings
+
+        WorldSettings.from_cell(cell)                     # a bad world: an error now, not at connect
+        self._cell, self._clock = cell, clock
+        self.world = None
         self._lock = threading.Lock()
         home = np.asarray(home_m, float).reshape(3)
         self.target_p, self.target_q = home.copy(), np.array([1.0, 0.0, 0.0, 0.0])
         self.goal_p, self.goal_q, self.speed = home.copy(), self.target_q.copy(), 0.0
         self.v = 0.0
         self.goal_id, self.status, self.fault = "", "none", ""
-        with self.world.lock:
-            self.world.place_wrist(home, self.target_q)
-        self.world.controllers.append(self._control)
 
     def connect(self) -> None:
+        """Join the cell's world, put the wrist at home, start the world (idempotent)."""
+        if self.world is None:
+            w = self.world = acquire_world(self._cell, self._clock, self)
+            with w.lock:
+                w.place_wrist(self.target_p, self.target_q)
+                w.controllers.append(self._control)
         self.world.start()
 
     def disconnect(self) -> None:
-        if self.world is None:
+        """Stop the wrist and leave the world (the last backend stops it). Idempotent."""
+        w = self.world
+        if w is None:
             return
         self.stop()
-        if self._control in self.world.controllers:
-            self.world.controllers.remove(self._control)
-        release_world(self.world, self)
+        with w.lock:
+            if self._control in w.controllers:
+                w.controllers.remove(self._control)
+        self.world = None
+        release_world(w, self)
+
+    def _need_world(self) -> None:
+        if self.world is None:
+            from ksyn_runtime.errors import DeviceNotConnectedError
+
+            raise DeviceNotConnectedError("arm mujoco: call connect() first")
 
     def move(self, goal: ArmGoal) -> None:
         """Start moving to `goal`, or abort it with a fault saying why (the kinematic arm's checks)."""
+        self._need_world()
         with self.world.lock:
             problem = self.limits._goal_problem(goal, self.target_p)
             self.goal_id = goal.goal_id
@@ -95,6 +113,8 @@ class MujocoArm:
 
     def stop(self) -> None:
         """Stop the target where it is; an active goal ends "aborted"."""
+        if self.world is None:
+            return
         with self.world.lock:
             self.goal_p, self.goal_q, self.v = self.target_p.copy(), self.target_q.copy(), 0.0
             self.waypoints = [self.goal_p]
@@ -102,6 +122,7 @@ class MujocoArm:
                 self.status, self.fault = "aborted", "stopped"
 
     def state(self) -> ArmState:
+        self._need_world()
         with self.world.lock:
             p, q = self.world.tool_pose()
             return ArmState(stamp_s=self.world.stamp(), pose=Pose(position_m=p, orientation=q, frame_id="base"),

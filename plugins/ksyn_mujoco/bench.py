@@ -38,8 +38,13 @@ def bench_mujoco(seconds: float = 5.0, cell_path: str | None = None) -> dict[str
     arm = MujocoArm(clock=clock, cell=cd)
     hand = MujocoHand(clock=clock, cell=cd, watchdog_s=1e9)
     camera = MujocoCamera(clock=clock, cell=cd)
+    for backend in (arm, hand):
+        backend.connect()                      # the manual clock never moves: the world thread idles
     startup_s = time.perf_counter() - t0
     world = hand.world
+    t = time.perf_counter()
+    camera.connect()                           # the first ray cast (again whenever an object moved)
+    cast_s = time.perf_counter() - t
     try:
         dt = world.model.opt.timestep
         n = max(1, int(seconds / dt))
@@ -56,10 +61,6 @@ def bench_mujoco(seconds: float = 5.0, cell_path: str | None = None) -> dict[str
         period = 1.0 / max(cell.backends["sensor"].rate_hz, 1e-3)
         frames = max(1, int(seconds / period))
         per = max(1, n // frames)
-        camera._connected = True
-        t = time.perf_counter()
-        camera._renderer_now()                 # the first cast (again whenever an object moves)
-        cast_s = time.perf_counter() - t
         t = time.perf_counter()
         done = 0
         while done < n:

@@ -38,7 +38,11 @@ class MujocoCamera:
                  rate_hz: float = 15.0, seed: int = 0, width: int = 640, height: int = 480) -> None:
         if isinstance(rate_hz, bool) or not isinstance(rate_hz, int | float) or rate_hz <= 0:
             raise UserInputError(f"sensor mujoco: rate_hz must be a positive number, got {rate_hz!r}")
-        self.world = acquire_world(cell, clock, self)
+        from ksyn_mujoco.world import WorldSettings
+
+        WorldSettings.from_cell(cell)                     # a bad world: an error now, not at connect
+        self._cell = cell
+        self.world = None
         self.clock = clock or WallClock()
         self.width, self.height = int(width), int(height)
         self._rng = np.random.default_rng(int(seed))
@@ -51,9 +55,16 @@ class MujocoCamera:
 
     @property
     def cam2base(self) -> np.ndarray:
-        return np.asarray(self.world.scene["cam2base"], float)
+        from ksyn_mujoco.world import WorldSettings
+        from ksyn_sim.scene import load_scene
+
+        if self.world is not None:
+            return np.asarray(self.world.scene["cam2base"], float)
+        return np.asarray(load_scene(WorldSettings.from_cell(self._cell).scene)["cam2base"], float)
 
     def connect(self) -> None:
+        if self.world is None:
+            self.world = acquire_world(self._cell, self.clock, self)
         self._connected = True
         self._renderer_now()
         self._pacer.reset()
@@ -64,7 +75,8 @@ class MujocoCamera:
             return
         self._connected = False
         self._renderer = None
-        release_world(self.world, self)
+        w, self.world = self.world, None
+        release_world(w, self)
 
     def object_poses(self) -> np.ndarray:
         """(n_objects, 3): x, y, yaw of every object of the world, from the physics."""

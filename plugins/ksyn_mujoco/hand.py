@@ -55,8 +55,12 @@ class MujocoHand:
                             ("squeeze_speed", squeeze_speed)):
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise UserInputError(f"hand mujoco: {name} must be a number > 0, got {value!r}")
-        self.world = acquire_world(cell, clock, self)
-        self.facts = self.world.facts
+        from ksyn_mujoco.handspec import hand_facts
+        from ksyn_mujoco.world import WorldSettings
+
+        self._cell, self._clock = cell, clock
+        self.world = None
+        self.facts = hand_facts(WorldSettings.from_cell(cell).hand)      # a bad world: an error now
         if spec is not None and spec != self.facts.name:
             raise UserInputError(f"hand mujoco: the world's hand is {self.facts.name!r}, not {spec!r}")
         self.joint_names = self.facts.joint_names
@@ -81,31 +85,45 @@ class MujocoHand:
         self._last_feed = time.monotonic()
         self._connected = False
         self._lock = threading.Lock()
-        self.world.controllers.append(self._control)
-        self.world.place_wrist(*self.world.tool_pose())
-        self.world.data.ctrl[self.world.actuator_ids] = self.world.urdf_from_spec(self.reference)
-        self.world.data.qpos[self.world.joint_qpos] = self.world.urdf_from_spec(self.reference)
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
+        """Join the cell's world (built by the first backend that connects) and start it (idempotent)."""
+        if self.world is None:
+            w = self.world = acquire_world(self._cell, self._clock, self)
+            with w.lock:
+                w.controllers.append(self._control)
+                w.data.ctrl[w.actuator_ids] = w.urdf_from_spec(self.reference)
+                w.data.qpos[w.joint_qpos] = w.urdf_from_spec(self.reference)
+                w.mj.mj_forward(w.model, w.data)
         self._last_feed = time.monotonic()
         self._connected = True
         self.world.start()
 
     def disconnect(self) -> None:
-        if not self._connected and self.world is None:
+        """Hold the posture and leave the world (the last backend stops it). Idempotent."""
+        w = self.world
+        if w is None:
             return
-        with self.world.lock:
+        with w.lock:
             self._hold("aborted")
-        if self._control in self.world.controllers:
-            self.world.controllers.remove(self._control)
+            if self._control in w.controllers:
+                w.controllers.remove(self._control)
         self._connected = False
-        release_world(self.world, self)
+        self.world = None
+        release_world(w, self)
+
+    def _need_world(self) -> None:
+        if self.world is None:
+            from ksyn_runtime.errors import DeviceNotConnectedError
+
+            raise DeviceNotConnectedError("hand mujoco: call connect() first")
 
     # ---- HandBackend ------------------------------------------------------------------------------
     def follow(self, goal: HandGoal) -> None:
         from ksyn_mujoco.handspec import check_goal
 
+        self._need_world()
         g = check_goal(goal, self.facts)
         with self.world.lock:
             self._last_feed = time.monotonic()
@@ -133,6 +151,7 @@ class MujocoHand:
     def command(self, cmd: HandCommand) -> None:
         from ksyn_mujoco.handspec import check_command
 
+        self._need_world()
         target = check_command(cmd, self.facts)
         with self.world.lock:
             self._last_feed = time.monotonic()
@@ -153,10 +172,13 @@ class MujocoHand:
             self.commanded = True
 
     def stop(self) -> None:
+        if self.world is None:
+            return
         with self.world.lock:
             self._hold("aborted")
 
     def state(self) -> HandState:
+        self._need_world()
         w = self.world
         with w.lock:
             position = w.hand_position()
