@@ -55,8 +55,9 @@ class MujocoCamera:
 
     @property
     def cam2base(self) -> np.ndarray:
-        from ksyn_mujoco.world import WorldSettings
         from ksyn_sim.scene import load_scene
+
+        from ksyn_mujoco.world import WorldSettings
 
         if self.world is not None:
             return np.asarray(self.world.scene["cam2base"], float)
