@@ -244,3 +244,36 @@ def test_the_recorder_writes_world_objects_as_foxglove_frame_transforms(tmp_path
     assert {v.parent_frame_id for v in first} == {"base"}
     bulb = first[0].translation
     assert (bulb.x, bulb.y) == pytest.approx((0.45, 0.10), abs=1e-3)
+
+
+def test_the_watchdog_holds_a_moving_hand_and_a_new_goal_is_accepted_after(backends):
+    from ksyn_mujoco.hand import MujocoHand
+
+    from ksyn_runtime.messages import HandGoal
+
+    wall = [0.0]
+    hand0, _, world = backends()
+    hand = MujocoHand(clock=ManualClock(), cell={"name": world.cell_name, "world": {}},
+                      watchdog_s=0.2, watchdog_clock=lambda: wall[0])
+    hand.connect()
+    try:
+        world.controllers.remove(hand0._control)            # one hand drives the world's actuators
+        f = hand.facts
+        closed = f.lower_rad + 0.5 * (f.upper_rad - f.lower_rad)
+        plan = np.array([f.open_posture_rad, closed])
+        hand.follow(HandGoal(goal_id="g1", t_s=np.array([0.0, 2.0]), position_rad=plan, joint_names=f.joint_names))
+        world.step(100)
+        assert hand.state().goal_status == "active"
+        wall[0] = 0.3                                        # the commander went silent
+        world.step(5)
+        held = hand.state()
+        assert held.goal_status == "watchdog" and "no goal, command or heartbeat" in held.fault
+        before = held.position_rad.copy()
+        world.step(100)
+        assert np.allclose(hand.state().position_rad, before, atol=0.05)   # holds its posture
+        hand.follow(HandGoal(goal_id="g2", t_s=np.array([0.0, 0.5]), position_rad=plan, joint_names=f.joint_names))
+        world.step(5)
+        again = hand.state()
+        assert (again.goal_id, again.goal_status, again.fault) == ("g2", "active", "")
+    finally:
+        hand.disconnect()

@@ -13,44 +13,51 @@ the goal's `current_limit_a` (default for `stop_on_contact` goals: the spec's gr
 0.288 A = 2.38 N for the INSPIRE) or whose force reaches `force_limit_n` stops: its reference is
 frozen where it is, so the actuator keeps pressing with what it pressed then (kp x the lag).
 
-Goal life cycle (as the kinematic `sim` hand): a goal that arrives while digits press on something
-is applied to them as an increment from their frozen reference (manipulation about a grasp, Δq = E Δe);
-a `stop_on_contact` goal whose plan ends before a closing digit touched keeps closing that digit at
-`squeeze_speed` until it stops or reaches its limit; it ends "contact" once some digit stopped and no
-other closes, "done" when the plan ended and every digit reached or stopped. `grip_force_n` is the
-mean force over the closing digits in contact. Watchdog (wall time): no goal, command or heartbeat
-for `watchdog_s` while a goal is active or a finger moves holds the posture, goal status "watchdog".
+Goal life cycle: the core's `ksyn_runtime.hands.tracker.GoalTracker`, as every hand backend: a
+goal that arrives while digits press on something is applied to them as an increment from their
+frozen reference (manipulation about a grasp, Δq = E Δe); interpolation, goal end, synergy echo and
+the watchdog (no goal, command or heartbeat for `watchdog_s` of `watchdog_clock` while a goal is
+active or a finger moves: hold, goal status "watchdog") are the tracker's. This backend adds the
+physics: a `stop_on_contact` goal whose plan ends before a closing digit touched keeps closing that
+digit at `squeeze_speed` until it stops or reaches its limit (the tracker's `extra`), and the
+reference is rate-limited to the spec's joint speeds. `grip_force_n` is the mean force over the
+closing digits in contact.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from ksyn_mujoco.world import acquire_world, release_world
 from ksyn_runtime.clock import Clock
-from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.errors import DeviceNotConnectedError, UserInputError
+from ksyn_runtime.hands.tracker import GoalTracker
 from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 
 REACHED_TOL_RAD = 0.02
 MOVING_EPS_RAD_S = 0.05
 #: A contact force below this (N) is noise of the contact solver, not a touch.
 TOUCH_N = 0.05
+#: A goal whose digits have not arrived this long after its end is aborted (s of sim time).
+SETTLE_S = 2.0
 
 
 class MujocoHand:
     """Hand backend over the cell's MuJoCo world (module docstring).
 
-    Parameters (cell `hand.params`): `watchdog_s` (0.2 wall s), `safety_force_n` (8 N: any goal or
-    command stops a digit there), `squeeze_speed` (0.2 of full speed).
+    Parameters (cell `hand.params`): `spec` (the hand spec, default the backend's declared inspire),
+    `watchdog_s` (0.2 s of `watchdog_clock`, wall time by default), `safety_force_n` (8 N: any goal
+    or command stops a digit there), `squeeze_speed` (0.2 of full speed).
     """
 
     def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, watchdog_s: float = 0.2,
-                 safety_force_n: float = 8.0, squeeze_speed: float = 0.2, spec: str | None = None) -> None:
+                 safety_force_n: float = 8.0, squeeze_speed: float = 0.2, spec: str | None = None,
+                 watchdog_clock: Callable[[], float] = time.monotonic) -> None:
         for name, value in (("watchdog_s", watchdog_s), ("safety_force_n", safety_force_n),
                             ("squeeze_speed", squeeze_speed)):
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
@@ -59,12 +66,12 @@ class MujocoHand:
         from ksyn_mujoco.world import WorldSettings
 
         self._cell, self._clock = cell, clock
-        self.world = None
+        self.world: Any = None
         self.facts = hand_facts(WorldSettings.from_cell(cell).hand)      # a bad world: an error now
         if spec is not None and spec != self.facts.name:
             raise UserInputError(f"hand mujoco: the world's hand is {self.facts.name!r}, not {spec!r}")
         self.joint_names = self.facts.joint_names
-        self.watchdog_s = float(watchdog_s)
+        self.tracker = GoalTracker(self.facts, watchdog_s=float(watchdog_s), watchdog_clock=watchdog_clock)
         self.safety_force_n = float(safety_force_n)
         self.squeeze_speed = min(float(squeeze_speed), 1.0)
         n = self.facts.n_joints
@@ -74,17 +81,10 @@ class MujocoHand:
         self.force = np.zeros(n)
         self.force_limit = np.full(n, self.safety_force_n)
         self.current_limit = np.full(n, np.inf)
-        self.stop_on_contact = False
+        self.squeezing = np.zeros(n, bool)
         self.speed = 1.0
         self.commanded = False
-        self.goal = None
-        self.goal_id, self.goal_status, self.goal_t0, self.goal_end_t = "", "none", 0.0, 0.0
-        self.goal_offset = np.zeros(n)
-        self.squeezing = np.zeros(n, bool)
         self.fault = ""
-        self._last_feed = time.monotonic()
-        self._connected = False
-        self._lock = threading.Lock()
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -96,8 +96,7 @@ class MujocoHand:
                 w.data.ctrl[w.actuator_ids] = w.urdf_from_spec(self.reference)
                 w.data.qpos[w.joint_qpos] = w.urdf_from_spec(self.reference)
                 w.mj.mj_forward(w.model, w.data)
-        self._last_feed = time.monotonic()
-        self._connected = True
+        self.tracker.feed()
         self.world.start()
 
     def disconnect(self) -> None:
@@ -109,14 +108,11 @@ class MujocoHand:
             self._hold("aborted")
             if self._control in w.controllers:
                 w.controllers.remove(self._control)
-        self._connected = False
         self.world = None
         release_world(w, self)
 
     def _need_world(self) -> None:
         if self.world is None:
-            from ksyn_runtime.errors import DeviceNotConnectedError
-
             raise DeviceNotConnectedError("hand mujoco: call connect() first")
 
     # ---- HandBackend ------------------------------------------------------------------------------
@@ -126,13 +122,9 @@ class MujocoHand:
         self._need_world()
         g = check_goal(goal, self.facts)
         with self.world.lock:
-            self._last_feed = time.monotonic()
             n = self.facts.n_joints
             holding = self.stopped | (self.force > TOUCH_N)
-            self.goal = g
-            self.goal_id, self.goal_status, self.goal_t0 = g.goal_id, "active", self.world.t
-            self.goal_offset = np.where(holding & (g.t_s.size > 1), self.reference - g.position_rad[0], 0.0)
-            self.stop_on_contact = bool(g.stop_on_contact)
+            self.tracker.start(g, self.world.t, self.reference, holding)
             self.force_limit = np.minimum(self.safety_force_n if g.force_limit_n is None else g.force_limit_n,
                                           self.safety_force_n) * np.ones(n)
             if g.current_limit_a is not None:
@@ -145,8 +137,6 @@ class MujocoHand:
             self.squeezing = closing if g.stop_on_contact else np.zeros(n, bool)
             self.stopped[:] = False
             self.speed, self.commanded, self.fault = 1.0, True, ""
-            self.target = self.reference.copy()
-            self.synergy = g.synergy
 
     def command(self, cmd: HandCommand) -> None:
         from ksyn_mujoco.handspec import check_command
@@ -154,9 +144,10 @@ class MujocoHand:
         self._need_world()
         target = check_command(cmd, self.facts)
         with self.world.lock:
-            self._last_feed = time.monotonic()
             if cmd.mode == "heartbeat":
+                self.tracker.feed()
                 return
+            self.tracker.accept()
             if cmd.mode == "open":
                 target = self.facts.open_posture_rad.copy()
             elif cmd.mode == "hold":
@@ -166,7 +157,7 @@ class MujocoHand:
             n = self.facts.n_joints
             self.force_limit = np.full(n, self.safety_force_n)
             self.current_limit = np.full(n, np.inf)
-            self.stop_on_contact = False
+            self.squeezing = np.zeros(n, bool)
             self.stopped[:] = False
             self.speed = min(float(cmd.speed), 1.0)
             self.commanded = True
@@ -198,10 +189,11 @@ class MujocoHand:
                     status.append("reached")
             touching = self.facts.closing_mask & (force > TOUCH_N)
             grip = float(force[touching].mean()) if touching.any() else 0.0
+            t = self.tracker
             return HandState(stamp_s=w.stamp(), position_rad=position, target_rad=self.reference.copy(),
-                             force_n=force, current_a=current, finger_status=status, goal_id=self.goal_id,
-                             goal_status=self.goal_status, grip_force_n=grip, synergy=self._synergy(),
-                             fault=self.fault, joint_names=self.joint_names)
+                             force_n=force, current_a=current, finger_status=status, goal_id=t.goal_id,
+                             goal_status=t.status, grip_force_n=grip, synergy=t.synergy(w.t),
+                             fault=self.fault or t.watchdog_fault, joint_names=self.joint_names)
 
     # ---- the controller (world thread, lock held) ---------------------------------------------------
     def _control(self, model: Any, data: Any, t: float) -> None:
@@ -209,78 +201,44 @@ class MujocoHand:
         position = w.hand_position()
         velocity = w.hand_velocity()
         self.force = w.digit_forces()
-        if self.goal_status == "active":
-            ref = self._goal_reference(t)
-            self.reference = np.where(self.stopped, self.reference, ref)
+        step = self.facts.max_speed_rad_s * self.speed * model.opt.timestep
+        goal = self.tracker.goal if self.tracker.active else None
+        if goal is not None:
+            extra = None
+            tau = self.tracker.tau(t)
+            if goal.stop_on_contact and tau > goal.duration_s:
+                more = self.squeezing & ~self.stopped
+                extra = -np.where(more, self.squeeze_speed * self.facts.max_speed_rad_s * (tau - goal.duration_s), 0.0)
+            aim = self.tracker.reference(t, extra)
         else:
-            step = self.facts.max_speed_rad_s * self.speed * model.opt.timestep
-            ref = self.reference + np.clip(self.target - self.reference, -step, step)
-            self.reference = np.where(self.stopped, self.reference, ref)
+            aim = self.target
+        ref = self.reference + np.clip(aim - self.reference, -step, step)
+        self.reference = np.where(self.stopped, self.reference, ref)
         moving = np.abs(velocity) > MOVING_EPS_RAD_S
         current = self.facts.current_from_force(self.force, moving)
         closing_now = velocity < -MOVING_EPS_RAD_S
         over = ~self.stopped & self.facts.closing_mask & (self.reference < position + REACHED_TOL_RAD) & (
             (current >= self.current_limit) & (closing_now | (self.force > TOUCH_N)) | (self.force >= self.force_limit))
-        if over.any():
-            self.stopped |= over
-        cmd = w.urdf_from_spec(self.reference)
-        data.ctrl[w.actuator_ids] = cmd
-        if self.goal_status == "active":
-            self._update_goal(t, position)
-        if (self.goal_status == "active" or moving.any()) and time.monotonic() - self._last_feed > self.watchdog_s:
-            self._hold("watchdog", f"no goal, command or heartbeat for {self.watchdog_s:g} s: holding")
+        self.stopped |= over
+        data.ctrl[w.actuator_ids] = w.urdf_from_spec(self.reference)
+        if goal is not None:
+            if goal.stop_on_contact:
+                closing = self.squeezing & ~self.stopped & (self.reference > self.facts.lower_rad + REACHED_TOL_RAD)
+            else:
+                closing = np.zeros(self.facts.n_joints, bool)
+            blocked = (self.force > TOUCH_N) & ~moving
+            reached = blocked | (np.abs(aim - position) <= REACHED_TOL_RAD)
+            status = self.tracker.outcome(t, self.stopped, closing, reached, settle_s=SETTLE_S)
+            if status is not None:
+                self._end_goal(status)
+        if self.tracker.watchdog(bool(moving.any())):
+            self._hold("watchdog")
 
-    def _goal_reference(self, t: float) -> np.ndarray:
-        g = self.goal
-        tau = t - self.goal_t0
-        ts, pos = g.t_s, g.position_rad
-        if tau >= ts[-1] or ts.size == 1:
-            ref = pos[-1].copy()
-            if self.stop_on_contact:
-                more = self.squeezing & ~self.stopped
-                ref = ref - np.where(more, self.squeeze_speed * self.facts.max_speed_rad_s * (tau - ts[-1]), 0.0)
-        else:
-            i = min(max(int(ts.searchsorted(tau, side="right")), 1), ts.size - 1)
-            span = ts[i] - ts[i - 1]
-            s = 0.0 if span <= 0 else (tau - ts[i - 1]) / span
-            ref = pos[i - 1] + s * (pos[i] - pos[i - 1])
-        ref = np.clip(ref + self.goal_offset, self.facts.lower_rad, self.facts.upper_rad)
-        step = self.facts.max_speed_rad_s * self.speed * self.world.model.opt.timestep
-        return self.reference + np.clip(ref - self.reference, -step, step)
-
-    def _update_goal(self, t: float, position: np.ndarray) -> None:
-        ended = t - self.goal_t0 >= self.goal.t_s[-1]
-        if self.stop_on_contact:
-            still = self.squeezing & ~self.stopped & (self.reference > self.facts.lower_rad + REACHED_TOL_RAD)
-            if still.any():
-                return
-            if self.stopped.any():
-                self._end_goal("contact")
-            elif ended:
-                self._end_goal("done")
-            return
-        blocked = (self.force > TOUCH_N) & (np.abs(self.world.hand_velocity()) < MOVING_EPS_RAD_S)
-        if ended and (self.stopped | blocked | (np.abs(self.reference - position) <= REACHED_TOL_RAD)).all():
-            self._end_goal("done")
-
-    def _synergy(self) -> np.ndarray | None:
-        g = self.goal
-        if g is None or getattr(self, "synergy", None) is None:
-            return None
-        end = self.world.t if self.goal_status == "active" else self.goal_end_t
-        tau = min(end - self.goal_t0, g.t_s[-1])
-        return np.array([np.interp(tau, g.t_s, col) for col in self.synergy.T])
-
-    def _hold(self, status: str, fault: str = "") -> None:
+    def _hold(self, status: str) -> None:
         self.reference = np.where(self.stopped, self.reference, self.world.hand_position())
         self.target = self.reference.copy()
         self._end_goal(status)
-        if fault:
-            self.fault = fault
 
     def _end_goal(self, status: str) -> None:
-        if self.goal is not None and self.goal_status == "active":
-            self.goal_status = status
-            self.goal_end_t = self.world.t
+        if self.tracker.end(status, self.world.t):
             self.target = self.reference.copy()      # stay where the goal left the hand
-
