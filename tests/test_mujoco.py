@@ -204,6 +204,29 @@ def test_mount_bulb_carries_the_bulb_physically(tmp_path):
     slip = np.linalg.norm(offset - offset[0], axis=1)
     assert slip.max() < 0.01                                   # moves with the palm: < 1 cm slip
     assert np.ptp(tool[carried][:, 1]) > 0.15                  # while the arm carried it to the socket
+    check_grasp_stops(str(log))
+
+
+def check_grasp_stops(log: str) -> None:
+    """The current threshold means the same force as on the kinematic cell: 0.288 A stops at 2.38 N.
+
+    A driven digit blocked by the object still draws the free current (the drive runs while the force
+    builds), so each digit stops within a step of 2.38 N, not at the 2.88 N of a blocked-link reading;
+    `grip_force_n` is the mean over the digits the grasp engaged.
+    """
+    from ksyn_runtime.recording.reader import iter_samples
+
+    facts = hand_facts()
+    grasp_force = float(facts.force_from_current(facts.grasp_current_threshold_a, True)[0])
+    states = [s for _, s in iter_samples(log, "ksyn/mujoco/hand/state")]
+    first: dict[int, float] = {}
+    for s in states:
+        for i, status in enumerate(s.finger_status):
+            if status == "contact" and i not in first and s.force_n[i] > 1.0:   # stopped on the bulb
+                first[i] = float(s.force_n[i])
+    assert len(first) >= 2, first                              # a tripod: thumb and fingers stopped on the bulb
+    for i, force in first.items():
+        assert grasp_force - 0.1 <= force <= grasp_force + 0.4, (facts.joint_names[i], force)
 
 
 @pytest.mark.slow
@@ -277,3 +300,4 @@ def test_the_watchdog_holds_a_moving_hand_and_a_new_goal_is_accepted_after(backe
         assert (again.goal_id, again.goal_status, again.fault) == ("g2", "active", "")
     finally:
         hand.disconnect()
+

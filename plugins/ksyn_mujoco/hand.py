@@ -12,6 +12,10 @@ the stall current). The grasp stop is the real hand's: while closing, a digit wh
 the goal's `current_limit_a` (default for `stop_on_contact` goals: the spec's grasp threshold,
 0.288 A = 2.38 N for the INSPIRE) or whose force reaches `force_limit_n` stops: its reference is
 frozen where it is, so the actuator keeps pressing with what it pressed then (kp x the lag).
+"Moving" in the current model is the drive's motion, as on the real hand and the kinematic cell: a
+digit whose reference still advances draws the free current even when its link is blocked by the
+object (the linear drive keeps running while the force builds), so a closing digit stops at the
+spec's 2.38 N, not at the 2.88 N a blocked-link reading would need.
 
 Goal life cycle: the core's `ksyn_runtime.hands.tracker.GoalTracker`, as every hand backend: a
 goal that arrives while digits press on something is applied to them as an increment from their
@@ -20,8 +24,10 @@ the watchdog (no goal, command or heartbeat for `watchdog_s` of `watchdog_clock`
 active or a finger moves: hold, goal status "watchdog") are the tracker's. This backend adds the
 physics: a `stop_on_contact` goal whose plan ends before a closing digit touched keeps closing that
 digit at `squeeze_speed` until it stops or reaches its limit (the tracker's `extra`), and the
-reference is rate-limited to the spec's joint speeds. `grip_force_n` is the mean force over the
-closing digits in contact.
+reference is rate-limited to the spec's joint speeds. `grip_force_n` is, as on the kinematic cell,
+the mean force over the grasp's engaged digits: the closing digits that touched something during
+the last grasp (a `stop_on_contact` goal); a digit that lost contact counts 0, so the value is
+continuous; 0 with no contact. Engagement lasts until the next grasp or an open command.
 """
 
 from __future__ import annotations
@@ -82,6 +88,8 @@ class MujocoHand:
         self.force_limit = np.full(n, self.safety_force_n)
         self.current_limit = np.full(n, np.inf)
         self.squeezing = np.zeros(n, bool)
+        self.engaged = np.zeros(n, bool)        # digits that touched during the last grasp
+        self.driving = np.zeros(n, bool)        # the drive moves: the reference advanced this step
         self.speed = 1.0
         self.commanded = False
         self.fault = ""
@@ -135,6 +143,8 @@ class MujocoHand:
                 self.current_limit = np.full(n, np.inf)
             closing = self.facts.closing_mask & (g.position_rad[-1] < g.position_rad[0] - REACHED_TOL_RAD)
             self.squeezing = closing if g.stop_on_contact else np.zeros(n, bool)
+            if g.stop_on_contact and not holding.any():
+                self.engaged = np.zeros(n, bool)
             self.stopped[:] = False
             self.speed, self.commanded, self.fault = 1.0, True, ""
 
@@ -150,6 +160,7 @@ class MujocoHand:
             self.tracker.accept()
             if cmd.mode == "open":
                 target = self.facts.open_posture_rad.copy()
+                self.engaged = np.zeros(self.facts.n_joints, bool)
             elif cmd.mode == "hold":
                 target = self.world.hand_position()
             self._end_goal("aborted")
@@ -175,7 +186,8 @@ class MujocoHand:
             position = w.hand_position()
             velocity = w.hand_velocity()
             force = self.force.copy()
-            moving = (np.abs(velocity) > MOVING_EPS_RAD_S) & (np.abs(self.reference - position) > REACHED_TOL_RAD)
+            moving = self.driving | (np.abs(velocity) > MOVING_EPS_RAD_S) & (
+                np.abs(self.reference - position) > REACHED_TOL_RAD)
             current = self.facts.current_from_force(force, moving)
             status = []
             for i in range(self.facts.n_joints):
@@ -187,8 +199,8 @@ class MujocoHand:
                     status.append("moving")
                 else:
                     status.append("reached")
-            touching = self.facts.closing_mask & (force > TOUCH_N)
-            grip = float(force[touching].mean()) if touching.any() else 0.0
+            engaged = self.engaged & self.facts.closing_mask
+            grip = float(force[engaged].mean()) if engaged.any() and (force[engaged] > TOUCH_N).any() else 0.0
             t = self.tracker
             return HandState(stamp_s=w.stamp(), position_rad=position, target_rad=self.reference.copy(),
                              force_n=force, current_a=current, finger_status=status, goal_id=t.goal_id,
@@ -213,13 +225,17 @@ class MujocoHand:
         else:
             aim = self.target
         ref = self.reference + np.clip(aim - self.reference, -step, step)
-        self.reference = np.where(self.stopped, self.reference, ref)
+        ref = np.where(self.stopped, self.reference, ref)
+        self.driving = np.abs(ref - self.reference) > MOVING_EPS_RAD_S * model.opt.timestep
+        self.reference = ref
         moving = np.abs(velocity) > MOVING_EPS_RAD_S
-        current = self.facts.current_from_force(self.force, moving)
+        current = self.facts.current_from_force(self.force, moving | self.driving)
         closing_now = velocity < -MOVING_EPS_RAD_S
         over = ~self.stopped & self.facts.closing_mask & (self.reference < position + REACHED_TOL_RAD) & (
             (current >= self.current_limit) & (closing_now | (self.force > TOUCH_N)) | (self.force >= self.force_limit))
         self.stopped |= over
+        if goal is not None and goal.stop_on_contact:
+            self.engaged |= self.facts.closing_mask & (self.force > TOUCH_N)
         data.ctrl[w.actuator_ids] = w.urdf_from_spec(self.reference)
         if goal is not None:
             if goal.stop_on_contact:
