@@ -62,7 +62,10 @@ def test_world_from_urdf_has_mimic_equalities_actuators_and_objects(backends):
     assert m.nu == 6
     joint_eq = [i for i in range(m.neq) if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT]
     assert len(joint_eq) == 6                                  # the URDF's six mimic joints
-    assert sum(m.eq_type[i] == mujoco.mjtEq.mjEQ_WELD for i in range(m.neq)) == 1
+    welds = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_EQUALITY, i) for i in range(m.neq)
+             if m.eq_type[i] == mujoco.mjtEq.mjEQ_WELD]
+    assert len(welds) == 2 and "socket_catch" in welds         # the wrist's weld and the socket's thread catch
+    assert world.data.eq_active[m.equality("socket_catch").id] == 0   # off until a bulb enters the socket
     assert world.object_labels == ["bulb", "socket", "cube", "coke_can"]
     bulb = m.body("bulb").id
     assert m.body_subtreemass[bulb] == pytest.approx(0.03, rel=1e-6)
@@ -301,3 +304,55 @@ def test_the_watchdog_holds_a_moving_hand_and_a_new_goal_is_accepted_after(backe
     finally:
         hand.disconnect()
 
+
+
+def _bulb_at(world, xyz) -> None:
+    m, d = world.model, world.data
+    adr = m.jnt_qposadr[m.joint("bulb_free").id]
+    d.qpos[adr:adr + 3] = xyz
+    d.qpos[adr + 3:adr + 7] = [1.0, 0.0, 0.0, 0.0]
+    world.mj.mj_forward(m, d)
+
+
+def test_the_socket_thread_catches_the_bulb_it_advances_as_it_turns_and_resists_more_as_it_seats():
+    from ksyn_mujoco.socket import PITCH_M, SEAT_TURN
+    from ksyn_mujoco.world import World, WorldSettings
+
+    world = World(WorldSettings.from_cell(cell_dict()))
+    socket = world.socket
+    top = world.data.xpos[world.model.body("socket_thread").id].copy()
+    _bulb_at(world, top + [0.005, 0.005, 0.001])                # pushed into the bore's mouth, 7 mm off axis
+    world.step(200)
+    assert socket.state(world.data).engaged
+    base = world.object_pose("bulb")[0]
+    assert np.hypot(*(base[:2] - top[:2])) < 0.001             # the thread centres the base on its axis
+    b = world.body_of["bulb"]
+    world.data.xfrc_applied[b, 5] = -0.008                     # a small clockwise twist: part of the way
+    world.step(1000)
+    part = socket.state(world.data)
+    assert 0.3 < part.turn_rad < 2 * np.pi * SEAT_TURN - 0.2 and not part.seated
+    down = top[2] - world.object_pose("bulb")[0][2]
+    assert down == pytest.approx(PITCH_M * part.turn_rad / (2 * np.pi), abs=3e-4)   # it advances as it turns
+    world.data.xfrc_applied[b, 5] = -0.016                     # twice the torque: further, the spring resists more
+    world.step(1000)
+    more = socket.state(world.data)
+    assert more.turn_rad > part.turn_rad + 0.3
+    world.data.xfrc_applied[b, 5] = -0.05                      # a hard twist seats it and it turns no further
+    world.step(1000)
+    seated = socket.state(world.data)
+    world.step(1000)
+    assert seated.seated and seated.turn_rad >= np.pi / 2      # >= 90 degrees in the socket
+    assert socket.state(world.data).turn_rad == pytest.approx(seated.turn_rad, abs=0.02)
+
+
+def test_a_bulb_off_the_socket_axis_is_not_caught():
+    from ksyn_mujoco.world import World, WorldSettings
+
+    world = World(WorldSettings.from_cell(cell_dict()))
+    top = world.data.xpos[world.model.body("socket_thread").id].copy()
+    _bulb_at(world, top + [0.0, 0.0, 0.02])                    # above the mouth, not in it
+    world.step(20)
+    assert not world.socket.state(world.data).engaged
+    _bulb_at(world, top + [0.0, 0.035, 0.012])                  # beside the socket (the carry's 3.5 cm miss)
+    world.step(50)
+    assert not world.socket.state(world.data).engaged

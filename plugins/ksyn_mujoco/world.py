@@ -17,6 +17,8 @@ Built with `mujoco.MjSpec`:
 - the table (a box whose top is the scene's table height) and the scene's objects as free bodies,
   one geom per render primitive of the catalogue (cones become cylinders), with the catalogue's mass
   (split over the primitives by volume), friction, and the cell's `world.objects.<label>` overrides.
+  The `socket` is a mechanism, not a free body: a fixed collar whose thread catches a bulb pushed
+  into it and screws it in as it turns (`ksyn_mujoco.socket`).
 
 The world steps in its own thread to the cell clock's time (a `SimClock` with rate > 1 runs it
 faster than real time as far as the machine allows; it never skips time: it lags). Before every step
@@ -229,6 +231,7 @@ class World:
         wb.add_geom(name="table", type=mj.mjtGeom.mjGEOM_BOX, size=[sx / 2, sy / 2, 0.02],
                     pos=[cx, cy, h - 0.02], friction=[s.friction, 0.005, 0.0001], contype=1, conaffinity=3)
         self.object_labels: list[str] = []
+        self.socket: Any = None
         for obj in self.scene["objects"]:
             self._add_object(spec, obj, h)
         # wrist: mocap target + free body welded to it, carrying the hand
@@ -272,6 +275,14 @@ class World:
         mass = float(over.get("mass_kg", model.mass_kg))
         friction = float(over.get("friction", self.settings.friction))
         parts = object_parts(label)
+        if label == "socket":                       # a mechanism, not a free body (ksyn_mujoco.socket)
+            from ksyn_mujoco.socket import Socket
+
+            radius, _, height = parts[0].size
+            self.socket = Socket(label)
+            self.socket.add(spec, mj, (obj["x"], obj["y"], table_z), radius, height, friction)
+            self.object_labels.append(label)
+            return
         volumes = np.array([_part_volume(p) for p in parts])
         yaw = float(obj.get("yaw_rad", 0.0))
         body = spec.worldbody.add_body(name=label, pos=[obj["x"], obj["y"], table_z + 0.0005],
@@ -323,6 +334,11 @@ class World:
             self.digit_of_body[self.digit_of_body == rot] = bend
         self.hand_body = np.array([mj.mj_id2name(m, mj.mjtObj.mjOBJ_BODY, b).startswith("hand/")
                                    for b in range(m.nbody)])
+        if self.socket is not None:
+            if "bulb" in self.body_of:
+                self.socket.bind(m, mj)
+            else:
+                self.socket = None                   # nothing to screw in: a plain fixed socket
         self.start_pos = {label: self.data.xpos[i].copy() for label, i in self.body_of.items()}
 
     # ---- joint units: the spec's radians (upper = open) <-> the URDF's joint angles (0 = open) ------
@@ -394,6 +410,8 @@ class World:
                 t = self.t
                 for ctl in self.controllers:
                     ctl(self.model, self.data, t)
+                if self.socket is not None:
+                    self.socket.update(self.model, self.data)
                 self.mj.mj_step(self.model, self.data)
                 self.steps += 1
                 if self.t >= self._next_log:

@@ -2,7 +2,8 @@
 
 One sample per `world.log_hz` of sim time (20 Hz by default) while the process has a zenoh session
 (the cell's): `{"stamp_s", "transforms": [foxglove.FrameTransform-shaped dicts, parent "base",
-child the object label], "finger_force_n": {joint: N}, "tool_m": [x, y, z]}`. The recorder stores
+child the object label], "finger_force_n": {joint: N}, "tool_m": [x, y, z]}`, plus, in a world with a
+socket mechanism, `"socket": {"engaged", "turn_rad", "advance_m", "seated"}` (`ksyn_mujoco.socket`). The recorder stores
 it like every `ksyn/<cell>/**` sample. This is the only place the plugin logs the world.
 """
 
@@ -31,9 +32,14 @@ def snapshot(world: Any) -> dict[str, Any]:
     transforms = [frame_transform(label, *world.object_pose(label), stamp) for label in world.object_labels]
     forces = world.digit_forces()
     tool, _ = world.tool_pose()
-    return {"stamp_s": stamp, "transforms": transforms,
-            "finger_force_n": {n: float(f) for n, f in zip(world.facts.joint_names, forces, strict=True)},
-            "tool_m": [float(v) for v in tool]}
+    out = {"stamp_s": stamp, "transforms": transforms,
+           "finger_force_n": {n: float(f) for n, f in zip(world.facts.joint_names, forces, strict=True)},
+           "tool_m": [float(v) for v in tool]}
+    if getattr(world, "socket", None) is not None:
+        st = world.socket.state(world.data)
+        out["socket"] = {"engaged": st.engaged, "turn_rad": st.turn_rad, "advance_m": st.advance_m,
+                         "seated": st.seated}
+    return out
 
 
 class WorldLog:
