@@ -171,7 +171,7 @@ class MujocoHand:
             self.squeezing = np.zeros(n, bool)
             self.stopped[:] = False
             self.speed = min(float(cmd.speed), 1.0)
-            self.commanded = True
+            self.commanded, self.fault = True, ""
 
     def stop(self) -> None:
         if self.world is None:
@@ -245,10 +245,18 @@ class MujocoHand:
             blocked = (self.force > TOUCH_N) & ~moving
             reached = blocked | (np.abs(aim - position) <= REACHED_TOL_RAD)
             status = self.tracker.outcome(t, self.stopped, closing, reached, settle_s=SETTLE_S)
+            if status == "aborted":
+                self.fault = self._not_arrived(~(self.stopped | reached))
             if status is not None:
                 self._end_goal(status)
         if self.tracker.watchdog(bool(moving.any())):
             self._hold("watchdog")
+
+    def _not_arrived(self, late: np.ndarray) -> str:
+        """Why a goal was aborted at its settle time: the digits that neither arrived nor stopped, and their force."""
+        names = ", ".join(f"{self.joint_names[i]} ({self.force[i]:.2f} N)" for i in np.flatnonzero(late))
+        return (f"digits {names or 'none'} neither reached the plan's end nor stopped on contact "
+                f"{SETTLE_S:g} s after it ended (blocked below the stop current, or held back)")
 
     def _hold(self, status: str) -> None:
         self.reference = np.where(self.stopped, self.reference, self.world.hand_position())
