@@ -207,3 +207,5 @@ def test_the_foxglove_live_view_streams_the_logs_channels(tmp_path):
     assert set(wanted) <= set(advertised) and all(channels[t] == s for t, s in advertised.items())
     assert got["counts"].get("/ksyn/sim/hand/state", 0) > 10 and got["counts"].get("/ksyn/sim/tree", 0) > 10
     assert got["counts"].get("/sim/camera/calibration", 0) >= 1, err   # written once, before this client came
+    counts = {c["topic"]: c["count"] for c in summarize(log)["channels"]}
+    assert counts["/sim/camera/calibration"] == 1 and counts["/robot_description"] == 1   # re-sent live only

@@ -562,3 +562,79 @@ def test_recorder_close_without_a_session_writes_a_complete_file(tmp_path):
     rec.close({"status": "SUCCESS"})
     assert [v["tick"] for _, v in iter_samples(tmp_path / "r.mcap", "ksyn/t/tree")] == list(range(5))
     assert summarize(tmp_path / "r.mcap")["outcome"] == "SUCCESS"
+
+
+def _organised_cloud(h: int = 24, w: int = 32) -> Cloud:
+    K = np.array([[30.0, 0, 15.5], [0, 30.0, 12.0], [0, 0, 1]])
+    z = np.full((h, w), 0.6, np.float32)
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
+    return Cloud(points=pts.astype(np.float32), colors=np.full((h * w, 3), 90, np.uint8), width=w, height=h)
+
+
+def _foxglove_client(port: int, topics: set[str], wanted: dict[str, bytes], timeout_s: float = 20.0) -> dict:
+    """A Foxglove WebSocket client (protocol foxglove.sdk.v1): subscribe to `topics`, collect payloads."""
+    import struct
+
+    from websockets.sync.client import connect
+
+    got: dict[str, list[bytes]] = {t: [] for t in topics}
+    deadline = time.monotonic() + timeout_s
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+        subs: dict[int, str] = {}
+        advertised: dict[str, int] = {}
+        while time.monotonic() < deadline and not all(wanted[t] in got[t] for t in wanted):
+            try:
+                frame = ws.recv(timeout=max(0.05, deadline - time.monotonic()))
+            except TimeoutError:
+                break
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op.get("op") == "advertise":
+                    for ch in op["channels"]:
+                        assert ch["topic"] not in advertised, f"two channels advertised on {ch['topic']}"
+                        advertised[ch["topic"]] = ch["id"]
+                    new = [{"id": len(subs) + k + 1, "channelId": advertised[t]}
+                           for k, t in enumerate(sorted(topics & set(advertised) - set(subs.values())))]
+                    for s in new:
+                        subs[s["id"]] = next(t for t, i in advertised.items() if i == s["channelId"])
+                    if new:
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            elif frame[0] == 1:                                   # message data: op, subscription, time, payload
+                (sub,) = struct.unpack_from("<I", frame, 1)
+                got[subs[sub]].append(bytes(frame[13:]))
+    return {"advertised": advertised, "got": got}
+
+
+def test_a_late_live_subscriber_gets_the_once_only_messages_and_the_file_keeps_each_once(tmp_path):
+    """`--live`: clients that subscribe after the static /tf and the calibration went out still get them
+    (from the topic's live twin), and the MCAP file stores each of them exactly once."""
+    pytest.importorskip("websockets", reason="the Foxglove client of this test needs websockets (the [test] extra)")
+    from ksyn_runtime.monitor.live import attach_live
+
+    path = tmp_path / "live.mcap"
+    rec = Recorder(path, parse_cell(bus_fakes.fake_cell_yaml() + TRANSFORMS)).start()
+    try:
+        rec.record("ksyn/t/sensor/cloud", codec.encode(_organised_cloud()), t_ns=5)
+        assert rec.flush()
+        server = attach_live(rec, 0)
+        static = {ch.topic(): bytes(msg.encode()) for ch, msg, _ in rec.latched}
+        assert set(static) == {"/tf", "/t/camera/calibration"}
+        for _client in range(2):                   # two late clients: the file must not grow per subscription
+            seen = _foxglove_client(server.port, set(static) | {"/ksyn/t/tree"}, static)
+            assert {"/tf", "/t/camera/calibration", "/ksyn/t/sensor/cloud"} <= set(seen["advertised"])
+            for topic, data in static.items():
+                assert data in seen["got"][topic], topic
+        arm = ArmState(stamp_s=1.0, pose=Pose(position_m=np.array([0.1, 0.2, 0.3])))
+        rec.record("ksyn/t/arm/state", codec.encode(arm), t_ns=50)
+        assert rec.flush()
+    finally:
+        rec.close()
+    stored: dict[str, list[bytes]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            assert channel.metadata.get("ksyn.live") is None
+            stored.setdefault(channel.topic, []).append(bytes(message.data))
+    assert stored["/tf"].count(static["/tf"]) == 1 and len(stored["/tf"]) == 2    # the static set and one arm pose
+    assert stored["/t/camera/calibration"] == [static["/t/camera/calibration"]]
+    assert all(len(set(v)) == len(v) for v in stored.values())

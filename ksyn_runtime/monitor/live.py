@@ -4,8 +4,9 @@ The recorder (`ksyn_runtime.recording`) creates every channel in one `LogChannel
 `attach_live(recorder, port)` starts Foxglove's server on that context, so the Foxglove app
 connected to `ws://127.0.0.1:<port>` sees exactly the log's channels. A client that subscribes
 after the once-only messages went out (static transforms, robot description, camera calibration)
-gets them again. `start_relay(session, cell, port)` does the same for `ksyn monitor --connect`:
-a recorder of the bus with no file, only the live server.
+gets them again, on the topic's live twin that only the servers take (`LogChannels`), so the file
+still stores each once. `start_relay(session, cell, port)` does the same for `ksyn monitor
+--connect`: a recorder of the bus with no file, only the live server.
 """
 
 from __future__ import annotations
@@ -17,12 +18,17 @@ from ksyn_runtime.errors import UserInputError
 
 LIVE_HOST = "127.0.0.1"
 #: Delays after which once-only messages are re-sent to a new subscriber (its subscription must be in
-#: place first; the second send covers a subscription the server completes late). Harmless twice.
+#: place first; the second send covers a subscription the server completes late). Harmless twice:
+#: they go to the live servers only, never to the file.
 RELATCH_DELAYS_S = (0.2, 1.0)
 
 
 class _Relatch:
-    """A `foxglove.websocket.ServerListener` that re-sends a channel's once-only messages on subscribe."""
+    """A `foxglove.websocket.ServerListener` that re-sends a channel's once-only messages on subscribe.
+
+    The SDK (0.30) names no sink for a client, so the messages go to every live client of the
+    channel (all of them servers only; the file is left alone, see `Recorder.relog_latched`).
+    """
 
     def __init__(self, recorder: Any) -> None:
         self.recorder = recorder

@@ -121,7 +121,8 @@ class Recorder:
     `channels` (a `LogChannels`) may be given to share the SDK context with a live WebSocket
     server: `rec = Recorder(path, cell); rec.channels.start_live(8765)` streams what is logged.
     Messages written once (static transforms, robot description, camera calibration) are kept in
-    `latched`; `send_latched(sink_id)` re-sends them to one sink, e.g. a client that subscribes late.
+    `latched`; `relog_latched(topic)` re-sends them to the live servers (not the file), for a
+    client that subscribes late.
     """
 
     def __init__(self, path: str | Path | None, cell: Any, attachments: dict[str, bytes] | None = None,
@@ -248,33 +249,24 @@ class Recorder:
                 log.warning("%s", line)
 
     def _log(self, ch: Any, msg: Any, t_ns: int, latch: bool = False) -> None:
-        ch.log(msg, log_time=t_ns)
+        self.channels.log(ch, msg, t_ns)
         if latch:
             with self._lock:
                 self.latched = [x for x in self.latched if x[0] is not ch or ch.topic() == "/tf"] + [(ch, msg, t_ns)]
         topic = ch.topic()
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def send_latched(self, sink_id: int) -> None:
-        """Re-send the once-only messages (static /tf, /robot_description, calibration) to one sink."""
-        with self._lock:
-            latched = list(self.latched)
-        for ch, msg, t_ns in latched:
-            ch.log(msg, log_time=t_ns, sink_id=sink_id)
-
     def relog_latched(self, topic: str) -> int:
-        """Log the once-only messages of `topic` again, to every sink (a late live subscriber needs them).
+        """Send the once-only messages of `topic` again to the live servers (a late subscriber needs them).
 
-        The SDK's server does not name its sink, so the file (if any) gets them again too: a few
-        small messages per late subscription. Returns how many were sent.
+        They go to the topic's live twin only (see `LogChannels`): the file keeps each message once.
+        Returns how many were sent.
         """
         with self._lock:
-            latched = [(ch, msg, t_ns) for ch, msg, t_ns in self.latched if ch.topic() == topic]
             if self._closed:
                 return 0
-        for ch, msg, _ in latched:
-            ch.log(msg, log_time=time.time_ns())
-        return len(latched)
+            msgs = [msg for ch, msg, _ in self.latched if ch.topic() == topic]
+        return self.channels.relog_live(topic, msgs, time.time_ns())
 
     def _bus_meta(self, key_expr: str, value: Any = None) -> dict[str, str]:
         enc = self._encodings.get(key_expr) or codec.encoding_name(value)
@@ -338,7 +330,7 @@ class Recorder:
             meta = {"ksyn.key": key_expr, "ksyn.field": "points"}
             if self._K is None or not np.allclose(K, self._K, rtol=1e-6, atol=1e-6):
                 self._K = K
-                cal = self.channels.typed(f"/{c}/camera/calibration", "CameraCalibration", meta)
+                cal = self.channels.typed(f"/{c}/camera/calibration", "CameraCalibration", meta, latched=True)
                 self._log(cal, views.camera_calibration(K, cloud.width, cloud.height, frame, t_ns), t_ns, latch=True)
             self._log(self.channels.typed(f"/{c}/camera/depth", "RawImage", meta), views.depth_image(cloud, t_ns), t_ns)
             arrays = {"points": {"topic": f"/{c}/camera/depth", "kind": "depth16", "K": K.ravel().tolist()}}
@@ -366,8 +358,8 @@ class Recorder:
     def _tf(self, transforms: list[Any], t_ns: int, latch: bool = False) -> None:
         from foxglove.messages import FrameTransforms
 
-        self._log(self.channels.typed("/tf", "FrameTransforms", VIEW), FrameTransforms(transforms=transforms), t_ns,
-                  latch)
+        self._log(self.channels.typed("/tf", "FrameTransforms", VIEW, latched=True), FrameTransforms(transforms=transforms),
+                  t_ns, latch)
 
     def _write_static(self, t_ns: int, hand: HandDrawing | None) -> None:
         tfs = []
@@ -388,7 +380,7 @@ class Recorder:
                 self._hand = hand
                 schema = {"title": "std_msgs/String", "type": "object", "properties": {"data": {"type": "string"}},
                           "description": "The hand's URDF (Foxglove URDF layer: topic /robot_description)"}
-                ch = self.channels.json("/robot_description", schema, VIEW)
+                ch = self.channels.json("/robot_description", schema, VIEW, latched=True)
                 self._log(ch, json.dumps({"data": _absolute_meshes(text, path.parent)}).encode(), t_ns, latch=True)
                 tfs.append(views.frame_transform(TOOL_FRAME, HAND_PREFIX + self._robot.root, np.eye(4), t_ns))
                 for parent, child, T in self._robot.local_transforms({}):
