@@ -89,10 +89,19 @@ def pose_matrix(position: Any, orientation_wxyz: Any) -> np.ndarray:
 
 
 # -- clouds ----------------------------------------------------------------------------------------
+def finite_rows(pts: np.ndarray) -> np.ndarray:
+    """Mask of the (n, 3) points whose three coordinates are finite.
+
+    Column by column: `np.isfinite(pts).all(axis=1)` reduces over a length-3 axis and is about ten
+    times slower on a 640x480 cloud, a large part of the recorder's time per frame.
+    """
+    return np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])
+
+
 def voxel_indices(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(index of the first finite point of each occupied voxel, integer voxel coordinates)."""
     pts = np.asarray(points, np.float32).reshape(-1, 3)
-    finite = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    finite = np.flatnonzero(finite_rows(pts))
     if len(finite) == 0:
         return finite, np.zeros((0, 3), np.int64)
     cells = np.floor(pts[finite] / np.float32(voxel_m)).astype(np.int64)
@@ -171,7 +180,7 @@ def fit_intrinsics(cloud: Cloud) -> np.ndarray | None:
     pts = np.asarray(cloud.points, np.float32).reshape(-1, 3)
     if w <= 0 or h <= 0 or w * h != len(pts):
         return None
-    valid = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)
+    valid = finite_rows(pts) & (pts[:, 2] > 0)
     if valid.sum() < 16:
         return None
     i = np.flatnonzero(valid)[::7]      # a least-squares line through 1/7 of the pixels is as good
