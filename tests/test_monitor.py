@@ -62,6 +62,16 @@ def test_state_follows_the_tree_and_logs_each_leaf_transition_once():
     assert state.current()[0] == version + 1
 
 
+def test_the_runners_leaf_event_lines_are_not_shown_twice():
+    """Leaf events come from the snapshots; the runner's copies on the log (node `tree`) are skipped."""
+    state = MonitorState()
+    state.on_value("tree", snap(1, RUN[0]), 1.0)
+    state.on_value("log", {"stamp_s": 1.0, "level": "info", "node": "tree", "message": "> open [open_hand]"}, 1.0)
+    state.on_value("log", {"stamp_s": 1.1, "level": "warning", "node": "sim/hand", "message": "slow"}, 1.1)
+    assert [(e["node"], e["message"]) for e in state.events] == [("tree", "> open [open_hand]"),
+                                                                  ("sim/hand", "slow")]
+
+
 def test_running_skill_is_the_deepest_running_leaf():
     s = clean_snapshot(snap(2, RUN[1], "looking"))
     assert running_skill(s) == {"name": "find", "kind": "detect", "feedback": "looking"}

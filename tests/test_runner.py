@@ -108,6 +108,28 @@ def test_progress_lines_on_the_stream():
     assert lines[-1].endswith("+ screw bulb in: rotation done, grip force 2.38 -> 3.57 N")
 
 
+def test_leaf_events_and_the_outcome_go_to_the_cells_log_for_foxglove():
+    """The run log's `foxglove.Log` channel holds each leaf start/end (node `tree`) and the outcome (`runner`)."""
+
+    class LoggingCell(FakeCell):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.lines: list[tuple[str, str, str]] = []
+
+        def log(self, level, message, node="runner"):
+            self.lines.append((level, node, message))
+
+    stream = io.StringIO()
+    spec = load_task(MOUNT_BULB, skills=SKILLS)
+    cell = LoggingCell(scene=("bulb",))
+    result = run_tree(build_tree(spec, SKILLS), cell, task=spec.name, progress=stream)
+    events = [m for _, node, m in cell.lines if node == "tree"]
+    assert events == [line.split("] ", 1)[1] for line in stream.getvalue().splitlines()]
+    assert events[:2] == ["> open_hand [open_hand]", "+ open_hand: hand open"] and len(events) == 13   # find bulb ends on its first tick
+    assert cell.lines[-1] == ("info", "runner", f"mount_bulb SUCCESS in {result.duration_s:.2f} s "
+                                                f"({result.ticks} ticks): done")
+
+
 def test_max_duration_fails_the_run():
     result, _ = run_on_fake(MOUNT_BULB, max_duration_s=0.5)
     assert result.status == "FAILURE" and result.failed_node == "approach bulb"

@@ -19,6 +19,7 @@ from typing import Any
 from ksyn_runtime.monitor.state import (
     PLOT_HZ,
     PLOT_WINDOW_S,
+    TREE_EVENTS_NODE,
     _field,
     _text,
     clean_snapshot,
@@ -110,7 +111,7 @@ class Timeline:
                 if not tl.hand_t or t - tl.hand_t[-1] >= 1.0 / PLOT_HZ:
                     tl.hand_t.append(t)
                     tl.hands.append(hand_summary(t, value))
-            elif tail == "log":
+            elif tail == "log" and _field(value, "node", "") != TREE_EVENTS_NODE:   # leaf events: from snapshots
                 tl._event(t, _text(_field(value, "level", "info")), _text(_field(value, "node", "")),
                           _text(_field(value, "message", value)))
         if prev is not None and tl.snaps and tl.snaps[-1] is not prev:      # the final state is always kept

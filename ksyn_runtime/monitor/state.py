@@ -23,6 +23,9 @@ MAX_EVENTS = 200
 #: Longest text of one feedback or log message sent to the page.
 MAX_TEXT = 300
 STATUSES = ("INVALID", "RUNNING", "SUCCESS", "FAILURE")
+#: Node name of the runner's leaf events on `ksyn/<cell>/log` (for Foxglove's Log panel); the page
+#: derives the same events from the snapshots (also when it attaches mid-run), so it skips these.
+TREE_EVENTS_NODE = "tree"
 
 
 def _text(value: Any) -> str:
@@ -166,6 +169,8 @@ class MonitorState:
             elif tail == "hand/state":
                 self._hand(t, value)
             elif tail == "log":
+                if _field(value, "node", "") == TREE_EVENTS_NODE:     # the runner's leaf events: derived above
+                    return
                 self._event(t, _text(_field(value, "level", "info")), _text(_field(value, "node", "")),
                             _text(_field(value, "message", value)))
             else:

@@ -21,6 +21,7 @@ import math
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -167,14 +168,19 @@ class Snapshots:
 class Progress:
     """Live progress: a line when a leaf (skill) starts, succeeds or fails.
 
+    `publish(level, message, node=...)` (the cell's `log`, on `ksyn/<cell>/log`) also gets each of
+    these events, with node `tree`, so the run log's `foxglove.Log` channel holds them.
+
     On a terminal it also keeps one live status line (the running skill's feedback), redrawn at most
     ``LIVE_PERIOD_S`` of wall time apart; a log file gets the event lines only.
     """
 
     LIVE_PERIOD_S = 0.2
 
-    def __init__(self, tree: BuiltTree, stream: TextIO | None) -> None:
+    def __init__(self, tree: BuiltTree, stream: TextIO | None,
+                 publish: Callable[..., None] | None = None) -> None:
         self.stream = stream
+        self.publish = publish
         self.tree = tree
         self.leaves = [b for b in preorder(tree.root) if not b.children]
         self.last = {b.id: Status.INVALID for b in self.leaves}
@@ -184,19 +190,19 @@ class Progress:
         self.live_at = 0.0
 
     def update(self, t_s: float) -> None:
-        if self.stream is None:
+        if self.stream is None and self.publish is None:
             return
         for b in self.leaves:
             if b.status is self.last[b.id]:
                 continue
             self.last[b.id] = b.status
             if b.status is Status.RUNNING:
-                self.line(t_s, ">", f"{b.name} [{_kind_of(self.tree, b)}]")
+                self.event(t_s, ">", f"{b.name} [{_kind_of(self.tree, b)}]")
             elif b.status is Status.SUCCESS:
-                self.line(t_s, "+", f"{b.name}: {b.feedback_message}")
+                self.event(t_s, "+", f"{b.name}: {b.feedback_message}")
             elif b.status is Status.FAILURE:
-                self.line(t_s, "x", f"{b.name}: {b.feedback_message}")
-        if self.live and self.tree.root.status is Status.RUNNING and \
+                self.event(t_s, "x", f"{b.name}: {b.feedback_message}")
+        if self.stream is not None and self.live and self.tree.root.status is Status.RUNNING and \
                 time.monotonic() - self.live_at >= self.LIVE_PERIOD_S:
             tip = self.tree.root.tip()
             text = f"[{t_s:8.2f} s]   {tip.name}: {tip.feedback_message}" if tip is not None else ""
@@ -205,6 +211,16 @@ class Progress:
                 self.live_shown = text
                 self.stream.write("\r\033[K" + text[:120])
                 self.stream.flush()
+
+    def event(self, t_s: float, mark: str, text: str) -> None:
+        """One leaf event: a progress line and a log line on the bus."""
+        if self.publish is not None:
+            try:
+                self.publish("error" if mark == "x" else "info", f"{mark} {text}", node="tree")
+            except Exception:  # the session is closing; the progress line still shows it
+                pass
+        if self.stream is not None:
+            self.line(t_s, mark, text)
 
     def line(self, t_s: float, mark: str, text: str) -> None:
         clear = "\r\033[K" if self.live and self.live_shown else ""
@@ -254,7 +270,8 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
     clock = cell.clock
     tree.setup(cell, clock)
     snaps = Snapshots(tree, task)
-    live = Progress(tree, progress)
+    publish = getattr(cell, "log", None)
+    live = Progress(tree, progress, publish if callable(publish) else None)
     t0 = clock.now()
     ticks = 0
     root = tree.root
@@ -300,6 +317,10 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
     live.close()
     duration = clock.now() - t0
     cell.set_outcome(status, reason, node_name or "")
+    if live.publish is not None:
+        with contextlib.suppress(Exception):
+            live.publish("info" if status == "SUCCESS" else "error",
+                         f"{task} {status} in {duration:.2f} s ({ticks} ticks): {reason}", node="runner")
     return RunResult(status, task, log, round(duration, 4), ticks, node_name, reason)
 
 
