@@ -48,7 +48,15 @@ class Reporter:
         """`done` of `total` units of `what` are finished."""
         total = max(int(total), 1)
         done = min(max(int(done), 0), total)
+        key = (what, total)
+        step = PLAIN_STEPS * done // total
+        last = self._step.get(key, -1)
+        if step < last:                     # the same work started again
+            last = -1
+        if done == total and last == PLAIN_STEPS:
+            return                          # its end is shown already (a caller may report it twice)
         if self.tty:
+            self._step[key] = step
             now = time.monotonic()
             if done < total and self._bar == (what, total) and now - self._drawn_at < REDRAW_S:
                 return
@@ -62,13 +70,11 @@ class Reporter:
                 self._bar = None
             self.stream.flush()
             return
-        step = PLAIN_STEPS * done // total
-        key = (what, total)
-        if done == total or step > self._step.get(key, 0):
+        if step > max(last, 0):
             self._step[key] = step
             self.write(f"{self.prefix}{what} {done}/{total} ({100 * done // total} %)")
-            if done == total:
-                self._step.pop(key, None)
+        elif last < 0:
+            self._step[key] = step
 
     def _end_bar(self) -> None:
         if self._bar is not None and self.stream is not None:

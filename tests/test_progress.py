@@ -22,6 +22,21 @@ def test_plain_stream_gets_a_line_per_tenth_and_the_end():
     assert len(lines) == 10 and "\r" not in out.getvalue()
 
 
+def test_the_end_reported_again_is_not_printed_again_but_a_new_round_is():
+    out = io.StringIO()
+    progress = reporter(out, prefix="")
+    for i in (1, 2, 2, 2, 2, 2):
+        report_count(progress, i, 2, "replayed")
+    for i in (1, 2):                                    # the same work again
+        report_count(progress, i, 2, "replayed")
+    assert out.getvalue().splitlines() == ["replayed 1/2 (50 %)", "replayed 2/2 (100 %)"] * 2
+    tty = Tty()
+    bar = reporter(tty, prefix="")
+    for i in (5, 5, 5):
+        report_count(bar, i, 5, "rendered")
+    assert tty.getvalue().count("\n") == 1
+
+
 def test_a_terminal_gets_one_redrawn_bar_ending_in_a_newline(monkeypatch):
     out = Tty()
     progress = reporter(out, prefix="")

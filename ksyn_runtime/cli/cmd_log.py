@@ -255,6 +255,8 @@ def _log_span_s(path: Path) -> float | None:
         return None
 
 
+REPLAY_WHAT = "replayed (s of the log)"
+
 def replay(path: Path, session: Any, rate: float = 1.0, match: Any = None,
            sleep: Any = time.sleep, clock: Any = time.monotonic, progress: Any = None) -> dict[str, int]:
     """Publish the log's bus samples on `session` with the recorded spacing / `rate`; counts per key.
@@ -272,6 +274,7 @@ def replay(path: Path, session: Any, rate: float = 1.0, match: Any = None,
     t0_log = t0_wall = None
     span = _log_span_s(path) if progress is not None else None
     total = max(1, int(span)) if span else 0
+    shown_s = 0
     try:
         for s in iter_bus(path, match=match):
             if t0_log is None:
@@ -284,10 +287,12 @@ def replay(path: Path, session: Any, rate: float = 1.0, match: Any = None,
                 pub = pubs[s.key] = session.declare_publisher(s.key)
             wire.put_bytes(pub, codec.encode(s.value), encodings.get(s.key) or codec.encoding_name(s.value))
             counts[s.key] = counts.get(s.key, 0) + 1
-            if total:
-                report_count(progress, min(total, int((s.log_time_ns - t0_log) / 1e9)), total, "replayed s of the log")
+            done_s = min(total - 1, int((s.log_time_ns - t0_log) / 1e9))   # whole seconds; 100 % at the end
+            if total and done_s > shown_s:
+                shown_s = done_s
+                report_count(progress, done_s, total, REPLAY_WHAT)
         if total:
-            report_count(progress, total, total, "replayed s of the log")
+            report_count(progress, total, total, REPLAY_WHAT)
     finally:
         for pub in pubs.values():
             pub.undeclare()
