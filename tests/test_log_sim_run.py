@@ -52,6 +52,10 @@ def test_sim_run_log_decodes_everywhere_and_draws_the_hand(sim_log):
     assert {"/sim/cloud", "/sim/camera/depth", "/sim/camera/color", "/sim/detections", "/ksyn/sim/hand/state",
             "/ksyn/sim/tree", "/ksyn/sim/synergy/trajectory"} <= topics
     assert decoded["/sim/cloud"] == decoded["/sim/camera/depth"]          # the view at the sensor rate
+    from ksyn_runtime.recording.layout import layout_for, topics_of
+
+    assert topics_of(layout_for("sim")) <= topics                        # the shipped layout's panels all have data
+    assert decoded["/ksyn/sim/log"] >= 2                                 # the leaf events and the outcome
     assert {"camera", "marker", "tool"} <= frames
     if SHARED_URDF.is_dir() or any(ROOT.glob("plugins/*/third_party/inspire_hand")):
         assert "/robot_description" in topics and "hand/index_proximal" in frames
