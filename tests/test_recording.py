@@ -638,3 +638,17 @@ def test_a_late_live_subscriber_gets_the_once_only_messages_and_the_file_keeps_e
     assert stored["/tf"].count(static["/tf"]) == 1 and len(stored["/tf"]) == 2    # the static set and one arm pose
     assert stored["/t/camera/calibration"] == [static["/t/camera/calibration"]]
     assert all(len(set(v)) == len(v) for v in stored.values())
+
+
+def test_write_without_a_writer_thread_flushes_by_sample_time(tmp_path):
+    """`Recorder.write` (the bench's path) closes a chunk every 0.25 s of sample time, like the thread does."""
+    rec = Recorder(tmp_path / "w.mcap", parse_cell(bus_fakes.fake_cell_yaml()))
+    for i in range(40):                                          # 4 s of 10 Hz snapshots
+        rec.write("ksyn/t/tree", codec.encode({"tick": i}), t_ns=1 + i * 100_000_000)
+    rec.close()
+    assert [v["tick"] for _, v in iter_samples(tmp_path / "w.mcap", "ksyn/t/tree")] == list(range(40))
+    assert summarize(tmp_path / "w.mcap")["chunks"] >= 13         # 4 s / 0.25 s; one chunk without the flushes
+    started = Recorder(tmp_path / "s.mcap", parse_cell(bus_fakes.fake_cell_yaml())).start()
+    with pytest.raises(RuntimeError):
+        started.write("ksyn/t/tree", codec.encode({"tick": 1}), t_ns=1)
+    started.close()

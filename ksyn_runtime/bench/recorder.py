@@ -7,7 +7,8 @@ is written, in this process, by
 * `old`: today's format before foxglove-sdk, every sample's codec bytes on a schemaless
   `ksyn-codec` channel with mcap's Python writer (zstd, 64 KiB chunks, the same flushing). The old
   recorder wrote its JSON views on top of that, so its real size and CPU were higher still;
-* `new`: `Recorder` (foxglove-sdk, schema'd channels, views, no duplicate).
+* `new`: `Recorder` (foxglove-sdk, schema'd channels, views, no duplicate), fed through
+  `Recorder.write`, which flushes every 0.25 s of stream time as `old` does.
 
 CPU is the process CPU time (all threads) spent from the first sample to the closed file, divided
 by the stream's duration: the share of one core the recorder needs to keep up.
@@ -26,6 +27,7 @@ import numpy as np
 from ksyn_runtime import codec
 from ksyn_runtime.bench.timing import CpuStopwatch
 from ksyn_runtime.messages import ArmState, HandState, Pose
+from ksyn_runtime.recording import Recorder
 
 Sample = tuple[str, bytes, int]
 
@@ -104,8 +106,9 @@ def _measure(make: Callable[[Path], Any], stream: list[Sample], duration_s: floa
     path = folder / f"{name}.mcap"
     with CpuStopwatch() as sw:
         writer = make(path)
+        put = writer.write if isinstance(writer, Recorder) else writer.record     # both write in this thread
         for key, data, t_ns in stream:
-            writer.record(key, data, t_ns)
+            put(key, data, t_ns)
         writer.close()
     cpu, wall = sw.cpu_s, sw.s
     size = path.stat().st_size
@@ -116,7 +119,6 @@ def _measure(make: Callable[[Path], Any], stream: list[Sample], duration_s: floa
 def run(stream: list[Sample], cell: Any = None, rounds: int = 2) -> dict[str, Any]:
     """Both writers on the same stream, `rounds` times interleaved; the medians and their ratios."""
     from ksyn_runtime.cellconfig import load_cell
-    from ksyn_runtime.recording import Recorder
 
     if not stream:
         raise ValueError("the stream is empty")

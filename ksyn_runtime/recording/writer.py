@@ -152,6 +152,7 @@ class Recorder:
         self.channels = channels or LogChannels()
         self._mcap = self.channels.open_mcap(self.path) if self.path is not None else _NoFile()
         self._last_view_ns = -1
+        self._sync_flush_ns: int | None = None
         self._last_hand_tf_ns = -1
         self._last_arm_tf_ns = -1
         self._K: np.ndarray | None = None
@@ -206,6 +207,22 @@ class Recorder:
                 return
             self._queued_bytes += len(data)
         self._queue.put((key_expr, data, t_ns))
+
+    def write(self, key_expr: str, data: bytes, t_ns: int) -> None:
+        """Convert and write one sample now, in the caller's thread, for a caller with no writer thread.
+
+        The file is flushed every `flush_interval_s` of sample time, as the writer thread flushes it
+        by wall time, so a benchmark that feeds a stream faster than real time writes the same chunks.
+        """
+        if self._thread is not None or self._closed:
+            raise RuntimeError("Recorder.write is for a recorder that was not started")
+        c0 = time.thread_time()
+        self._write_one(key_expr, data, t_ns)
+        if self._sync_flush_ns is None or t_ns - self._sync_flush_ns >= self.flush_interval_s * 1e9:
+            if self._sync_flush_ns is not None:
+                self._mcap.flush()
+            self._sync_flush_ns = t_ns
+        self.cpu_s += time.thread_time() - c0
 
     # -- writer thread ------------------------------------------------------------------------------
     def _run(self) -> None:
