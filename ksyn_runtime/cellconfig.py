@@ -48,7 +48,7 @@ DEFAULT_CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "sim.ya
 
 #: Keys of a kind's section that are settings of ksyn, not parameters of the backend.
 KIND_KEYS = ("plugin", "params", "rate_hz", "remote")
-TOP_KEYS = ("name", "clock", "zenoh", "transforms", "recording", "allow_dirs", "world", *ALL_KINDS)
+TOP_KEYS = ("name", "clock", "zenoh", "security", "transforms", "recording", "allow_dirs", "world", *ALL_KINDS)
 TRANSFORM_NAMES = ("cam2marker", "marker2base")
 ZENOH_KEYS = ("mode", "listen", "connect", "multicast_scouting", "gossip_scouting", "allow_remote_hosts",
               "query_timeout_s", "connect_timeout_s", "config")
@@ -81,6 +81,7 @@ class CellConfig:
     recording: dict[str, Any] = field(default_factory=dict)
     #: Settings of a simulated world (e.g. the MuJoCo plugin's), checked by the plugin that builds it.
     world: dict[str, Any] = field(default_factory=dict)
+    security: dict[str, Any] = field(default_factory=dict)   # {"dir": absolute path} or {}
     path: str = "<cell>"
     text: str = ""                             # the YAML source, for the log's attachments
     overrides: list[str] = field(default_factory=list)
@@ -109,6 +110,7 @@ class CellConfig:
             "recording": dict(self.recording),
             "allow_dirs": self.file_roots(),
             "world": copy.deepcopy(self.world),
+            "security": dict(self.security),
             "transforms": {**{k: v.copy() for k, v in self.transforms.items()}, "cam2base": self.cam2base},
             **{k: {"plugin": b.plugin, "params": copy.deepcopy(b.params), "rate_hz": b.rate_hz,
                    "remote": b.remote} for k, b in self.backends.items()},
@@ -324,7 +326,8 @@ def _validate(data: dict[str, Any], marks: _Marks) -> CellConfig:
                       zenoh=_zenoh(data.get("zenoh") or {}, marks), clock=_clock(data.get("clock"), marks),
                       recording=_mapping(data.get("recording") or {}, "recording", marks), path=marks.path,
                       world=_mapping(data.get("world") or {}, "world", marks),
-                      allow_dirs=_allow_dirs(data.get("allow_dirs") or [], marks))
+                      allow_dirs=_allow_dirs(data.get("allow_dirs") or [], marks),
+                      security=_security(data.get("security") or {}, marks))
 
 
 def _allow_dirs(value: Any, marks: _Marks) -> list[str]:
@@ -340,6 +343,22 @@ def _allow_dirs(value: Any, marks: _Marks) -> list[str]:
             raise marks.error(f"allow_dirs: no such folder {d!r} (looked for {folder})", ("allow_dirs", i))
         out.append(str(folder))
     return out
+
+
+def _security(value: Any, marks: _Marks) -> dict[str, Any]:
+    """`security: {dir: DIR}`: certificates of `ksyn security init`, relative to the cell file."""
+    value = _mapping(value, "security", marks)
+    bad = [k for k in value if k != "dir"]
+    if bad:
+        raise marks.error(f"security: unknown key {bad[0]!r}; known: dir", ("security", bad[0]))
+    if "dir" not in value:
+        return {}
+    directory = value["dir"]
+    if not isinstance(directory, str) or not directory:
+        raise marks.error(f"security: 'dir' must name a folder of certificates, got {directory!r}",
+                          ("security", "dir"))
+    base = Path(marks.path).parent if marks.path not in ("<cell>", "") else Path.cwd()
+    return {"dir": str((base / Path(directory).expanduser()).resolve())}
 
 
 def _mapping(value: Any, key: str, marks: _Marks) -> dict[str, Any]:

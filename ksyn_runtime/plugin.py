@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_tasks",        # run, validate, show, schema
     "ksyn_runtime.cli.cmd_plugins",      # plugins
     "ksyn_runtime.cli.cmd_serve",        # serve
+    "ksyn_runtime.cli.cmd_security",     # security init
     "ksyn_runtime.cli.cmd_log",          # log info
     "ksyn_runtime.cli.cmd_monitor",      # monitor
     "ksyn_runtime.cli.cmd_perception",   # detect, eval segmentation

@@ -60,8 +60,8 @@ def test_default_zenoh_config_has_no_sockets_and_no_scouting():
 def test_non_loopback_or_malformed_endpoints_are_refused(endpoint, match):
     with pytest.raises(UserInputError, match=match):
         config_dict({}, connect=endpoint)
-    assert config_dict({"allow_remote_hosts": True}, connect="tcp/10.0.0.5:7447")["connect/endpoints"] == [
-        "tcp/10.0.0.5:7447"]
+    with pytest.raises(UserInputError, match="needs --security"):      # an allow alone is not enough
+        config_dict({"allow_remote_hosts": True}, connect="tcp/10.0.0.5:7447")
 
 
 def test_one_session_per_process():

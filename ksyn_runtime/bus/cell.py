@@ -26,6 +26,7 @@ from typing import Any
 from ksyn_runtime.bus import clients, wire
 from ksyn_runtime.bus.keys import key
 from ksyn_runtime.bus.nodes import Node, serve
+from ksyn_runtime.bus.security import cell_security
 from ksyn_runtime.bus.session import acquire_session, release_session
 from ksyn_runtime.cellconfig import CellConfig, load_cell
 from ksyn_runtime.clock import Clock, SimClock, WallClock
@@ -67,6 +68,7 @@ class Cell:
         self.remote: list[str] = []              # kinds served by other processes
         self.recorder: Any = None
         self.outcome: dict[str, str] = {"status": "UNKNOWN", "reason": "", "failed_node": ""}
+        self.watch: BusWatch | None = None
         self._tree_pub = session.declare_publisher(key(self.name, "tree"))
         self._log_pub = session.declare_publisher(key(self.name, "log"))
 
@@ -83,12 +85,69 @@ class Cell:
         """The run's result, written into the MCAP metadata at close."""
         self.outcome = {"status": str(status), "reason": str(reason or ""), "failed_node": str(failed_node or "")}
 
+    def bus_fault(self) -> str | None:
+        """Why the run cannot go on (a served backend vanished, the router link is gone), else None."""
+        return self.watch.fault() if self.watch is not None else None
+
     def _close_clients(self) -> None:
+        if self.watch is not None:
+            self.watch.close()
         for c in (self.sensor, self.perception, self.synergy, self.hand, self.arm):
             c.close()
         for pub in (self._tree_pub, self._log_pub):
             with contextlib.suppress(Exception):
                 pub.undeclare()
+
+
+class BusWatch:
+    """Watches the liveliness tokens of the served backends and the client's link to its router.
+
+    A token's DELETE (its process died or left) or no router any more (router restarted, link cut:
+    zenoh drops a silent link after its lease, set to `LEASE_MS` by `session.config_dict`) makes
+    `fault()` return the reason, and it stays so: a backend that comes back mid-run does not
+    resume a run that already lost it.
+    """
+
+    #: How often `fault()` asks zenoh for the router (wall seconds).
+    ROUTER_CHECK_S = 0.1
+
+    def __init__(self, session: Any, cell: str, kinds: list[str], router: bool = True) -> None:
+        import zenoh
+
+        self.session = session
+        self.cell = cell
+        self.kinds = set(kinds)
+        self._fault: str | None = None
+        self._router = router
+        self._next_check = 0.0
+        self._delete = zenoh.SampleKind.DELETE
+        self._sub = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_token)
+
+    def _on_token(self, sample: Any) -> None:
+        if sample.kind != self._delete or self._fault is not None:
+            return
+        parts = str(sample.key_expr).split("/")
+        if len(parts) >= 4 and parts[2] in self.kinds:
+            self._fault = f"{parts[2]} backend {key(self.cell, parts[2])} vanished"
+
+    def fault(self) -> str | None:
+        """The first fault seen, or None."""
+        if self._fault is None and self._router:
+            now = time.monotonic()
+            if now >= self._next_check:
+                self._next_check = now + self.ROUTER_CHECK_S
+                try:
+                    routers = self.session.info.routers_zid()
+                except Exception as exc:  # the session itself is gone
+                    self._fault = f"zenoh session lost: {exc}"
+                    return self._fault
+                if not routers and self._fault is None:
+                    self._fault = "lost the link to the zenoh router (router restarted or link cut)"
+        return self._fault
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._sub.undeclare()
 
 
 def live_kinds(session: Any, cell: str, timeout_s: float = 0.5) -> set[str]:
@@ -135,7 +194,8 @@ def create_backend(cell: CellConfig, kind: str, registry: Any, clock: Clock) -> 
 def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | list[str] | None = None,
               log_path: str | Path | None = None, attachments: dict[str, bytes] | None = None,
               metadata: dict[str, Any] | None = None, registry: Any = None, clock: Clock | None = None,
-              listen: str | list[str] | None = None, kinds: tuple[str, ...] | None = None) -> Iterator[Cell]:
+              listen: str | list[str] | None = None, kinds: tuple[str, ...] | None = None,
+              role: str = "runner") -> Iterator[Cell]:
     """Open the cell: backends, nodes, clients and (with ``log_path``) the MCAP recorder.
 
     `kinds` limits the backends used to those kinds (None: all); e.g. `ksyn teach` opens only the
@@ -143,7 +203,10 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
 
     ``cell_cfg`` is a loaded ``CellConfig`` or a path (None: the default sim cell). ``attachments``
     (name -> bytes, e.g. the task YAML) and ``metadata`` (name -> str-able values, e.g. the seed) go
-    into the log; the cell YAML is attached as ``cell.yaml`` automatically.
+    into the log; the cell YAML is attached as ``cell.yaml`` automatically. With the cell's
+    `security` set, the session uses the certificate of `role` (see `ksyn_runtime.bus.security`).
+    With `connect`, the served backends' liveliness tokens and the link to the router are watched
+    (`Cell.bus_fault`), so a run ends promptly when one of them goes.
     """
     cell = cell_cfg if isinstance(cell_cfg, CellConfig) else load_cell(cell_cfg)
     if registry is None:
@@ -151,7 +214,7 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
 
         registry = default_registry()
     clock = clock or make_clock(cell)
-    session = acquire_session(cell.zenoh, listen=listen, connect=connect)
+    session = acquire_session(cell.zenoh, listen=listen, connect=connect, security=cell_security(cell, role))
     handle: Cell | None = None
     try:
         handle = Cell(cell, session, clock)
@@ -164,6 +227,9 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
                                        metadata=_run_metadata(cell, registry, metadata, connect))
             handle.recorder.start(session)
         handle.remote = _find_remote(session, cell, kinds) if connect else []
+        if handle.remote:
+            handle.watch = BusWatch(session, cell.name, handle.remote,
+                                    router=not (listen or cell.zenoh.get("listen")))
         for kind in CONNECT_ORDER:
             if kind in handle.remote or (kinds is not None and kind not in kinds):
                 continue

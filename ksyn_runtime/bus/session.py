@@ -21,25 +21,44 @@ import json
 import threading
 from typing import Any
 
+from ksyn_runtime.bus.security import Security, access_control, tls_settings
 from ksyn_runtime.errors import BusError, UserInputError
+
+#: zenoh lease of every link, ms (zenoh's default is 10 s): a run learns of a frozen peer within it.
+LEASE_MS = 1000
 
 #: Hosts an endpoint may name without ``allow_remote_hosts``.
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
 
-def check_endpoint(endpoint: str, allow_remote_hosts: bool = False) -> str:
-    """Check ``proto/host:port`` syntax, and that the host is loopback unless allowed otherwise."""
+def check_endpoint(endpoint: str, allow_remote_hosts: bool = False, secure: bool = False) -> str:
+    """Check `proto/host:port` syntax, and that the host is loopback unless allowed otherwise.
+
+    A host other than loopback needs both `allow_remote_hosts` and `secure` (TLS with mutual
+    authentication and access control, `--security DIR`); with `secure` every endpoint is `tls/`.
+    """
+    if not isinstance(endpoint, str):
+        raise UserInputError(f"zenoh endpoint {endpoint!r}: expected a string like tcp/127.0.0.1:7447")
     proto, sep, rest = endpoint.partition("/")
     if not sep or proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws"):
         raise UserInputError(f"zenoh endpoint {endpoint!r}: expected e.g. tcp/127.0.0.1:7447")
+    if secure and proto != "tls":
+        raise UserInputError(f"zenoh endpoint {endpoint!r}: with --security every link is TLS; use "
+                             f"tls/{rest if proto != 'unixsock-stream' else '127.0.0.1:7447'}")
     if proto == "unixsock-stream":
         return endpoint
     host, _, port = rest.rpartition(":")
     if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise UserInputError(f"zenoh endpoint {endpoint!r}: expected host:port, e.g. tcp/127.0.0.1:7447")
-    if host not in LOOPBACK_HOSTS and not allow_remote_hosts:
-        raise UserInputError(f"zenoh endpoint {endpoint!r}: only loopback hosts ({', '.join(LOOPBACK_HOSTS)}) "
-                             "are allowed; set 'zenoh: {allow_remote_hosts: true}' in the cell to use others")
+    if host not in LOOPBACK_HOSTS:
+        if not secure:
+            raise UserInputError(f"zenoh endpoint {endpoint!r}: only loopback hosts ({', '.join(LOOPBACK_HOSTS)}) "
+                                 "are allowed without --security; a remote host needs --security DIR and "
+                                 "--allow-remote (or 'zenoh: {allow_remote_hosts: true}' in the cell)")
+        if not allow_remote_hosts:
+            raise UserInputError(f"zenoh endpoint {endpoint!r}: only loopback hosts ({', '.join(LOOPBACK_HOSTS)}) "
+                                 "are allowed; pass --allow-remote (or set 'zenoh: {allow_remote_hosts: true}' "
+                                 "in the cell) to use others")
     return endpoint
 
 
@@ -52,10 +71,16 @@ def _as_list(value: str | list[str] | tuple[str, ...] | None) -> list[str]:
 
 
 def config_dict(settings: dict[str, Any] | None = None, listen: str | list[str] | None = None,
-                connect: str | list[str] | None = None) -> dict[str, Any]:
-    """The zenoh settings as a flat ``{json5 path: value}`` dict (inspectable, comparable)."""
+                connect: str | list[str] | None = None, security: Security | None = None) -> dict[str, Any]:
+    """The zenoh settings as a flat `{json5 path: value}` dict (inspectable, comparable).
+
+    The cell's raw `zenoh.config` entries come after ksyn's own, and the security sections after
+    those, so an override can neither weaken TLS nor the access control; `make_config` checks the
+    endpoints again on the merged result.
+    """
     settings = dict(settings or {})
     allow = bool(settings.get("allow_remote_hosts", False))
+    secure = security is not None
     listen_eps = _as_list(listen) or _as_list(settings.get("listen"))
     connect_eps = _as_list(connect) or _as_list(settings.get("connect"))
     mode = settings.get("mode", "auto")
@@ -63,29 +88,60 @@ def config_dict(settings: dict[str, Any] | None = None, listen: str | list[str] 
         mode = "router" if listen_eps else ("client" if connect_eps else "peer")
     out: dict[str, Any] = {
         "mode": mode,
-        "listen/endpoints": [check_endpoint(e, allow) for e in listen_eps],
-        "connect/endpoints": [check_endpoint(e, allow) for e in connect_eps],
+        "listen/endpoints": [check_endpoint(e, allow, secure) for e in listen_eps],
+        "connect/endpoints": [check_endpoint(e, allow, secure) for e in connect_eps],
         "scouting/multicast/enabled": bool(settings.get("multicast_scouting", False)),
         "scouting/gossip/enabled": bool(settings.get("gossip_scouting", False)),
     }
+    if listen_eps or connect_eps:     # a silent link (peer frozen, cable cut) is dropped after the lease
+        out["transport/link/tx/lease"] = LEASE_MS
+        out["transport/link/tx/keep_alive"] = 4
     if connect_eps:             # wait for a listener that is still starting (a client fails at once)
         out["connect/timeout_ms"] = int(1000 * float(settings.get("connect_timeout_s", 10.0)))
     for path, value in (settings.get("config") or {}).items():
         out[str(path)] = value
+    if security is not None:
+        for name, value in tls_settings(security).items():
+            out[f"transport/link/tls/{name}"] = value
+        # Only a listener enforces: on a client the one face is the router, whose role is not a rule.
+        out["access_control"] = access_control() if listen_eps else {"enabled": False}
     return out
 
 
+def _endpoints(value: Any) -> list[Any]:
+    """Endpoints of a merged zenoh config entry: a list, or a dict of lists per mode."""
+    if value is None:
+        return []
+    if isinstance(value, dict):
+        return [e for v in value.values() for e in _endpoints(v)]
+    if isinstance(value, list):
+        return value
+    return [value]
+
+
+def check_final(conf: Any, settings: dict[str, Any] | None, security: Security | None) -> None:
+    """Check the merged `zenoh.Config` as zenoh will use it: endpoints, scouting, plugins."""
+    allow = bool((settings or {}).get("allow_remote_hosts", False))
+    for section in ("listen/endpoints", "connect/endpoints"):
+        for ep in _endpoints(json.loads(conf.get_json(section))):
+            check_endpoint(ep, allow, security is not None)
+    if json.loads(conf.get_json("plugins_loading/enabled")):
+        raise UserInputError("zenoh setting plugins_loading/enabled=true refused: a plugin (REST, storages) "
+                             "opens sockets past ksyn's endpoint checks")
+
+
 def make_config(settings: dict[str, Any] | None = None, listen: str | list[str] | None = None,
-                connect: str | list[str] | None = None):
-    """A ``zenoh.Config`` from the cell's ``zenoh`` settings and the ``--listen``/``--connect`` flags."""
+                connect: str | list[str] | None = None, security: Security | None = None):
+    """A `zenoh.Config` from the cell's `zenoh` settings, the `--listen`/`--connect` flags and security."""
     import zenoh
 
     conf = zenoh.Config()
-    for path, value in config_dict(settings, listen, connect).items():
+    for path, value in config_dict(settings, listen, connect, security).items():
         try:
             conf.insert_json5(path, json.dumps(value))
         except Exception as exc:  # zenoh raises its own ZError
             raise UserInputError(f"zenoh setting {path}={value!r} rejected: {exc}") from None
+    check_final(conf, settings, security)
     return conf
 
 
@@ -96,32 +152,36 @@ _users = 0
 
 
 def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[str] | None = None,
-                    connect: str | list[str] | None = None):
+                    connect: str | list[str] | None = None, security: Security | None = None):
     """The process's zenoh session, opened on first use with these settings.
 
     A second user asking for different settings while the session is open gets a ``BusError``:
     one zenoh session per process is the design (DESIGN.md §4).
     """
     global _session, _session_key, _users
-    key = json.dumps(config_dict(settings, listen, connect), sort_keys=True)
+    flat = config_dict(settings, listen, connect, security)
+    key = json.dumps(flat, sort_keys=True)
+    brief = {k: flat[k] for k in ("mode", "listen/endpoints", "connect/endpoints")}
+    if security is not None:
+        brief["security"] = f"{security.dir} as {security.role}"
     with _lock:
         if _session is not None and not _session.is_closed():
             if key != _session_key:
                 raise BusError(f"a zenoh session is already open in this process with other settings "
-                               f"({_session_key}); one session per process")
+                               f"(asked for {brief}); one session per process")
             _users += 1
             return _session
         import zenoh
 
         try:
-            _session = zenoh.open(make_config(settings, listen, connect))
+            _session = zenoh.open(make_config(settings, listen, connect, security))
         except UserInputError:
             raise
         except Exception as exc:
             hint = ""
             if connect or (settings or {}).get("connect"):
                 hint = " (is a 'ksyn serve ... --listen' process running at that endpoint?)"
-            raise BusError(f"could not open the zenoh session{hint}: {exc}; settings {key}") from exc
+            raise BusError(f"could not open the zenoh session{hint}: {exc}; settings {brief}") from exc
         _session_key = key
         _users = 1
         return _session

@@ -42,6 +42,7 @@ GROUP_HELP = {
     "bench": "benchmarks against a baseline run in the same process",
     "model": "inspect model files",
     "log": "inspect MCAP run logs",
+    "security": "certificates for an authenticated bus",
 }
 
 

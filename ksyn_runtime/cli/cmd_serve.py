@@ -11,6 +11,10 @@ file (``--cell``, default the sim cell) with ``--plugin`` and ``--set`` override
 name must match the runner's, since keys are ``ksyn/<cell>/...``. On exit a hand or arm is stopped
 before its node closes and the backend disconnects. A hand keeps itself safe if the runner dies: its
 own watchdog holds the posture when commands stop arriving.
+
+With ``--security DIR`` (certificates of ``ksyn security init DIR``) the process presents the
+certificate of its kind (``hand.pem`` for ``serve hand``), every endpoint is ``tls/...``, and a
+listening process enforces the access table of ``ksyn_runtime.bus.security`` (README, Security).
 """
 
 from __future__ import annotations
@@ -37,17 +41,21 @@ def _configure(parser: argparse.ArgumentParser) -> None:
                         help="override the cell, e.g. --set hand.port=/dev/ttyUSB0 (repeatable)")
     parser.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs",
                         help="a folder files named in the cell (a scene) may also come from; repeatable")
+    from ksyn_runtime.bus.security import add_bus_arguments
+
+    add_bus_arguments(parser)
 
 
 def _run(args: argparse.Namespace) -> int:
     from ksyn_runtime.bus import acquire_session, create_backend, key, make_clock, release_session, serve
+    from ksyn_runtime.bus.security import apply_bus_flags, cell_security
     from ksyn_runtime.cellconfig import load_cell
     from ksyn_runtime.registry import default_registry
 
     overrides = list(args.overrides)
     if args.plugin:
         overrides.insert(0, f"{args.kind}={args.plugin}")
-    cell = load_cell(args.cell, overrides)
+    cell = apply_bus_flags(load_cell(args.cell, overrides), args.security, args.allow_remote)
     for d in args.allow_dirs:
         if not Path(d).is_dir():
             raise UserInputError(f"--allow-dir {d}: no such folder")
@@ -57,7 +65,8 @@ def _run(args: argparse.Namespace) -> int:
                              "an in-process session would serve nobody")
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    session = acquire_session(cell.zenoh, listen=args.listen or None, connect=args.connect or None)
+    session = acquire_session(cell.zenoh, listen=args.listen or None, connect=args.connect or None,
+                              security=cell_security(cell, args.kind))
     backend = node = None
     try:
         backend = create_backend(cell, args.kind, default_registry(), make_clock(cell))

@@ -182,6 +182,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
     p.add_argument("--connect", metavar="EP", help="zenoh endpoint of served backends, e.g. tcp/127.0.0.1:7447")
+    from ksyn_runtime.bus.security import add_bus_arguments
+
+    add_bus_arguments(p)
     p.add_argument("--log-dir", default="runs", metavar="DIR", help="where the MCAP log goes (default runs/)")
     p.add_argument("--quiet", action="store_true", help="no live progress on stderr")
     p.add_argument("--json", action="store_true", help="end stdout with one JSON line of the result")
@@ -216,7 +219,8 @@ def _run_run(args: argparse.Namespace) -> int:
                           seed=args.seed, rate=args.rate, period_s=args.period_ms / 1000.0,
                           max_duration_s=args.max_duration_s, progress=None if args.quiet else sys.stderr,
                           allow_dirs=args.allow_dirs, monitor=args.monitor,
-                          allow_remote_http=args.allow_remote_http, live_port=args.live_port if args.live else None)
+                          allow_remote_http=args.allow_remote_http, live_port=args.live_port if args.live else None,
+                          security=args.security, allow_remote=args.allow_remote)
     except ValidationErrors as exc:
         _print_errors(exc.errors)
         raise _reported(exc.errors, f"ksyn run: {args.task} has errors") from None

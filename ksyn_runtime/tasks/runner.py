@@ -265,7 +265,8 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
 
     Halting (Ctrl-C, an exception) stops the tree first, so every running skill stops its motion.
     An exception inside a skill is a FAILURE of that node (its traceback goes to ``progress``
-    unless it is a ksyn error, whose message says it all).
+    unless it is a ksyn error, whose message says it all). A cell with `bus_fault()` is asked
+    before each tick; a reason ends the run as a FAILURE of the running skill.
     """
     clock = cell.clock
     tree.setup(cell, clock)
@@ -276,9 +277,14 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
     ticks = 0
     root = tree.root
     status, node_name, reason = "FAILURE", None, ""
+    bus_fault = getattr(cell, "bus_fault", None)       # a served backend gone, the router link lost
     try:
         while True:
             t_tick = clock.now()
+            why = bus_fault() if bus_fault is not None else None
+            if why:
+                node_name, reason = (root.tip() or root).name, why
+                break
             try:
                 root.tick_once()
             except KeyboardInterrupt:
@@ -376,13 +382,15 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
              rate: float | None = None, period_s: float = DEFAULT_PERIOD_S,
              max_duration_s: float = DEFAULT_MAX_DURATION_S, progress: TextIO | None = sys.stderr,
              open_cell: Any = None, allow_dirs: list[str | Path] | tuple[str | Path, ...] = (),
-             monitor: str | None = None, allow_remote_http: bool = False, live_port: int | None = None) -> RunResult:
+             monitor: str | None = None, allow_remote_http: bool = False, live_port: int | None = None,
+             security: str | None = None, allow_remote: bool = False) -> RunResult:
     """Check `task_path`, open the cell, run the tree with an MCAP log; `UserInputError` on bad input.
 
     `allow_dirs` (`--allow-dir`) are folders besides the task's own and the shipped library that
     includes and scenes may come from. `monitor` (`HOST:PORT`, loopback unless `allow_remote_http`)
     serves the live tree page for this run, listening before the cell opens so a browser can wait
     for it; `live_port` starts Foxglove's WebSocket server on the log's channels (127.0.0.1).
+    `security` (a folder of `ksyn security init`) and `allow_remote` are `--security`/`--allow-remote`.
     """
     from ksyn_runtime.errors import ValidationErrors
     from ksyn_runtime.registry import default_registry
@@ -395,6 +403,10 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
     registry = default_registry()
     task = load_task(task_path, params, registry.skills(), allow_dirs)
     cfg = prepare_cell(task, cell_path, list(overrides), seed, rate, allow_dirs)
+    if security or allow_remote:
+        from ksyn_runtime.bus.security import apply_bus_flags
+
+        apply_bus_flags(cfg, security, allow_remote)
     errors = check_against_cell(task, cell_limits(cfg), registry.skills())   # before anything moves
     errors += check_backends(cfg, registry)
     if errors:
