@@ -58,12 +58,19 @@ class SynergyBackend(Backend, Protocol):
         (list of {"joints": [...], "weight": Υ}), ``start`` (synergy values), ``duration_s``."""
 
 
+#: Default watchdog of every hand, wall seconds. The promise is a hand still within 0.2 s of the
+#: runner's last command (`ksyn bench watchdog`): 0.15 s leaves the stop and its report 50 ms, and
+#: a runner that heartbeats on every 20 ms tick (`skills.base.HEARTBEAT_PERIOD_S`) may stall 130 ms.
+DEFAULT_WATCHDOG_S = 0.15
+
+
 @runtime_checkable
 class HandBackend(Backend, Protocol):
     """A hand that follows trajectories in its own loop, with a watchdog.
 
     The watchdog (wall time) holds the current posture when neither ``follow``, ``command`` nor a
-    heartbeat arrived for ``watchdog_s`` (default 0.2 s) while a goal is active or the hand moves.
+    heartbeat arrived for ``watchdog_s`` (default `DEFAULT_WATCHDOG_S`) while a goal is active or
+    the hand moves. Optional: `clear_error() -> str`, clear a driver fault (served on `hand/clear_error`).
     """
 
     joint_names: tuple[str, ...]

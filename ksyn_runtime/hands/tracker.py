@@ -33,6 +33,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ksyn_runtime.backends import DEFAULT_WATCHDOG_S
 from ksyn_runtime.hands.goals import CheckedGoal
 from ksyn_runtime.hands.spec import HandSpec
 
@@ -48,7 +49,7 @@ class GoalTracker:
         watchdog_clock: the watchdog's clock, a function returning seconds; default `time.monotonic`.
     """
 
-    def __init__(self, spec: HandSpec, *, watchdog_s: float = 0.2,
+    def __init__(self, spec: HandSpec, *, watchdog_s: float = DEFAULT_WATCHDOG_S,
                  watchdog_clock: Callable[[], float] = time.monotonic) -> None:
         if not (isinstance(watchdog_s, int | float) and watchdog_s > 0):
             raise ValueError(f"watchdog_s must be a number of seconds > 0, got {watchdog_s!r}")

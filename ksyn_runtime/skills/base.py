@@ -35,8 +35,9 @@ from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.messages import HandCommand
 from ksyn_runtime.skills.params import Param, check_plain_params
 
-#: Wall-time period between heartbeats to the hand's watchdog (its default timeout is 0.2 s).
-HEARTBEAT_PERIOD_S = 0.05
+#: Least wall time between heartbeats to the hand's watchdog: one on every tick at the default 20 ms
+#: period, so the hand's 0.15 s watchdog (`backends.DEFAULT_WATCHDOG_S`) rides out a 130 ms stall.
+HEARTBEAT_PERIOD_S = 0.015
 #: The heartbeat command (never modified, so one instance serves every skill).
 HEARTBEAT = HandCommand(mode="heartbeat")
 

@@ -51,7 +51,7 @@ Limits. Goal and command positions outside the joint limits are clamped (a warni
 and values); NaN/inf or wrong shapes are rejected with ValueError. Speeds are capped at 1.
 
 Watchdog (wall time, ``time.monotonic``, or the ``watchdog_clock`` given): with a goal active or a
-joint moving, if no ``follow``, ``command`` or heartbeat arrived for ``watchdog_s`` (0.2 s), the hand
+joint moving, if no ``follow``, ``command`` or heartbeat arrived for ``watchdog_s`` (0.15 s), the hand
 holds its posture and the goal ends with status "watchdog"; the next goal or command is accepted.
 
 Calibration (what was tuned to match the paper, Sec. IV): the paper gives neither stiffnesses nor
@@ -82,6 +82,7 @@ from typing import Any
 
 import numpy as np
 
+from ksyn_runtime.backends import DEFAULT_WATCHDOG_S
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hands.goals import check_command, check_goal
@@ -191,7 +192,7 @@ class HandSim:
 
     def __init__(self, *, spec: str | HandSpec = DEFAULT_SPEC, step_s: float = 0.001, tau_s: float | None = None,
                  safety_force_n: float = 8.0, squeeze_speed: float = 0.2, compliance_rad_per_nm: Any = None,
-                 force_noise_n: float = 0.0, seed: int = 0, watchdog_s: float = 0.2,
+                 force_noise_n: float = 0.0, seed: int = 0, watchdog_s: float = DEFAULT_WATCHDOG_S,
                  watchdog_clock: Callable[[], float] = time.monotonic) -> None:
         self.spec = spec = resolve_spec(spec)
         tau_s = spec.actuator_tau_s if tau_s is None else tau_s
@@ -437,13 +438,13 @@ class SimHand:
     """The ``hand`` backend ``sim``: a ``HandSim`` stepped in its own thread on the cell's clock.
 
     Parameters (cell ``hand.params``): ``spec`` (the published hand to simulate, default
-    ``inspire``), ``watchdog_s`` (0.2, wall seconds), ``step_s`` (0.001, sim seconds per substep),
+    ``inspire``), ``watchdog_s`` (0.15, wall seconds), ``step_s`` (0.001, sim seconds per substep),
     ``tau_s``, ``safety_force_n``, ``squeeze_speed``, ``force_noise_n`` (0), ``seed`` (0),
     ``compliance_rad_per_nm``, ``poll_s`` (0.002, wall seconds between the thread's wake-ups).
     ``watchdog_clock`` (a function returning seconds, default ``time.monotonic``) is for tests.
     """
 
-    def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, watchdog_s: float = 0.2,
+    def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, watchdog_s: float = DEFAULT_WATCHDOG_S,
                  poll_s: float = 0.002, watchdog_clock: Callable[[], float] = time.monotonic,
                  **params: Any) -> None:
         known = {"spec", "step_s", "tau_s", "safety_force_n", "squeeze_speed", "force_noise_n", "seed",
