@@ -121,7 +121,8 @@ class BusWatch:
         self._router = router
         self._next_check = 0.0
         self._delete = zenoh.SampleKind.DELETE
-        self._sub = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_token)
+        # history: the tokens already there are announced first, so zenoh reports their loss too
+        self._sub = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_token, history=True)
 
     def _on_token(self, sample: Any) -> None:
         if sample.kind != self._delete or self._fault is not None:
@@ -142,7 +143,8 @@ class BusWatch:
                     self._fault = f"zenoh session lost: {exc}"
                     return self._fault
                 if not routers and self._fault is None:
-                    self._fault = "lost the link to the zenoh router (router restarted or link cut)"
+                    self._fault = (f"lost the link to the zenoh router (router restarted or link cut); served "
+                                   f"backends {', '.join(sorted(self.kinds))} unreachable")
         return self._fault
 
     def close(self) -> None:

@@ -284,6 +284,11 @@ class HandClient(_MotionClient):
         """A direct command (position, hold, open, heartbeat); feeds the hand's watchdog."""
         wire.put(self._cmd_pub, cmd)
 
+    def clear_error(self, timeout_s: float | None = None) -> Pending[dict]:
+        """Clear the hand's driver fault (`hand/clear_error`); the reply says what is still reported."""
+        return query(self.session, self.key("clear_error"), {}, dict,
+                     self.timeout_s if timeout_s is None else timeout_s)
+
     def state(self) -> HandState | None:
         return self._state.get()
 

@@ -393,7 +393,11 @@ class _MotionNode(Node):
 
 
 class HandNode(_MotionNode):
-    """The hand: ``hand/goal`` (follow), ``hand/command``, ``hand/stop``, ``hand/state`` at ``rate_hz``."""
+    """The hand: ``hand/goal`` (follow), ``hand/command``, ``hand/stop``, ``hand/state`` at ``rate_hz``.
+
+    `hand/clear_error` (a query, no payload needed) calls the backend's `clear_error()` and answers
+    `{"ok": True, "fault": <what the hand still reports>}`; a backend without one answers an error.
+    """
 
     kind = "hand"
     goal_type = HandGoal
@@ -401,6 +405,18 @@ class HandNode(_MotionNode):
     def _declare(self) -> None:
         super()._declare()
         self._inputs.append(self.session.declare_subscriber(self.key("command"), self._on_command))
+        self._inputs.append(self.session.declare_queryable(self.key("clear_error"), self._on_clear))
+
+    def _on_clear(self, query: Any) -> None:
+        self._enqueue(lambda: self._reply_query(query, self._clear))
+
+    def _clear(self) -> dict[str, Any]:
+        clear = getattr(self.backend, "clear_error", None)
+        if clear is None:
+            raise NotImplementedError(f"this hand backend ({type(self.backend).__name__}) has no clear_error")
+        left = clear()
+        self.log("info", f"clear_error over the bus: {'cleared' if not left else 'still reports ' + str(left)}")
+        return {"ok": True, "fault": str(left or "")}
 
     def _on_command(self, sample: Any) -> None:
         payload = sample.payload.to_bytes()

@@ -49,16 +49,6 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
         "sub": ("hand/command", "hand/stop"),
         "alive": ("hand/alive",),
     },
-    "arm": {
-        "put": ("arm/state", "arm/goal/accepted", "log"),
-        "serve": ("arm/goal",),
-        "sub": ("arm/stop",),
-        "alive": ("arm/alive",),
-    },
-    "sensor": {
-        "put": ("sensor/cloud", "log"),
-        "alive": ("sensor/alive",),
-    },
     "perception": {
         "put": ("perception/detections", "log"),
         "serve": ("perception/detect",),
@@ -69,6 +59,16 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
         "put": ("synergy/trajectory", "log"),
         "serve": ("synergy/plan",),
         "alive": ("synergy/alive",),
+    },
+    "sensor": {
+        "put": ("sensor/cloud", "log"),
+        "alive": ("sensor/alive",),
+    },
+    "arm": {
+        "put": ("arm/state", "arm/goal/accepted", "log"),
+        "serve": ("arm/goal",),
+        "sub": ("arm/stop",),
+        "alive": ("arm/alive",),
     },
     "monitor": {
         "sub": ("**",),

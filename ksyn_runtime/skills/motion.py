@@ -203,7 +203,9 @@ class OpenHand(Skill):
         state = self.poll_hand()
         elapsed = self.clock.now() - self.t0
         if state is not self._seen_state:          # news from the hand: look at it once
-            if state is not None and state.fault:
+            # A watchdog hold is the last commander's (a killed runner), not a latched fault: our
+            # command ends it. Any other fault (driver, link) fails the skill.
+            if state is not None and state.fault and state.goal_status != "watchdog":
                 return self.fail(f"hand fault: {state.fault}")
             self._seen_state = state
             self._still = state is not None and set(state.finger_status) <= _STILL

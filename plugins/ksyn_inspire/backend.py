@@ -205,6 +205,21 @@ class InspireHand:
         with self._lock:
             self._hold("aborted")
 
+    def clear_error(self) -> str:
+        """CLEAR_ERROR on the hand, then the fault the next reads still report ("" when none).
+
+        Over-temperature stays until the hand has cooled (the hand's own rule).
+        """
+        self.driver.clear_error()          # the port lock serialises it with the control loop
+        with self._lock:
+            self.fault = ""
+            cycles = self.cycles
+        deadline = time.monotonic() + 0.5
+        while self.cycles < cycles + 2 and time.monotonic() < deadline:    # two fresh reads
+            time.sleep(0.005)
+        with self._lock:
+            return self.fault
+
     def state(self) -> HandState:
         """The latest feedback (stamped with the cell clock at its read)."""
         with self._lock:

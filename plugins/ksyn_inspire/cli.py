@@ -303,13 +303,40 @@ def _run_scan(args: argparse.Namespace) -> int:
 
 
 def _configure_clear(p: argparse.ArgumentParser) -> None:
-    _add_link(p)
+    from ksyn_runtime.bus.security import add_bus_arguments
+
+    _add_link(p, port_required=False)
+    p.add_argument("--connect", metavar="EP",
+                   help="clear the fault of the hand served at this zenoh endpoint ('ksyn serve hand'), "
+                        "instead of a port")
+    p.add_argument("--cell", metavar="FILE", help="with --connect: cell file (its name keys the bus)")
+    p.add_argument("--role", default="operator", choices=("operator", "runner"),
+                   help="with --connect and --security: whose certificate (default operator)")
+    add_bus_arguments(p)
     p.add_argument("--json", action="store_true", help="one JSON object")
 
 
 def _run_clear(args: argparse.Namespace) -> int:
     from ksyn_inspire.registers import decode_error
 
+    if bool(args.port) == bool(args.connect):
+        raise UserInputError("hand clear-error needs exactly one of --port DEV (a hand on a serial port) "
+                             "or --connect EP (a hand served on the bus)")
+    if args.connect:
+        from ksyn_runtime.bus.security import apply_bus_flags
+        from ksyn_runtime.bus.tools import clear_hand_error
+        from ksyn_runtime.cellconfig import load_cell
+
+        cell = apply_bus_flags(load_cell(args.cell), args.security, args.allow_remote)
+        left = clear_hand_error(cell, args.connect, role=args.role)
+        if args.json:
+            print(json.dumps({"status": "FAILURE" if left else "OK", "connect": args.connect, "errors_left": left}))
+            return 1 if left else 0
+        if left:
+            print(f"hand at {args.connect}: errors cleared; still present: {left}")
+            return 1
+        print(f"hand at {args.connect}: errors cleared, none left")
+        return 0
     with _driver(args) as hand:
         hand.clear_error()
         fb = hand.read_state()

@@ -506,6 +506,12 @@ class SimHand:
             self._catch_up()
             self.sim.hold("aborted")
 
+    def clear_error(self) -> str:
+        """A simulated hand has no driver errors: forget a watchdog hold's text; returns "" (none left)."""
+        with self._lock:
+            self.sim.tracker.watchdog_fault = ""
+            return self.sim.fault
+
     def state(self) -> HandState:
         with self._lock:
             return self.sim.state(stamp_s=self._t_origin + self.sim.t)
