@@ -97,7 +97,7 @@ def test_a_served_hand_killed_mid_run_ends_the_run_naming_it(tmp_path):
             run.kill()
         hand.stop()
     assert code == 1
-    assert result["reason"] == "hand backend ksyn/sim/hand vanished"
+    assert result["reason"].startswith("hand backend ksyn/sim/hand vanished")
     assert result["failed_node"] == "screw bulb in"           # the running skill, not a timeout later
 
 

@@ -118,6 +118,7 @@ class BusWatch:
         self.cell = cell
         self.kinds = set(kinds)
         self._fault: str | None = None
+        self._vanished: str | None = None      # from the zenoh callback; fault() words it
         self._router = router
         self._next_check = 0.0
         self._delete = zenoh.SampleKind.DELETE
@@ -125,24 +126,30 @@ class BusWatch:
         self._sub = session.liveliness().declare_subscriber(key(cell, "*", "alive"), self._on_token, history=True)
 
     def _on_token(self, sample: Any) -> None:
-        if sample.kind != self._delete or self._fault is not None:
+        if sample.kind != self._delete or self._vanished is not None:
             return
         parts = str(sample.key_expr).split("/")
         if len(parts) >= 4 and parts[2] in self.kinds:
-            self._fault = f"{parts[2]} backend {key(self.cell, parts[2])} vanished"
+            self._vanished = parts[2]
+
+    def _routers(self) -> list[Any] | None:
+        try:
+            return list(self.session.info.routers_zid())
+        except Exception:  # the session itself is gone
+            return None
 
     def fault(self) -> str | None:
         """The first fault seen, or None."""
+        if self._fault is None and self._vanished is not None:
+            why = f"{self._vanished} backend {key(self.cell, self._vanished)} vanished"
+            if self._router and not self._routers():
+                why += " (and the link to the zenoh router with it: router gone, restarted or link cut)"
+            self._fault = why
         if self._fault is None and self._router:
             now = time.monotonic()
             if now >= self._next_check:
                 self._next_check = now + self.ROUTER_CHECK_S
-                try:
-                    routers = self.session.info.routers_zid()
-                except Exception as exc:  # the session itself is gone
-                    self._fault = f"zenoh session lost: {exc}"
-                    return self._fault
-                if not routers and self._fault is None:
+                if not self._routers():
                     self._fault = (f"lost the link to the zenoh router (router restarted or link cut); served "
                                    f"backends {', '.join(sorted(self.kinds))} unreachable")
         return self._fault

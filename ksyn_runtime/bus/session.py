@@ -18,6 +18,7 @@ runner's cell and a test's extra client share it); ``release_session()`` closes 
 from __future__ import annotations
 
 import json
+import logging
 import threading
 from typing import Any
 
@@ -187,16 +188,31 @@ def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[s
         return _session
 
 
+#: Longest wait for zenoh's close (wall seconds): a frozen router keeps a reconnect pending 10 s.
+CLOSE_WAIT_S = 0.5
+
+
+def _close(session: Any) -> None:
+    try:
+        session.close()
+    except Exception as exc:  # a peer that froze: zenoh gives up on a clean close; we are done anyway
+        logging.getLogger("ksyn.bus").warning("zenoh session close: %s", exc)
+
+
 def release_session() -> None:
-    """Give back one use of the process session; the last one closes it."""
+    """Give back one use of the process session; the last one closes it (waiting `CLOSE_WAIT_S` at most)."""
     global _session, _users
     with _lock:
         _users = max(0, _users - 1)
         if _users == 0 and _session is not None:
-            try:
-                _session.close()
-            finally:
-                _session = None
+            session, _session = _session, None
+            closer = threading.Thread(target=_close, args=(session,), name="ksyn-zenoh-close", daemon=True)
+            closer.start()
+            closer.join(CLOSE_WAIT_S)
+            if closer.is_alive():
+                logging.getLogger("ksyn.bus").warning(
+                    "zenoh session still closing after %.1f s (a router that stopped answering); going on",
+                    CLOSE_WAIT_S)
 
 
 def current_session():
