@@ -330,3 +330,53 @@ def test_readme_table_lists_every_role_once():
     readme = (ROOT / "README.md").read_text()
     rows = re.findall(r"^\| (\w+) \|", readme, flags=re.M)
     assert [r for r in rows if r in ROLES] == list(ROLES)
+
+
+def test_through_a_router_of_another_role_each_role_keeps_its_rights(certs):
+    """perception is the router; hand and runner are its clients: the hand's queryable, state and token
+    reach the runner through it, and a monitor's query and fake state do not reach the hand or runner."""
+    import zenoh
+
+    ep = f"tls/127.0.0.1:{free_port()}"
+    sessions = []
+
+    def open_as(role: str, **kw):
+        s = zenoh.open(make_config({"connect_timeout_s": 5.0}, security=Security(str(certs), role), **kw))
+        sessions.append(s)
+        return s
+
+    try:
+        open_as("perception", listen=ep)
+        hand, runner, monitor = (open_as(r, connect=ep) for r in ("hand", "runner", "monitor"))
+        asked = []
+
+        def answer(q):
+            asked.append(q.payload.to_bytes() if q.payload is not None else b"")
+            q.reply(q.key_expr, b"ack")
+            q.drop()
+
+        hand.declare_queryable("ksyn/sim/hand/goal", answer)
+        token = hand.liveliness().declare_token("ksyn/sim/hand/alive")     # kept: a dropped token is undeclared
+        commands = []
+        hand.declare_subscriber("ksyn/sim/hand/command", lambda s: commands.append(s.payload.to_bytes()))
+        seen = []
+        runner.declare_subscriber("ksyn/sim/hand/state", lambda s: seen.append(s.payload.to_bytes()))
+        time.sleep(0.5)
+        for _ in range(3):
+            hand.put("ksyn/sim/hand/state", b"real")
+            monitor.put("ksyn/sim/hand/state", b"fake")
+            monitor.put("ksyn/sim/hand/command", b"evil")
+            runner.put("ksyn/sim/hand/command", b"go")
+        assert [r.ok.payload.to_bytes() for r in monitor.get("ksyn/sim/hand/goal", payload=b"m", timeout=1.0)
+                if r.ok is not None] == []
+        assert [r.ok.payload.to_bytes() for r in runner.get("ksyn/sim/hand/goal", payload=b"r", timeout=2.0)
+                if r.ok is not None] == [b"ack"]
+        assert _wait(lambda: len(seen) >= 3 and len(commands) >= 3)
+        time.sleep(0.3)
+        assert set(seen) == {b"real"} and set(commands) == {b"go"} and asked == [b"r"]
+        alive = [str(r.ok.key_expr) for r in runner.liveliness().get("ksyn/sim/*/alive", timeout=2.0) if r.ok]
+        assert alive == ["ksyn/sim/hand/alive"]
+        token.undeclare()
+    finally:
+        for s in reversed(sessions):
+            s.close()
