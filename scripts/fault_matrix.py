@@ -132,13 +132,14 @@ def one_case(victim: str, phase: str, log_dir: Path) -> dict:
             if not lines:
                 return {"victim": victim, "phase": phase, "exit": run.returncode, "error": err.strip()[-300:]}
             last = json.loads(lines[-1])
-            still = watch.still_since(t_end) if victim not in ("hand", "router-freeze", "router-restart") else None
+            # the hand's state is not seen once the hand or the router (perception) is gone
+            unseen = victim in ("hand", "perception", "router-freeze", "router-restart")
+            still = None if unseen else watch.still_since(t_end)
             result.update({"failed_node": last["failed_node"], "reason": last["reason"],
                            "fault_to_end_s": round(t_end - t_fault, 3),
                            "ended_clean": run.returncode == 1 and ("vanished" in last["reason"]
                                                                    or "lost the link" in last["reason"]),
-                           "hand_still": still is not None if victim not in ("hand", "router-freeze",
-                                                                            "router-restart") else None})
+                           "hand_still": None if unseen else still is not None})
         return result
     finally:
         if watch is not None:

@@ -132,6 +132,10 @@ class BusWatch:
         if len(parts) >= 4 and parts[2] in self.kinds:
             self._vanished = parts[2]
 
+    def _link_lost(self) -> str:
+        return (f"lost the link to the zenoh router (router gone, restarted or link cut); served backends "
+                f"{', '.join(sorted(self.kinds))} unreachable")
+
     def _routers(self) -> list[Any] | None:
         try:
             return list(self.session.info.routers_zid())
@@ -143,15 +147,17 @@ class BusWatch:
         if self._fault is None and self._vanished is not None:
             why = f"{self._vanished} backend {key(self.cell, self._vanished)} vanished"
             if self._router and not self._routers():
-                why += " (and the link to the zenoh router with it: router gone, restarted or link cut)"
+                if len(self.kinds) > 1:          # every token goes with the router: name the link, not one
+                    why = self._link_lost()
+                else:
+                    why += " (and the link to the zenoh router with it: router gone, restarted or link cut)"
             self._fault = why
         if self._fault is None and self._router:
             now = time.monotonic()
             if now >= self._next_check:
                 self._next_check = now + self.ROUTER_CHECK_S
                 if not self._routers():
-                    self._fault = (f"lost the link to the zenoh router (router restarted or link cut); served "
-                                   f"backends {', '.join(sorted(self.kinds))} unreachable")
+                    self._fault = self._link_lost()
         return self._fault
 
     def close(self) -> None:
