@@ -116,7 +116,8 @@ def one_case(victim: str, phase: str, log_dir: Path) -> dict:
         elif victim == "router-restart":
             procs["perception"].send_signal(signal.SIGKILL)
             procs["perception"].wait()
-            procs["perception"] = start(KSYN + ["serve", "perception", "--listen", ep])
+            procs["perception"] = subprocess.Popen(KSYN + ["serve", "perception", "--listen", ep], cwd=ROOT,
+                                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         else:
             procs[victim].send_signal(signal.SIGKILL)
         out, err = run.communicate(timeout=120)
