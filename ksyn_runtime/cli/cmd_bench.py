@@ -5,6 +5,7 @@ Examples:
     ksyn bench tree [--json]              # task tree tick cost vs a bare py_trees tree
     ksyn bench bus [--repeat N] [--json]  # codec and query round trips vs in-process baselines
     ksyn bench teleop [--keypoints F]     # retargeting frames/s vs finite-difference SLSQP, latency
+    ksyn bench watchdog [--hand sim|inspire] [--trials 20] [--json]   # commander killed -> hand still
 
 The measuring lives in ``ksyn_runtime.bench`` (one module per benchmark, one timing helper); this
 module only parses and prints. Benchmarks that need a plugin are registered by that plugin.
@@ -133,6 +134,23 @@ def _run_teleop(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- bench watchdog -----------------------------------------------------------------------------
+def _configure_watchdog(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trials", type=int, default=20, help="kills to time (default 20, at most 200)")
+    p.add_argument("--hand", choices=("sim", "inspire"), default="sim",
+                   help="sim, or inspire against 'ksyn hand emulate' (default sim)")
+    p.add_argument("--promise-ms", type=float, default=200.0, help="the stillness promise (default 200)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _run_watchdog(args: argparse.Namespace) -> int:
+    from ksyn_runtime.bench.watchdog import format_report, run_watchdog_bench
+
+    out = run_watchdog_bench(args.trials, args.hand, args.promise_ms)
+    print(json.dumps(out) if args.json else format_report(out))
+    return 0 if out["within_promise"] == args.trials else 1
+
+
 COMMANDS = [
     CommandSpec(path=("bench", "teleop"), help="retargeting throughput and keypoint-to-command latency",
                 description="Retargeting frames per second against a finite-difference SLSQP baseline run in the "
@@ -144,4 +162,10 @@ COMMANDS = [
                 configure=_configure_tree, run=_run_tree, description=__doc__.split("\n\n")[0]),
     CommandSpec(path=("bench", "bus"), help="codec and query round-trip costs vs in-process baselines",
                 configure=_configure_bus, run=_run_bus, description=__doc__.split("\n\n")[0]),
+    CommandSpec(path=("bench", "watchdog"), help="commander killed -> hand still, on a served sim or INSPIRE hand",
+                configure=_configure_watchdog, run=_run_watchdog,
+                description="A served hand (sim, or INSPIRE on 'ksyn hand emulate') is driven by a child process\n"
+                            "that sends a goal and heartbeats like a skill; the child is killed while the hand\n"
+                            "moves, and the time to a still hand/state is taken. Baseline: an explicit stop.\n\n"
+                            "  ksyn bench watchdog --trials 20 --hand inspire --json"),
 ]

@@ -1,4 +1,4 @@
-"""`ksyn bench watchdog`: time from the death of the commanding process to a still hand.
+"""Watchdog benchmark (`ksyn bench watchdog`): time from the death of the commanding process to a still hand.
 
     ksyn bench watchdog --trials 20 --hand sim --json
     ksyn bench watchdog --trials 20 --hand inspire      # against 'ksyn hand emulate'
@@ -11,14 +11,13 @@ and takes the first state whose position equals the previous one (and stays so) 
 stillness. Reported per trial: kill -> still and last command -> still, in ms, and how many trials
 were still within the promise (`--promise-ms`, 200). Baseline, measured in the same run: the same
 commander sending `hand/stop` instead of dying (stop -> still); `ratio` is the median watchdog
-stop over the median explicit stop. `goal_ended_before_kill` counts trials whose goal had already
+stop over the median explicit stop. Times are `time.monotonic` stamps shared by the processes (one
+clock on one machine), not `bench.timing`'s per-call timings: what is measured spans processes. `goal_ended_before_kill` counts trials whose goal had already
 ended (a watchdog that tripped while the commander was alive: a false hold).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import random
 import signal
@@ -30,7 +29,6 @@ import time
 from typing import Any
 
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.hookspecs import CommandSpec
 
 #: The commander: a goal from the current posture towards `target`, then heartbeats (or a stop).
 COMMANDER = r"""
@@ -74,14 +72,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trials", type=int, default=20, help="kills to time (default 20, at most 200)")
-    p.add_argument("--hand", choices=("sim", "inspire"), default="sim",
-                   help="sim, or inspire against 'ksyn hand emulate' (default sim)")
-    p.add_argument("--promise-ms", type=float, default=200.0, help="the stillness promise (default 200)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 class _States:
@@ -205,13 +195,16 @@ def _trial(ep: str, states: _States, closure: float, mode: str, rng: random.Rand
             proc.wait()
 
 
-def _run(args: argparse.Namespace) -> int:
+def run_watchdog_bench(trials: int = 20, hand: str = "sim", promise_ms: float = 200.0) -> dict[str, Any]:
+    """Kill the commander `trials` times while `hand` ("sim" or "inspire") moves; the figures as a dict."""
     from ksyn_runtime.bus import acquire_session, release_session
 
-    if not 1 <= args.trials <= 200:
-        raise UserInputError(f"--trials must be in [1, 200], got {args.trials}")
-    if not 0 < args.promise_ms <= 10000:
-        raise UserInputError(f"--promise-ms must be in (0, 10000], got {args.promise_ms:g}")
+    if not 1 <= trials <= 200:
+        raise UserInputError(f"--trials must be in [1, 200], got {trials}")
+    if not 0 < promise_ms <= 10000:
+        raise UserInputError(f"--promise-ms must be in (0, 10000], got {promise_ms:g}")
+    if hand not in ("sim", "inspire"):
+        raise UserInputError(f"--hand must be sim or inspire, got {hand!r}")
     ksyn = [sys.executable, "-c", "import sys; from ksyn_runtime.cli import main; sys.exit(main(sys.argv[1:]))"]
     ep = f"tcp/127.0.0.1:{_free_port()}"
     procs: list[subprocess.Popen] = []
@@ -219,7 +212,7 @@ def _run(args: argparse.Namespace) -> int:
     rng = random.Random(0)
     try:
         serve = ksyn + ["serve", "hand", "--listen", ep]
-        if args.hand == "inspire":
+        if hand == "inspire":
             emu, line = _start(ksyn + ["hand", "emulate"], "PTY")
             procs.append(emu)
             serve += ["--plugin", "inspire", "--set", f"hand.port={line.split()[1]}"]
@@ -232,7 +225,7 @@ def _run(args: argparse.Namespace) -> int:
         kills: list[dict[str, float]] = []
         stops: list[dict[str, float]] = []
         failed = 0
-        for n in range(args.trials):
+        for n in range(trials):
             closure = 0.7 if n % 2 == 0 else 0.1        # close, then open again: always a long way to go
             result = _trial(ep, states, closure, "kill", rng)
             if result is None:
@@ -257,30 +250,33 @@ def _run(args: argparse.Namespace) -> int:
     c = sorted(r["last_command_to_still_ms"] for r in kills)
     s = sorted(r["stop_to_still_ms"] for r in stops)
 
-    def med(v: list[float]) -> float | None:
-        return v[len(v) // 2] if v else None
-
-    out = {"hand": args.hand, "trials": args.trials, "timed": len(kills), "untimed": failed,
-           "promise_ms": args.promise_ms,
-           "within_promise": sum(1 for v in c if v <= args.promise_ms),
-           "goal_ended_before_kill": int(sum(r["ended_before_kill"] for r in kills)),
-           "kill_to_still_ms": {"min": k[0] if k else None, "median": med(k), "max": k[-1] if k else None},
-           "last_command_to_still_ms": {"min": c[0] if c else None, "median": med(c), "max": c[-1] if c else None},
-           "baseline_stop_to_still_ms": {"n": len(s), "median": med(s), "max": s[-1] if s else None},
-           "ratio": (med(k) / med(s)) if k and s and med(s) else None}
-    if args.json:
-        print(json.dumps(out))
-    else:
-        kk, cc = out["kill_to_still_ms"], out["last_command_to_still_ms"]
-        print(f"watchdog ({args.hand}): {out['within_promise']} of {args.trials} trials still within "
-              f"{args.promise_ms:g} ms of the last command; kill -> still {kk['min']:.0f}/{kk['median']:.0f}/"
-              f"{kk['max']:.0f} ms (min/median/max), last command -> still {cc['min']:.0f}/{cc['median']:.0f}/"
-              f"{cc['max']:.0f} ms; explicit stop -> still median {out['baseline_stop_to_still_ms']['median']}"
-              f" ms: ratio {out['ratio']}")
-    return 0 if out["within_promise"] == args.trials else 1
+    return {"hand": hand, "trials": trials, "timed": len(kills), "untimed": failed,
+            "promise_ms": promise_ms,
+            "within_promise": sum(1 for v in c if v <= promise_ms),
+            "goal_ended_before_kill": int(sum(r["ended_before_kill"] for r in kills)),
+            "kill_to_still_ms": _spread(k), "last_command_to_still_ms": _spread(c),
+            "baseline_stop_to_still_ms": {"n": len(s), **_spread(s)},
+            "ratio": (_median(k) / _median(s)) if k and s and _median(s) else None}
 
 
-COMMANDS = [
-    CommandSpec(path=("bench", "watchdog"), help="commander killed -> hand still, on a served sim or INSPIRE hand",
-                description=__doc__, configure=_configure, run=_run),
-]
+def _median(v: list[float]) -> float | None:
+    return v[len(v) // 2] if v else None
+
+
+def _spread(v: list[float]) -> dict[str, float | None]:
+    return {"min": v[0] if v else None, "median": _median(v), "max": v[-1] if v else None}
+
+
+def format_report(out: dict[str, Any]) -> str:
+    """The figures of `run_watchdog_bench` as two lines of text."""
+    def ms(d: dict) -> str:
+        return "/".join("-" if d[x] is None else f"{d[x]:.0f}" for x in ("min", "median", "max"))
+
+    base = out["baseline_stop_to_still_ms"]
+    ratio = "-" if out["ratio"] is None else f"{out['ratio']:.1f}"
+    return (f"watchdog ({out['hand']}): {out['within_promise']} of {out['trials']} trials still within "
+            f"{out['promise_ms']:g} ms of the last command ({out['untimed']} untimed, "
+            f"{out['goal_ended_before_kill']} false holds)\n"
+            f"  kill -> still {ms(out['kill_to_still_ms'])} ms, last command -> still "
+            f"{ms(out['last_command_to_still_ms'])} ms (min/median/max); explicit stop -> still "
+            f"{ms(base)} ms: ratio {ratio}")
