@@ -167,7 +167,7 @@ def test_synergy_grasp_streams_the_plan_and_stops_on_contact():
 
 
 def test_synergy_grasp_feeds_the_watchdog_while_closing(monkeypatch):
-    """A heartbeat whenever HEARTBEAT_PERIOD_S (50 ms) of wall time passed: every 3rd tick of 20 ms."""
+    """A heartbeat whenever HEARTBEAT_PERIOD_S (15 ms) of wall time passed: on every tick of 20 ms."""
     import ksyn_runtime.skills.base as base
 
     wall = iter(np.arange(0.0, 100.0, 0.02))
@@ -176,7 +176,7 @@ def test_synergy_grasp_feeds_the_watchdog_while_closing(monkeypatch):
               blackboard={"detection": fake_detection("bulb")})
     _, ticks = rig.run()
     beats = rig.cell.hand.names().count("heartbeat")
-    assert HEARTBEAT_PERIOD_S == 0.05 and beats == pytest.approx(ticks / 3, abs=1) and beats > 10
+    assert HEARTBEAT_PERIOD_S == 0.015 and beats == pytest.approx(ticks, abs=1) and beats > 30
 
 
 def test_synergy_grasp_without_contact_fails():
