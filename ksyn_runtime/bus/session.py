@@ -2,8 +2,11 @@
 
 Default (``zenoh: {}`` in the cell): a peer with **no listening socket**, multicast and gossip
 scouting off, so a run touches no network at all and every node talks through the in-process
-session. ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``) join several processes; endpoints
-other than loopback are refused unless the cell sets ``zenoh: {allow_remote_hosts: true}``.
+session. ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``) join several processes. Endpoints
+other than loopback are refused unless the process runs with `--security DIR` (TLS with mutual
+authentication and access control, `ksyn_runtime.bus.security`) and `--allow-remote` (or the cell's
+`zenoh: {allow_remote_hosts: true}`); the check runs on the merged configuration, raw `zenoh.config`
+entries included. Every link has a 1 s lease (`LEASE_MS`), so a frozen peer is dropped promptly.
 
 Mode ``auto`` (the default) is ``router`` for a process that listens, ``client`` for one that only
 connects, and ``peer`` for the in-process session. With scouting off, a zenoh router does not forward
