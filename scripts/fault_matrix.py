@@ -101,12 +101,15 @@ def one_case(victim: str, phase: str, log_dir: Path) -> dict:
                                                                     ("perception", *KINDS)]],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 300
+        seen: list[str] = []
         while time.monotonic() < deadline:
             line = run.stderr.readline()
+            seen.append(line.strip())
             if f"[{phase}]" in line:
                 break
             if not line and run.poll() is not None:
-                return {"victim": victim, "phase": phase, "error": "run ended before the phase"}
+                return {"victim": victim, "phase": phase, "error": "run ended before the phase",
+                        "stderr": seen[-4:], "stdout": run.stdout.read()[-400:]}
         time.sleep(0.1)
         t_fault = time.monotonic()
         if victim == "runner":
