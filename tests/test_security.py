@@ -279,11 +279,11 @@ def test_monitor_cannot_spoof_state_liveliness_goals_or_commands(secure_hand):
     assert _wait(lambda: np.abs(hand.state().position_rad - before).max() > 0.1)
 
 
-def test_operator_may_stop_the_hand_but_not_command_it(secure_hand):
+def test_operator_may_stop_the_hand_but_not_command_it_and_a_monitor_may_not_stop_it(secure_hand):
     from ksyn_runtime import hand_model as hm
 
     ep, hand, open_client = secure_hand
-    runner, operator = open_client("runner"), open_client("operator")
+    runner, operator, monitor = open_client("runner"), open_client("operator"), open_client("monitor")
     time.sleep(0.3)
     start = hand.state().position_rad.copy()
     slow = HandGoal(goal_id="slow", t_s=np.array([0.0, 5.0]),
@@ -291,8 +291,9 @@ def test_operator_may_stop_the_hand_but_not_command_it(secure_hand):
     assert [r.ok is not None for r in runner.get("ksyn/sim/hand/goal", payload=codec.encode(slow), timeout=2.0)]
     assert _wait(lambda: hand.state().goal_status == "active")
     operator.put("ksyn/sim/hand/command", codec.encode(HandCommand(mode="open")))
+    monitor.put("ksyn/sim/hand/stop", codec.encode({}))
     time.sleep(0.3)
-    assert hand.state().goal_status == "active"                 # a command from the operator is dropped
+    assert hand.state().goal_status == "active"      # the operator's command and the monitor's stop are dropped
     operator.put("ksyn/sim/hand/stop", codec.encode({}))
     assert _wait(lambda: hand.state().goal_status == "aborted")
 
