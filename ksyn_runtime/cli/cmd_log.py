@@ -241,6 +241,12 @@ def _configure_replay(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--connect", metavar="EP", help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
     parser.add_argument("--topics", metavar="GLOB", help="only bus keys matching, e.g. 'ksyn/sim/hand/*'")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of what was published")
+    from ksyn_runtime.bus.security import ROLES, add_bus_arguments
+
+    add_bus_arguments(parser)
+    parser.add_argument("--role", default="monitor", choices=ROLES,
+                        help="with --security: whose certificate (default monitor: as a client its samples "
+                             "reach nobody; listening, it serves them to viewers that connect)")
 
 
 def _log_span_s(path: Path) -> float | None:
@@ -333,7 +339,11 @@ def _run_replay(args: argparse.Namespace) -> int:
     if not 0.01 <= args.rate <= 1000:
         raise UserInputError(f"--rate {args.rate}: expected 0.01..1000")
     key_match = replay_matcher(args.topics)
-    session = acquire_session({}, listen=args.listen, connect=args.connect)
+    from ksyn_runtime.bus.security import resolve
+
+    security = resolve(args.security, None, args.role)
+    settings = {"allow_remote_hosts": bool(args.allow_remote)}
+    session = acquire_session(settings, listen=args.listen, connect=args.connect, security=security)
     try:
         t0 = time.monotonic()
         from ksyn_runtime.progress import reporter
