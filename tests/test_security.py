@@ -80,6 +80,18 @@ def test_security_init_cli_refuses_overwrite_and_unknown_roles(tmp_path, capsys)
     assert "runner.pem exists (use --force" in err and "unknown role 'boss'" in err
 
 
+def test_extra_hosts_join_the_subject_alternative_names(tmp_path):
+    from cryptography import x509
+
+    init_dir(tmp_path, ("hand",), hosts=("10.0.0.7", "cell-pc.lab"))
+    cert = x509.load_pem_x509_certificate((tmp_path / "hand.pem").read_bytes())
+    sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert sans.get_values_for_type(x509.DNSName) == ["localhost", "cell-pc.lab"]
+    assert [str(ip) for ip in sans.get_values_for_type(x509.IPAddress)] == ["127.0.0.1", "10.0.0.7"]
+    with pytest.raises(UserInputError, match="neither an IP address nor a host name"):
+        init_dir(tmp_path / "x", ("hand",), hosts=("bad host!",))
+
+
 def test_a_missing_certificate_is_a_clear_error(tmp_path):
     init_dir(tmp_path, ("runner",))
     with pytest.raises(UserInputError, match=r"hand\.pem not found .*ksyn security init"):

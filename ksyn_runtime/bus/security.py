@@ -167,13 +167,27 @@ def _key_pem(key: Any) -> bytes:
                              serialization.NoEncryption())
 
 
+def _subject_alt_names(hosts: tuple[str, ...]) -> Any:
+    from cryptography import x509
+
+    names: list[Any] = [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
+    for host in hosts:
+        try:
+            names.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            if not host or len(host) > 253 or not all(c.isalnum() or c in "-." for c in host):
+                raise UserInputError(f"security init: --host {host!r} is neither an IP address nor a host name") from None
+            names.append(x509.DNSName(host))
+    return x509.SubjectAlternativeName(names)
+
+
 def init_dir(directory: str | Path, roles: tuple[str, ...] = ROLES, days: int = DEFAULT_DAYS,
-             force: bool = False) -> list[Path]:
+             force: bool = False, hosts: tuple[str, ...] = ()) -> list[Path]:
     """Create a CA and one certificate per role in `directory`; returns the files written.
 
     Keys are ECDSA P-256; each role's certificate has common name = role and the subject
-    alternative names 127.0.0.1 and localhost (the only hosts ksyn links on unless allowed), and is
-    valid for client and server authentication. An existing CA is kept (new roles join the same
+    alternative names 127.0.0.1 and localhost (the only hosts ksyn links on unless allowed) plus
+    `hosts` (for `--allow-remote` cells), and is valid for client and server authentication. An existing CA is kept (new roles join the same
     cell) unless `force`; existing role files are refused unless `force`.
     """
     from cryptography import x509
@@ -219,7 +233,9 @@ def init_dir(directory: str | Path, roles: tuple[str, ...] = ROLES, days: int = 
         _write_private(ca_key_path, _key_pem(ca_key))
         ca_pem.write_bytes(ca_cert.public_bytes(serialization.Encoding.PEM))
         written += [ca_pem, ca_key_path]
-    sans = x509.SubjectAlternativeName([x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))])
+    if len(hosts) > 32:
+        raise UserInputError(f"security init: at most 32 --host names, got {len(hosts)}")
+    sans = _subject_alt_names(tuple(hosts))
     for role in roles:
         key = ec.generate_private_key(ec.SECP256R1())
         cert = (x509.CertificateBuilder().subject_name(_name(role)).issuer_name(ca_cert.subject)

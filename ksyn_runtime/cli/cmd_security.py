@@ -25,13 +25,16 @@ def _configure_init(p: argparse.ArgumentParser) -> None:
                    help=f"comma-separated roles (default: all of {','.join(ROLES)})")
     p.add_argument("--days", type=int, default=DEFAULT_DAYS, help=f"validity in days (default {DEFAULT_DAYS})")
     p.add_argument("--force", action="store_true", help="replace existing files, the CA included")
+    p.add_argument("--host", action="append", default=[], metavar="NAME",
+                   help="another host name or IP the certificates are valid for (a cell with --allow-remote; "
+                        "127.0.0.1 and localhost always are; repeatable)")
 
 
 def _run_init(args: argparse.Namespace) -> int:
     from ksyn_runtime.bus.security import init_dir
 
     roles = tuple(r.strip() for r in args.roles.split(",") if r.strip())
-    written = init_dir(args.dir, roles, days=args.days, force=args.force)
+    written = init_dir(args.dir, roles, days=args.days, force=args.force, hosts=tuple(args.host))
     print(f"ksyn security: wrote {len(written)} files in {args.dir} for roles {', '.join(roles)}")
     return 0
 
