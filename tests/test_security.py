@@ -308,6 +308,11 @@ def test_operator_may_stop_the_hand_but_not_command_it_and_a_monitor_may_not_sto
     assert hand.state().goal_status == "active"      # the operator's command and the monitor's stop are dropped
     operator.put("ksyn/sim/hand/stop", codec.encode({}))
     assert _wait(lambda: hand.state().goal_status == "aborted")
+    cleared = [codec.decode(r.ok.payload.to_bytes()) for r in
+               operator.get("ksyn/sim/hand/clear_error", payload=codec.encode({}), timeout=2.0) if r.ok is not None]
+    assert cleared == [{"ok": True, "fault": ""}]                  # the operator may clear a fault ...
+    assert [r for r in monitor.get("ksyn/sim/hand/clear_error", payload=codec.encode({}), timeout=1.0)
+            if r.ok is not None] == []                             # ... a monitor may not
 
 
 def test_a_client_without_a_certificate_or_on_plain_tcp_cannot_connect(secure_hand, certs):
