@@ -13,6 +13,7 @@ ksyn/<cell>/hand/goal/accepted         put          HandGoal (every accepted goa
 ksyn/<cell>/hand/command               put          HandCommand
 ksyn/<cell>/hand/stop                  put          {} (hold the posture now)
 ksyn/<cell>/hand/state                 put          HandState at the hand node's rate (>= 50 Hz)
+ksyn/<cell>/hand/clear_error           queryable    {} -> {"ok", "fault"} (clear a driver fault)
 ksyn/<cell>/arm/goal                   queryable    ArmGoal -> {"ok", "goal_id"}
 ksyn/<cell>/arm/goal/accepted          put          ArmGoal
 ksyn/<cell>/arm/stop                   put          {}
@@ -21,6 +22,9 @@ ksyn/<cell>/tree                       put          tree snapshot dict, each tic
 ksyn/<cell>/log                        put          {"stamp_s", "level", "node", "message"}
 ksyn/<cell>/<kind>/alive               liveliness   a served backend's presence (``--connect``)
 =====================================  ===========  ============================================
+
+Who may use which key under `--security` is the table `ACCESS` of `ksyn_runtime.bus.security`: a
+new key must be added there, or an authenticated cell denies it.
 """
 
 from __future__ import annotations
