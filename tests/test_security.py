@@ -237,18 +237,15 @@ def secure_hand(certs):
         router.close()
 
 
-def _position_goal(goal_id: str, start: np.ndarray) -> HandGoal:
-    from ksyn_runtime import hand_model as hm
-
-    end = start.copy()
-    end[:4] = (hm.LOWER_RAD[:4] + hm.UPPER_RAD[:4]) / 2
-    return HandGoal(goal_id=goal_id, t_s=np.array([0.0, 0.3]), position_rad=np.stack([start, end]))
+def _position_goal(goal_id: str, start: np.ndarray, spec) -> HandGoal:
+    end = np.where(spec.closing_mask, (spec.lower_rad + spec.upper_rad) / 2, start)
+    return HandGoal(goal_id=goal_id, t_s=np.array([0.0, 0.3]), position_rad=np.stack([start, end]),
+                    joint_names=spec.joint_names)
 
 
 def test_monitor_cannot_spoof_state_liveliness_goals_or_commands(secure_hand):
-    from ksyn_runtime import hand_model as hm
-
     ep, hand, open_client = secure_hand
+    spec = hand.spec
     runner, monitor = open_client("runner"), open_client("monitor")
     runner_seen, monitor_seen = _Seen(), _Seen()
     runner.declare_subscriber("ksyn/sim/hand/state", runner_seen)
@@ -256,8 +253,10 @@ def test_monitor_cannot_spoof_state_liveliness_goals_or_commands(secure_hand):
     assert _wait(lambda: len(runner_seen.states) > 3 and len(monitor_seen.raw) > 3)   # both may read
 
     # a spoofed hand/state never reaches the runner
-    fake = HandState(stamp_s=0.0, position_rad=np.zeros(6), target_rad=np.zeros(6), force_n=np.full(6, 99.0),
-                     current_a=np.zeros(6), finger_status=["idle"] * 6, fault="spoofed")
+    n = spec.n_joints
+    fake = HandState(stamp_s=0.0, position_rad=np.zeros(n), target_rad=np.zeros(n), force_n=np.full(n, 99.0),
+                     current_a=np.zeros(n), finger_status=["idle"] * n, fault="spoofed",
+                     joint_names=spec.joint_names)
     for _ in range(5):
         monitor.put("ksyn/sim/hand/state", codec.encode(fake))
     time.sleep(0.5)
@@ -272,34 +271,33 @@ def test_monitor_cannot_spoof_state_liveliness_goals_or_commands(secure_hand):
 
     # a goal query gets no ack, and commands do not move the hand
     before = hand.state().position_rad.copy()
-    replies = list(monitor.get("ksyn/sim/hand/goal", payload=codec.encode(_position_goal("evil", before)),
+    replies = list(monitor.get("ksyn/sim/hand/goal", payload=codec.encode(_position_goal("evil", before, spec)),
                                timeout=1.0))
     assert [r for r in replies if r.ok is not None] == []
-    target = before.copy()
-    target[:4] = hm.LOWER_RAD[:4]
+    target = spec.closed_limit_rad.copy()
     for _ in range(5):
-        monitor.put("ksyn/sim/hand/command", codec.encode(HandCommand(mode="position", position_rad=target)))
+        monitor.put("ksyn/sim/hand/command", codec.encode(HandCommand(mode="position", position_rad=target,
+                                                                      joint_names=spec.joint_names)))
         monitor.put("ksyn/sim/hand/command", codec.encode(HandCommand(mode="heartbeat")))
     time.sleep(0.5)
     np.testing.assert_array_equal(hand.state().position_rad, before)
     assert hand.state().goal_id != "evil"
 
     # the runner's goal is acked and moves the hand: the same checks can fail
-    replies = list(runner.get("ksyn/sim/hand/goal", payload=codec.encode(_position_goal("ok", before)),
+    replies = list(runner.get("ksyn/sim/hand/goal", payload=codec.encode(_position_goal("ok", before, spec)),
                               timeout=2.0))
     assert [codec.decode(r.ok.payload.to_bytes())["goal_id"] for r in replies if r.ok is not None] == ["ok"]
     assert _wait(lambda: np.abs(hand.state().position_rad - before).max() > 0.1)
 
 
 def test_operator_may_stop_the_hand_but_not_command_it_and_a_monitor_may_not_stop_it(secure_hand):
-    from ksyn_runtime import hand_model as hm
-
     ep, hand, open_client = secure_hand
+    spec = hand.spec
     runner, operator, monitor = open_client("runner"), open_client("operator"), open_client("monitor")
     time.sleep(0.3)
     start = hand.state().position_rad.copy()
-    slow = HandGoal(goal_id="slow", t_s=np.array([0.0, 5.0]),
-                    position_rad=np.stack([start, np.where(hm.CLOSING_MASK, hm.LOWER_RAD, start)]))
+    slow = HandGoal(goal_id="slow", t_s=np.array([0.0, 5.0]), joint_names=spec.joint_names,
+                    position_rad=np.stack([start, np.where(spec.closing_mask, spec.closed_limit_rad, start)]))
     assert [r.ok is not None for r in runner.get("ksyn/sim/hand/goal", payload=codec.encode(slow), timeout=2.0)]
     assert _wait(lambda: hand.state().goal_status == "active")
     operator.put("ksyn/sim/hand/command", codec.encode(HandCommand(mode="open")))

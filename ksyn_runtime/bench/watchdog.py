@@ -39,17 +39,22 @@ from ksyn_runtime.bus.clients import HandClient
 from ksyn_runtime.messages import HandGoal
 from ksyn_runtime.skills.base import HEARTBEAT, HEARTBEAT_PERIOD_S
 ep, cell, closure, mode = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
-from ksyn_runtime import hand_model as hm
+from ksyn_runtime.cellconfig import load_cell
+from ksyn_runtime.hands.cell import cell_hand_name
+from ksyn_runtime.registry import default_registry
+registry = default_registry()
+spec = registry.hand_spec(cell_hand_name(load_cell(None, [f"hand={sys.argv[5]}"]), registry))
 session = acquire_session({}, connect=ep)
 hand = HandClient(session, cell, 5.0)
 deadline = time.monotonic() + 10.0
 while hand.state() is None and time.monotonic() < deadline:
     time.sleep(0.01)
 p0 = hand.state().position_rad
-target = hm.rad_from_closure(np.full(p0.shape, closure))
+target = spec.from_closure(np.full(p0.shape, closure))
 t = np.linspace(0.0, 3.0, 61)
 pos = p0 + (target - p0) * (t / t[-1])[:, None]
-hand.follow(HandGoal(goal_id=f"bench-{time.monotonic_ns()}", t_s=t, position_rad=pos)).result()
+hand.follow(HandGoal(goal_id=f"bench-{time.monotonic_ns()}", t_s=t, position_rad=pos,
+                     joint_names=spec.joint_names)).result()
 print(f"CMD {time.monotonic():.6f}", flush=True)
 last = time.monotonic()
 start = last
@@ -148,8 +153,9 @@ def _start(cmd: list[str], ready: str, timeout_s: float = 60.0) -> tuple[subproc
     raise UserInputError(f"bench watchdog: {' '.join(cmd[:4])} did not print {ready!r}")
 
 
-def _trial(ep: str, states: _States, closure: float, mode: str, rng: random.Random) -> dict[str, float] | None:
-    cmd = [sys.executable, "-c", COMMANDER, ep, "sim", f"{closure:.3f}", mode]
+def _trial(ep: str, states: _States, closure: float, mode: str, rng: random.Random,
+           hand: str) -> dict[str, float] | None:
+    cmd = [sys.executable, "-c", COMMANDER, ep, "sim", f"{closure:.3f}", mode, hand]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     stamps: list[float] = []
     stop_t: list[float] = []
@@ -227,13 +233,13 @@ def run_watchdog_bench(trials: int = 20, hand: str = "sim", promise_ms: float = 
         failed = 0
         for n in range(trials):
             closure = 0.7 if n % 2 == 0 else 0.1        # close, then open again: always a long way to go
-            result = _trial(ep, states, closure, "kill", rng)
+            result = _trial(ep, states, closure, "kill", rng, hand)
             if result is None:
                 failed += 1
             else:
                 kills.append(result)
             if n % 4 == 0:                               # the baseline, interleaved
-                base = _trial(ep, states, 1.0 - closure, "stop", rng)
+                base = _trial(ep, states, 1.0 - closure, "stop", rng, hand)
                 if base is not None:
                     stops.append(base)
         sub.undeclare()
