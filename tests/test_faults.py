@@ -152,7 +152,7 @@ def test_clear_error_over_the_bus_clears_a_real_driver_fault(tmp_path):
 
     ep = f"tcp/127.0.0.1:{free_port()}"
     with RH56Emulator(EmulatorConfig(latency_s=0.001)) as emu:
-        hand = InspireHand(port=emu.port, timeout_s=0.3)
+        hand = InspireHand(port=emu.port, timeout_s=0.3, watchdog_clock=lambda: 0.0)
         hand.connect()
         router = zenoh.open(make_config({}, listen=ep))
         node = serve(hand, "hand", router, "sim")

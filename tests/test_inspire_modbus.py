@@ -127,7 +127,7 @@ def test_backend_over_modbus_stops_on_contact() -> None:
     """protocol: modbus runs the same backend loop: a goal is followed and the index stops on the object."""
     config = EmulatorConfig(protocol="modbus", latency_s=0.001, contact_angle=(None, None, None, 600, None, None))
     with RH56Emulator(config) as e:
-        hand = InspireHand(port=e.port, protocol="modbus", timeout_s=0.3)
+        hand = InspireHand(port=e.port, protocol="modbus", timeout_s=0.3, watchdog_clock=lambda: 0.0)  # no pause trips it
         hand.connect()
         try:
             end = hm.open_posture_rad.copy()
