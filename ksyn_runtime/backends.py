@@ -59,9 +59,10 @@ class SynergyBackend(Backend, Protocol):
 
 
 #: Default watchdog of every hand, wall seconds. The promise is a hand still within 0.2 s of the
-#: runner's last command (`ksyn bench watchdog`): 0.15 s leaves the stop and its report 50 ms, and
-#: a runner that heartbeats on every 20 ms tick (`skills.base.HEARTBEAT_PERIOD_S`) may stall 130 ms.
-DEFAULT_WATCHDOG_S = 0.15
+#: runner's last command (`ksyn bench watchdog`): 0.12 s leaves the stop and its report 80 ms (a
+#: loaded machine needs them: at 0.15 s one trial in 20 came at 215-245 ms), and a runner that
+#: heartbeats on every 20 ms tick (`skills.base.HEARTBEAT_PERIOD_S`) may still stall 100 ms.
+DEFAULT_WATCHDOG_S = 0.12
 
 
 @runtime_checkable

@@ -37,9 +37,8 @@ class InspireDriverConfig:
 class InspireHandConfig(InspireDriverConfig):
     """The hand backend: the link plus the safety settings of its control loop."""
 
-    #: Hold the posture when no command came for this long (wall time). Shorter than the core's
-    #: default: a hold travels the serial link, and the hand decelerates, before it is still.
-    watchdog_s: float = DEFAULT_WATCHDOG_S - 0.03
+    #: Hold the posture when no command came for this long (wall time): the core's default.
+    watchdog_s: float = DEFAULT_WATCHDOG_S
     force_limit_n: float = 8.0          # default per-finger force threshold (FORCE_SET, 816 g)
     current_limit_a: float = 1.0        # default per-finger software current threshold (safety)
     #: Current threshold of a stop_on_contact goal that names none: the grasp stop of the paper (the
