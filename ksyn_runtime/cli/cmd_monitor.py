@@ -41,6 +41,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--for-s", type=number(0, 7 * 86400, lo_open=True, unit="s"), metavar="S",
                    help="stop after S seconds, at most a week (default: until Ctrl-C)")
     p.add_argument("--json", action="store_true", help="print READY as one JSON line")
+    from ksyn_runtime.bus.security import add_bus_arguments
+
+    add_bus_arguments(p)                     # with --security it reads as the `monitor` role
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -66,8 +69,10 @@ def _run(args: argparse.Namespace) -> int:
             server = MonitorServer(*address, timeline=timeline).start()
         else:
             from ksyn_runtime.bus import acquire_session
+            from ksyn_runtime.bus.security import resolve
 
-            session = acquire_session({}, connect=args.connect)
+            session = acquire_session({"allow_remote_hosts": bool(args.allow_remote)}, connect=args.connect,
+                                      security=resolve(args.security, None, "monitor"))
             session_open = True
             if address is not None:
                 state = MonitorState("live", args.connect)

@@ -56,6 +56,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-duration", type=float, default=3600.0, metavar="S",
                    help="stop after this many seconds (default 3600)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    from ksyn_runtime.bus.security import add_bus_arguments
+
+    add_bus_arguments(p)                     # with --security it commands the hand as the `runner` role
 
 
 def parse_source(text: str, rate_hz: float) -> tuple[str, dict]:
@@ -132,6 +135,9 @@ def _run(args: argparse.Namespace) -> int:
     _check_args(args)
     kind, params = parse_source(args.source, args.rate_hz)
     cell = load_cell(args.cell, overrides=args.set, patch={"teleop": {"plugin": kind, "params": params}})
+    from ksyn_runtime.bus.security import apply_bus_flags
+
+    apply_bus_flags(cell, args.security, args.allow_remote)
     registry = default_registry()
     teleop_cfg = cell.backends["teleop"]
     source_params = dict(teleop_cfg.params)
