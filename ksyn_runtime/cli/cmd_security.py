@@ -13,6 +13,7 @@ the cell's machines once every role has its certificate.
 from __future__ import annotations
 
 import argparse
+import json
 
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -28,6 +29,7 @@ def _configure_init(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", action="append", default=[], metavar="NAME",
                    help="another host name or IP the certificates are valid for (a cell with --allow-remote; "
                         "127.0.0.1 and localhost always are; repeatable)")
+    p.add_argument("--json", action="store_true", help="print the files written as one JSON object")
 
 
 def _run_init(args: argparse.Namespace) -> int:
@@ -35,6 +37,10 @@ def _run_init(args: argparse.Namespace) -> int:
 
     roles = tuple(r.strip() for r in args.roles.split(",") if r.strip())
     written = init_dir(args.dir, roles, days=args.days, force=args.force, hosts=tuple(args.host))
+    if args.json:
+        print(json.dumps({"status": "OK", "dir": str(args.dir), "roles": list(roles),
+                          "files": [str(p) for p in written]}))
+        return 0
     print(f"ksyn security: wrote {len(written)} files in {args.dir} for roles {', '.join(roles)}")
     return 0
 
