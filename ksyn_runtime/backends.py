@@ -58,11 +58,12 @@ class SynergyBackend(Backend, Protocol):
         (list of {"joints": [...], "weight": Υ}), ``start`` (synergy values), ``duration_s``."""
 
 
-#: Default watchdog of every hand, wall seconds. The promise is a hand still within 0.2 s of the
-#: runner's last command (`ksyn bench watchdog`): 0.12 s leaves the stop and its report 80 ms (a
-#: loaded machine needs them: at 0.15 s one trial in 20 came at 215-245 ms), and a runner that
-#: heartbeats on every 20 ms tick (`skills.base.HEARTBEAT_PERIOD_S`) may still stall 100 ms.
-DEFAULT_WATCHDOG_S = 0.12
+#: Default watchdog of every hand, wall seconds: a commander alive but silent this long makes the hand
+#: hold. A commander that dies is seen sooner: served hand nodes stop the moment its liveliness token
+#: goes (`bus.cell.declare_commander`; `ksyn bench watchdog` times it). Shorter watchdogs (0.12 s,
+#: 0.15 s) held live runs on a loaded machine; with a heartbeat on every 20 ms tick
+#: (`skills.base.HEARTBEAT_PERIOD_S`) a runner may stall 180 ms.
+DEFAULT_WATCHDOG_S = 0.2
 
 
 @runtime_checkable

@@ -37,7 +37,8 @@ def _wait_line(proc: subprocess.Popen, text: str, timeout_s: float = 120.0) -> N
             return
         if not line and proc.poll() is not None:
             break
-    raise AssertionError(f"{text!r} never appeared on the run's stderr")
+    out = proc.stdout.read() if proc.poll() is not None else ""
+    raise AssertionError(f"{text!r} never appeared on the run's stderr; the run ended with {out.strip()[-600:]!r}")
 
 
 def _result(proc: subprocess.Popen, timeout_s: float = 60.0) -> tuple[int, dict]:
@@ -179,3 +180,59 @@ def test_clear_error_needs_a_port_or_an_endpoint(capsys):
 
     assert main(["hand", "clear-error"]) == 2
     assert "exactly one of --port DEV" in capsys.readouterr().err
+
+
+def test_a_served_hand_stops_when_its_commanders_token_goes():
+    """The commander's session closes mid-goal (as when it is killed): the hand node stops the hand at
+    once (its watchdog is frozen here, so nothing else could); the next goal is accepted."""
+    import numpy as np
+    import zenoh
+    from ksyn_sim.hand import SimHand
+
+    from ksyn_runtime import codec
+    from ksyn_runtime.bus.cell import declare_commander
+    from ksyn_runtime.bus.nodes import serve
+    from ksyn_runtime.bus.session import make_config
+    from ksyn_runtime.messages import HandGoal
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(make_config({}, listen=ep))
+    hand = SimHand(watchdog_clock=lambda: 0.0)      # a frozen watchdog: only the token can stop it
+    hand.connect()
+    node = serve(hand, "hand", router, "sim")
+    spec = hand.spec
+    start = hand.state().position_rad
+
+    def goal(goal_id: str) -> bytes:
+        end = np.where(spec.closing_mask, spec.closed_limit_rad, start)
+        return codec.encode(HandGoal(goal_id=goal_id, t_s=np.array([0.0, 4.0]), position_rad=np.stack([start, end]),
+                                     joint_names=spec.joint_names))
+
+    try:
+        commander = zenoh.open(make_config({}, connect=ep))
+        token = declare_commander(commander, "sim")
+        assert [r.ok is not None for r in commander.get("ksyn/sim/hand/goal", payload=goal("a"), timeout=2.0)]
+        deadline = time.monotonic() + 3
+        while hand.state().goal_status != "active" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)
+        assert hand.state().goal_status == "active"
+        del token
+        commander.close()
+        deadline = time.monotonic() + 3
+        while hand.state().goal_status == "active" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert hand.state().goal_status == "aborted"          # the node's stop, not the watchdog
+        other = zenoh.open(make_config({}, connect=ep))
+        try:
+            assert [r.ok is not None for r in other.get("ksyn/sim/hand/goal", payload=goal("b"), timeout=2.0)]
+            deadline = time.monotonic() + 3
+            while hand.state().goal_id != "b" and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert hand.state().goal_id == "b" and hand.state().goal_status == "active"
+        finally:
+            other.close()
+    finally:
+        node.close()
+        hand.disconnect()
+        router.close()

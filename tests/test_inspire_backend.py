@@ -167,7 +167,7 @@ def test_watchdog_holds_posture_and_the_next_goal_is_accepted(emu: RH56Emulator)
         hand.follow(close_goal("slow", duration_s=3.0, fingers=(0,)))
         wait_for(hand, lambda s: s.position_rad[0] < hm.open_posture_rad[0] - 0.2, heartbeat=False)
         assert hand.state().goal_status == "active"           # no watchdog time has passed yet
-        wall[0] = 0.25                                         # more than watchdog_s (0.12) without a feed
+        wall[0] = 0.25                                         # more than watchdog_s (0.2) without a feed
         state = wait_for(hand, lambda s: s.goal_status != "active", heartbeat=False)
         assert state.goal_status == "watchdog"
         assert "no goal, command or heartbeat" in state.fault

@@ -45,6 +45,8 @@ from ksyn_runtime.registry import default_registry
 registry = default_registry()
 spec = registry.hand_spec(cell_hand_name(load_cell(None, [f"hand={sys.argv[5]}"]), registry))
 session = acquire_session({}, connect=ep)
+from ksyn_runtime.bus.cell import declare_commander
+token = declare_commander(session, cell)            # as a run does: the served hand follows it
 hand = HandClient(session, cell, 5.0)
 deadline = time.monotonic() + 10.0
 while hand.state() is None and time.monotonic() < deadline:

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ksyn_runtime.bus import clients, wire
-from ksyn_runtime.bus.keys import key
+from ksyn_runtime.bus.keys import commander_key, key
 from ksyn_runtime.bus.nodes import Node, serve
 from ksyn_runtime.bus.security import cell_security
 from ksyn_runtime.bus.session import acquire_session, release_session
@@ -69,6 +69,7 @@ class Cell:
         self.recorder: Any = None
         self.outcome: dict[str, str] = {"status": "UNKNOWN", "reason": "", "failed_node": ""}
         self.watch: BusWatch | None = None
+        self.commander: Any = None               # the runner's liveliness token, on a shared bus
         self._tree_pub = session.declare_publisher(key(self.name, "tree"))
         self._log_pub = session.declare_publisher(key(self.name, "log"))
 
@@ -92,6 +93,9 @@ class Cell:
     def _close_clients(self) -> None:
         if self.watch is not None:
             self.watch.close()
+        if self.commander is not None:           # last: the hand and arm were stopped already
+            with contextlib.suppress(Exception):
+                self.commander.undeclare()
         for c in (self.sensor, self.perception, self.synergy, self.hand, self.arm):
             c.close()
         for pub in (self._tree_pub, self._log_pub):
@@ -163,6 +167,16 @@ class BusWatch:
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self._sub.undeclare()
+
+
+def declare_commander(session: Any, cell: str) -> Any:
+    """Declare the liveliness token of the process commanding `cell` (`ksyn/<cell>/runner/alive`).
+
+    Served hand and arm nodes stop their device the moment it goes (the process died, its link
+    broke), milliseconds after the kill instead of a watchdog period later. Keep the token while
+    commanding; undeclare it after the last stop.
+    """
+    return session.liveliness().declare_token(commander_key(cell))
 
 
 def live_kinds(session: Any, cell: str, timeout_s: float = 0.5) -> set[str]:
@@ -259,6 +273,8 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
         for kind in CONNECT_ORDER:         # serve once all are connected: a slow connect records nothing
             if kind in handle.local:
                 handle.nodes[kind] = serve(handle.local[kind], kind, session, cell)
+        if connect or listen or cell.zenoh.get("listen"):
+            handle.commander = declare_commander(session, cell.name)
         if connect:
             where = (f"served by other processes: {', '.join(handle.remote) or 'none'}; "
                      f"in this process: {', '.join(k for k in BACKEND_KINDS if k in handle.local) or 'none'}")

@@ -21,6 +21,7 @@ ksyn/<cell>/arm/state                  put          ArmState at the arm node's r
 ksyn/<cell>/tree                       put          tree snapshot dict, each tick
 ksyn/<cell>/log                        put          {"stamp_s", "level", "node", "message"}
 ksyn/<cell>/<kind>/alive               liveliness   a served backend's presence (``--connect``)
+ksyn/<cell>/runner/alive               liveliness   the commanding process (a run, teach): hand and arm stop when it goes
 =====================================  ===========  ============================================
 
 Who may use which key under `--security` is the table `ACCESS` of `ksyn_runtime.bus.security`: a
@@ -45,6 +46,11 @@ def key(cell: str, *parts: str) -> str:
 def cell_prefix(cell: str) -> str:
     """Everything under one cell: ``ksyn/<cell>/**`` (what the recorder subscribes to)."""
     return key(cell, "**")
+
+
+def commander_key(cell: str) -> str:
+    """The liveliness token of the process commanding the cell's hand and arm (a run, `ksyn teach`)."""
+    return key(cell, "runner", "alive")
 
 
 def alive_key(cell: str, kind: str) -> str:

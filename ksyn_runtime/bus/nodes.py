@@ -12,7 +12,10 @@ Every node follows the same rules (DESIGN.md §4, §9):
 
 The hand node never feeds the hand's watchdog on its own: only commands arriving over the bus do, so
 a dead tree process lets the backend's watchdog hold the posture. ``hand/stop`` calls ``stop()``
-before anything else queued.
+before anything else queued. Hand and arm nodes also follow the commander's liveliness token
+(`ksyn/<cell>/runner/alive`, declared by a run or `ksyn teach` on a shared bus): when it goes, the
+node stops its device at once, a few milliseconds after the commander died; the watchdog remains
+for a commander that is alive but silent.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from typing import Any
 
 from ksyn_runtime import codec
 from ksyn_runtime.bus import wire
-from ksyn_runtime.bus.keys import alive_key, key
+from ksyn_runtime.bus.keys import alive_key, commander_key, key
 from ksyn_runtime.bus.ratelimit import LogLimiter
 from ksyn_runtime.messages import ArmGoal, Cloud, HandCommand, HandGoal
 
@@ -341,6 +344,8 @@ class _MotionNode(Node):
     def _declare(self) -> None:
         self._inputs.append(self.session.declare_queryable(self.key("goal"), self._on_goal))
         self._inputs.append(self.session.declare_subscriber(self.key("stop"), self._on_stop))
+        self._inputs.append(self.session.liveliness().declare_subscriber(
+            commander_key(self.cell), self._on_commander, history=True))
         self._accepted = self.session.declare_publisher(self.key("goal", "accepted"))
         self._state_pub = self.session.declare_publisher(self.key("state"))
         self._declared += [self._accepted, self._state_pub]
@@ -360,6 +365,14 @@ class _MotionNode(Node):
 
     def _start_goal(self, goal: Any) -> None:
         raise NotImplementedError
+
+    def _on_commander(self, sample: Any) -> None:
+        """The commanding process's token went (it died, or its link did): stop now, as `stop` does."""
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.log("warning", f"commander {sample.key_expr} vanished: holding")
+            self._on_stop(sample)
 
     def _on_stop(self, sample: Any) -> None:
         self.stats.received += 1

@@ -42,12 +42,14 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
         "query": ("hand/goal", "hand/clear_error", "arm/goal", "perception/detect", "synergy/plan"),
         "sub": ("**",),
         "watch": ("*/alive",),
+        "alive": ("runner/alive",),
     },
     "hand": {
         "put": ("hand/state", "hand/goal/accepted", "log"),
         "serve": ("hand/goal", "hand/clear_error"),
         "sub": ("hand/command", "hand/stop"),
         "alive": ("hand/alive",),
+        "watch": ("runner/alive",),
     },
     "perception": {
         "put": ("perception/detections", "log"),
@@ -69,6 +71,7 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
         "serve": ("arm/goal",),
         "sub": ("arm/stop",),
         "alive": ("arm/alive",),
+        "watch": ("runner/alive",),
     },
     "monitor": {
         "sub": ("**",),

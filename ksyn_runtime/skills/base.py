@@ -36,7 +36,7 @@ from ksyn_runtime.messages import HandCommand
 from ksyn_runtime.skills.params import Param, check_plain_params
 
 #: Least wall time between heartbeats to the hand's watchdog: one on every tick at the default 20 ms
-#: period, so the hand's 0.12 s watchdog (`backends.DEFAULT_WATCHDOG_S`) rides out a 100 ms stall.
+#: period, so the hand's 0.2 s watchdog (`backends.DEFAULT_WATCHDOG_S`) rides out a 180 ms stall.
 HEARTBEAT_PERIOD_S = 0.015
 #: The heartbeat command (never modified, so one instance serves every skill).
 HEARTBEAT = HandCommand(mode="heartbeat")

@@ -65,7 +65,7 @@ class InspireHand:
     """INSPIRE RH56 hand backend (kind ``hand``, name ``inspire``).
 
     Parameters (cell ``hand.params``, see ``InspireHandConfig``): ``port`` (required), ``hand_id`` (1),
-    ``baudrate`` (115200), ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.12),
+    ``baudrate`` (115200), ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.2),
     ``force_limit_n`` (default per-finger force threshold, 8 N), ``current_limit_a`` (default software
     current threshold, 1 A), ``contact_current_a`` (that of a stop_on_contact goal, 0.288 A),
     ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1), ``protocol`` ("rh56", or

@@ -51,7 +51,7 @@ Limits. Goal and command positions outside the joint limits are clamped (a warni
 and values); NaN/inf or wrong shapes are rejected with ValueError. Speeds are capped at 1.
 
 Watchdog (wall time, ``time.monotonic``, or the ``watchdog_clock`` given): with a goal active or a
-joint moving, if no ``follow``, ``command`` or heartbeat arrived for ``watchdog_s`` (0.12 s), the hand
+joint moving, if no ``follow``, ``command`` or heartbeat arrived for ``watchdog_s`` (0.2 s), the hand
 holds its posture and the goal ends with status "watchdog"; the next goal or command is accepted.
 
 Calibration (what was tuned to match the paper, Sec. IV): the paper gives neither stiffnesses nor
@@ -438,7 +438,7 @@ class SimHand:
     """The ``hand`` backend ``sim``: a ``HandSim`` stepped in its own thread on the cell's clock.
 
     Parameters (cell ``hand.params``): ``spec`` (the published hand to simulate, default
-    ``inspire``), ``watchdog_s`` (0.12, wall seconds), ``step_s`` (0.001, sim seconds per substep),
+    ``inspire``), ``watchdog_s`` (0.2, wall seconds), ``step_s`` (0.001, sim seconds per substep),
     ``tau_s``, ``safety_force_n``, ``squeeze_speed``, ``force_noise_n`` (0), ``seed`` (0),
     ``compliance_rad_per_nm``, ``poll_s`` (0.002, wall seconds between the thread's wake-ups).
     ``watchdog_clock`` (a function returning seconds, default ``time.monotonic``) is for tests.
