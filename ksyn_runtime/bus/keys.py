@@ -20,6 +20,7 @@ ksyn/<cell>/arm/stop                   put          {}
 ksyn/<cell>/arm/state                  put          ArmState at the arm node's rate
 ksyn/<cell>/tree                       put          tree snapshot dict, each tick
 ksyn/<cell>/log                        put          {"stamp_s", "level", "node", "message"}
+ksyn/<cell>/world/objects              put          a simulated world's truth (the MuJoCo plugin's, for the log)
 ksyn/<cell>/<kind>/alive               liveliness   a served backend's presence (``--connect``)
 ksyn/<cell>/runner/alive               liveliness   the commanding process (a run, teach): hand and arm stop when it goes
 =====================================  ===========  ============================================

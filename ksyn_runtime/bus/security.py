@@ -45,7 +45,7 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
         "alive": ("runner/alive",),
     },
     "hand": {
-        "put": ("hand/state", "hand/goal/accepted", "log"),
+        "put": ("hand/state", "hand/goal/accepted", "world/objects", "log"),
         "serve": ("hand/goal", "hand/clear_error"),
         "sub": ("hand/command", "hand/stop"),
         "alive": ("hand/alive",),
@@ -63,11 +63,11 @@ ACCESS: dict[str, dict[str, tuple[str, ...]]] = {
         "alive": ("synergy/alive",),
     },
     "sensor": {
-        "put": ("sensor/cloud", "log"),
+        "put": ("sensor/cloud", "world/objects", "log"),
         "alive": ("sensor/alive",),
     },
     "arm": {
-        "put": ("arm/state", "arm/goal/accepted", "log"),
+        "put": ("arm/state", "arm/goal/accepted", "world/objects", "log"),
         "serve": ("arm/goal",),
         "sub": ("arm/stop",),
         "alive": ("arm/alive",),
