@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ksyn_mujoco.world import acquire_world, release_world
+from ksyn_mujoco.world import acquire_world, release_world, rotate_vector
 from ksyn_runtime.clock import Clock
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import ArmGoal, ArmState, Pose
@@ -62,6 +62,7 @@ class MujocoArm:
         self.target_p, self.target_q = home.copy(), np.array([1.0, 0.0, 0.0, 0.0])
         self.goal_p, self.goal_q, self.speed = home.copy(), self.target_q.copy(), 0.0
         self.v = 0.0
+        self._offset = np.zeros(3)                        # the world's held_offset the targets are in
         self.goal_id, self.status, self.fault = "", "none", ""
 
     def connect(self) -> None:
@@ -132,6 +133,12 @@ class MujocoArm:
         from ksyn_sim.arm import quaternion_slerp, rotation_angle_rad
 
         dt = model.opt.timestep
+        shift = self.world.held_offset - self._offset
+        if shift.any():                                   # the tool frame moved onto a held object: the wrist stays
+            moved = rotate_vector(self.target_q, shift)
+            self.target_p, self.goal_p = self.target_p + moved, self.goal_p + moved
+            self.waypoints = [w + moved for w in self.waypoints]
+            self._offset = self.world.held_offset.copy()
         if len(self.waypoints) > 1 and float(np.linalg.norm(self.waypoints[0] - self.target_p)) <= 1e-9:
             self.waypoints.pop(0)
         aim = self.waypoints[0] if self.waypoints else self.goal_p

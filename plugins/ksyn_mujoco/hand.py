@@ -51,6 +51,8 @@ MOVING_EPS_RAD_S = 0.05
 TOUCH_N = 0.05
 #: A goal whose digits have not arrived this long after its end is aborted (s of sim time).
 SETTLE_S = 2.0
+#: A sensed held-object offset larger than this (m) is not believed (a contact far from the grasp).
+MAX_HELD_OFFSET_M = 0.06
 
 
 class MujocoHand:
@@ -161,6 +163,7 @@ class MujocoHand:
             if cmd.mode == "open":
                 target = self.facts.open_posture_rad.copy()
                 self.engaged = np.zeros(self.facts.n_joints, bool)
+                self.world.held_offset = np.zeros(3)      # nothing held: the tool frame is the grasp centre
             elif cmd.mode == "hold":
                 target = self.world.hand_position()
             self._end_goal("aborted")
@@ -248,9 +251,28 @@ class MujocoHand:
             if status == "aborted":
                 self.fault = self._not_arrived(~(self.stopped | reached))
             if status is not None:
+                if goal.stop_on_contact and status == "contact":
+                    self._sense_held()
                 self._end_goal(status)
         if self.tracker.watchdog(bool(moving.any())):
             self._hold("watchdog")
+
+    def _sense_held(self) -> None:
+        """After a grasp: put the tool frame's vertical axis through the held object, as the hand senses it.
+
+        The tasks' tool frame holds the object straight below it (the kinematic cell's convention); the
+        closed hand holds it where the closure's equilibrium and perception's bias put it, not at the
+        nominal grasp centre. The hand's contacts tell where (`World.held_point_in_tool`); its offset
+        across the approach axis (tool x, y) becomes the tool frame's shift. The depth stays the
+        nominal grasp centre's: the carry heights of the tasks are set for it.
+        """
+        w = self.world
+        point = w.held_point_in_tool()
+        if point is None:
+            return
+        offset = np.array([point[0], point[1], 0.0])
+        if float(np.linalg.norm(offset)) <= MAX_HELD_OFFSET_M:
+            w.held_offset = offset
 
     def _not_arrived(self, late: np.ndarray) -> str:
         """Why a goal was aborted at its settle time: the digits that neither arrived nor stopped, and their force."""

@@ -172,7 +172,8 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+def rotate_vector(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """`v` rotated by the unit quaternion `q` (w, x, y, z)."""
     qv = np.array([0.0, *v])
     return _quat_mul(_quat_mul(q, qv), np.array([q[0], -q[1], -q[2], -q[3]]))[1:]
 
@@ -213,6 +214,9 @@ class World:
         self._t_origin = 0.0
         self.steps = 0
         self._next_log = 0.0
+        #: Where the held object's axis is in the physical grasp-centre frame (m), sensed by the hand after a
+        #: grasp (`held_point_in_tool`); the tool frame the arm reports and takes is shifted by it.
+        self.held_offset = np.zeros(3)
         self._index()
 
     # ---- building ---------------------------------------------------------------------------------
@@ -241,7 +245,7 @@ class World:
         wrist.add_freejoint(name="wrist_free")
         wrist.add_geom(type=mj.mjtGeom.mjGEOM_SPHERE, size=[0.01], mass=0.05, contype=0, conaffinity=0)
         q_hand = np.asarray(HAND_IN_TOOL_QUAT, float)
-        tcp = np.asarray(s.grasp_centre_in_tool_m) - _rotate(q_hand, np.asarray(TCP_IN_HAND_M))
+        tcp = np.asarray(s.grasp_centre_in_tool_m) - rotate_vector(q_hand, np.asarray(TCP_IN_HAND_M))
         frame = wrist.add_frame(pos=tcp.tolist(), quat=q_hand.tolist())
         hand = mj.MjSpec.from_string(_hand_urdf_text(self.facts.urdf))
         for g in hand.geoms:
@@ -310,6 +314,7 @@ class World:
         m, mj = self.model, self.mj
         self.body_of = {label: m.body(label).id for label in self.object_labels}
         self.wrist_id = m.body("wrist").id
+        self.table_geom = m.geom("table").id
         self.mocap_id = int(m.body_mocapid[m.body("wrist_target").id])
         self.actuator_ids = np.array([m.actuator(n).id for n in self.facts.joint_names])
         self.joint_qpos = np.array([m.jnt_qposadr[m.actuator_trnid[a, 0]] for a in self.actuator_ids])
@@ -382,23 +387,59 @@ class World:
                     out[i] += abs(f6[0])
         return out
 
+    def held_point_in_tool(self) -> np.ndarray | None:
+        """The held object's centre in the wrist frame (m), from the digits' contacts; None without two.
+
+        What the hand senses (contact positions and normals on its links, as tactile pads report them),
+        not the object's pose: the least-squares meeting point of the contact normals' lines (the centre
+        of a round object; on the axis of a cylinder), the contacts' mean when the normals are parallel.
+        Contacts with the table are left out.
+        """
+        m, d = self.model, self.data
+        points, normals = [], []
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if self.table_geom in (c.geom1, c.geom2):
+                continue
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if (self.digit_of_body[b1] >= 0 and not self.hand_body[b2]) or (
+                    self.digit_of_body[b2] >= 0 and not self.hand_body[b1]):
+                points.append(np.array(c.pos))
+                normals.append(np.array(c.frame[:3]))
+        if len(points) < 2:
+            return None
+        a, b = np.zeros((3, 3)), np.zeros(3)
+        for p, n in zip(points, normals, strict=True):
+            proj = np.eye(3) - np.outer(n, n)
+            a += proj
+            b += proj @ p
+        centre = np.linalg.solve(a, b) if np.linalg.cond(a) < 1e6 else np.mean(points, axis=0)
+        q = self.data.xquat[self.wrist_id]
+        return rotate_vector(np.array([q[0], -q[1], -q[2], -q[3]]), centre - self.data.xpos[self.wrist_id])
+
     def object_pose(self, label: str) -> tuple[np.ndarray, np.ndarray]:
         i = self.body_of[label]
         return self.data.xpos[i].copy(), self.data.xquat[i].copy()
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """The tool frame (grasp centre) of the physical wrist: position (3,), quaternion (w, x, y, z)."""
-        return self.data.xpos[self.wrist_id].copy(), self.data.xquat[self.wrist_id].copy()
+        """The tool frame of the physical wrist: position (3,), quaternion (w, x, y, z).
+
+        The grasp-centre frame shifted by `held_offset`: over the held object once the hand sensed it.
+        """
+        q = self.data.xquat[self.wrist_id].copy()
+        return self.data.xpos[self.wrist_id] + rotate_vector(q, self.held_offset), q
 
     def set_wrist_target(self, position: np.ndarray, quaternion: np.ndarray) -> None:
-        self.data.mocap_pos[self.mocap_id] = position
+        """Move the mocap target so that the tool frame (`tool_pose`) goes to `position`, `quaternion`."""
+        self.data.mocap_pos[self.mocap_id] = np.asarray(position, float) - rotate_vector(
+            np.asarray(quaternion, float), self.held_offset)
         self.data.mocap_quat[self.mocap_id] = quaternion
 
     def place_wrist(self, position: np.ndarray, quaternion: np.ndarray) -> None:
         """Put wrist and target at a pose at once (start-up only, before any contact)."""
         self.set_wrist_target(position, quaternion)
         adr = self.model.jnt_qposadr[self.model.body_jntadr[self.wrist_id]]
-        self.data.qpos[adr:adr + 3] = position
+        self.data.qpos[adr:adr + 3] = self.data.mocap_pos[self.mocap_id]
         self.data.qpos[adr + 3:adr + 7] = quaternion
         self.mj.mj_forward(self.model, self.data)
 
