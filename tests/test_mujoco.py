@@ -112,6 +112,39 @@ def test_the_wrist_is_carried_by_physics_within_the_speed_limit(backends):
     assert arm.state().goal_status == "done"
 
 
+def test_the_tool_frame_moves_onto_a_sensed_held_object_and_the_wrist_stays(backends):
+    """After a grasp the tool frame's axis goes through the held object; goals and states are in that frame."""
+    hand, arm, world = backends()
+    world.step(500)                                               # the weld settles under the hand's weight
+    wrist = world.data.xpos[world.wrist_id].copy()
+    tool = arm.state().pose.position_m.copy()
+    np.testing.assert_allclose(tool, wrist, atol=1e-9)            # nothing held: the grasp-centre frame
+    with world.lock:
+        world.held_offset = np.array([-0.03, 0.01, 0.0])          # what the hand sensed after a grasp
+    world.step(100)
+    np.testing.assert_allclose(world.data.xpos[world.wrist_id], wrist, atol=2e-4)   # the hand does not jump
+    np.testing.assert_allclose(arm.state().pose.position_m, wrist + [-0.03, 0.01, 0.0], atol=1e-3)  # wrist tilt
+    goal = np.array([0.40, -0.12, 0.30])
+    arm.move(ArmGoal(goal_id="over", pose=Pose(position_m=goal), speed_mps=0.3))
+    world.step(1000)
+    assert arm.state().goal_status == "done"
+    np.testing.assert_allclose(arm.state().pose.position_m, goal, atol=0.005)       # the held point goes there
+    np.testing.assert_allclose(world.data.xpos[world.wrist_id], goal + [0.03, -0.01, 0.0], atol=0.005)
+    hand.command(HandCommand(mode="open"))
+    assert not world.held_offset.any()                             # released: the grasp-centre frame again
+
+
+def test_the_held_point_is_sensed_from_object_contacts_not_the_table(backends):
+    """The open hand pressing on the table senses no held object: the table is not what it holds."""
+    hand, arm, world = backends()
+    tool = arm.state().pose.position_m
+    arm.move(ArmGoal(goal_id="down", pose=Pose(position_m=np.array([tool[0], tool[1], 0.035])), speed_mps=0.3))
+    world.step(750)
+    assert hand.state().force_n.max() > 0.5                        # the fingers press the table...
+    with world.lock:
+        assert world.held_point_in_tool() is None                  # ...which is not a held object
+
+
 def test_an_unreachable_goal_is_aborted_with_a_reason(backends):
     _, arm, _ = backends()
     arm.move(ArmGoal(goal_id="far", pose=Pose(position_m=np.array([2.0, 0.0, 0.3]))))
@@ -208,6 +241,20 @@ def test_mount_bulb_carries_the_bulb_physically(tmp_path):
     assert slip.max() < 0.01                                   # moves with the palm: < 1 cm slip
     assert np.ptp(tool[carried][:, 1]) > 0.15                  # while the arm carried it to the socket
     check_grasp_stops(str(log))
+    check_bulb_reaches_the_socket(samples)
+
+
+def check_bulb_reaches_the_socket(samples: list[dict]) -> None:
+    """The carry brings the bulb onto the socket's axis (the tool frame is where the hand senses it) and it is caught."""
+    from ksyn_mujoco.socket import CAPTURE_RADIUS_M
+
+    _, bulb, tool = bulb_track(samples)
+    socket = next(t["translation"] for t in samples[0]["transforms"] if t["child_frame_id"] == "socket")
+    caught = [i for i, s in enumerate(samples) if (s.get("socket") or {}).get("engaged")]
+    assert caught, "the socket's thread never caught the bulb"
+    i = caught[0]
+    assert np.hypot(bulb[i, 0] - socket["x"], bulb[i, 1] - socket["y"]) < CAPTURE_RADIUS_M
+    assert np.hypot(tool[i, 0] - socket["x"], tool[i, 1] - socket["y"]) < 0.005    # over it, as the task said
 
 
 def check_grasp_stops(log: str) -> None:

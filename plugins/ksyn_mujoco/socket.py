@@ -42,9 +42,11 @@ THREAD_FRICTION_NM = 0.002
 #: inertia, so a light thread would let the catch's weld twist instead of turning the thread.
 THREAD_INERTIA_KGM2 = 1e-4
 #: Where the thread catches a bulb: its base within this of the axis (m), this far above the thread (m),
-#: and tilted less than this (rad).
+#: and tilted less than this (rad). The depth reaches 2 mm over the collar's top (the thread is 1 cm down):
+#: the mouth's lead-in, where a base resting on the rim off the axis by more than the bore's 2 mm
+#: clearance (a bulb held 8 degrees tilted is 7 mm off at its base) is guided in.
 CAPTURE_RADIUS_M = 0.012
-CAPTURE_DEPTH_M = 0.008
+CAPTURE_DEPTH_M = 0.012
 #: ... or pushed this far past the thread into the bore (m): the weld then draws it back onto the thread.
 CAPTURE_BELOW_M = 0.006
 CAPTURE_TILT_RAD = 0.35
