@@ -242,6 +242,20 @@ def test_mount_bulb_carries_the_bulb_physically(tmp_path):
     assert np.ptp(tool[carried][:, 1]) > 0.15                  # while the arm carried it to the socket
     check_grasp_stops(str(log))
     check_bulb_reaches_the_socket(samples)
+    check_bulb_screwed_in(samples)
+
+
+def check_bulb_screwed_in(samples: list[dict]) -> None:
+    """The wrist's turn screws the bulb in: >= 90 degrees in the thread, advancing at the pitch, and it seats."""
+    from ksyn_mujoco.socket import PITCH_M, SEAT_TURN
+
+    sockets = [s["socket"] for s in samples if (s.get("socket") or {}).get("engaged")]
+    turn = np.array([s["turn_rad"] for s in sockets])
+    assert turn.max() >= np.pi / 2, f"the bulb turned {np.degrees(turn.max()):.1f} degrees"
+    assert turn.max() == pytest.approx(2 * np.pi * SEAT_TURN, abs=0.05)   # up to the seat, no further
+    assert any(s["seated"] for s in sockets)
+    best = sockets[int(turn.argmax())]
+    assert best["advance_m"] == pytest.approx(PITCH_M * SEAT_TURN, abs=2e-4)
 
 
 def check_bulb_reaches_the_socket(samples: list[dict]) -> None:

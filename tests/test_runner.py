@@ -38,7 +38,8 @@ def test_paper_task_succeeds_on_the_fake_cell(task, label):
     assert cell.outcome == ("SUCCESS", "done", "")
     manip = cell.synergy.calls[-1][1]
     assert manip["via_points"][0]["t"] == 0.0 and len(manip["via_points"]) == 2
-    assert [c[0] for c in cell.arm.calls] == ["move"] * 3     # approach, lift, carry
+    moves = 4 if task == "mount_bulb" else 3                 # approach, lift, carry (and the bulb's wrist turn)
+    assert [c[0] for c in cell.arm.calls] == ["move"] * moves
 
 
 def test_paper_via_points_reach_the_synergy_backend():

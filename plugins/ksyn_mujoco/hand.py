@@ -245,7 +245,7 @@ class MujocoHand:
                 closing = self.squeezing & ~self.stopped & (self.reference > self.facts.lower_rad + REACHED_TOL_RAD)
             else:
                 closing = np.zeros(self.facts.n_joints, bool)
-            blocked = (self.force > TOUCH_N) & ~moving
+            blocked = (self._digit_force() > TOUCH_N) & ~moving
             reached = blocked | (np.abs(aim - position) <= REACHED_TOL_RAD)
             status = self.tracker.outcome(t, self.stopped, closing, reached, settle_s=SETTLE_S)
             if status == "aborted":
@@ -256,6 +256,12 @@ class MujocoHand:
                 self._end_goal(status)
         if self.tracker.watchdog(bool(moving.any())):
             self._hold("watchdog")
+
+    def _digit_force(self) -> np.ndarray:
+        """The contact force on each joint's digit (N): a joint without links of its own (the thumb's
+        rotation, whose links the bend owns) feels the force of the digit it moves, so it counts as blocked
+        when that digit presses on something."""
+        return self.force[self.world.joint_digit]
 
     def _sense_held(self) -> None:
         """After a grasp: put the tool frame's vertical axis through the held object, as the hand senses it.

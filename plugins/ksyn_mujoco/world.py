@@ -334,9 +334,12 @@ class World:
                     self.digit_of_body[b] = i
         # thumb rotation and bend share the thumb's bodies: the bend (the closing joint) owns them
         names = list(self.facts.joint_names)
+        #: the digit (joint index) whose links each joint moves: itself, or the bend for the thumb's rotation
+        self.joint_digit = np.arange(len(names))
         if "thumb_rotation" in names and "thumb_bend" in names:
             rot, bend = names.index("thumb_rotation"), names.index("thumb_bend")
             self.digit_of_body[self.digit_of_body == rot] = bend
+            self.joint_digit[rot] = bend
         self.hand_body = np.array([mj.mj_id2name(m, mj.mjtObj.mjOBJ_BODY, b).startswith("hand/")
                                    for b in range(m.nbody)])
         if self.socket is not None:
