@@ -126,7 +126,7 @@ def test_leaf_events_and_the_outcome_go_to_the_cells_log_for_foxglove():
     result = run_tree(build_tree(spec, SKILLS), cell, task=spec.name, progress=stream)
     events = [m for _, node, m in cell.lines if node == "tree"]
     assert events == [line.split("] ", 1)[1] for line in stream.getvalue().splitlines()]
-    assert events[:2] == ["> open_hand [open_hand]", "+ open_hand: hand open"] and len(events) == 13   # find bulb ends on its first tick
+    assert events[:2] == ["> open_hand [open_hand]", "+ open_hand: hand open"] and len(events) == 14   # find bulb and turn bulb in end on their first tick
     assert cell.lines[-1] == ("info", "runner", f"mount_bulb SUCCESS in {result.duration_s:.2f} s "
                                                 f"({result.ticks} ticks): done")
 
