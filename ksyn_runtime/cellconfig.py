@@ -1,6 +1,6 @@
 """Cell configuration: which backend plugin serves each kind, its parameters, Eq. 6 transforms, zenoh.
 
-A cell file (default ``tasks/cells/sim.yaml``)::
+A cell file (default: `cells/sim.yaml` of the shipped task library, `ksyn_runtime.paths.default_cell()`)::
 
     name: sim
     clock: {type: sim, rate: 1.0}          # or {type: wall}
@@ -42,9 +42,6 @@ import yaml
 from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import ALL_KINDS, OPTIONAL_KINDS
-
-#: Default cell file, relative to the project root (``tasks/cells/sim.yaml``).
-DEFAULT_CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "sim.yaml"
 
 #: Keys of a kind's section that are settings of ksyn, not parameters of the backend.
 KIND_KEYS = ("plugin", "params", "rate_hz", "remote")
@@ -194,7 +191,11 @@ def load_cell(path: str | Path | None = None, overrides: list[str] | tuple[str, 
     parameter. ``overrides`` (applied last, so the command line wins) are ``KIND=PLUGIN`` or
     ``KEY.SUBKEY=YAML-VALUE`` strings.
     """
-    path = Path(path) if path is not None else DEFAULT_CELL
+    if path is None:
+        from ksyn_runtime.paths import default_cell
+
+        path = default_cell()
+    path = Path(path)
     text = safeyaml.read_text(path, "cell file")
     return parse_cell(text, overrides, patch, path=str(path))
 

@@ -1,4 +1,8 @@
-"""Where ksyn keeps files it makes on its own: cached default models, run logs.
+"""Where ksyn finds the files it ships and keeps the files it makes on its own.
+
+`shipped_tasks()` is the task library installed with ksyn (the repository's `tasks/` folder, installed
+as the package `ksyn_tasks`): the paper's tasks, `lib/` and the default cell `cells/sim.yaml`.
+`resolve_task("mount_bulb")` turns a bare task name into the shipped file.
 
 ``cache_dir()`` is ``$KSYN_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ksyn``, else ``~/.cache/ksyn``.
 Cached files are keyed by what made them (a hash of the training settings and the package
@@ -10,13 +14,70 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from ksyn_runtime import __version__
+from ksyn_runtime.errors import KsynError, UserInputError
+
+#: The package the repository's `tasks/` folder is installed as (see pyproject.toml, package-dir).
+TASKS_PACKAGE = "ksyn_tasks"
+#: Suffixes of task files.
+TASK_SUFFIXES = (".yaml", ".yml")
+
+
+def shipped_tasks() -> Path:
+    """The folder of the task library shipped with ksyn, found with `importlib.resources`.
+
+    It holds the tasks (`*.yaml`), `lib/` (subtrees they include) and `cells/` (the default cell).
+    The same call works from a checkout (editable install: the repository's `tasks/`) and from an
+    installed wheel (`site-packages/ksyn_tasks/`). Raises `KsynError` if ksyn is installed in a form
+    whose files are not on disk (a zip), which ksyn does not support.
+    """
+    try:
+        root = resources.files(TASKS_PACKAGE)
+    except ModuleNotFoundError:
+        raise KsynError(f"the shipped task library ({TASKS_PACKAGE}) is not installed; reinstall ksyn "
+                        "(pip install . or bash scripts/bootstrap)") from None
+    if not isinstance(root, Path) or not root.is_dir():
+        raise KsynError(f"the shipped task library ({TASKS_PACKAGE}) is not a folder on disk: {root}; "
+                        "install ksyn from its wheel or source, not as a zip")
+    return root
+
+
+def default_cell() -> Path:
+    """The cell file used when none is given: the simulated cell, `cells/sim.yaml` of the library."""
+    return shipped_tasks() / "cells" / "sim.yaml"
+
+
+def shipped_task_names() -> list[str]:
+    """Names of the shipped tasks (the top-level task files of the library, without suffix)."""
+    root = shipped_tasks()
+    return sorted(p.stem for p in root.iterdir() if p.suffix in TASK_SUFFIXES and p.is_file())
+
+
+def resolve_task(name_or_path: str | Path) -> Path:
+    """The task file for a path or a shipped task's name (`mount_bulb` -> the library's file).
+
+    An existing path, or anything that looks like one (a folder separator or a YAML suffix), is
+    returned as given, so that errors name the file the user wrote. A bare name that is no file
+    is looked up in the library; an unknown one is a `UserInputError` listing the shipped tasks.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if path.exists() or path.suffix in TASK_SUFFIXES or os.sep in text or "/" in text or not text:
+        return path
+    candidate = shipped_tasks() / f"{text}.yaml"
+    if candidate.is_file():
+        return candidate
+    names = shipped_task_names()
+    raise UserInputError(f"{text!r} is neither a task file nor a shipped task; shipped tasks: "
+                         f"{', '.join(names) if names else '(none)'} (or give a path to a .yaml file)")
 
 
 def cache_dir() -> Path:
+    """The folder for cached artefacts (created if missing)."""
     root = os.environ.get("KSYN_CACHE_DIR")
     if root:
         path = Path(root)

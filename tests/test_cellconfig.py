@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from ksyn_runtime.cellconfig import (
-    DEFAULT_CELL,
     load_cell,
     parse_cell,
     rotation_from_rpy,
     transform_from_yaml,
 )
 from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.paths import default_cell
 
 BASE = """\
 name: c1
@@ -32,7 +32,7 @@ transforms:
 
 def test_default_sim_cell_loads_with_the_agreed_backends():
     cell = load_cell()
-    assert cell.path == str(DEFAULT_CELL)
+    assert cell.path == str(default_cell())
     assert {k: b.plugin for k, b in cell.backends.items()} == {
         "sensor": "sim", "perception": "ksyn", "synergy": "kernelized", "hand": "sim", "arm": "sim"}
     assert cell.backends["sensor"].params == {"scene": "mount_bulb"}

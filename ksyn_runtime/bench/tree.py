@@ -29,7 +29,7 @@ from typing import Any
 from ksyn_runtime.bench.timing import Stopwatch
 
 GOAL_RATIO = 1.5
-DEFAULT_TASK = Path(__file__).resolve().parents[2] / "tasks" / "mount_bulb.yaml"
+DEFAULT_TASK = "mount_bulb"
 
 
 def _cycle_profile(tree: Any, cell: Any, period_s: float) -> tuple[dict[Any, int], int]:

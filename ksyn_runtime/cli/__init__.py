@@ -25,7 +25,8 @@ from ksyn_runtime.errors import KsynError, ReportedError, UserInputError
 DESCRIPTION = ("ksyn: grasp and manipulate objects with vision-adapted kernelized synergies.\n"
                "Task trees in YAML, backends as plugins, a zenoh bus, every run logged to MCAP.")
 EPILOG = """examples:
-  ksyn run tasks/mount_bulb.yaml          run a task on the simulated cell (default cell)
+  ksyn run mount_bulb                     run a shipped task on the simulated cell (default cell)
+  ksyn run tasks/mount_bulb.yaml          the same from a task file
   ksyn run TASK --set hand=inspire --set hand.port=/dev/ttyUSB0
                                           the same task with the real INSPIRE hand
   ksyn validate tasks/*.yaml              check task files (file:line:col errors, exit 2)

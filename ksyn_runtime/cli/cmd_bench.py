@@ -48,7 +48,7 @@ def _run_kmp(args: argparse.Namespace) -> int:
 def _configure_tree(p: argparse.ArgumentParser) -> None:
     from ksyn_runtime.bench.tree import DEFAULT_TASK
 
-    p.add_argument("--task", default=str(DEFAULT_TASK), help="task file (default tasks/mount_bulb.yaml)")
+    p.add_argument("--task", default=str(DEFAULT_TASK), help="task file or shipped task name (default mount_bulb)")
     p.add_argument("--cycles", type=count(1, 1000), default=1, help="task cycles per round (default 1)")
     p.add_argument("--rounds", type=count(1, 10_000), default=40, help="rounds, alternating the two trees (default 40)")
     p.add_argument("--json", action="store_true", help="print one JSON line")
@@ -56,10 +56,11 @@ def _configure_tree(p: argparse.ArgumentParser) -> None:
 
 def _run_tree(args: argparse.Namespace) -> int:
     from ksyn_runtime.bench.tree import GOAL_RATIO, bench
+    from ksyn_runtime.paths import resolve_task
 
     if args.cycles < 1 or args.rounds < 1:
         raise UserInputError("--cycles and --rounds must be >= 1")
-    r = bench(args.task, args.cycles, args.rounds)
+    r = bench(resolve_task(args.task), args.cycles, args.rounds)
     if args.json:
         print(json.dumps(r))
     else:

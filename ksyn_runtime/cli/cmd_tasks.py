@@ -1,9 +1,11 @@
 """``ksyn run``, ``ksyn validate``, ``ksyn show``, ``ksyn schema``: task files from the command line.
 
     ksyn validate tasks/*.yaml                      # exit 0, or 2 with every error as file:line:col
+    ksyn validate mount_bulb                        # a shipped task, by name
     ksyn show tasks/mount_bulb.yaml [--dot]         # the tree, as text or Graphviz
     ksyn schema > task.schema.json                  # JSON Schema for editors
     ksyn run tasks/mount_bulb.yaml --json --rate 5  # run on the simulated cell; last stdout line is JSON
+    ksyn run mount_bulb                             # the shipped task of that name, from any folder
     ksyn run tasks/mount_bulb.yaml --set hand=inspire --set hand.port=/dev/ttyUSB0
 
 Exit codes of ``run``: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags).
@@ -24,6 +26,18 @@ from ksyn_runtime.hookspecs import CommandSpec
 _PARAM_HELP = "override a task parameter (value parsed as YAML), e.g. --param label=lemon"
 _ALLOW_HELP = ("a folder includes and scenes may also come from (besides the task's folder and the shipped "
                "library); repeatable")
+_TASK_HELP = "task file, or the name of a shipped task (e.g. mount_bulb; 'ksyn validate --help' lists them)"
+
+
+def _shipped_epilog() -> str:
+    """The shipped tasks, for the help of the commands that take a task name."""
+    from ksyn_runtime.errors import KsynError
+    from ksyn_runtime.paths import shipped_task_names
+
+    try:
+        return "shipped tasks: " + ", ".join(shipped_task_names())
+    except KsynError as exc:
+        return str(exc)
 
 
 def parse_params(items: list[str] | None) -> dict[str, Any]:
@@ -59,10 +73,11 @@ def _reported(errors: list, what: str) -> ReportedError:
 
 # -- validate ----------------------------------------------------------------------------------------
 def _configure_validate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("files", nargs="+", metavar="FILE", help="task files")
+    p.add_argument("files", nargs="+", metavar="TASK", help=_TASK_HELP)
+    p.epilog = _shipped_epilog()
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
-    p.add_argument("--cell", metavar="FILE", help="check against this cell's model (default tasks/cells/sim.yaml)")
+    p.add_argument("--cell", metavar="FILE", help="check against this cell's model (default: the shipped cells/sim.yaml)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override the cell, as for ksyn run")
     p.add_argument("--syntax-only", action="store_true",
@@ -90,6 +105,8 @@ def _check_against_cell(spec: Any, args: argparse.Namespace, registry: Any, memo
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    from ksyn_runtime.errors import UserInputError
+    from ksyn_runtime.paths import resolve_task
     from ksyn_runtime.registry import default_registry
     from ksyn_runtime.tasks.validate import check_task
 
@@ -99,9 +116,14 @@ def _run_validate(args: argparse.Namespace) -> int:
     failed, results, all_errors = 0, [], []
     memo: dict = {}
     for f in args.files:
-        spec, errors = check_task(f, params, skills, allow_dirs=args.allow_dirs)
-        if not errors and not args.syntax_only:
-            errors = _check_against_cell(spec, args, registry, memo)
+        try:
+            path = resolve_task(f)
+        except UserInputError as exc:            # neither a file nor a shipped task
+            spec, errors = None, [exc]
+        else:
+            spec, errors = check_task(path, params, skills, allow_dirs=args.allow_dirs)
+            if not errors and not args.syntax_only:
+                errors = _check_against_cell(spec, args, registry, memo)
         if errors:
             failed += 1
             all_errors.extend(errors)
@@ -109,9 +131,9 @@ def _run_validate(args: argparse.Namespace) -> int:
             results.append({"file": f, "ok": False, "errors": [_error_json(e) for e in errors]})
         else:
             n = sum(1 for _ in spec.walk())
-            results.append({"file": f, "ok": True, "nodes": n, "included": len(spec.files) - 1})
+            results.append({"file": str(path), "ok": True, "nodes": n, "included": len(spec.files) - 1})
             if not args.json:
-                print(f"{f}: ok ({n} nodes, {len(spec.files) - 1} included file(s))")
+                print(f"{path}: ok ({n} nodes, {len(spec.files) - 1} included file(s))")
     if args.json:
         print(json.dumps({"status": "ERROR" if failed else "OK", "files": results}))
     if failed:
@@ -123,7 +145,8 @@ def _run_validate(args: argparse.Namespace) -> int:
 
 # -- show ----------------------------------------------------------------------------------------------
 def _configure_show(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", metavar="FILE", help="task file")
+    p.add_argument("file", metavar="TASK", help=_TASK_HELP)
+    p.epilog = _shipped_epilog()
     p.add_argument("--dot", action="store_true", help="print Graphviz dot instead of text")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
     p.add_argument("--allow-dir", action="append", default=[], metavar="DIR", dest="allow_dirs", help=_ALLOW_HELP)
@@ -131,10 +154,11 @@ def _configure_show(p: argparse.ArgumentParser) -> None:
 
 
 def _run_show(args: argparse.Namespace) -> int:
+    from ksyn_runtime.paths import resolve_task
     from ksyn_runtime.tasks.render import render_dot, render_text
     from ksyn_runtime.tasks.validate import check_task
 
-    spec, errors = check_task(args.file, parse_params(args.param), allow_dirs=args.allow_dirs)
+    spec, errors = check_task(resolve_task(args.file), parse_params(args.param), allow_dirs=args.allow_dirs)
     if errors:
         _print_errors(errors)
         raise _reported(errors, f"ksyn show: {args.file} has errors")
@@ -175,8 +199,10 @@ def _run_schema(args: argparse.Namespace) -> int:
 
 # -- run -----------------------------------------------------------------------------------------------
 def _configure_run(p: argparse.ArgumentParser) -> None:
-    p.add_argument("task", metavar="TASK", help="task file, e.g. tasks/mount_bulb.yaml")
-    p.add_argument("--cell", metavar="FILE", help="cell file (default tasks/cells/sim.yaml)")
+    p.add_argument("task", metavar="TASK", help=_TASK_HELP)
+    p.epilog = _shipped_epilog()
+    p.add_argument("--cell", metavar="FILE", help="cell file (default: the simulated cell, cells/sim.yaml of the "
+                                                  "shipped task library)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override the cell: --set hand=inspire, --set hand.port=/dev/ttyUSB0")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help=_PARAM_HELP)
@@ -207,6 +233,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 
 def _run_run(args: argparse.Namespace) -> int:
     from ksyn_runtime.errors import UserInputError, ValidationErrors
+    from ksyn_runtime.paths import resolve_task
     from ksyn_runtime.tasks.runner import run_task
 
     if not args.period_ms > 0:
@@ -214,7 +241,7 @@ def _run_run(args: argparse.Namespace) -> int:
     if args.quiet:        # progress of model training and device notes too; warnings still show
         logging.getLogger("ksyn").setLevel(logging.WARNING)
     try:
-        result = run_task(args.task, cell_path=args.cell, overrides=args.overrides,
+        result = run_task(resolve_task(args.task), cell_path=args.cell, overrides=args.overrides,
                           params=parse_params(args.param), connect=args.connect, log_dir=args.log_dir,
                           seed=args.seed, rate=args.rate, period_s=args.period_ms / 1000.0,
                           max_duration_s=args.max_duration_s, progress=None if args.quiet else sys.stderr,
@@ -238,6 +265,7 @@ def _run_run(args: argparse.Namespace) -> int:
 COMMANDS: list[CommandSpec] = [
     CommandSpec(path=("run",), help="run a task on a cell", configure=_configure_run, run=_run_run,
                 description="Run a task on a cell (default: the simulated cell), log it to MCAP.\n\n"
+                            "  ksyn run mount_bulb --json --rate 4        (a shipped task, by name)\n"
                             "  ksyn run tasks/mount_bulb.yaml --json --rate 4\n"
                             "  ksyn run tasks/mount_bulb.yaml --set hand=inspire --set hand.port=/dev/ttyUSB0\n\n"
                             "Exit codes: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags)."),

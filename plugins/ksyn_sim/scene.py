@@ -24,6 +24,7 @@ The camera optical frame is x right, y down, z forward (as ``Cloud`` says).
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,8 @@ from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.objects import OBJECTS
 
-SCENES_DIR = Path(__file__).resolve().parent / "scenes"
+#: The shipped scenes (package data of `ksyn_sim`, found with `importlib.resources`).
+SCENES_DIR = Path(str(resources.files("ksyn_sim") / "scenes"))
 
 _DEFAULT_TABLE_COLOR = (0.55, 0.42, 0.30)
 
