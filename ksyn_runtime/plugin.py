@@ -23,7 +23,7 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_perception",   # detect, eval segmentation
     "ksyn_runtime.cli.cmd_recognition",  # train perception, eval perception
     "ksyn_runtime.cli.cmd_synergy",      # train synergies, model info
-    "ksyn_runtime.cli.cmd_bench",        # bench kmp, bench tree, bench bus, bench watchdog
+    "ksyn_runtime.cli.cmd_bench",        # bench kmp, bench tree, bench bus, bench watchdog, bench pcd
     "ksyn_runtime.cli.cmd_teach",        # teach, bench teleop
 )
 

@@ -33,7 +33,7 @@ def _run(capsys, *argv) -> tuple[int, str, str]:
 
 
 def test_detect_json_has_exactly_the_contract_keys(capsys, scene_file):
-    """detections[label, score, centroid, extent, points], plane[4], timing_ms with total; no indices."""
+    """detections[label, score, centroid, extent, points], plane[4], timing_ms with read and total; no indices."""
     path, _, _ = scene_file
     code, out, _ = _run(capsys, "detect", path, "--json")
     assert code == 0
@@ -43,7 +43,9 @@ def test_detect_json_has_exactly_the_contract_keys(capsys, scene_file):
     for det in doc["detections"]:
         assert set(det) == {"label", "score", "centroid", "extent", "points"}
         assert det["label"] == "unknown" and len(det["centroid"]) == 3 and len(det["extent"]) == 3
-    assert "total" in doc["timing_ms"] and {"plane", "cluster"} <= set(doc["timing_ms"])
+    timing = doc["timing_ms"]
+    assert {"read", "plane", "cluster", "total"} <= set(timing) and list(timing)[0] == "read"
+    assert timing["total"] >= timing["read"] > 0
 
 
 def test_detect_indices_point_into_the_file_in_file_order(capsys, scene_file):

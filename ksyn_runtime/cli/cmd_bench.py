@@ -1,4 +1,4 @@
-"""``ksyn bench kmp``, ``ksyn bench tree``, ``ksyn bench bus`` and ``ksyn bench teleop``: the core's benchmarks.
+"""``ksyn bench kmp``, ``tree``, ``bus``, ``teleop`` and ``pcd``: the core's benchmarks.
 
 Examples:
     ksyn bench kmp [--json] [--check]     # KMP query/adaptation vs a naive implementation
@@ -6,6 +6,7 @@ Examples:
     ksyn bench bus [--repeat N] [--json]  # codec and query round trips vs in-process baselines
     ksyn bench teleop [--keypoints F]     # retargeting frames/s vs finite-difference SLSQP, latency
     ksyn bench watchdog [--hand sim|inspire] [--trials 20] [--json]   # commander killed -> hand still
+    ksyn bench pcd [FILE...] [--json]     # PCD reading, liblzf vs the pure-Python LZF decoder
 
 The measuring lives in ``ksyn_runtime.bench`` (one module per benchmark, one timing helper); this
 module only parses and prints. Benchmarks that need a plugin are registered by that plugin.
@@ -152,6 +153,28 @@ def _run_watchdog(args: argparse.Namespace) -> int:
     return 0 if out["within_promise"] == args.trials else 1
 
 
+# ---- bench pcd -----------------------------------------------------------------------------------
+def _configure_pcd(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", nargs="*", metavar="FILE",
+                        help="PCD files (default: a synthetic 640x480 binary_compressed frame)")
+    parser.add_argument("--repeat", type=int, default=15, help="timed reads per file (median; default 15)")
+    parser.add_argument("--baseline-repeat", type=int, default=3,
+                        help="timed reads with the pure-Python decoder (default 3)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a 640x480 frame misses the 30 ms goal")
+
+
+def _run_pcd(args: argparse.Namespace) -> int:
+    for flag, value in (("--repeat", args.repeat), ("--baseline-repeat", args.baseline_repeat)):
+        if not 1 <= value <= 1000:
+            raise UserInputError(f"{flag} must be in 1..1000, got {value}")
+    from ksyn_runtime.bench.pcd import format_report, run_pcd_bench
+
+    result = run_pcd_bench(args.files, args.repeat, args.baseline_repeat)
+    print(json.dumps(result) if args.json else format_report(result))
+    return 1 if args.check and result["within_goal"] is False else 0
+
+
 COMMANDS = [
     CommandSpec(path=("bench", "teleop"), help="retargeting throughput and keypoint-to-command latency",
                 description="Retargeting frames per second against a finite-difference SLSQP baseline run in the "
@@ -169,4 +192,6 @@ COMMANDS = [
                             "that sends a goal and heartbeats like a skill; the child is killed while the hand\n"
                             "moves, and the time to a still hand/state is taken. Baseline: an explicit stop.\n\n"
                             "  ksyn bench watchdog --trials 20 --hand inspire --json"),
+    CommandSpec(path=("bench", "pcd"), help="PCD reading speed: liblzf vs the pure-Python LZF decoder",
+                configure=_configure_pcd, run=_run_pcd, description=__doc__.split("\n\n")[0]),
 ]

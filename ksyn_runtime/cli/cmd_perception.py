@@ -7,7 +7,8 @@ Examples::
     ksyn eval segmentation ../shared/data/mosd/*.pcd
 
 ``detect`` prints, with ``--json``, exactly ``{"detections": [{"label", "score", "centroid",
-"extent", "points", ["indices"]}], "plane": [a, b, c, d], "timing_ms": {stage: ms, "total": ms}}``:
+"extent", "points", ["indices"]}], "plane": [a, b, c, d], "timing_ms": {"read": ms, stage: ms, "total": ms}}``
+(``read``: reading and decoding the file; ``total`` includes it):
 ``centroid`` and ``extent`` in the camera frame (m), ``points`` the number of points, ``indices``
 (only with ``--indices``) into the file's points in file order. Without ``--model`` no recognition
 runs and every label is "unknown"; ``--model default`` uses the default model a plugin provides
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -142,7 +144,9 @@ def _run_detect(args) -> int:
         return _run_from_log(args)
     if args.file is None:
         raise UserInputError("ksyn detect needs FILE (a .pcd or .ply) or --from-log LOG")
+    start = time.perf_counter()
     cloud, _ = read_cloud(args.file)
+    read_ms = (time.perf_counter() - start) * 1e3
     classifier = _load_model(args.model)
     if args.label is not None and classifier is None:
         raise UserInputError("--label needs a recognition model (--model FILE or --model default); "
@@ -157,7 +161,8 @@ def _run_detect(args) -> int:
              **({"indices": [int(i) for i in d.indices]} if args.indices else {})}
             for d in result.detections],
         "plane": _rounded(result.plane, 6),
-        "timing_ms": {k: round(v, 3) for k, v in result.timing_ms.items()},
+        "timing_ms": {k: round(v, 3) for k, v in {
+            "read": read_ms, **result.timing_ms, "total": read_ms + result.timing_ms.get("total", 0.0)}.items()},
     }
     if args.json:
         print(json.dumps(doc))
