@@ -65,8 +65,13 @@ def resolve_task(name_or_path: str | Path) -> Path:
     is looked up in the library; an unknown one is a `UserInputError` listing the shipped tasks.
     """
     text = str(name_or_path)
+    if not text.strip():
+        raise UserInputError("empty task name: give a task file or a shipped task's name")
     path = Path(text)
-    if path.exists() or path.suffix in TASK_SUFFIXES or os.sep in text or "/" in text or not text:
+    if path.exists() or path.suffix in TASK_SUFFIXES or "/" in text or os.sep in text:
+        if not path.exists() and "/" not in text and os.sep not in text and path.stem in shipped_task_names():
+            raise UserInputError(f"file not found (the shipped task of that name runs as 'ksyn run {path.stem}')",
+                                 text)
         return path
     candidate = shipped_tasks() / f"{text}.yaml"
     if candidate.is_file():
