@@ -75,6 +75,7 @@ CASES = {
     "bad_type.ply": (PLY.format(fmt="ascii", n=1, props=PROPS.replace("float x", "flaot x")).encode() + b"1 2 3\n",
                      "bad PLY property line 'property flaot x'"),
     "bad_format.ply": (PLY.format(fmt="binary_middle_endian", n=1, props=PROPS).encode(), "bad PLY format line"),
+    "long_header_line.pcd": (b"VERSION 0.7\nFIELDS " + b"x " * 100_000 + b"\n", "header line over 65536 bytes"),
     "no_end_header.ply": (b"ply\nformat ascii 1.0\n" + b"comment padding\n" * 5000, "no end_header line"),
 }
 

@@ -81,6 +81,7 @@ _TYPES: dict[tuple[str, int], str] = {
 _HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT",
                 "POINTS", "DATA")
 _MAX_HEADER_LINES = 64
+_MAX_HEADER_LINE_BYTES = 64 << 10
 #: Largest point-cloud file, and largest decoded point data, read by default (256 MiB: a 640x480
 #: frame of x, y, z, rgb is 4.9 MB). `read_cloud(..., max_bytes=...)` raises it.
 MAX_CLOUD_BYTES = 256 << 20
@@ -262,8 +263,10 @@ def _parse_header(raw: bytes, path: str, strict: bool, max_bytes: int = MAX_CLOU
     pos = 0
     seen: set[str] = set()
     for lineno in range(1, _MAX_HEADER_LINES + 1):
-        end = raw.find(b"\n", pos)
+        end = raw.find(b"\n", pos, pos + _MAX_HEADER_LINE_BYTES + 1)
         if end < 0:
+            if len(raw) - pos > _MAX_HEADER_LINE_BYTES:
+                raise UserInputError(f"header line over {_MAX_HEADER_LINE_BYTES} bytes: not a PCD file", path, lineno)
             raise UserInputError("the header ends before its DATA line (truncated or not a PCD file)",
                                  path, lineno)
         try:
