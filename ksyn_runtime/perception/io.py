@@ -82,9 +82,10 @@ _HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT",
                 "POINTS", "DATA")
 _MAX_HEADER_LINES = 64
 _MAX_HEADER_LINE_BYTES = 64 << 10
-#: Largest point-cloud file, and largest decoded point data, read by default (256 MiB: a 640x480
-#: frame of x, y, z, rgb is 4.9 MB). `read_cloud(..., max_bytes=...)` raises it.
-MAX_CLOUD_BYTES = 256 << 20
+#: Largest point-cloud file, and largest decoded point data, read by default (128 MiB: a 640x480
+#: frame of x, y, z, rgb is 4.9 MB; an LZF bomb at this size decodes in about 1 s, worst case).
+#: `read_cloud(..., max_bytes=...)` raises it.
+MAX_CLOUD_BYTES = 128 << 20
 #: Largest point record (all fields of one point); PCL's largest descriptor (VFH, 308 floats) is 1.2 KB.
 MAX_RECORD_BYTES = 64 << 10
 #: Largest ascii data section (PCD or PLY): text is parsed in Python, about 2 million points.
