@@ -76,6 +76,11 @@ CASES = {
                      "bad PLY property line 'property flaot x'"),
     "bad_format.ply": (PLY.format(fmt="binary_middle_endian", n=1, props=PROPS).encode(), "bad PLY format line"),
     "long_header_line.pcd": (b"VERSION 0.7\nFIELDS " + b"x " * 100_000 + b"\n", "header line over 65536 bytes"),
+    "face_first.ply": (PLY.format(fmt="binary_little_endian", n=3, props=PROPS).replace(
+        "element vertex", "element face 1\nproperty list uchar int vertex_indices\nelement vertex").encode()
+        + b"\3" + b"\0" * 12 + b"\0" * 10, "unsupported PLY layout"),
+    "vertex_list.ply": (PLY.format(fmt="binary_little_endian", n=3, props=PROPS + "property list uchar float e\n")
+                        .encode() + b"\0" * 5, "unsupported PLY layout"),
     "no_end_header.ply": (b"ply\nformat ascii 1.0\n" + b"comment padding\n" * 5000, "no end_header line"),
 }
 

@@ -553,10 +553,10 @@ def _check_ply(raw: bytes, path_s: str) -> None:
 
     Every line must be a known keyword with its words (`format F V`, `element NAME N`, `property
     TYPE NAME`, `property list TYPE TYPE NAME`, `comment`, `obj_info`); the vertex element must
-    have x, y and z. Open3D returns a cloud of the declared size even when the file is cut short
-    (the missing rows are zeros), so the size is checked too: for binary files, the header plus N
-    fixed-size vertex records (when the vertex element comes first and has no list property); for
-    ASCII files, N data lines.
+    have x, y and z, come first and have no list property. Open3D returns a cloud of the declared
+    size even when the file is cut short or malformed (zeros or uninitialised memory), so the size
+    is checked too: for binary files, the header plus N fixed-size vertex records; for ASCII files,
+    N rows of numbers.
     """
     end = raw.find(b"end_header", 0, _MAX_PLY_HEADER_BYTES)
     if end < 0:
@@ -604,6 +604,11 @@ def _check_ply(raw: bytes, path_s: str) -> None:
     if missing:
         raise UserInputError(f"the PLY vertex element has no {', '.join(missing)} property: a cloud needs "
                              "x, y and z", path_s)
+    if elements[0] is not vertex or vertex["list"]:
+        # Open3D reads such files as uninitialised memory when they are short or malformed, and their
+        # size cannot be checked without walking every list: point clouds do not need them.
+        raise UserInputError("unsupported PLY layout: the vertex element must come first and have no list "
+                             "properties (a point cloud; faces may follow)", path_s)
     n = vertex["count"]
     if fmt == "ascii":
         if len(raw) - body_start > _MAX_ASCII_BYTES:
@@ -612,9 +617,8 @@ def _check_ply(raw: bytes, path_s: str) -> None:
         rows = [ln for ln in raw[body_start:].splitlines() if ln.strip()]
         if len(rows) < n:
             raise UserInputError(f"truncated: {len(rows)} data lines, the header declares {n} vertices", path_s)
-        if elements[0] is vertex and not vertex["list"]:
-            _check_ply_ascii_rows(rows[:n], len(vertex["props"]), raw[:body_start].count(b"\n"), path_s)
-    elif elements[0] is vertex and not vertex["list"]:
+        _check_ply_ascii_rows(rows[:n], len(vertex["props"]), raw[:body_start].count(b"\n"), path_s)
+    else:
         need = body_start + n * vertex["size"]
         if len(raw) < need:
             raise UserInputError(f"truncated: {len(raw)} bytes, {n} vertices of {vertex['size']} bytes need "
