@@ -66,13 +66,13 @@ def test_wheel_ships_the_task_library_scenes_licence_and_spdx_metadata(wheel):
     repo_tasks = {p.relative_to(ROOT / "tasks").as_posix() for p in (ROOT / "tasks").rglob("*.yaml")}
     assert {f"ksyn_tasks/{n}" for n in repo_tasks} <= names
     assert "ksyn_tasks/cells/sim.yaml" in names and "ksyn_tasks/lib/pick.yaml" in names
-    scenes = {p.name for p in (ROOT / "plugins" / "ksyn_sim" / "scenes").glob("*.yaml")}
-    assert {f"ksyn_sim/scenes/{n}" for n in scenes} <= names
-    third_party = ROOT / "plugins" / "ksyn_inspire" / "third_party"
-    if third_party.is_dir():
-        shipped = {f"ksyn_inspire/{p.relative_to(ROOT / 'plugins' / 'ksyn_inspire').as_posix()}"
-                   for p in third_party.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
-        assert shipped <= names, sorted(shipped - names)
+    assert {f"ksyn_sim/scenes/{p.name}" for p in (ROOT / "plugins" / "ksyn_sim" / "scenes").glob("*.yaml")} <= names
+    # Every data file beside the code (scenes, layouts, the INSPIRE URDF and meshes...) is in the wheel.
+    data = {(root, p) for root in [ROOT / "ksyn_runtime", *(ROOT / "plugins").glob("ksyn_*")]
+            for p in root.rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts}
+    expected = {f"{root.name}/{p.relative_to(root).as_posix()}" for root, p in data}
+    assert expected <= names, sorted(expected - names)
+    assert "ksyn_sim/scenes/mount_bulb.yaml" in expected
     meta = zipfile.ZipFile(path).read("ksyn-0.1.0.dist-info/METADATA").decode()
     assert "License-Expression: BSD-3-Clause" in meta
     assert "License-File: LICENSE" in meta
