@@ -71,7 +71,7 @@ def test_sim_scenes_are_package_data_of_the_sim_plugin():
 def test_packaging_metadata_spdx_licence_and_ruff_in_the_dev_group():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     project = meta["project"]
-    assert project["license"] == "BSD-3-Clause" and project["license-files"] == ["LICENSE"]
+    assert project["license"] == "BSD-3-Clause AND MIT" and project["license-files"][0] == "LICENSE"
     assert (ROOT / "LICENSE").read_text().startswith("BSD 3-Clause License\n\nCopyright (c) 2026, the ksyn authors")
     assert not any(d.startswith("ruff") for deps in project["optional-dependencies"].values() for d in deps)
     assert any(d.startswith("ruff") for d in meta["dependency-groups"]["dev"])

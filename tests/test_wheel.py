@@ -74,9 +74,11 @@ def test_wheel_ships_the_task_library_scenes_licence_and_spdx_metadata(wheel):
     assert expected <= names, sorted(expected - names)
     assert "ksyn_sim/scenes/mount_bulb.yaml" in expected
     meta = zipfile.ZipFile(path).read("ksyn-0.1.0.dist-info/METADATA").decode()
-    assert "License-Expression: BSD-3-Clause" in meta
+    assert "License-Expression: BSD-3-Clause AND MIT" in meta
     assert "License-File: LICENSE" in meta
     assert "ksyn-0.1.0.dist-info/licenses/LICENSE" in names
+    third = "plugins/ksyn_inspire/third_party/inspire_hand"
+    assert {f"ksyn-0.1.0.dist-info/licenses/{third}/{n}" for n in ("LICENSE-dex-urdf", "NOTICE-inspire.txt")} <= names
     assert not any(n.startswith(("tasks/", "tests/")) for n in names)   # no generic top-level names
     assert "Requires-Dist: ruff" not in meta                             # ruff is a dev group, not an extra
     assert "DeprecationWarning" not in log and "deprecated" not in log.lower(), log[-3000:]
