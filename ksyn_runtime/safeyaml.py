@@ -86,8 +86,23 @@ def regular_file(path: str | Path, what: str = "file", max_bytes: int | None = N
 def read_text(path: str | Path, what: str = "file", max_bytes: int = MAX_FILE_BYTES) -> str:
     """The UTF-8 text of the regular file `path`, at most `max_bytes` long; else a UserInputError.
 
+    Read with `read_bytes`, then decoded (a byte that is not UTF-8 is a located error).
+    """
+    raw = read_bytes(path, what, max_bytes)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line, col = _where(raw[:exc.start].decode("utf-8", "replace"), exc.start)
+        raise UserInputError("not UTF-8 text (a binary file?)", str(path), line, col) from None
+    return text
+
+
+def read_bytes(path: str | Path, what: str = "file", max_bytes: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of the regular file `path`, at most `max_bytes` long; else a UserInputError.
+
     The file is opened non-blocking and checked with `fstat` on the open descriptor, so a FIFO, a
     device or a folder is refused without waiting and a file swapped in between cannot slip by.
+    Used for YAML (through `read_text`) and for point clouds (`perception.io`).
     """
     path = Path(path)
     try:
@@ -109,7 +124,7 @@ def read_text(path: str | Path, what: str = "file", max_bytes: int = MAX_FILE_BY
             raise UserInputError(f"{what} is {st.st_size} bytes; the limit is {max_bytes} bytes", str(path))
         chunks, total = [], 0
         while total <= max_bytes:
-            block = os.read(fd, min(1 << 16, max_bytes + 1 - total))
+            block = os.read(fd, min(max(st.st_size + 1, 1 << 16), max_bytes + 1 - total))
             if not block:
                 break
             chunks.append(block)
@@ -120,12 +135,7 @@ def read_text(path: str | Path, what: str = "file", max_bytes: int = MAX_FILE_BY
         raise UserInputError(f"cannot read {what}: {exc.strerror}", str(path)) from None
     finally:
         os.close(fd)
-    try:
-        text = b"".join(chunks).decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line, col = _where(b"".join(chunks)[:exc.start].decode("utf-8", "replace"), exc.start)
-        raise UserInputError("not UTF-8 text (a binary file?)", str(path), line, col) from None
-    return text
+    return b"".join(chunks)
 
 
 def _mark(node: Any) -> tuple[int | None, int | None]:

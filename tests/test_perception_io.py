@@ -171,7 +171,7 @@ def test_unknown_fields_are_kept_when_not_strict(tmp_path):
 
 def test_missing_file_and_unknown_suffix_are_user_errors(tmp_path):
     """A missing file or a .xyz file: a UserInputError, never a traceback."""
-    with pytest.raises(UserInputError, match="cannot read"):
+    with pytest.raises(UserInputError, match="point-cloud file not found"):
         read_cloud(tmp_path / "nope.pcd")
     with pytest.raises(UserInputError, match="unknown point-cloud format '.xyz'"):
         read_cloud(tmp_path / "a.xyz")

@@ -75,5 +75,5 @@ def test_packaging_metadata_spdx_licence_and_ruff_in_the_dev_group():
     assert (ROOT / "LICENSE").read_text().startswith("BSD 3-Clause License\n\nCopyright (c) 2026, the ksyn authors")
     assert not any(d.startswith("ruff") for deps in project["optional-dependencies"].values() for d in deps)
     assert any(d.startswith("ruff") for d in meta["dependency-groups"]["dev"])
-    assert meta["tool"]["setuptools"]["package-dir"]["ksyn_tasks"] == "tasks"
+    assert "packages" not in meta["tool"]["setuptools"]      # setup.py computes packages and package_dir
     assert any(d.startswith("python-neo-lzf") for d in project["dependencies"])

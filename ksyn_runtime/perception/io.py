@@ -33,15 +33,13 @@ Example::
 
 from __future__ import annotations
 
-import errno
 import logging
-import os
-import stat
 import struct
 from pathlib import Path
 
 import numpy as np
 
+from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import Cloud
 
@@ -96,39 +94,6 @@ _MAX_PLY_HEADER_BYTES = 64 << 10
 LZF_DECODER = "liblzf" if _liblzf is not None else "python"
 
 _log = logging.getLogger("ksyn.perception")
-
-
-def _read_bounded(path: str | Path, max_bytes: int, what: str) -> bytes:
-    """The bytes of the regular file `path`, at most `max_bytes`; else a `UserInputError`.
-
-    Opened non-blocking and checked with `fstat` on the open descriptor, so a FIFO, a device or a
-    folder is refused at once (a FIFO would block a plain `open` forever).
-    """
-    path_s = str(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    except OSError as exc:
-        if exc.errno == errno.EISDIR:
-            raise UserInputError(f"{what} is a folder, not a file", path_s) from None
-        raise UserInputError(f"cannot read: {exc.strerror or exc}", path_s) from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
-                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
-                    else "not a regular file")
-            raise UserInputError(f"{what} is {kind}; give a regular file", path_s)
-        if st.st_size > max_bytes:
-            raise UserInputError(f"{what} is {st.st_size} bytes; the limit is {max_bytes} bytes", path_s)
-        with os.fdopen(os.dup(fd), "rb") as f:
-            raw = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise UserInputError(f"cannot read: {exc.strerror or exc}", path_s) from None
-    finally:
-        os.close(fd)
-    if len(raw) > max_bytes:        # grew after the fstat
-        raise UserInputError(f"{what} is over {max_bytes} bytes (the limit)", path_s)
-    return raw
 
 
 # ---- LZF (the codec of binary_compressed PCD) ---------------------------------------------------
@@ -483,7 +448,7 @@ def read_pcd(path: str | Path, *, strict: bool = True, max_bytes: int = MAX_CLOU
             corrupt, or has unknown fields.
     """
     path_s = str(path)
-    raw = _read_bounded(path, max_bytes, "the point-cloud file")
+    raw = safeyaml.read_bytes(path, "point-cloud file", max_bytes)
     if not raw:
         raise UserInputError("empty file", path_s)
     h = _parse_header(raw, path_s, strict, max_bytes)
@@ -512,7 +477,7 @@ def read_ply(path: str | Path, *, max_bytes: int = MAX_CLOUD_BYTES) -> tuple[Clo
     raise bare errors on a malformed header.
     """
     path_s = str(path)
-    raw = _read_bounded(path, max_bytes, "the point-cloud file")
+    raw = safeyaml.read_bytes(path, "point-cloud file", max_bytes)
     if raw[:3] != b"ply":
         raise UserInputError("not a PLY file (it does not start with 'ply')", path_s)
     _check_ply(raw, path_s)
