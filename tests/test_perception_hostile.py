@@ -7,6 +7,7 @@ vertex rows (which Open3D would read as uninitialised memory), FIFOs and devices
 
 from __future__ import annotations
 
+import json
 import os
 import struct
 
@@ -93,7 +94,9 @@ def test_hostile_cloud_file_is_one_line_exit_2(tmp_path, capsys, name):
     code = main(["detect", str(path), "--json"])
     out, err = capsys.readouterr()
     assert code == 2
-    assert out == ""
+    doc = json.loads(out)                                  # --json: the error as one JSON line too
+    assert doc["status"] == "ERROR" and doc["exit"] == 2 and doc["error"].startswith(str(path))
+    assert match in doc["error"]
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"ksyn: error: {path}"), err
     assert match in lines[0]
