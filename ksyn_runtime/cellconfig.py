@@ -191,11 +191,9 @@ def load_cell(path: str | Path | None = None, overrides: list[str] | tuple[str, 
     parameter. ``overrides`` (applied last, so the command line wins) are ``KIND=PLUGIN`` or
     ``KEY.SUBKEY=YAML-VALUE`` strings.
     """
-    if path is None:
-        from ksyn_runtime.paths import default_cell
+    from ksyn_runtime.paths import default_cell, resolve_cell
 
-        path = default_cell()
-    path = Path(path)
+    path = default_cell() if path is None else resolve_cell(path)
     text = safeyaml.read_text(path, "cell file")
     return parse_cell(text, overrides, patch, path=str(path))
 

@@ -51,6 +51,19 @@ def default_cell() -> Path:
     return shipped_tasks() / "cells" / "sim.yaml"
 
 
+def resolve_cell(name_or_path: str | Path) -> Path:
+    """The cell file for a path or a shipped cell's name (`mujoco` -> the library's `cells/mujoco.yaml`).
+
+    Anything that exists, has a folder separator or a YAML suffix is returned as given.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if path.exists() or path.suffix in TASK_SUFFIXES or "/" in text or os.sep in text or not text.strip():
+        return path
+    candidate = shipped_tasks() / "cells" / f"{text}.yaml"
+    return candidate if candidate.is_file() else path
+
+
 def shipped_task_names() -> list[str]:
     """Names of the shipped tasks (the top-level task files of the library, without suffix)."""
     root = shipped_tasks()

@@ -10,7 +10,7 @@ import pytest
 from ksyn_runtime.cellconfig import load_cell
 from ksyn_runtime.cli import main
 from ksyn_runtime.errors import UserInputError
-from ksyn_runtime.paths import default_cell, resolve_task, shipped_task_names, shipped_tasks
+from ksyn_runtime.paths import default_cell, resolve_cell, resolve_task, shipped_task_names, shipped_tasks
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -48,6 +48,9 @@ def test_validate_show_and_the_default_cell_work_from_another_folder(tmp_path, m
     assert "spray_cleanser" in capsys.readouterr().out
     cell = load_cell()
     assert cell.path == str(default_cell()) and cell.backends["hand"].plugin == "sim"
+    assert load_cell("sim").path == str(default_cell())           # a shipped cell by name
+    assert resolve_cell("mujoco") == shipped_tasks() / "cells" / "mujoco.yaml"
+    assert resolve_cell("no_such_cell") == Path("no_such_cell")  # left to the reader's "not found"
 
 
 def test_an_unknown_name_is_exit_2_listing_the_shipped_tasks(tmp_path, monkeypatch, capsys):
