@@ -119,7 +119,7 @@ def _run_validate(args: argparse.Namespace) -> int:
         try:
             path = resolve_task(f)
         except UserInputError as exc:            # neither a file nor a shipped task
-            spec, errors = None, [exc]
+            path, spec, errors = f, None, [exc]
         else:
             spec, errors = check_task(path, params, skills, allow_dirs=args.allow_dirs)
             if not errors and not args.syntax_only:
@@ -128,7 +128,7 @@ def _run_validate(args: argparse.Namespace) -> int:
             failed += 1
             all_errors.extend(errors)
             _print_errors(errors)
-            results.append({"file": f, "ok": False, "errors": [_error_json(e) for e in errors]})
+            results.append({"file": str(path), "ok": False, "errors": [_error_json(e) for e in errors]})
         else:
             n = sum(1 for _ in spec.walk())
             results.append({"file": str(path), "ok": True, "nodes": n, "included": len(spec.files) - 1})
