@@ -326,9 +326,10 @@ def test_any_object_stops_at_the_force_its_current_limit_allows(label, limit_a):
     engaged = hm.engaged_mask(OBJECTS[label].grasp) & hm.closing_mask
     expected = min((limit_a - hm.free_current_a[0]) / hm.current_per_newton_a[0], sim.safety_force_n)
     assert state.goal_status == "contact"
-    # A digit squeezing a thin object hard can bottom out at its joint limit first (eraser, 0.75 A:
-    # the thumb stops at 6.3 N); it then presses less, never more.
-    bottomed = np.isclose(state.position_rad, hm.lower_rad, atol=1e-3)
+    # A digit squeezing a thin object hard can have its commanded reference bottom out at the joint
+    # limit first (eraser, 0.75 A: the thumb's reference reaches the limit at 6.3 N while the object
+    # still holds the digit off it); it then presses less, never more.
+    bottomed = np.isclose(state.target_rad, hm.lower_rad, atol=1e-3)
     np.testing.assert_allclose(state.force_n[engaged & ~bottomed], expected, atol=1e-6)
     assert np.all(state.force_n[engaged & bottomed] <= expected + 1e-6)
     assert np.any(engaged & ~bottomed) or expected > hm.grasp_force_n
