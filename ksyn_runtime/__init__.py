@@ -1,8 +1,8 @@
 """ksyn: vision-based adaptation to kernelized synergies, as a robot-cell runtime.
 
-The core (this package) holds the pure math (``ksyn_runtime.synergy``), the perception pipeline
-(``ksyn_runtime.perception``), the task-tree machinery, the bus and the recorder. Hardware and
-simulation backends are pluggy plugins discovered from the entry-point group ``ksyn``.
+The core (this package) holds the pure math (`ksyn_runtime.synergy`), the perception pipeline
+(`ksyn_runtime.perception`), the task-tree machinery, the bus and the recorder. Hardware and
+simulation backends are pluggy plugins discovered from the entry-point group `ksyn`.
 """
 
 import pluggy

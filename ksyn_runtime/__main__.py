@@ -1,4 +1,4 @@
-"""``python -m ksyn_runtime`` is ``ksyn``."""
+"""`python -m ksyn_runtime` is `ksyn`."""
 
 import sys
 

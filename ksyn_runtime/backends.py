@@ -1,10 +1,10 @@
-"""What each backend kind must provide (``typing.Protocol``s), the contract behind the bus.
+"""What each backend kind must provide (`typing.Protocol`s), the contract behind the bus.
 
 A plugin's factory returns an object satisfying one of these. The runtime serves it on the bus
-(``ksyn_runtime.bus``); skills never call it directly but talk to a client of the same shape.
-Construction never touches hardware; ``connect()`` does, ``disconnect()`` makes it safe again.
+(`ksyn_runtime.bus`); skills never call it directly but talk to a client of the same shape.
+Construction never touches hardware; `connect()` does, `disconnect()` makes it safe again.
 Every factory is called with the cell's parameters for its kind plus two keyword arguments:
-``clock`` (a ``ksyn_runtime.clock.Clock``) and ``cell`` (the loaded cell config, a dict).
+`clock` (a `ksyn_runtime.clock.Clock`) and `cell` (the loaded cell config, a dict).
 """
 
 from __future__ import annotations
@@ -42,20 +42,20 @@ class SensorBackend(Backend, Protocol):
 @runtime_checkable
 class PerceptionBackend(Backend, Protocol):
     def detect(self, cloud: Cloud, label: str | None = None) -> DetectResult:
-        """Run Algorithm 1 on ``cloud``; detections best first, filtered by ``label`` if given."""
+        """Run Algorithm 1 on `cloud`; detections best first, filtered by `label` if given."""
 
 
 @runtime_checkable
 class SynergyBackend(Backend, Protocol):
     def plan_grasp(self, request: dict[str, Any]) -> SynergyTrajectory:
-        """A grasp plan. ``request`` keys: ``primitive`` (e.g. "tripod"), ``label``,
-        ``extent_m`` (3,), ``centroid_base`` (3,), optional ``end_point`` (synergy values) and
-        ``duration_s``."""
+        """A grasp plan. `request` keys: `primitive` (e.g. "tripod"), `label`,
+        `extent_m` (3,), `centroid_base` (3,), optional `end_point` (synergy values) and
+        `duration_s`."""
 
     def plan_manipulation(self, request: dict[str, Any]) -> SynergyTrajectory:
-        """A manipulation plan. ``request`` keys: ``primitive`` (e.g. "rotation"),
-        ``via_points`` (list of {"t": s, "e": [..]} in synergy space), ``priorities``
-        (list of {"joints": [...], "weight": Υ}), ``start`` (synergy values), ``duration_s``."""
+        """A manipulation plan. `request` keys: `primitive` (e.g. "rotation"),
+        `via_points` (list of {"t": s, "e": [..]} in synergy space), `priorities`
+        (list of {"joints": [...], "weight": Υ}), `start` (synergy values), `duration_s`."""
 
 
 #: Default watchdog of every hand, wall seconds: a commander alive but silent this long makes the hand
@@ -70,15 +70,15 @@ DEFAULT_WATCHDOG_S = 0.2
 class HandBackend(Backend, Protocol):
     """A hand that follows trajectories in its own loop, with a watchdog.
 
-    The watchdog (wall time) holds the current posture when neither ``follow``, ``command`` nor a
-    heartbeat arrived for ``watchdog_s`` (default `DEFAULT_WATCHDOG_S`) while a goal is active or
+    The watchdog (wall time) holds the current posture when neither `follow`, `command` nor a
+    heartbeat arrived for `watchdog_s` (default `DEFAULT_WATCHDOG_S`) while a goal is active or
     the hand moves. Optional: `clear_error() -> str`, clear a driver fault (served on `hand/clear_error`).
     """
 
     joint_names: tuple[str, ...]
 
     def follow(self, goal: HandGoal) -> None:
-        """Start following ``goal`` (replaces any active goal); returns at once."""
+        """Start following `goal` (replaces any active goal); returns at once."""
 
     def command(self, cmd: HandCommand) -> None:
         """Apply a direct command (position, hold, open, heartbeat); feeds the watchdog."""
@@ -93,7 +93,7 @@ class HandBackend(Backend, Protocol):
 @runtime_checkable
 class ArmBackend(Backend, Protocol):
     def move(self, goal: ArmGoal) -> None:
-        """Start moving to ``goal`` (replaces any active goal); returns at once."""
+        """Start moving to `goal` (replaces any active goal); returns at once."""
 
     def stop(self) -> None:
         """Stop where the arm is."""

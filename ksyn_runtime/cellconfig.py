@@ -1,6 +1,6 @@
 """Cell configuration: which backend plugin serves each kind, its parameters, Eq. 6 transforms, zenoh.
 
-A cell file (default: `cells/sim.yaml` of the shipped task library, `ksyn_runtime.paths.default_cell()`)::
+A cell file (default: `cells/sim.yaml` of the shipped task library, `ksyn_runtime.paths.default_cell()`):
 
     name: sim
     clock: {type: sim, rate: 1.0}          # or {type: wall}
@@ -15,17 +15,17 @@ A cell file (default: `cells/sim.yaml` of the shipped task library, `ksyn_runtim
       marker2base: [[1,0,0,0.55],[0,1,0,0],[0,0,1,0],[0,0,0,1]]
     world: {scene: mount_bulb, timestep_s: 0.002}   # a simulated world's settings (physics cells)
 
-The ``world`` mapping is passed on as it is (``cell["world"]``); the plugin that builds the world
-checks it. Per kind: ``plugin`` (the backend name in the registry), ``params`` (keyword arguments of its
-factory), ``rate_hz`` (how often its node publishes state or frames) and ``remote`` (with
-``--connect``, this kind must be served by another process). Overrides, as on the command line::
+The `world` mapping is passed on as it is (`cell["world"]`); the plugin that builds the world
+checks it. Per kind: `plugin` (the backend name in the registry), `params` (keyword arguments of its
+factory), `rate_hz` (how often its node publishes state or frames) and `remote` (with
+`--connect`, this kind must be served by another process). Overrides, as on the command line:
 
     --set hand=inspire                 # plugin of a kind
     --set hand.port=/dev/ttyUSB0       # one parameter (value parsed as YAML: 3 -> int, [1,2] -> list)
     --set hand.rate_hz=200             # a kind's own setting (plugin, params, rate_hz, remote)
     --set clock.rate=10  --set name=cell2  --set zenoh.listen=[tcp/127.0.0.1:7447]
 
-Every mistake is a ``UserInputError`` naming the file and line (or the ``--set`` argument).
+Every mistake is a `UserInputError` naming the file and line (or the `--set` argument).
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ class CellConfig:
         return self.transforms["marker2base"] @ self.transforms["cam2marker"]
 
     def to_dict(self) -> dict[str, Any]:
-        """The plain dict every backend factory receives as ``cell=`` (transforms as 4×4 arrays)."""
+        """The plain dict every backend factory receives as `cell=` (transforms as 4×4 arrays)."""
         return {
             "name": self.name,
             "path": self.path,
@@ -114,7 +114,7 @@ class CellConfig:
         }
 
     def to_yaml(self) -> str:
-        """The effective config (after overrides) as YAML, for logs and ``--set`` debugging."""
+        """The effective config (after overrides) as YAML, for logs and `--set` debugging."""
         data = self.to_dict()
         data.pop("path")
         data["allow_dirs"] = list(self.allow_dirs)
@@ -184,12 +184,12 @@ def _parse(text: str, path: str) -> tuple[Any, _Marks]:
 # -- loading and validation ----------------------------------------------------------------------
 def load_cell(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = (),
               patch: dict[str, Any] | None = None) -> CellConfig:
-    """Load and validate a cell file, then apply a task's ``patch`` and the ``--set`` ``overrides``.
+    """Load and validate a cell file, then apply a task's `patch` and the `--set` `overrides`.
 
-    ``patch`` is a task-level mapping such as ``{"sensor": {"scene": "lemon_glass"}}``: per kind,
-    ``plugin``/``rate_hz``/``remote``/``params`` are the kind's settings and any other key is a
-    parameter. ``overrides`` (applied last, so the command line wins) are ``KIND=PLUGIN`` or
-    ``KEY.SUBKEY=YAML-VALUE`` strings.
+    `patch` is a task-level mapping such as `{"sensor": {"scene": "lemon_glass"}}`: per kind,
+    `plugin`/`rate_hz`/`remote`/`params` are the kind's settings and any other key is a
+    parameter. `overrides` (applied last, so the command line wins) are `KIND=PLUGIN` or
+    `KEY.SUBKEY=YAML-VALUE` strings.
     """
     from ksyn_runtime.paths import default_cell, resolve_cell
 
@@ -200,7 +200,7 @@ def load_cell(path: str | Path | None = None, overrides: list[str] | tuple[str, 
 
 def parse_cell(text: str, overrides: list[str] | tuple[str, ...] = (), patch: dict[str, Any] | None = None, *,
                path: str = "<cell>") -> CellConfig:
-    """Like ``load_cell`` for YAML text already in memory (``path`` only names it in errors)."""
+    """Like `load_cell` for YAML text already in memory (`path` only names it in errors)."""
     data, marks = _parse(text, path)
     if not isinstance(data, dict):
         raise marks.error(f"a cell file must be a mapping, got {type(data).__name__}")
@@ -427,9 +427,9 @@ def _transforms(value: Any, marks: _Marks) -> dict[str, np.ndarray]:
 
 
 def transform_from_yaml(value: Any, marks: _Marks | None = None, keys: tuple = ()) -> np.ndarray:
-    """A 4×4 homogeneous transform from a 4×4 nested list or ``{xyz: [3], rpy: [3]}`` (radians).
+    """A 4×4 homogeneous transform from a 4×4 nested list or `{xyz: [3], rpy: [3]}` (radians).
 
-    ``rpy`` is roll about x, pitch about y, yaw about z, applied in that order about the fixed axes
+    `rpy` is roll about x, pitch about y, yaw about z, applied in that order about the fixed axes
     (R = Rz(yaw) Ry(pitch) Rx(roll)). Missing means identity.
     """
     marks = marks or _Marks("<cell>")

@@ -1,9 +1,9 @@
 """Clocks: wall time on the cell, scaled simulated time in the simulator, manual time in tests.
 
-Backends and skills take a ``Clock`` so that a simulated cell can run faster than real time in tests
-(``SimClock(rate=10)`` advances 10 simulated seconds per wall second), and a `ManualClock` runs a
-whole task or a backend's motion at exact instants, as fast as the code runs (tests, ``ksyn bench
-tree``). Watchdogs that guard against a dead process use wall time (``time.monotonic``) in
+Backends and skills take a `Clock` so that a simulated cell can run faster than real time in tests
+(`SimClock(rate=10)` advances 10 simulated seconds per wall second), and a `ManualClock` runs a
+whole task or a backend's motion at exact instants, as fast as the code runs (tests, `ksyn bench
+tree`). Watchdogs that guard against a dead process use wall time (`time.monotonic`) in
 production; where a component takes its watchdog clock as an argument, tests inject a `ManualClock`.
 """
 
@@ -19,11 +19,11 @@ class Clock(Protocol):
         """Seconds since an arbitrary origin."""
 
     def sleep(self, seconds: float) -> None:
-        """Wait ``seconds`` of this clock's time."""
+        """Wait `seconds` of this clock's time."""
 
 
 class WallClock:
-    """Real time (``time.monotonic``)."""
+    """Real time (`time.monotonic`)."""
 
     rate = 1.0
 
@@ -36,7 +36,7 @@ class WallClock:
 
 
 class SimClock:
-    """Simulated time running ``rate`` times faster than wall time (rate 1 = real time)."""
+    """Simulated time running `rate` times faster than wall time (rate 1 = real time)."""
 
     def __init__(self, rate: float = 1.0) -> None:
         if not rate > 0:

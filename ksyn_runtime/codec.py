@@ -3,17 +3,17 @@
 Why not pickle: a payload from the network must never execute code. Why not plain JSON: a 640×480
 point cloud is 3.7 MB of float32; base64 or lists of numbers would cost hundreds of milliseconds.
 
-Layout of an encoded payload (all integers little-endian)::
+Layout of an encoded payload (all integers little-endian):
 
     b"KSYN" | version u8 | header_len u32 | header (UTF-8 JSON) | padding to 8 | buffer 0 | pad | buffer 1 ...
 
-The header is ``{"v": value, "b": [[dtype, shape, offset, nbytes], ...]}`` where ``value`` is the
-message as JSON in which every numpy array is replaced by ``{"$nd": i}`` (index into ``b``), every
-message dataclass by ``{"$msg": "Cloud", "f": {fields}}`` and every tuple by ``{"$tuple": [...]}``.
+The header is `{"v": value, "b": [[dtype, shape, offset, nbytes], ...]}` where `value` is the
+message as JSON in which every numpy array is replaced by `{"$nd": i}` (index into `b`), every
+message dataclass by `{"$msg": "Cloud", "f": {fields}}` and every tuple by `{"$tuple": [...]}`.
 Buffers start at 8-byte aligned offsets measured from the start of the buffer section.
 
-``decode`` checks every length, offset, dtype and message field and raises ``CodecError`` (a
-``ValueError``) on anything malformed, so a node can drop, count and log a bad sample instead of
+`decode` checks every length, offset, dtype and message field and raises `CodecError` (a
+`ValueError`) on anything malformed, so a node can drop, count and log a bad sample instead of
 crashing.
 """
 
@@ -35,7 +35,7 @@ VERSION = 1
 _PREFIX = struct.Struct("<4sBI")
 _ALIGN = 8
 
-#: The message types the codec knows, by class name (the contract of ``ksyn_runtime.messages``).
+#: The message types the codec knows, by class name (the contract of `ksyn_runtime.messages`).
 MESSAGE_TYPES: dict[str, type] = {
     cls.__name__: cls
     for cls in (messages.Cloud, messages.Detection, messages.DetectResult, messages.SynergyTrajectory,
@@ -150,7 +150,7 @@ def _to_tree(value: Any, buffers: list[np.ndarray]) -> Any:
 
 
 def decode(data: bytes | bytearray | memoryview) -> Any:
-    """Decode bytes made by ``encode``; raises ``CodecError`` on anything malformed.
+    """Decode bytes made by `encode`; raises `CodecError` on anything malformed.
 
     Arrays are returned as writable copies, so a backend may modify them in place.
     """

@@ -14,8 +14,8 @@ class KsynError(Exception):
 class UserInputError(KsynError, ValueError):
     """A user's input is wrong: a file, a flag or a value. The CLI prints it and exits 2.
 
-    ``path``, ``line`` and ``col`` (1-based) locate the problem when it is in a file; ``str()`` then
-    reads ``file:line:col: message`` as compilers print it.
+    `path`, `line` and `col` (1-based) locate the problem when it is in a file; `str()` then
+    reads `file:line:col: message` as compilers print it.
     """
 
     def __init__(self, message: str, path: str | None = None, line: int | None = None,
@@ -66,7 +66,7 @@ class HardwareError(KsynError, ConnectionError):
 
 
 class DeviceNotConnectedError(HardwareError):
-    """An operation needs ``connect()`` first."""
+    """An operation needs `connect()` first."""
 
 
 class BusError(KsynError):

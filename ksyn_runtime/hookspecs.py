@@ -1,14 +1,14 @@
 """The plugin contract of ksyn (pluggy hook specifications).
 
-A plugin is a module registered under the entry-point group ``ksyn``; it implements any of the hooks
-below with ``@ksyn_runtime.hookimpl``. The built-in backends in ``plugins/`` are registered exactly so.
+A plugin is a module registered under the entry-point group `ksyn`; it implements any of the hooks
+below with `@ksyn_runtime.hookimpl`. The built-in backends in `plugins/` are registered exactly so.
 
-The listing hooks (``ksyn_backends``, ``ksyn_skills``, ``ksyn_commands``) are called with keyword
-arguments and return iterables; the registry gathers every plugin's answer (no ``firstresult``: two
+The listing hooks (`ksyn_backends`, `ksyn_skills`, `ksyn_commands`) are called with keyword
+arguments and return iterables; the registry gathers every plugin's answer (no `firstresult`: two
 plugins may both provide backends, and a clash of the same kind and name is reported by the registry
 rather than silently resolved by call order).
 
-The providing hooks (``ksyn_default_model``, ``ksyn_training_data``) are ``firstresult``: the core
+The providing hooks (`ksyn_default_model`, `ksyn_training_data`) are `firstresult`: the core
 asks one question ("a default synergy model for this hand on this cell?") and the first plugin that
 answers with something other than None is used. A plugin that has no answer returns None. The core
 never imports a plugin to get these things; with no plugin answering it fails with a message naming
@@ -40,9 +40,9 @@ MODEL_KINDS: tuple[str, ...] = ("perception", "synergy")
 class BackendSpec:
     """One backend a plugin provides.
 
-    ``factory(**params)`` builds the backend from the cell config's parameters for that kind (plus
-    ``clock`` and ``cell`` keyword arguments the runtime passes to every backend); it must not touch
-    hardware: that happens in ``connect()``.
+    `factory(**params)` builds the backend from the cell config's parameters for that kind (plus
+    `clock` and `cell` keyword arguments the runtime passes to every backend); it must not touch
+    hardware: that happens in `connect()`.
     """
 
     kind: str                      # one of ALL_KINDS
@@ -56,10 +56,10 @@ class BackendSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class CommandSpec:
-    """One CLI subcommand a plugin adds, e.g. ``("hand", "status")`` -> ``ksyn hand status``.
+    """One CLI subcommand a plugin adds, e.g. `("hand", "status")` -> `ksyn hand status`.
 
-    ``configure(parser)`` adds the arguments; ``run(args)`` does the work and returns the exit code.
-    Raise ``UserInputError`` for user mistakes: the CLI prints it and exits 2.
+    `configure(parser)` adds the arguments; `run(args)` does the work and returns the exit code.
+    Raise `UserInputError` for user mistakes: the CLI prints it and exits 2.
     """
 
     path: tuple[str, ...]
@@ -74,7 +74,7 @@ class CommandSpec:
 def ksyn_backends() -> Iterable[BackendSpec]:
     """Return the backends this plugin provides (sensor, perception, synergy, hand, arm).
 
-    Example::
+    Example:
 
         @hookimpl
         def ksyn_backends():
@@ -84,11 +84,11 @@ def ksyn_backends() -> Iterable[BackendSpec]:
 
 @hookspec
 def ksyn_skills() -> Iterable[tuple[str, type]]:
-    """Return ``(yaml_name, behaviour_class)`` pairs: skills a task YAML may name.
+    """Return `(yaml_name, behaviour_class)` pairs: skills a task YAML may name.
 
-    A behaviour class is a ``py_trees.behaviour.Behaviour`` subclass built as
-    ``cls(name=..., **params)``; it declares its parameters in a ``PARAMETERS`` class attribute
-    (see ``ksyn_runtime.skills.base``) so that ``ksyn validate`` can check them without running.
+    A behaviour class is a `py_trees.behaviour.Behaviour` subclass built as
+    `cls(name=..., **params)`; it declares its parameters in a `PARAMETERS` class attribute
+    (see `ksyn_runtime.skills.base`) so that `ksyn validate` can check them without running.
     """
 
 
@@ -109,7 +109,7 @@ def ksyn_hands() -> Iterable[Any]:
 
 @hookspec
 def ksyn_commands() -> Iterable[CommandSpec]:
-    """Return the CLI subcommands this plugin adds (e.g. ``ksyn hand status``)."""
+    """Return the CLI subcommands this plugin adds (e.g. `ksyn hand status`)."""
 
 
 @hookspec(firstresult=True)
@@ -166,7 +166,7 @@ def ksyn_training_data(kind: str, hand: str | None, cell: dict[str, Any] | None,
 
 
 def lazy(target: str) -> Callable[..., Any]:
-    """A factory that imports ``"package.module:attr"`` only when first called.
+    """A factory that imports `"package.module:attr"` only when first called.
 
     Lets a plugin list backends and commands without importing heavy dependencies (open3d,
     pyrealsense2) until they are used, so one missing optional dependency breaks only its backend.

@@ -1,8 +1,8 @@
 """A backend's control loop on its own daemon thread, started and stopped the same way everywhere.
 
-Hand and arm backends (simulated or real) run their control loop beside the bus: ``connect()``
-starts it, ``disconnect()`` stops it and then makes the device safe. The loop function checks
-``running`` each cycle and returns when it is cleared.
+Hand and arm backends (simulated or real) run their control loop beside the bus: `connect()`
+starts it, `disconnect()` stops it and then makes the device safe. The loop function checks
+`running` each cycle and returns when it is cleared.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 
 class LoopThread:
-    """Runs ``target()`` on a daemon thread named ``name`` while ``running`` is set."""
+    """Runs `target()` on a daemon thread named `name` while `running` is set."""
 
     def __init__(self, target: Callable[[], None], name: str) -> None:
         self._target = target
@@ -22,7 +22,7 @@ class LoopThread:
 
     @property
     def started(self) -> bool:
-        """True between ``start()`` and ``stop()``."""
+        """True between `start()` and `stop()`."""
         return self._thread is not None
 
     def start(self) -> None:
@@ -34,7 +34,7 @@ class LoopThread:
         self._thread.start()
 
     def stop(self, timeout_s: float = 2.0) -> bool:
-        """Ask the loop to end and wait up to ``timeout_s``; False if it was not running."""
+        """Ask the loop to end and wait up to `timeout_s`; False if it was not running."""
         thread, self._thread = self._thread, None
         if thread is None:
             return False

@@ -3,7 +3,7 @@
 Plain dataclasses of numpy arrays and Python scalars, SI units throughout (metres, seconds,
 radians, newtons, amperes). Field names are a contract: the bus codec, the recorder, the skills and
 every backend use them. Every per-joint array travels with its `joint_names` (the order of the
-hand's `HandSpec`): a backend refuses data for another hand's joints. The codec that turns them into bytes lives in ``ksyn_runtime.codec``.
+hand's `HandSpec`): a backend refuses data for another hand's joints. The codec that turns them into bytes lives in `ksyn_runtime.codec`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import numpy as np
 class Cloud:
     """A point cloud from a sensor, in the sensor's optical frame (x right, y down, z forward).
 
-    ``points``: float32, shape (n_points, 3), metres; may hold NaN for invalid pixels of an
-    organized cloud. ``colors``: uint8, shape (n_points, 3), RGB, or None. ``width``/``height``: the
+    `points`: float32, shape (n_points, 3), metres; may hold NaN for invalid pixels of an
+    organized cloud. `colors`: uint8, shape (n_points, 3), RGB, or None. `width`/`height`: the
     image size of an organized cloud (width * height == n_points), or 0 for an unorganized one.
     """
 
@@ -35,9 +35,9 @@ class Cloud:
 class Detection:
     """One object found by perception (Algorithm 1 of the paper).
 
-    Centroids in metres, ``extent_*`` the side lengths (m) of the oriented bounding box along
-    ``axes_*`` (3×3, columns are the box axes). ``*_camera`` are in the camera frame, ``*_base`` in
-    the robot base frame (Eq. 6). ``indices`` index the input cloud's points, in its order.
+    Centroids in metres, `extent_*` the side lengths (m) of the oriented bounding box along
+    `axes_*` (3×3, columns are the box axes). `*_camera` are in the camera frame, `*_base` in
+    the robot base frame (Eq. 6). `indices` index the input cloud's points, in its order.
     """
 
     label: str
@@ -55,10 +55,10 @@ class Detection:
 
 @dataclass(kw_only=True)
 class DetectResult:
-    """The answer of ``perception/detect``: detections (best first), the table plane, timings.
+    """The answer of `perception/detect`: detections (best first), the table plane, timings.
 
-    ``plane`` is (a, b, c, d) with ax + by + cz + d = 0 in the camera frame, or None if no plane was
-    found. ``reason`` says why the list is empty ("" when it is not).
+    `plane` is (a, b, c, d) with ax + by + cz + d = 0 in the camera frame, or None if no plane was
+    found. `reason` says why the list is empty ("" when it is not).
     """
 
     detections: list[Detection]
@@ -71,9 +71,9 @@ class DetectResult:
 class SynergyTrajectory:
     """A plan in synergy space and its image in joint space (Eq. 8).
 
-    ``t``: shape (n_steps,), seconds from the start. ``mean``: (n_steps, n_synergies) synergy
-    coefficients; ``cov``: (n_steps, n_synergies, n_synergies). ``E``: (n_joints, n_synergies);
-    ``theta0``: (n_joints,) radians; ``theta``: (n_steps, n_joints) radians, = mean @ E.T + theta0.
+    `t`: shape (n_steps,), seconds from the start. `mean`: (n_steps, n_synergies) synergy
+    coefficients; `cov`: (n_steps, n_synergies, n_synergies). `E`: (n_joints, n_synergies);
+    `theta0`: (n_joints,) radians; `theta`: (n_steps, n_joints) radians, = mean @ E.T + theta0.
     """
 
     t: np.ndarray
@@ -88,12 +88,12 @@ class SynergyTrajectory:
 
 @dataclass(kw_only=True)
 class HandGoal:
-    """Follow a joint trajectory in the hand's own loop (``hand/goal``).
+    """Follow a joint trajectory in the hand's own loop (`hand/goal`).
 
-    ``t_s`` (n_steps,) seconds from the goal's start, ``position_rad`` (n_steps, n) with columns in
-    ``joint_names`` order. A finger stops closing when its force passes ``force_limit_n`` or its
-    motor current passes ``current_limit_a`` (a number or one per joint; None = the backend's safe
-    default). ``stop_on_contact`` ends the goal
+    `t_s` (n_steps,) seconds from the goal's start, `position_rad` (n_steps, n) with columns in
+    `joint_names` order. A finger stops closing when its force passes `force_limit_n` or its
+    motor current passes `current_limit_a` (a number or one per joint; None = the backend's safe
+    default). `stop_on_contact` ends the goal
     with status "contact" once every finger that moves towards closing has stopped on contact.
     """
 
@@ -113,11 +113,11 @@ class HandGoal:
 
 @dataclass(kw_only=True)
 class HandCommand:
-    """A direct command to the hand (``hand/command``).
+    """A direct command to the hand (`hand/command`).
 
-    ``mode``: "position" (go to ``position_rad`` at ``speed``, 0..1 of full speed), "hold" (stop
+    `mode`: "position" (go to `position_rad` at `speed`, 0..1 of full speed), "hold" (stop
     where you are), "open" (fully open) or "heartbeat" (nothing but feeding the watchdog). Every
-    command feeds the watchdog. ``joint_names`` is required with ``position_rad`` (the order of its
+    command feeds the watchdog. `joint_names` is required with `position_rad` (the order of its
     entries); commands without positions need none.
     """
 
@@ -129,11 +129,11 @@ class HandCommand:
 
 @dataclass(kw_only=True)
 class HandState:
-    """The hand's feedback (``hand/state``), per joint in ``joint_names`` order.
+    """The hand's feedback (`hand/state`), per joint in `joint_names` order.
 
-    ``finger_status`` per finger: "idle", "moving", "reached", "contact" (stopped on force or current)
-    or "fault". ``goal_status``: "none", "active", "done", "contact", "aborted" or "watchdog".
-    ``grip_force_n``: the grasp's normal force magnitude on the object (0 without contact).
+    `finger_status` per finger: "idle", "moving", "reached", "contact" (stopped on force or current)
+    or "fault". `goal_status`: "none", "active", "done", "contact", "aborted" or "watchdog".
+    `grip_force_n`: the grasp's normal force magnitude on the object (0 without contact).
     """
 
     stamp_s: float
@@ -169,7 +169,7 @@ class HandKeypoints:
 
 @dataclass(kw_only=True)
 class Pose:
-    """A rigid pose: ``position_m`` (3,) and ``orientation`` quaternion (w, x, y, z) (4,)."""
+    """A rigid pose: `position_m` (3,) and `orientation` quaternion (w, x, y, z) (4,)."""
 
     position_m: np.ndarray
     orientation: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
@@ -178,7 +178,7 @@ class Pose:
 
 @dataclass(kw_only=True)
 class ArmGoal:
-    """Move the tool (hand) frame to ``pose`` in the base frame at ``speed_mps`` (``arm/goal``)."""
+    """Move the tool (hand) frame to `pose` in the base frame at `speed_mps` (`arm/goal`)."""
 
     goal_id: str
     pose: Pose
@@ -187,7 +187,7 @@ class ArmGoal:
 
 @dataclass(kw_only=True)
 class ArmState:
-    """The arm's feedback (``arm/state``): tool pose, goal progress, fault text."""
+    """The arm's feedback (`arm/state`): tool pose, goal progress, fault text."""
 
     stamp_s: float
     pose: Pose

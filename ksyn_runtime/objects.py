@@ -91,7 +91,7 @@ TEST_OBJECTS: tuple[str, ...] = tuple(o.name for o in _OBJECTS if o.split == "te
 
 
 def get_object(name: str) -> ObjectModel:
-    """The object called ``name``; a ValueError lists the known names."""
+    """The object called `name`; a ValueError lists the known names."""
     try:
         return OBJECTS[name]
     except KeyError:

@@ -4,7 +4,7 @@
 as the package `ksyn_tasks`): the paper's tasks, `lib/` and the default cell `cells/sim.yaml`.
 `resolve_task("mount_bulb")` turns a bare task name into the shipped file.
 
-``cache_dir()`` is ``$KSYN_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ksyn``, else ``~/.cache/ksyn``.
+`cache_dir()` is `$KSYN_CACHE_DIR` if set, else `$XDG_CACHE_HOME/ksyn`, else `~/.cache/ksyn`.
 Cached files are keyed by what made them (a hash of the training settings and the package
 version) so that a changed trainer never serves a stale model.
 """
@@ -107,7 +107,7 @@ def cache_dir() -> Path:
 
 
 def source_fingerprint(modules: tuple[str, ...]) -> str:
-    """A hash of the source files of ``modules`` (dotted names), for cache keys.
+    """A hash of the source files of `modules` (dotted names), for cache keys.
 
     A cached model depends on the code that made it (the demonstrator, the hand model, the
     renderer), not only on its settings; hashing that code means an edited trainer never serves a
@@ -127,7 +127,7 @@ def source_fingerprint(modules: tuple[str, ...]) -> str:
 
 
 def cache_key(kind: str, settings: dict[str, Any], sources: tuple[str, ...] = ()) -> str:
-    """A short stable key for a cached artefact made with ``settings`` by the code in ``sources``."""
+    """A short stable key for a cached artefact made with `settings` by the code in `sources`."""
     blob = json.dumps({"kind": kind, "version": __version__, "settings": settings,
                        "sources": source_fingerprint(sources) if sources else ""},
                       sort_keys=True, default=str)
@@ -135,7 +135,7 @@ def cache_key(kind: str, settings: dict[str, Any], sources: tuple[str, ...] = ()
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a crash never leaves a half-written file."""
+    """Write `data` to `path` so that a crash never leaves a half-written file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")

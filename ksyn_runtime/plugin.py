@@ -1,8 +1,8 @@
-"""The core's own plugin: the skills and the CLI commands of ``ksyn_runtime``.
+"""The core's own plugin: the skills and the CLI commands of `ksyn_runtime`.
 
-Registered under the entry point ``core`` in group ``ksyn``, exactly like a third-party plugin.
+Registered under the entry point `core` in group `ksyn`, exactly like a third-party plugin.
 Command modules are imported here, at hook-call time, and each keeps its heavy imports (open3d,
-scikit-learn, zenoh) inside its ``run`` so that ``ksyn --help`` stays fast.
+scikit-learn, zenoh) inside its `run` so that `ksyn --help` stays fast.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import sys
 
 from ksyn_runtime import hookimpl
 
-#: Modules of ``ksyn_runtime.cli`` that each define ``COMMANDS: list[CommandSpec]``.
+#: Modules of `ksyn_runtime.cli` that each define `COMMANDS: list[CommandSpec]`.
 COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_tasks",        # run, validate, show, schema
     "ksyn_runtime.cli.cmd_plugins",      # plugins
@@ -27,7 +27,7 @@ COMMAND_MODULES = (
     "ksyn_runtime.cli.cmd_teach",        # teach, bench teleop
 )
 
-#: Modules that define ``BACKENDS: list[BackendSpec]`` (core backends: perception, synergy).
+#: Modules that define `BACKENDS: list[BackendSpec]` (core backends: perception, synergy).
 BACKEND_MODULES = (
     "ksyn_runtime.perception.backend",
     "ksyn_runtime.synergy.backend",

@@ -1,10 +1,10 @@
 """Plugin manager: entry-point discovery, selection of backends by kind and name, clear errors.
 
-``get_plugin_manager()`` adds the hook specs, loads every module of the entry-point group ``ksyn``
-(the built-ins in ``plugins/`` are registered there exactly like a third party's), and remembers the
-plugins that failed to import so that ``ksyn plugins`` can report them by name while the others work.
-Set ``KSYN_DISABLE_PLUGINS=name1,name2`` to block plugins by entry-point name, or
-``KSYN_NO_AUTOLOAD=1`` to load none (tests register what they need).
+`get_plugin_manager()` adds the hook specs, loads every module of the entry-point group `ksyn`
+(the built-ins in `plugins/` are registered there exactly like a third party's), and remembers the
+plugins that failed to import so that `ksyn plugins` can report them by name while the others work.
+Set `KSYN_DISABLE_PLUGINS=name1,name2` to block plugins by entry-point name, or
+`KSYN_NO_AUTOLOAD=1` to load none (tests register what they need).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ ENTRY_POINT_GROUP = "ksyn"
 
 @dataclass(frozen=True)
 class PluginInfo:
-    """What ``ksyn plugins`` shows about one loaded (or failed) plugin."""
+    """What `ksyn plugins` shows about one loaded (or failed) plugin."""
 
     name: str
     module: str
@@ -49,7 +49,7 @@ class Registry:
 
     # -- backends -----------------------------------------------------------------------------
     def backends(self) -> dict[tuple[str, str], tuple[BackendSpec, str]]:
-        """Every backend as ``{(kind, name): (spec, plugin_name)}``."""
+        """Every backend as `{(kind, name): (spec, plugin_name)}`."""
         if self._backends is None:
             found: dict[tuple[str, str], tuple[BackendSpec, str]] = {}
             for plugin, result in self._call_each("ksyn_backends"):
@@ -69,7 +69,7 @@ class Registry:
         return sorted(name for (k, name) in self.backends() if k == kind)
 
     def backend(self, kind: str, name: str) -> BackendSpec:
-        """The backend spec of ``kind`` called ``name``; an error lists the installed names."""
+        """The backend spec of `kind` called `name`; an error lists the installed names."""
         if kind not in ALL_KINDS:
             raise UserInputError(f"unknown backend kind {kind!r}; kinds are {', '.join(ALL_KINDS)}")
         try:
@@ -86,7 +86,7 @@ class Registry:
             raise UserInputError(msg) from None
 
     def create(self, kind: str, name: str, **params: Any) -> Any:
-        """Build backend ``kind``/``name`` from its parameters."""
+        """Build backend `kind`/`name` from its parameters."""
         spec = self.backend(kind, name)
         try:
             return spec.factory(**params)
@@ -156,7 +156,7 @@ class Registry:
 
     # -- skills and commands ------------------------------------------------------------------
     def skills(self) -> dict[str, type]:
-        """Every skill as ``{yaml_name: behaviour_class}``."""
+        """Every skill as `{yaml_name: behaviour_class}`."""
         if self._skills is None:
             found: dict[str, tuple[type, str]] = {}
             for plugin, result in self._call_each("ksyn_skills"):
@@ -169,7 +169,7 @@ class Registry:
         return {name: cls for name, (cls, _) in self._skills.items()}
 
     def skill_plugins(self) -> dict[str, str]:
-        """Which plugin provides each skill, as ``{yaml_name: plugin_name}`` (for ``ksyn plugins``)."""
+        """Which plugin provides each skill, as `{yaml_name: plugin_name}` (for `ksyn plugins`)."""
         self.skills()
         return {name: plugin for name, (_, plugin) in (self._skills or {}).items()}
 
@@ -196,7 +196,7 @@ class Registry:
         return self.pm.hook.ksyn_training_data(kind=kind, hand=hand, cell=cell, options=options)
 
     def _call_each(self, hook: str):
-        """Call ``hook`` on each plugin separately, so one broken plugin is named, not fatal."""
+        """Call `hook` on each plugin separately, so one broken plugin is named, not fatal."""
         for plugin in self.pm.get_plugins():
             impl = getattr(plugin, hook, None)
             if impl is None:
@@ -223,10 +223,10 @@ def _entry_points() -> list[metadata.EntryPoint]:
 
 def get_plugin_manager(extra_plugins: list[tuple[str, Any]] | None = None,
                        autoload: bool | None = None) -> Registry:
-    """Build the plugin manager: specs, entry-point plugins, then ``extra_plugins``.
+    """Build the plugin manager: specs, entry-point plugins, then `extra_plugins`.
 
     Entry points are loaded in name order; hook calls then run in pluggy's LIFO order, which only
-    matters for the order of listings and for which plugin answers a ``firstresult`` hook first
+    matters for the order of listings and for which plugin answers a `firstresult` hook first
     (the one registered last).
     """
     pm = pluggy.PluginManager(ENTRY_POINT_GROUP)

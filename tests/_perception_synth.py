@@ -25,7 +25,7 @@ def _grid(u_len: float, v_len: float, step: float) -> tuple[np.ndarray, np.ndarr
 def box_surface(center_xz: tuple[float, float], size: tuple[float, float, float], base_height: float = 0.0,
                 step: float = STEP) -> np.ndarray:
     """Camera-facing faces of an axis-aligned box (sx along x, sy the height, sz along z) whose
-    bottom is ``base_height`` above the table."""
+    bottom is `base_height` above the table."""
     cx, cz = center_xz
     sx, sh, sz = size
     y0 = TABLE_Y - base_height          # bottom (larger y = lower)
@@ -49,9 +49,9 @@ def table(x_range=(-0.4, 0.4), z_range=(0.5, 1.1), step: float = 0.005) -> np.nd
 
 def scene(objects: list[np.ndarray], *, seed: int = 0, noise_m: float = 0.001, n_nan: int = 500,
           organized: bool = False) -> tuple[Cloud, np.ndarray]:
-    """A cloud of the table plus ``objects`` (each an (n, 3) array), shuffled, with NaN rows.
+    """A cloud of the table plus `objects` (each an (n, 3) array), shuffled, with NaN rows.
 
-    Returns ``(cloud, truth)``: truth[i] = -2 for NaN rows, -1 for the table, k for object k.
+    Returns `(cloud, truth)`: truth[i] = -2 for NaN rows, -1 for the table, k for object k.
     """
     rng = np.random.default_rng(seed)
     parts = [table()] + list(objects)

@@ -1,7 +1,7 @@
 """Fake backends for the bus tests: small, deterministic, with the Protocols' shapes.
 
-Also a plugin module (``FakePlugin``) registering them under the name ``fake`` for every kind, and
-``fake_cell_yaml()`` a cell using them, so tests run with no sim plugin and no autoload.
+Also a plugin module (`FakePlugin`) registering them under the name `fake` for every kind, and
+`fake_cell_yaml()` a cell using them, so tests run with no sim plugin and no autoload.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ class FakePerception(_Base):
 
 
 class FakeSynergy(_Base):
-    """Straight-line plans from ``start`` to the request's ``end_point`` (two synergies)."""
+    """Straight-line plans from `start` to the request's `end_point` (two synergies)."""
 
     def _plan(self, request, primitive):
         end = np.asarray(request.get("end_point", [-0.18, 0.21]), float)
@@ -167,7 +167,7 @@ def _recording(kind):
 
 
 def make_plugin() -> types.ModuleType:
-    """A plugin module providing every fake backend under the name ``fake``."""
+    """A plugin module providing every fake backend under the name `fake`."""
     module = types.ModuleType("bus_fakes_plugin")
 
     @hookimpl

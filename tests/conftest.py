@@ -35,7 +35,7 @@ settings.load_profile("ksyn")
 
 @pytest.fixture
 def shared_data() -> Path:
-    """``../shared/data``, or skip when a fresh clone does not have it."""
+    """`../shared/data`, or skip when a fresh clone does not have it."""
     if not SHARED_DATA.is_dir():
         pytest.skip(f"test data not available: {SHARED_DATA} is absent (a fresh clone has no ../shared)")
     return SHARED_DATA

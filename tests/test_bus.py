@@ -28,7 +28,7 @@ def registry():
 
 
 def wait_for(predicate, timeout_s: float = 3.0):
-    """Poll ``predicate`` until it is truthy (returns its value) or fail after ``timeout_s``."""
+    """Poll `predicate` until it is truthy (returns its value) or fail after `timeout_s`."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = predicate()
@@ -233,7 +233,7 @@ def test_callbacks_do_not_block_while_a_backend_is_slow(registry):
 
 
 def test_bench_bus_reports_ratios(capsys):
-    """``ksyn bench bus`` runs and reports both ratios (no timing asserted: the numbers are for reading)."""
+    """`ksyn bench bus` runs and reports both ratios (no timing asserted: the numbers are for reading)."""
     from ksyn_runtime.cli import main
 
     assert main(["bench", "bus", "--repeat", "3", "--json"]) == 0

@@ -1,4 +1,4 @@
-"""The ``inspire`` hand backend against the emulator on a pty: goals, contact stops, watchdog, faults."""
+"""The `inspire` hand backend against the emulator on a pty: goals, contact stops, watchdog, faults."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def FROZEN() -> float:
 
 def wait_for(hand: InspireHand, pred: Callable[[HandState], bool], timeout_s: float = 4.0,
              heartbeat: bool = True) -> HandState:
-    """Poll the state (feeding the watchdog) until ``pred`` holds; fail after ``timeout_s``."""
+    """Poll the state (feeding the watchdog) until `pred` holds; fail after `timeout_s`."""
     deadline = time.monotonic() + timeout_s
     while True:
         state = hand.state()
@@ -47,7 +47,7 @@ def wait_for(hand: InspireHand, pred: Callable[[HandState], bool], timeout_s: fl
 
 def close_goal(goal_id: str, duration_s: float = 0.8, fingers: tuple[int, ...] = (0, 1, 2, 3, 4),
                **kw) -> HandGoal:
-    """Open -> closed on ``fingers`` over ``duration_s``; the other joints stay open."""
+    """Open -> closed on `fingers` over `duration_s`; the other joints stay open."""
     end = hm.open_posture_rad.copy()
     end[list(fingers)] = hm.lower_rad[list(fingers)]
     return HandGoal(joint_names=hm.joint_names, goal_id=goal_id, t_s=np.array([0.0, duration_s]),

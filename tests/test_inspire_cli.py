@@ -1,4 +1,4 @@
-"""``ksyn hand ...`` and ``ksyn bench hand``: exit codes, JSON contract, nothing written on bad input."""
+"""`ksyn hand ...` and `ksyn bench hand`: exit codes, JSON contract, nothing written on bad input."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def emu() -> Iterator[RH56Emulator]:
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    """``ksyn *argv`` in process; a generous reply deadline unless the test gives one."""
+    """`ksyn *argv` in process; a generous reply deadline unless the test gives one."""
     argv_list = list(argv)
     if argv_list[0] == "hand" and argv_list[1] != "scan" and "--timeout-ms" not in argv_list:
         argv_list += ["--timeout-ms", "300"]

@@ -100,7 +100,7 @@ def test_force_calibration_needs_confirmation(hand: InspireDriver, emu: RH56Emul
 
 
 def test_echo_is_skipped() -> None:
-    """An adapter echoing the request: the driver skips ``EB 90 ...`` and reads the reply, no retry."""
+    """An adapter echoing the request: the driver skips `EB 90 ...` and reads the reply, no retry."""
     with RH56Emulator(EmulatorConfig(echo=True, latency_s=0.001)) as e, InspireDriver(e.port, timeout_s=TIMEOUT_S) as d:
         assert d.read_state().status == [255] * 6
         d.set_angles([500] * 6)

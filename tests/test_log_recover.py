@@ -1,4 +1,4 @@
-"""Logs that survive a crash in every reader: ``ksyn log info`` past damage, ``ksyn log recover``."""
+"""Logs that survive a crash in every reader: `ksyn log info` past damage, `ksyn log recover`."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from ksyn_runtime.recording.recover import recover
 
 
 def _write_mcap(path: Path, n: int = 3000, chunk_size: int = 4096, compression=CompressionType.ZSTD) -> list[bytes]:
-    """A complete file written by mcap's own writer (not ksyn's): ``n`` incompressible messages, small chunks."""
+    """A complete file written by mcap's own writer (not ksyn's): `n` incompressible messages, small chunks."""
     rng = random.Random(4)
     payloads = [rng.randbytes(200) for _ in range(n)]
     with open(path, "wb") as f:

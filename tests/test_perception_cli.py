@@ -1,4 +1,4 @@
-"""``ksyn detect`` / ``ksyn eval segmentation``: JSON contract, --indices, exit 2 on bad files."""
+"""`ksyn detect` / `ksyn eval segmentation`: JSON contract, --indices, exit 2 on bad files."""
 
 from __future__ import annotations
 

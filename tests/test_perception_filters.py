@@ -178,7 +178,7 @@ def test_least_squares_plane_of_exact_points():
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.floats(0.0, 0.6))
 def test_ransac_on_a_mask_equals_ransac_on_the_masked_rows(seed, nan_share):
-    """``valid=mask`` fits exactly what fitting ``points[mask]`` fits, with indices into ``points``."""
+    """`valid=mask` fits exactly what fitting `points[mask]` fits, with indices into `points`."""
     rng = np.random.default_rng(seed)
     pts = np.c_[rng.uniform(-1, 1, (3000, 2)), rng.normal(0, 0.003, 3000)].astype(np.float32)
     pts[:300, 2] += rng.uniform(0.02, 0.2, 300).astype(np.float32)        # things on the table

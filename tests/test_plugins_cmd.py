@@ -1,4 +1,4 @@
-"""``ksyn plugins``: every backend and skill with origin; broken plugins named with their error."""
+"""`ksyn plugins`: every backend and skill with origin; broken plugins named with their error."""
 
 from __future__ import annotations
 

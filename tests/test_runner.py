@@ -1,4 +1,4 @@
-"""The runner on the fake cell: outcome, JSON line, failure reasons, snapshots, exit codes of ``ksyn run``."""
+"""The runner on the fake cell: outcome, JSON line, failure reasons, snapshots, exit codes of `ksyn run`."""
 
 from __future__ import annotations
 
@@ -163,7 +163,7 @@ def test_result_json_has_the_contract_keys():
 # -- ksyn run ------------------------------------------------------------------------------------------
 @pytest.fixture
 def fake_bus(monkeypatch):
-    """``ksyn run`` with ``open_cell`` replaced by a FakeCell; records what the runner passed."""
+    """`ksyn run` with `open_cell` replaced by a FakeCell; records what the runner passed."""
     import ksyn_runtime.bus
 
     seen: dict = {}

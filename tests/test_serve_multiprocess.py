@@ -1,8 +1,8 @@
-"""Backends served by other processes (``ksyn serve``) on 127.0.0.1, scouting off, used through open_cell.
+"""Backends served by other processes (`ksyn serve`) on 127.0.0.1, scouting off, used through open_cell.
 
-Two tests: one with the fake backends (always runs; the subprocesses run ``ksyn serve`` through
-``ksyn_runtime.cli.main`` with the fake plugin registered), and the mount_bulb flow with the real
-sim hand and ``ksyn`` perception served by two ``ksyn serve`` processes (skipped when those backends
+Two tests: one with the fake backends (always runs; the subprocesses run `ksyn serve` through
+`ksyn_runtime.cli.main` with the fake plugin registered), and the mount_bulb flow with the real
+sim hand and `ksyn` perception served by two `ksyn serve` processes (skipped when those backends
 are not installed).
 """
 
@@ -29,7 +29,7 @@ from ksyn_runtime.registry import get_plugin_manager
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
 KSYN = [sys.executable, "-m", "ksyn_runtime"]
-#: ``ksyn`` with the fake plugin registered (a test double for an installed third-party plugin).
+#: `ksyn` with the fake plugin registered (a test double for an installed third-party plugin).
 KSYN_WITH_FAKES = [sys.executable, "-c", (
     f"import sys; sys.path.insert(0, {str(TESTS)!r}); import bus_fakes, ksyn_runtime.registry as r; "
     "r._default = r.get_plugin_manager(extra_plugins=[('fake', bus_fakes.make_plugin())]); "
@@ -43,7 +43,7 @@ def free_port() -> int:
 
 
 class Served:
-    """A ``ksyn serve`` subprocess: started, waited for READY, stopped with SIGTERM."""
+    """A `ksyn serve` subprocess: started, waited for READY, stopped with SIGTERM."""
 
     def __init__(self, argv: list[str], timeout_s: float = 300.0) -> None:   # a fresh clone trains models first
         self.proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -132,7 +132,7 @@ def _have(*backends: tuple[str, str]) -> bool:
 
 @pytest.mark.slow
 def test_mount_bulb_detect_and_grasp_with_hand_and_perception_in_two_ksyn_serve_processes(tmp_path):
-    """The real sim hand and ksyn perception served by two ``ksyn serve``; detect the bulb and grasp it."""
+    """The real sim hand and ksyn perception served by two `ksyn serve`; detect the bulb and grasp it."""
     if not _have(("hand", "sim"), ("perception", "ksyn"), ("synergy", "kernelized"), ("sensor", "sim")):
         pytest.skip("needs the sim hand/sensor, ksyn perception and kernelized synergy backends")
     port = free_port()
@@ -279,7 +279,7 @@ def test_serve_refuses_bad_input_with_exit_2(argv, message, capsys):
 
 @pytest.mark.slow
 def test_ksyn_run_mount_bulb_with_hand_and_perception_served_by_two_other_processes(tmp_path):
-    """``ksyn run tasks/mount_bulb.yaml --connect EP`` succeeds with the hand and perception in two ``ksyn serve``."""
+    """`ksyn run tasks/mount_bulb.yaml --connect EP` succeeds with the hand and perception in two `ksyn serve`."""
     if not _have(("hand", "sim"), ("perception", "ksyn"), ("synergy", "kernelized"), ("sensor", "sim")):
         pytest.skip("needs the sim hand/sensor, ksyn perception and kernelized synergy backends")
     ep = f"tcp/127.0.0.1:{free_port()}"

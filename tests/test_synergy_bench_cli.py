@@ -1,4 +1,4 @@
-"""``ksyn bench kmp``: the command is registered, bad flags exit 2 with one line; the bench
+"""`ksyn bench kmp`: the command is registered, bad flags exit 2 with one line; the bench
 module's figures are consistent (fast equals naive). No timing is asserted here."""
 
 import numpy as np

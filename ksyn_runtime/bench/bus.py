@@ -1,4 +1,4 @@
-"""Bus benchmark (``ksyn bench bus``): bus costs against baselines run in the same process, as ratios.
+"""Bus benchmark (`ksyn bench bus`): bus costs against baselines run in the same process, as ratios.
 
 - codec: encode + decode of a 640x480 cloud with colours vs copying its two arrays (memcpy);
 - query: a detect-sized query round trip on the in-process zenoh session (a queryable answering
@@ -17,7 +17,7 @@ from ksyn_runtime.bench.timing import median_s
 
 
 def run_bus_bench(repeat: int = 50) -> dict[str, Any]:
-    """Measure both cases; the result's keys are those ``ksyn bench bus --json`` prints."""
+    """Measure both cases; the result's keys are those `ksyn bench bus --json` prints."""
     from ksyn_runtime import codec
     from ksyn_runtime.bus import acquire_session, release_session
     from ksyn_runtime.bus.clients import query

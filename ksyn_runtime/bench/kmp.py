@@ -1,23 +1,23 @@
-"""KMP speed benchmark (``ksyn bench kmp``): each figure against a naive implementation, same run.
+"""KMP speed benchmark (`ksyn bench kmp`): each figure against a naive implementation, same run.
 
 The cases are the budgets of issue 2, on a reference of N = 200 points over 3 s:
 
-* ``query``: one mean query of a fitted KMP (D = 2) plus θ = Ê e + θ0 (6 joints); budget 10 µs
-  median. Naive: build K + λΣ, invert it with ``np.linalg.inv`` and multiply, every query.
-* ``traj_1khz``: a 3 s trajectory at 1 kHz (3000 mean queries, vectorised) plus θ; budget 5 ms.
+* `query`: one mean query of a fitted KMP (D = 2) plus θ = Ê e + θ0 (6 joints); budget 10 µs
+  median. Naive: build K + λΣ, invert it with `np.linalg.inv` and multiply, every query.
+* `traj_1khz`: a 3 s trajectory at 1 kHz (3000 mean queries, vectorised) plus θ; budget 5 ms.
   Naive: a Python loop of 3000 queries with an explicit k* (D × N·D) and a precomputed inverse.
-* ``traj_cov_100hz``: 300 queries with covariances, from a freshly fitted KMP (so the figure includes
+* `traj_cov_100hz`: 300 queries with covariances, from a freshly fitted KMP (so the figure includes
   both factorisations); budget 100 ms. Naive: explicit inverse, explicit k* per query.
-* ``adapt``: a KMP with derivatives (D = 4, matrix 800 × 800) adapted to 3 new via-points (one
+* `adapt`: a KMP with derivatives (D = 4, matrix 800 × 800) adapted to 3 new via-points (one
   replacing a reference point, two appended) and predicted again (mean, 300 queries at 100 Hz);
-  budget 20 ms. Naive: rebuild and ``np.linalg.inv`` the whole system. ``adapt_cov_ms`` adds the
+  budget 20 ms. Naive: rebuild and `np.linalg.inv` the whole system. `adapt_cov_ms` adds the
   covariances (no budget).
 
-BLAS is limited to ``blas_threads`` threads while measuring (default 1), for the naive code too. The
-KMP limits BLAS to one thread around its own factorisations anyway (``ksyn_runtime.blas``:
+BLAS is limited to `blas_threads` threads while measuring (default 1), for the naive code too. The
+KMP limits BLAS to one thread around its own factorisations anyway (`ksyn_runtime.blas`:
 on a shared 2-core machine OpenBLAS's worker threads contend with other processes and make these
 small solves several times slower). Each fast result is checked against its naive twin
-(``*_max_abs_diff``).
+(`*_max_abs_diff`).
 """
 
 from __future__ import annotations
@@ -182,7 +182,7 @@ def _run(repeats: int, seed: int, blas_threads: int | None) -> dict[str, Any]:
 
 
 def format_report(r: dict[str, Any]) -> str:
-    """Human-readable lines of a :func:`run_kmp_bench` result."""
+    """Human-readable lines of a `run_kmp_bench` result."""
     rows = [
         ("one mean query + theta (N=200, D=2)", "query_us_median", "naive_query_us_median", "ratio", "us"),
         ("3 s at 1 kHz, vectorised (3000 queries)", "traj_1khz_ms", "naive_traj_1khz_ms", "traj_1khz_ratio", "ms"),

@@ -1,4 +1,4 @@
-"""Tree benchmark (``ksyn bench tree``): what ksyn's task tree costs per tick against a bare py_trees tree.
+"""Tree benchmark (`ksyn bench tree`): what ksyn's task tree costs per tick against a bare py_trees tree.
 
 Example:
     ksyn bench tree                 # mount_bulb, text report
@@ -6,17 +6,17 @@ Example:
 
 Both trees run in this process, on the same inputs, interleaved round by round:
 
-* **ksyn**: ``tasks/mount_bulb.yaml`` loaded, checked and built as ``ksyn run`` builds it, with every
-  skill talking to the fake instant clients of ``ksyn_runtime.testing`` (a manual clock advanced
+* **ksyn**: `tasks/mount_bulb.yaml` loaded, checked and built as `ksyn run` builds it, with every
+  skill talking to the fake instant clients of `ksyn_runtime.testing` (a manual clock advanced
   20 ms per tick), so the task runs end to end again and again;
-* **bare**: the same composites and decorators, each skill replaced by py_trees' ``TickCounter`` that
+* **bare**: the same composites and decorators, each skill replaced by py_trees' `TickCounter` that
   stays RUNNING for exactly as many ticks as the skill did in a steady cycle of the ksyn tree (the
   second: the first starts from the fakes' initial arm pose and runs longer).
 
 Both trees tick one untimed cycle first (warm-up). Each round then ticks whole task cycles of each tree,
 alternating, so both go through the same phases. The ratio (goal <= 1.5) is the median round's
-per-tick time of ksyn over the median round of bare (``ksyn_tick_us``, ``bare_tick_us``); the ratio of
-the best rounds (``min_ratio``, the minimum as ``timeit`` advises) is shown too. The runner's own
+per-tick time of ksyn over the median round of bare (`ksyn_tick_us`, `bare_tick_us`); the ratio of
+the best rounds (`min_ratio`, the minimum as `timeit` advises) is shown too. The runner's own
 per-tick work (snapshot for the bus, live progress) is reported apart.
 """
 
@@ -76,7 +76,7 @@ def bare_copy(node: Any, running: dict[Any, int]) -> Any:
 
 
 def _time_ticks(root: Any, n: int, clock: Any, period_s: float) -> float:
-    """Seconds per tick of ``root``, each tick followed by ``clock.advance`` as the runner's sleep."""
+    """Seconds per tick of `root`, each tick followed by `clock.advance` as the runner's sleep."""
     tick, advance = root.tick_once, clock.advance
     with Stopwatch() as sw:
         for _ in range(n):
@@ -86,7 +86,7 @@ def _time_ticks(root: Any, n: int, clock: Any, period_s: float) -> float:
 
 
 def bench(task_path: str | Path, cycles: int = 1, rounds: int = 40, period_s: float = 0.02) -> dict[str, Any]:
-    """Run the benchmark; the result's keys are those ``--json`` prints."""
+    """Run the benchmark; the result's keys are those `--json` prints."""
     from ksyn_runtime.registry import default_registry
     from ksyn_runtime.tasks.build import build_tree
     from ksyn_runtime.tasks.runner import Progress, Snapshots

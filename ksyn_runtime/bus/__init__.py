@@ -1,6 +1,6 @@
 """The zenoh bus of a cell: session config, key expressions, nodes serving backends, clients.
 
-Typical use (the runner does this)::
+Typical use (the runner does this):
 
     from ksyn_runtime.bus import open_cell
     with open_cell(load_cell(), log_path="runs/x.mcap") as cell:
@@ -8,8 +8,8 @@ Typical use (the runner does this)::
         ...                                  # tick; pending.done() becomes True
         result = pending.result()            # DetectResult, or raises BusError
 
-``ksyn serve KIND --plugin NAME --listen tcp/127.0.0.1:7447`` serves one backend in its own process;
-``open_cell(cell, connect="tcp/127.0.0.1:7447")`` then uses it (see ``ksyn_runtime.bus.cell``).
+`ksyn serve KIND --plugin NAME --listen tcp/127.0.0.1:7447` serves one backend in its own process;
+`open_cell(cell, connect="tcp/127.0.0.1:7447")` then uses it (see `ksyn_runtime.bus.cell`).
 """
 
 from ksyn_runtime.bus.cell import Cell, create_backend, live_kinds, make_clock, open_cell

@@ -1,15 +1,15 @@
-"""``open_cell``: create the cell's backends, serve them on the process's session, hand out clients.
+"""`open_cell`: create the cell's backends, serve them on the process's session, hand out clients.
 
-Which backends run where, with ``connect=EP`` (``ksyn run TASK --connect tcp/127.0.0.1:7447``):
+Which backends run where, with `connect=EP` (`ksyn run TASK --connect tcp/127.0.0.1:7447`):
 
-* a kind marked ``remote: true`` in the cell must be served by another process (``ksyn serve KIND``):
-  ``open_cell`` waits up to ``zenoh.query_timeout_s`` for its liveliness token and fails with a
-  ``BusError`` naming the kind if none appears;
+* a kind marked `remote: true` in the cell must be served by another process (`ksyn serve KIND`):
+  `open_cell` waits up to `zenoh.query_timeout_s` for its liveliness token and fails with a
+  `BusError` naming the kind if none appears;
 * any other kind is used remotely if a live server for it is seen within about a second of
   connecting, and created in this process otherwise (a server started later is not used: start
-  servers first, or mark their kinds ``remote: true`` / ``--set hand.remote=true``).
+  servers first, or mark their kinds `remote: true` / `--set hand.remote=true`).
 
-Without ``connect`` every backend is created here, on an in-process session with no sockets.
+Without `connect` every backend is created here, on an in-process session with no sockets.
 On exit (normal or not) the hand is stopped first, then the arm; nodes are closed, backends
 disconnected in reverse order, and the recorder finalises the MCAP file with the outcome.
 """
@@ -43,7 +43,7 @@ PROBE_S = 1.0
 
 
 def make_clock(cell: CellConfig) -> Clock:
-    """The cell's clock: ``SimClock(rate)`` for ``clock: {type: sim}``, else wall time."""
+    """The cell's clock: `SimClock(rate)` for `clock: {type: sim}`, else wall time."""
     if cell.clock.get("type") == "sim":
         return SimClock(rate=cell.clock.get("rate", 1.0))
     return WallClock()
@@ -74,11 +74,11 @@ class Cell:
         self._log_pub = session.declare_publisher(key(self.name, "log"))
 
     def publish_tree(self, snapshot: dict[str, Any]) -> None:
-        """Publish one tree snapshot on ``ksyn/<cell>/tree`` (the runner calls it each tick)."""
+        """Publish one tree snapshot on `ksyn/<cell>/tree` (the runner calls it each tick)."""
         wire.put(self._tree_pub, snapshot, "TreeSnapshot")
 
     def log(self, level: str, message: str, node: str = "runner") -> None:
-        """A line on ``ksyn/<cell>/log`` (recorded with the run)."""
+        """A line on `ksyn/<cell>/log` (recorded with the run)."""
         wire.put(self._log_pub, {"stamp_s": time.time(), "level": level, "node": node,
                                         "message": message}, "LogLine")
 
@@ -180,7 +180,7 @@ def declare_commander(session: Any, cell: str) -> Any:
 
 
 def live_kinds(session: Any, cell: str, timeout_s: float = 0.5) -> set[str]:
-    """Kinds with a live server for ``cell`` on the bus (liveliness tokens ``ksyn/<cell>/*/alive``)."""
+    """Kinds with a live server for `cell` on the bus (liveliness tokens `ksyn/<cell>/*/alive`)."""
     found = set()
     try:
         replies = session.liveliness().get(key(cell, "*", "alive"), timeout=timeout_s)
@@ -214,7 +214,7 @@ def _find_remote(session: Any, cell: CellConfig, kinds: tuple[str, ...] | None =
 
 
 def create_backend(cell: CellConfig, kind: str, registry: Any, clock: Clock) -> Any:
-    """Build (not connect) the backend the cell names for ``kind``."""
+    """Build (not connect) the backend the cell names for `kind`."""
     b = cell.backends[kind]
     return registry.create(kind, b.plugin, clock=clock, cell=cell.to_dict(), **b.params)
 
@@ -225,14 +225,14 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
               metadata: dict[str, Any] | None = None, registry: Any = None, clock: Clock | None = None,
               listen: str | list[str] | None = None, kinds: tuple[str, ...] | None = None,
               role: str = "runner") -> Iterator[Cell]:
-    """Open the cell: backends, nodes, clients and (with ``log_path``) the MCAP recorder.
+    """Open the cell: backends, nodes, clients and (with `log_path`) the MCAP recorder.
 
     `kinds` limits the backends used to those kinds (None: all); e.g. `ksyn teach` opens only the
     hand, so neither the camera nor a model is started for it.
 
-    ``cell_cfg`` is a loaded ``CellConfig`` or a path (None: the default sim cell). ``attachments``
-    (name -> bytes, e.g. the task YAML) and ``metadata`` (name -> str-able values, e.g. the seed) go
-    into the log; the cell YAML is attached as ``cell.yaml`` automatically. With the cell's
+    `cell_cfg` is a loaded `CellConfig` or a path (None: the default sim cell). `attachments`
+    (name -> bytes, e.g. the task YAML) and `metadata` (name -> str-able values, e.g. the seed) go
+    into the log; the cell YAML is attached as `cell.yaml` automatically. With the cell's
     `security` set, the session uses the certificate of `role` (see `ksyn_runtime.bus.security`).
     With `connect`, the served backends' liveliness tokens and the link to the router are watched
     (`Cell.bus_fault`), so a run ends promptly when one of them goes.

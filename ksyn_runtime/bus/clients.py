@@ -1,8 +1,8 @@
-"""Clients of the backends on the bus, with the shape skills use (``cell.hand.follow(goal)``...).
+"""Clients of the backends on the bus, with the shape skills use (`cell.hand.follow(goal)`...).
 
-Queries return a ``Pending`` at once (a tick never blocks); its ``result()`` gives the reply or
-raises the remote error as a ``RemoteError`` (a ``BusError``), or a ``BusError`` on timeout. State
-topics are subscribed; ``state()`` decodes the latest sample (None until the first one came).
+Queries return a `Pending` at once (a tick never blocks); its `result()` gives the reply or
+raises the remote error as a `RemoteError` (a `BusError`), or a `BusError` on timeout. State
+topics are subscribed; `state()` decodes the latest sample (None until the first one came).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ T = TypeVar("T")
 
 
 class RemoteError(BusError):
-    """The node answered with an error; ``remote_type`` is the name of the exception it raised."""
+    """The node answered with an error; `remote_type` is the name of the exception it raised."""
 
     def __init__(self, message: str, remote_type: str = "", key_expr: str = "") -> None:
         self.remote_type = remote_type
@@ -30,7 +30,7 @@ class RemoteError(BusError):
 
 
 class Pending(Generic[T]):
-    """The future answer of one query: ``done()``, ``result()``, ``cancel()``."""
+    """The future answer of one query: `done()`, `result()`, `cancel()`."""
 
     def __init__(self, key_expr: str, expected: type | tuple[type, ...] | None, timeout_s: float) -> None:
         self.key_expr = key_expr
@@ -91,7 +91,7 @@ class Pending(Generic[T]):
         return self._value
 
     def cancel(self) -> None:
-        """Give up on the reply; ``result()`` then raises ``BusError``."""
+        """Give up on the reply; `result()` then raises `BusError`."""
         if not self._event.is_set():
             self._error = BusError(f"{self.key_expr}: cancelled")
             if self._token is not None:
@@ -104,7 +104,7 @@ class Pending(Generic[T]):
 
 def query(session: Any, key_expr: str, request: Any, expected: type | tuple[type, ...] | None,
           timeout_s: float) -> Pending:
-    """Send ``request`` (codec-encoded) to the queryable at ``key_expr``; returns at once."""
+    """Send `request` (codec-encoded) to the queryable at `key_expr`; returns at once."""
     import zenoh
 
     pending: Pending = Pending(key_expr, expected, timeout_s)
@@ -194,7 +194,7 @@ class _Client:
 
 
 class SensorClient(_Client):
-    """The latest frame on ``sensor/cloud``."""
+    """The latest frame on `sensor/cloud`."""
 
     kind = "sensor"
 
@@ -211,7 +211,7 @@ class PerceptionClient(_Client):
     kind = "perception"
 
     def detect(self, label: str | None, timeout_s: float = 5.0) -> Pending[DetectResult]:
-        """Ask for detections of ``label`` (None: every object) on the latest cloud."""
+        """Ask for detections of `label` (None: every object) on the latest cloud."""
         return query(self.session, self.key("detect"), {"label": label, "timeout_s": float(timeout_s)},
                      DetectResult, timeout_s + 0.5)
 
@@ -245,7 +245,7 @@ class _MotionClient(_Client):
         return query(self.session, self.key("goal"), goal, dict, self.timeout_s if timeout_s is None else timeout_s)
 
     def stop(self) -> None:
-        """Hold position now (``<kind>/stop``)."""
+        """Hold position now (`<kind>/stop`)."""
         wire.put(self._stop_pub, {}, "Stop")
 
     def state(self) -> Any:
@@ -277,7 +277,7 @@ class HandClient(_MotionClient):
         self._cmd_pub = self.session.declare_publisher(self.key("command"))
 
     def follow(self, goal: HandGoal, timeout_s: float | None = None) -> Pending[dict]:
-        """Start following ``goal``; the Pending's result is the node's ack ``{"ok", "goal_id"}``."""
+        """Start following `goal`; the Pending's result is the node's ack `{"ok", "goal_id"}`."""
         return self._goal(goal, timeout_s)
 
     def command(self, cmd: HandCommand) -> None:
@@ -298,7 +298,7 @@ class ArmClient(_MotionClient):
     state_type = ArmState
 
     def move(self, goal: ArmGoal, timeout_s: float | None = None) -> Pending[dict]:
-        """Start moving to ``goal``; the Pending's result is the node's ack."""
+        """Start moving to `goal`; the Pending's result is the node's ack."""
         return self._goal(goal, timeout_s)
 
     def state(self) -> ArmState | None:

@@ -1,4 +1,4 @@
-"""Key expressions of the bus: ``ksyn/<cell>/<kind>/<topic>`` (DESIGN.md §4), built with ``KeyExpr.join``.
+"""Key expressions of the bus: `ksyn/<cell>/<kind>/<topic>` (DESIGN.md §4), built with `KeyExpr.join`.
 
 =====================================  ===========  ============================================
 key                                    how          payload (codec bytes)
@@ -21,7 +21,7 @@ ksyn/<cell>/arm/state                  put          ArmState at the arm node's r
 ksyn/<cell>/tree                       put          tree snapshot dict, each tick
 ksyn/<cell>/log                        put          {"stamp_s", "level", "node", "message"}
 ksyn/<cell>/world/objects              put          a simulated world's truth (the MuJoCo plugin's, for the log)
-ksyn/<cell>/<kind>/alive               liveliness   a served backend's presence (``--connect``)
+ksyn/<cell>/<kind>/alive               liveliness   a served backend's presence (`--connect`)
 ksyn/<cell>/runner/alive               liveliness   the commanding process (a run, teach): hand and arm stop when it goes
 =====================================  ===========  ============================================
 
@@ -37,7 +37,7 @@ ROOT = "ksyn"
 
 
 def key(cell: str, *parts: str) -> str:
-    """``ksyn/<cell>/<parts...>`` as a canonical key expression string."""
+    """`ksyn/<cell>/<parts...>` as a canonical key expression string."""
     ke = zenoh.KeyExpr(ROOT).join(cell)
     for part in parts:
         ke = ke.join(part)
@@ -45,7 +45,7 @@ def key(cell: str, *parts: str) -> str:
 
 
 def cell_prefix(cell: str) -> str:
-    """Everything under one cell: ``ksyn/<cell>/**`` (what the recorder subscribes to)."""
+    """Everything under one cell: `ksyn/<cell>/**` (what the recorder subscribes to)."""
     return key(cell, "**")
 
 
@@ -55,5 +55,5 @@ def commander_key(cell: str) -> str:
 
 
 def alive_key(cell: str, kind: str) -> str:
-    """The liveliness token a served backend of ``kind`` declares."""
+    """The liveliness token a served backend of `kind` declares."""
     return key(cell, kind, "alive")

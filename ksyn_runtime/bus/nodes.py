@@ -1,17 +1,17 @@
-"""Serving a backend on the bus: one node per backend, ``serve(backend, kind, session, cell)``.
+"""Serving a backend on the bus: one node per backend, `serve(backend, kind, session, cell)`.
 
 Every node follows the same rules (DESIGN.md §4, §9):
 
 * zenoh callbacks only enqueue (a bounded queue; overflow is dropped and counted) or store the
   latest raw sample; a worker thread decodes and calls the backend, so a slow backend never blocks
   zenoh's threads;
-* a malformed payload is dropped, counted in ``node.stats`` and logged on ``ksyn/<cell>/log``,
-  never raised into the node; repeated warnings of one cause are rate-limited (``LogLimiter``: the
-  first in full, then one counted summary per ``WARN_INTERVAL_S``), so a flood stays out of the log;
-* the node declares a liveliness token ``ksyn/<cell>/<kind>/alive`` so a ``--connect`` run can see it.
+* a malformed payload is dropped, counted in `node.stats` and logged on `ksyn/<cell>/log`,
+  never raised into the node; repeated warnings of one cause are rate-limited (`LogLimiter`: the
+  first in full, then one counted summary per `WARN_INTERVAL_S`), so a flood stays out of the log;
+* the node declares a liveliness token `ksyn/<cell>/<kind>/alive` so a `--connect` run can see it.
 
 The hand node never feeds the hand's watchdog on its own: only commands arriving over the bus do, so
-a dead tree process lets the backend's watchdog hold the posture. ``hand/stop`` calls ``stop()``
+a dead tree process lets the backend's watchdog hold the posture. `hand/stop` calls `stop()`
 before anything else queued. Hand and arm nodes also follow the commander's liveliness token
 (`ksyn/<cell>/runner/alive`, declared by a run or `ksyn teach` on a shared bus): when it goes, the
 node stops its device at once, a few milliseconds after the commander died; the watchdog remains
@@ -42,7 +42,7 @@ WARN_INTERVAL_S = 5.0
 
 @dataclass
 class NodeStats:
-    """Counters of one node (read them in tests and ``ksyn serve`` exit lines)."""
+    """Counters of one node (read them in tests and `ksyn serve` exit lines)."""
 
     received: int = 0
     malformed: int = 0          # payloads the codec refused, or of the wrong type
@@ -106,7 +106,7 @@ class Node:
         self.stats.published += 1
 
     def log(self, level: str, message: str) -> None:
-        """Log locally and on ``ksyn/<cell>/log``."""
+        """Log locally and on `ksyn/<cell>/log`."""
         getattr(log, level if level in ("debug", "info", "warning", "error") else "info")(
             "%s/%s: %s", self.cell, self.kind, message)
         try:
@@ -116,7 +116,7 @@ class Node:
             pass
 
     def warn(self, cause: str, message: str, what: str = "", level: str = "warning") -> None:
-        """A warning rate-limited per ``cause``: the first in full, then counted summaries."""
+        """A warning rate-limited per `cause`: the first in full, then counted summaries."""
         for line in self._limiter.note(cause, message, what):
             self.log(level, line)
 
@@ -156,7 +156,7 @@ class Node:
                       f"failed backend calls ({type(exc).__name__})", "error")
 
     def _reply_query(self, query: Any, compute: Callable[[], Any]) -> None:
-        """Answer ``query`` with ``compute()``'s value, or with the error as a reply error."""
+        """Answer `query` with `compute()`'s value, or with the error as a reply error."""
         try:
             value = compute()
             payload, enc = wire.pack(value, "Reply")
@@ -216,7 +216,7 @@ class Node:
         self._declared.clear()
 
     def _periodic(self, period_s: float, step: Callable[[], None]) -> None:
-        """Call ``step`` every ``period_s`` of wall time until closed (no drift, no burst catch-up)."""
+        """Call `step` every `period_s` of wall time until closed (no drift, no burst catch-up)."""
         next_t = time.monotonic()
         while not self._closing.is_set():
             step()
@@ -229,7 +229,7 @@ class Node:
 
 
 class SensorNode(Node):
-    """Publishes the sensor's frames on ``sensor/cloud`` at most ``rate_hz`` times per second."""
+    """Publishes the sensor's frames on `sensor/cloud` at most `rate_hz` times per second."""
 
     kind = "sensor"
 
@@ -253,7 +253,7 @@ class SensorNode(Node):
 
 
 class PerceptionNode(Node):
-    """Answers ``perception/detect`` on the latest cloud of ``sensor/cloud``."""
+    """Answers `perception/detect` on the latest cloud of `sensor/cloud`."""
 
     kind = "perception"
 
@@ -278,7 +278,7 @@ class PerceptionNode(Node):
         self._enqueue(lambda: self._reply_query(query, lambda: self._detect(query)))
 
     def latest_cloud(self, timeout_s: float) -> Cloud:
-        """The latest well-formed cloud, waiting up to ``timeout_s`` for one."""
+        """The latest well-formed cloud, waiting up to `timeout_s` for one."""
         from ksyn_runtime.errors import BusError
 
         deadline = time.monotonic() + timeout_s
@@ -310,7 +310,7 @@ class PerceptionNode(Node):
 
 
 class SynergyNode(Node):
-    """Answers ``synergy/plan`` queries: ``{"op": "grasp"|"manipulation", "request": {...}}``."""
+    """Answers `synergy/plan` queries: `{"op": "grasp"|"manipulation", "request": {...}}`."""
 
     kind = "synergy"
 
@@ -406,7 +406,7 @@ class _MotionNode(Node):
 
 
 class HandNode(_MotionNode):
-    """The hand: ``hand/goal`` (follow), ``hand/command``, ``hand/stop``, ``hand/state`` at ``rate_hz``.
+    """The hand: `hand/goal` (follow), `hand/command`, `hand/stop`, `hand/state` at `rate_hz`.
 
     `hand/clear_error` (a query, no payload needed) calls the backend's `clear_error()` and answers
     `{"ok": True, "fault": <what the hand still reports>}`; a backend without one answers an error.
@@ -445,7 +445,7 @@ class HandNode(_MotionNode):
 
 
 class ArmNode(_MotionNode):
-    """The arm: ``arm/goal`` (move), ``arm/stop``, ``arm/state`` at ``rate_hz``."""
+    """The arm: `arm/goal` (move), `arm/stop`, `arm/state` at `rate_hz`."""
 
     kind = "arm"
     goal_type = ArmGoal
@@ -461,9 +461,9 @@ NODE_TYPES: dict[str, type[Node]] = {
 
 
 def serve(backend: Any, kind: str, session: Any, cell: Any, rate_hz: float | None = None) -> Node:
-    """Serve a connected ``backend`` of ``kind`` on ``session`` for ``cell`` (a name or CellConfig).
+    """Serve a connected `backend` of `kind` on `session` for `cell` (a name or CellConfig).
 
-    Returns the started node; ``node.close()`` stops it (the backend stays connected).
+    Returns the started node; `node.close()` stops it (the backend stays connected).
     """
     from ksyn_runtime.cellconfig import DEFAULT_RATE_HZ, CellConfig
     from ksyn_runtime.errors import UserInputError

@@ -1,6 +1,6 @@
 """Authenticated bus: a certificate per role, TLS with mutual authentication, zenoh access control.
 
-``ksyn security init DIR`` writes a CA (`DIR/ca.pem`) and, per role, `DIR/<role>.pem` and
+`ksyn security init DIR` writes a CA (`DIR/ca.pem`) and, per role, `DIR/<role>.pem` and
 `DIR/<role>.key` (mode 0600) whose common name is the role. With `--security DIR` (or
 `security: {dir: DIR}` in the cell) a process presents its role's certificate on every link
 (`tls/...` endpoints only), checks the peer's against the CA, and a process that listens (the

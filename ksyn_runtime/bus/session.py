@@ -1,21 +1,21 @@
 """The zenoh session: one per process, loopback-only and scouting-free unless configured otherwise.
 
-Default (``zenoh: {}`` in the cell): a peer with **no listening socket**, multicast and gossip
+Default (`zenoh: {}` in the cell): a peer with **no listening socket**, multicast and gossip
 scouting off, so a run touches no network at all and every node talks through the in-process
-session. ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``) join several processes. Endpoints
+session. `listen`/`connect` endpoints (`tcp/127.0.0.1:7447`) join several processes. Endpoints
 other than loopback are refused unless the process runs with `--security DIR` (TLS with mutual
 authentication and access control, `ksyn_runtime.bus.security`) and `--allow-remote` (or the cell's
 `zenoh: {allow_remote_hosts: true}`); the check runs on the merged configuration, raw `zenoh.config`
 entries included. Every link has a 1 s lease (`LEASE_MS`), so a frozen peer is dropped promptly.
 
-Mode ``auto`` (the default) is ``router`` for a process that listens, ``client`` for one that only
-connects, and ``peer`` for the in-process session. With scouting off, a zenoh router does not forward
+Mode `auto` (the default) is `router` for a process that listens, `client` for one that only
+connects, and `peer` for the in-process session. With scouting off, a zenoh router does not forward
 between two *peers* connected to it (measured with eclipse-zenoh 1.10: 0 of 30 samples), while it
-does route for clients (30 of 30). So ``ksyn serve perception --listen EP`` is the hub that
-``ksyn serve hand --connect EP`` and ``ksyn run --connect EP`` reach each other through.
+does route for clients (30 of 30). So `ksyn serve perception --listen EP` is the hub that
+`ksyn serve hand --connect EP` and `ksyn run --connect EP` reach each other through.
 
-``acquire_session(config)`` hands out the process's single session (reference-counted, so the
-runner's cell and a test's extra client share it); ``release_session()`` closes it with the last user.
+`acquire_session(config)` hands out the process's single session (reference-counted, so the
+runner's cell and a test's extra client share it); `release_session()` closes it with the last user.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from ksyn_runtime.errors import BusError, UserInputError
 #: zenoh lease of every link, ms (zenoh's default is 10 s): a run learns of a frozen peer within it.
 LEASE_MS = 1000
 
-#: Hosts an endpoint may name without ``allow_remote_hosts``.
+#: Hosts an endpoint may name without `allow_remote_hosts`.
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
 
@@ -159,7 +159,7 @@ def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[s
                     connect: str | list[str] | None = None, security: Security | None = None):
     """The process's zenoh session, opened on first use with these settings.
 
-    A second user asking for different settings while the session is open gets a ``BusError``:
+    A second user asking for different settings while the session is open gets a `BusError`:
     one zenoh session per process is the design (DESIGN.md §4).
     """
     global _session, _session_key, _users

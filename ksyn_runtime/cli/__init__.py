@@ -1,7 +1,7 @@
-"""The ``ksyn`` command: one entry point, subcommands gathered from plugins.
+"""The `ksyn` command: one entry point, subcommands gathered from plugins.
 
-Every subcommand, the core's included, is a ``CommandSpec`` returned by a plugin's ``ksyn_commands``
-hook, so a third-party plugin adds ``ksyn <its-verb>`` exactly as the built-ins do. Examples::
+Every subcommand, the core's included, is a `CommandSpec` returned by a plugin's `ksyn_commands`
+hook, so a third-party plugin adds `ksyn <its-verb>` exactly as the built-ins do. Examples:
 
     ksyn run tasks/mount_bulb.yaml          # run a task on the simulated cell
     ksyn validate tasks/*.yaml              # check task files, file:line:col errors
@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import re
 import sys
 from collections.abc import Sequence
 
@@ -47,9 +46,7 @@ GROUP_HELP = {
 }
 
 
-def plain_text(doc: str) -> str:
-    """A docstring as terminal help: reST literals (````x````) as 'x', ``Examples::`` as ``Examples:``."""
-    return re.sub(r"``([^`]+)``", r"'\1'", doc).replace("::\n", ":\n").strip()
+
 
 
 def build_parser(registry=None) -> argparse.ArgumentParser:
@@ -82,7 +79,7 @@ def build_parser(registry=None) -> argparse.ArgumentParser:
                                                         metavar="COMMAND", required=True)
         parent = subparsers[spec.path[:-1]]
         sub = parent.add_parser(spec.path[-1], help=spec.help,
-                                description=plain_text(spec.description or spec.help),
+                                description=(spec.description or spec.help).strip(),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
         spec.configure(sub)
         sub.set_defaults(_run=spec.run)
@@ -104,7 +101,7 @@ class _StderrHandler(logging.StreamHandler):
 
 
 def configure_logging(level: int = logging.INFO) -> None:
-    """Send ksyn's log records (progress of long work, device warnings) to stderr as ``ksyn: ...``."""
+    """Send ksyn's log records (progress of long work, device warnings) to stderr as `ksyn: ...`."""
     logger = logging.getLogger("ksyn")
     if not any(getattr(h, "_ksyn", False) for h in logger.handlers):
         handler = _StderrHandler()

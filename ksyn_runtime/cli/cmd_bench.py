@@ -1,4 +1,4 @@
-"""``ksyn bench kmp``, ``tree``, ``bus``, ``teleop`` and ``pcd``: the core's benchmarks.
+"""`ksyn bench kmp`, `tree`, `bus`, `teleop` and `pcd`: the core's benchmarks.
 
 Examples:
     ksyn bench kmp [--json] [--check]     # KMP query/adaptation vs a naive implementation
@@ -8,7 +8,7 @@ Examples:
     ksyn bench watchdog [--hand sim|inspire] [--trials 20] [--json]   # commander killed -> hand still
     ksyn bench pcd [FILE...] [--json]     # PCD reading, liblzf vs the pure-Python LZF decoder
 
-The measuring lives in ``ksyn_runtime.bench`` (one module per benchmark, one timing helper); this
+The measuring lives in `ksyn_runtime.bench` (one module per benchmark, one timing helper); this
 module only parses and prints. Benchmarks that need a plugin are registered by that plugin.
 """
 

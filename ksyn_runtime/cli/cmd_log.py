@@ -38,7 +38,7 @@ from ksyn_runtime.hookspecs import CommandSpec
 
 
 def render(info: dict[str, Any]) -> str:
-    """The human summary of ``ksyn_runtime.recording.summarize``'s result."""
+    """The human summary of `ksyn_runtime.recording.summarize`'s result."""
     run = info["metadata"].get("ksyn.run", {})
     lines = [f"file:      {info['file']} ({info['bytes']} bytes)"]
     if info["truncated"]:

@@ -1,19 +1,19 @@
-"""``ksyn detect`` and ``ksyn eval segmentation``.
+"""`ksyn detect` and `ksyn eval segmentation`.
 
-Examples::
+Examples:
 
     ksyn detect scene.pcd --json                  # objects on the table, camera frame
     ksyn detect scene.pcd --model default --label lemon --indices --json
     ksyn eval segmentation ../shared/data/mosd/*.pcd
 
-``detect`` prints, with ``--json``, exactly ``{"detections": [{"label", "score", "centroid",
-"extent", "points", ["indices"]}], "plane": [a, b, c, d], "timing_ms": {"read": ms, stage: ms, "total": ms}}``
-(``read``: reading and decoding the file; ``total`` includes it):
-``centroid`` and ``extent`` in the camera frame (m), ``points`` the number of points, ``indices``
-(only with ``--indices``) into the file's points in file order. Without ``--model`` no recognition
-runs and every label is "unknown"; ``--model default`` uses the default model a plugin provides
+`detect` prints, with `--json`, exactly `{"detections": [{"label", "score", "centroid",
+"extent", "points", ["indices"]}], "plane": [a, b, c, d], "timing_ms": {"read": ms, stage: ms, "total": ms}}`
+(`read`: reading and decoding the file; `total` includes it):
+`centroid` and `extent` in the camera frame (m), `points` the number of points, `indices`
+(only with `--indices`) into the file's points in file order. Without `--model` no recognition
+runs and every label is "unknown"; `--model default` uses the default model a plugin provides
 (the sim plugin's, trained on first use). A file that cannot be read, or holds no usable cloud (empty, all NaN, no table plane,
-nothing on the table) exits 2 with a message naming the file; ``--label`` with no such object
+nothing on the table) exits 2 with a message naming the file; `--label` with no such object
 exits 1.
 """
 

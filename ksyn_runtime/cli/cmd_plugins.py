@@ -1,6 +1,6 @@
-"""``ksyn plugins``: what is installed: every backend, hand and skill with its plugin, version and origin.
+"""`ksyn plugins`: what is installed: every backend, hand and skill with its plugin, version and origin.
 
-Example::
+Example:
 
     ksyn plugins            # a table
     ksyn plugins --json     # {"backends": [...], "hands": [...], "skills": [...], "plugins": [...]}
@@ -20,7 +20,7 @@ from ksyn_runtime.hookspecs import CommandSpec
 
 
 def collect(registry: Any) -> dict[str, Any]:
-    """The listing as plain data (what ``--json`` prints)."""
+    """The listing as plain data (what `--json` prints)."""
     problems: list[str] = []
     try:
         backends = registry.backends()

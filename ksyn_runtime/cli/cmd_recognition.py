@@ -1,6 +1,6 @@
-"""``ksyn train perception`` and ``ksyn eval perception``: the object-recognition model.
+"""`ksyn train perception` and `ksyn eval perception`: the object-recognition model.
 
-Examples::
+Examples:
 
     ksyn train perception --out models/perception.npz            # 24 objects x 10 orientations
     ksyn eval perception models/perception.npz --plot confusion.png
@@ -8,10 +8,10 @@ Examples::
 
 The instances come from the plugin that provides recognition data (`ksyn_training_data`): the
 `sim` plugin renders every training object alone on the simulated table, segments it with
-``detect`` (or by the ray caster's hit ids, ``--segmentation ground-truth``) and computes the shape
+`detect` (or by the ray caster's hit ids, `--segmentation ground-truth`) and computes the shape
 and colour features; training fits the SVM on them, evaluation asks for fresh instances (another
 seed: other positions, yaws and noise) and prints the accuracy and the normalised confusion matrix
-(the paper's Fig. 9). The work is in ``ksyn_runtime.perception.recognition``.
+(the paper's Fig. 9). The work is in `ksyn_runtime.perception.recognition`.
 """
 
 from __future__ import annotations

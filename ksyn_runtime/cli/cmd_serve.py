@@ -1,20 +1,20 @@
-"""``ksyn serve KIND``: serve one backend of a cell in its own process, until SIGINT or SIGTERM.
+"""`ksyn serve KIND`: serve one backend of a cell in its own process, until SIGINT or SIGTERM.
 
-Example (three processes on one machine)::
+Example (three processes on one machine):
 
     ksyn serve perception --plugin ksyn --listen tcp/127.0.0.1:7447
     ksyn serve hand --plugin sim --connect tcp/127.0.0.1:7447
     ksyn run tasks/mount_bulb.yaml --connect tcp/127.0.0.1:7447
 
-Prints ``READY ksyn/<cell>/<kind>`` on stdout once the node answers. The backend comes from the cell
-file (``--cell``, default the sim cell) with ``--plugin`` and ``--set`` overrides applied; the cell's
-name must match the runner's, since keys are ``ksyn/<cell>/...``. On exit a hand or arm is stopped
+Prints `READY ksyn/<cell>/<kind>` on stdout once the node answers. The backend comes from the cell
+file (`--cell`, default the sim cell) with `--plugin` and `--set` overrides applied; the cell's
+name must match the runner's, since keys are `ksyn/<cell>/...`. On exit a hand or arm is stopped
 before its node closes and the backend disconnects. A hand keeps itself safe if the runner dies: its
 own watchdog holds the posture when commands stop arriving.
 
-With ``--security DIR`` (certificates of ``ksyn security init DIR``) the process presents the
-certificate of its kind (``hand.pem`` for ``serve hand``), every endpoint is ``tls/...``, and a
-listening process enforces the access table of ``ksyn_runtime.bus.security`` (README, Security).
+With `--security DIR` (certificates of `ksyn security init DIR`) the process presents the
+certificate of its kind (`hand.pem` for `serve hand`), every endpoint is `tls/...`, and a
+listening process enforces the access table of `ksyn_runtime.bus.security` (README, Security).
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
-"""``ksyn train synergies`` and ``ksyn model info``.
+"""`ksyn train synergies` and `ksyn model info`.
 
-Examples::
+Examples:
 
     ksyn sim demos --out demos/                       # simulated demonstrations (not human data)
     ksyn train synergies demos/train --out inspire.ksyn.npz
     ksyn model info inspire.ksyn.npz [--json]
 
-``ksyn bench synergies`` (the paper's comparison, Fig. 7) belongs to the baselines plugin.
+`ksyn bench synergies` (the paper's comparison, Fig. 7) belongs to the baselines plugin.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``ksyn run``, ``ksyn validate``, ``ksyn show``, ``ksyn schema``: task files from the command line.
+"""`ksyn run`, `ksyn validate`, `ksyn show`, `ksyn schema`: task files from the command line.
 
     ksyn validate tasks/*.yaml                      # exit 0, or 2 with every error as file:line:col
     ksyn validate mount_bulb                        # a shipped task, by name
@@ -8,7 +8,7 @@
     ksyn run mount_bulb                             # the shipped task of that name, from any folder
     ksyn run tasks/mount_bulb.yaml --set hand=inspire --set hand.port=/dev/ttyUSB0
 
-Exit codes of ``run``: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags).
+Exit codes of `run`: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _shipped_epilog() -> str:
 
 
 def parse_params(items: list[str] | None) -> dict[str, Any]:
-    """``["label=lemon", "n=3"]`` -> ``{"label": "lemon", "n": 3}`` (values parsed as YAML)."""
+    """`["label=lemon", "n=3"]` -> `{"label": "lemon", "n": 3}` (values parsed as YAML)."""
     from ksyn_runtime.errors import UserInputError
     from ksyn_runtime.safeyaml import load_value
 

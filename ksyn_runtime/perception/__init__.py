@@ -1,8 +1,8 @@
 """The perception pipeline of Algorithm 1: cloud files, filters, table plane, clustering, pose.
 
-Pure functions over numpy arrays (no bus, no clock); ``detect`` chains them and times each stage.
-Recognition (``features``, ``classifier``) is optional: without a classifier every detection is
-"unknown" and segmentation still works. Example::
+Pure functions over numpy arrays (no bus, no clock); `detect` chains them and times each stage.
+Recognition (`features`, `classifier`) is optional: without a classifier every detection is
+"unknown" and segmentation still works. Example:
 
     from ksyn_runtime.perception import detect, read_cloud
 

@@ -1,11 +1,11 @@
-"""The core's perception backend ``ksyn``: ``detect`` with the recognition model and Eq. 6.
+"""The core's perception backend `ksyn`: `detect` with the recognition model and Eq. 6.
 
-Cell file (``perception:`` section; every key of ``params`` is optional)::
+Cell file (`perception:` section; every key of `params` is optional):
 
     perception:
       plugin: ksyn
       params:
-        model: models/perception.npz     # classifier file (``ksyn train perception``); default:
+        model: models/perception.npz     # classifier file (`ksyn train perception`); default:
                                          # the default model a plugin provides for this cell
                                          # (the sim plugin's, for a simulated cell);
                                          # "none": no recognition, every label "unknown"
@@ -14,9 +14,9 @@ Cell file (``perception:`` section; every key of ``params`` is optional)::
       cam2marker: {xyz: [0.55, 0.0, 0.55], rpy: [-2.356, 0.0, 1.571]}
       marker2base: [[1, 0, 0, 0.45], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
 
-Transforms are 4×4 matrices, ``{xyz, rpy}`` (radians, R = Rz Ry Rx) or ``{xyz, quaternion}``
-(w, x, y, z); see ``ksyn_runtime.perception.pose``. Pipeline parameters may also be given directly in
-``params`` (``params: {voxel_m: 0.01}``). ``transforms`` may be passed as a parameter too; the
+Transforms are 4×4 matrices, `{xyz, rpy}` (radians, R = Rz Ry Rx) or `{xyz, quaternion}`
+(w, x, y, z); see `ksyn_runtime.perception.pose`. Pipeline parameters may also be given directly in
+`params` (`params: {voxel_m: 0.01}`). `transforms` may be passed as a parameter too; the
 cell's section is used otherwise.
 """
 
@@ -69,10 +69,10 @@ def load_classifier(model: str | None, progress=None, cell: dict[str, Any] | Non
 
 
 class KsynPerception:
-    """Perception backend: ``detect(cloud, label)`` -> ``DetectResult`` (Algorithm 1 + Eq. 6).
+    """Perception backend: `detect(cloud, label)` -> `DetectResult` (Algorithm 1 + Eq. 6).
 
-    Construction checks the parameters and transforms (``UserInputError`` naming the bad one);
-    ``connect()`` loads the classifier (a plugin may train its default model on first use).
+    Construction checks the parameters and transforms (`UserInputError` naming the bad one);
+    `connect()` loads the classifier (a plugin may train its default model on first use).
     """
 
     def __init__(self, model: str | None = None, pipeline: dict[str, Any] | None = None,
@@ -116,7 +116,7 @@ class KsynPerception:
             self._connected = False
 
     def detect(self, cloud: Cloud, label: str | None = None) -> DetectResult:
-        """Algorithm 1 on ``cloud``: detections best first (only ``label``'s if given)."""
+        """Algorithm 1 on `cloud`: detections best first (only `label`'s if given)."""
         from ksyn_runtime.perception.pipeline import detect
 
         if not self._connected:

@@ -1,35 +1,35 @@
 """Object recognition: an RBF support-vector machine with calibrated probabilities, saved without pickle.
 
-Training (``Classifier.fit``) uses scikit-learn: ``StandardScaler`` on the features, then
-``SVC(kernel="rbf")`` (one-vs-one). Each class's *margin* is its worst duel, ``m_k = min_j d_kj``
+Training (`Classifier.fit`) uses scikit-learn: `StandardScaler` on the features, then
+`SVC(kernel="rbf")` (one-vs-one). Each class's *margin* is its worst duel, `m_k = min_j d_kj`
 over the one-vs-one decision values: positive only for the class that wins all its duels (the
-vote winner when there is one). Probabilities are ``p = softmax(m / T)`` with one temperature
-``T`` fit by (label-smoothed) maximum likelihood on cross-validated margins, so the most probable
+vote winner when there is one). Probabilities are `p = softmax(m / T)` with one temperature
+`T` fit by (label-smoothed) maximum likelihood on cross-validated margins, so the most probable
 class is the SVM's answer and a close duel gives a low score. (Per-class Platt sigmoids, as
-``CalibratedClassifierCV`` fits them, were seen to overturn correct SVM answers with only 10
-instances per class; ``SVC(probability=True)`` is deprecated since scikit-learn 1.9.) Prediction does not use
+`CalibratedClassifierCV` fits them, were seen to overturn correct SVM answers with only 10
+instances per class; `SVC(probability=True)` is deprecated since scikit-learn 1.9.) Prediction does not use
 scikit-learn: the fitted numbers are copied out into arrays and the decision function is evaluated
 in numpy, exactly as scikit-learn computes it:
 
-1. scale ``z = (x - mean) / scale``; kernel ``K(z, s) = exp(-gamma ||z - s||²)`` with each support
-   vector ``s``;
+1. scale `z = (x - mean) / scale`; kernel `K(z, s) = exp(-gamma ||z - s||²)` with each support
+   vector `s`;
 2. one-vs-one decision values (libsvm's layout): for the pair of classes (i, j), the sum of
-   ``dual_coef[j-1, s] K`` over the support vectors s of class i, plus ``dual_coef[i, s] K`` over
-   those of class j, plus ``intercept[pair]``;
-3. margins ``m_k = min_j d_kj`` (with ``d_jk = -d_kj``) and ``p = softmax(m / T)``; the label is
-   the most probable class. (``decision_function`` also gives scikit-learn's one-vs-rest values.)
+   `dual_coef[j-1, s] K` over the support vectors s of class i, plus `dual_coef[i, s] K` over
+   those of class j, plus `intercept[pair]`;
+3. margins `m_k = min_j d_kj` (with `d_jk = -d_kj`) and `p = softmax(m / T)`; the label is
+   the most probable class. (`decision_function` also gives scikit-learn's one-vs-rest values.)
 
 An SVM always answers with some class, and its probabilities say which known class is likeliest,
 not whether the object is one of them: a cup gets a confident "cream". So the model also keeps its
 training features and answers "unknown" when an object is far from every training instance of the
-class it was given: ``novelty`` = (distance in scaled feature space to the nearest training
+class it was given: `novelty` = (distance in scaled feature space to the nearest training
 instance of the predicted class) / (that class's radius, the largest leave-one-out nearest-
 neighbour distance inside the class). Known objects score about 0.5 (at most ~1.5 on fresh
-renders), the paper's six test objects 2.2 and more; the limit is ``novelty_limit`` (default 2).
+renders), the paper's six test objects 2.2 and more; the limit is `novelty_limit` (default 2).
 
-The file has the layout of `ksyn_runtime.modelfile` (an ``.npz`` holding only numeric arrays plus the
+The file has the layout of `ksyn_runtime.modelfile` (an `.npz` holding only numeric arrays plus the
 metadata as UTF-8 JSON bytes), read without unpickling and within size bounds, so loading an untrusted
-file executes no code. Anything wrong with a file raises ``ModelFileError`` naming the file and the
+file executes no code. Anything wrong with a file raises `ModelFileError` naming the file and the
 problem.
 """
 
@@ -51,9 +51,9 @@ FORMAT_VERSION = 2
 #: The command quoted when a file is too new.
 RETRAIN = "ksyn train perception"
 UNKNOWN = "unknown"
-#: A detection whose best class probability is below this is labelled ``UNKNOWN``.
+#: A detection whose best class probability is below this is labelled `UNKNOWN`.
 DEFAULT_UNKNOWN_THRESHOLD = 0.5
-#: Label smoothing of the temperature fit (see ``fit_temperature``).
+#: Label smoothing of the temperature fit (see `fit_temperature`).
 LABEL_SMOOTHING = 0.05
 #: ... and so is one whose novelty (see the module docstring) is above this.
 DEFAULT_NOVELTY_LIMIT = 2.0
@@ -65,7 +65,7 @@ _ARRAYS = ("mean", "scale", "support_vectors", "dual_coef", "intercept", "n_supp
 class Classifier:
     """A fitted recognition model: feature vector -> (label, score, probabilities).
 
-    Build it with ``Classifier.fit`` or ``Classifier.load``; both give the same numpy predictor.
+    Build it with `Classifier.fit` or `Classifier.load`; both give the same numpy predictor.
     """
 
     def __init__(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
@@ -94,7 +94,7 @@ class Classifier:
             unknown_threshold: float = DEFAULT_UNKNOWN_THRESHOLD, novelty_limit: float = DEFAULT_NOVELTY_LIMIT,
             seed: int = 0, cv: int = 5,
             meta: dict[str, Any] | None = None) -> Classifier:
-        """Fit scaler, SVM and calibration on features ``X`` (n, F) with labels ``y``; returns the model."""
+        """Fit scaler, SVM and calibration on features `X` (n, F) with labels `y`; returns the model."""
         from sklearn.model_selection import StratifiedKFold
         from sklearn.preprocessing import StandardScaler
         from sklearn.svm import SVC
@@ -186,13 +186,13 @@ class Classifier:
         return votes + conf / (3.0 * (np.abs(conf) + 1.0))
 
     def predict_proba(self, features: np.ndarray) -> np.ndarray:
-        """Calibrated class probabilities, shape (n, k), rows summing to 1, columns in ``classes`` order."""
+        """Calibrated class probabilities, shape (n, k), rows summing to 1, columns in `classes` order."""
         return softmax(self.margins(features) / self.temperature)
 
     def novelty(self, features: np.ndarray, class_index: np.ndarray | None = None) -> np.ndarray:
         """How far each object is from the training instances of its class (see the module docstring).
 
-        ``class_index`` (n,): the class to measure against; default the most probable one.
+        `class_index` (n,): the class to measure against; default the most probable one.
         """
         a = self.arrays
         X = self._check(features)
@@ -205,10 +205,10 @@ class Classifier:
         return np.sqrt(np.maximum(d2.min(axis=1), 0.0)) / a["class_radius"][class_index]
 
     def predict(self, features: np.ndarray) -> list[tuple[str, float, dict[str, float]]]:
-        """``(label, score, probabilities)`` per feature vector (one vector (F,) or a batch (n, F)).
+        """`(label, score, probabilities)` per feature vector (one vector (F,) or a batch (n, F)).
 
-        ``label`` is the most probable class, or ``"unknown"`` when its probability ``score`` is
-        below ``unknown_threshold`` or its ``novelty`` above ``novelty_limit``; ``probabilities``
+        `label` is the most probable class, or `"unknown"` when its probability `score` is
+        below `unknown_threshold` or its `novelty` above `novelty_limit`; `probabilities`
         maps every class to its probability.
         """
         P = self.predict_proba(features)
@@ -280,7 +280,7 @@ def _check_shapes(d: dict[str, np.ndarray], meta: dict[str, Any], name: str) -> 
 
 
 def margins_from_ovo(dec: np.ndarray, k: int) -> np.ndarray:
-    """``m_k = min_j d_kj`` from one-vs-one values (n, k(k-1)/2) in libsvm's pair order, shape (n, k)."""
+    """`m_k = min_j d_kj` from one-vs-one values (n, k(k-1)/2) in libsvm's pair order, shape (n, k)."""
     i, j = np.triu_indices(k, 1)          # (0,1), (0,2), ..., (k-2,k-1): libsvm's order
     D = np.full((len(dec), k, k), np.inf)
     D[:, i, j] = dec
@@ -295,11 +295,11 @@ def softmax(f: np.ndarray) -> np.ndarray:
 
 
 def fit_temperature(decision: np.ndarray, labels: np.ndarray, smoothing: float = LABEL_SMOOTHING) -> float:
-    """The T > 0 that maximises the likelihood of ``labels`` under softmax(decision / T).
+    """The T > 0 that maximises the likelihood of `labels` under softmax(decision / T).
 
-    The targets are smoothed (1 - ``smoothing`` on the label, the rest spread evenly): on cleanly
+    The targets are smoothed (1 - `smoothing` on the label, the rest spread evenly): on cleanly
     separated training data the plain maximum-likelihood T goes to 0 and every answer would claim
-    certainty; smoothing caps the confidence of a clear answer near 1 - ``smoothing``.
+    certainty; smoothing caps the confidence of a clear answer near 1 - `smoothing`.
     """
     from scipy.optimize import minimize_scalar
 

@@ -2,11 +2,11 @@
 
 Eq. 5 groups a point y with a point x when d(x, y) <= ε, and keeps groups of at least MinPts
 points: the clusters are the connected components of the ε-neighbourhood graph. We build that graph
-with one k-d tree pair query (``scipy.spatial.cKDTree.query_pairs``) and label its components with
-``scipy.sparse.csgraph.connected_components``; both are compiled loops, which measured among the
+with one k-d tree pair query (`scipy.spatial.cKDTree.query_pairs`) and label its components with
+`scipy.sparse.csgraph.connected_components`; both are compiled loops, which measured among the
 fastest options on this machine (DESIGN.md §10), several times faster than scikit-learn's DBSCAN.
 
-Objects that touch are one component of that graph. ``refine_clusters`` takes them apart at
+Objects that touch are one component of that graph. `refine_clusters` takes them apart at
 *discontinuities*: an ε-edge is discontinuous where the surface folds inwards (the normals at its
 ends differ by more than an angle and (n_i − n_j)·(p_i − p_j) < 0, the convexity test of LCCP
 segmentation: where a can stands on a tin or leans on a box), or, optionally, where the colour
@@ -17,7 +17,7 @@ objects, and every other point rejoins the piece it is continuous with, so a spl
 points. A cluster that does not fall into two such pieces is left exactly as it was: a mug's
 concave inside is not an object, because it neither reaches the table nor rests on the outside.
 
-Measured on mOSD (``tests/test_perception_mosd.py``): plain Euclidean clustering scores a mean F1 of
+Measured on mOSD (`tests/test_perception_mosd.py`): plain Euclidean clustering scores a mean F1 of
 0.93 (a Pringles can standing on a biscuit tin is merged with it); with the refinement 0.98.
 """
 
@@ -33,7 +33,7 @@ __all__ = ["estimate_normals", "estimate_normals_knn", "euclidean_clusters", "ne
 
 
 def neighbour_pairs(points, eps: float) -> np.ndarray:
-    """All pairs (i, j), i < j, of points within ``eps`` (m): int array of shape (n_pairs, 2)."""
+    """All pairs (i, j), i < j, of points within `eps` (m): int array of shape (n_pairs, 2)."""
     p = np.asarray(points, dtype=np.float64)
     if len(p) < 2:
         return np.zeros((0, 2), dtype=np.int64)
@@ -41,11 +41,11 @@ def neighbour_pairs(points, eps: float) -> np.ndarray:
 
 
 def neighbour_graph(n: int, pairs: np.ndarray) -> csr_matrix:
-    """The ε-graph of ``pairs`` as a symmetric n × n CSR matrix of ones, self-loops included.
+    """The ε-graph of `pairs` as a symmetric n × n CSR matrix of ones, self-loops included.
 
     Built directly in canonical form (columns sorted in each row) from one sort of the edge keys:
     scipy's COO to CSR conversion sorts and sums duplicates at several times the cost. Shared by
-    ``euclidean_clusters`` and ``estimate_normals``, so the graph of a frame is built once.
+    `euclidean_clusters` and `estimate_normals`, so the graph of a frame is built once.
     """
     pairs = np.asarray(pairs).reshape(-1, 2)
     dtype = np.int32 if n * (n + 1) < 2**31 else np.int64
@@ -57,7 +57,7 @@ def neighbour_graph(n: int, pairs: np.ndarray) -> csr_matrix:
 
 
 def _components(n: int, pairs: np.ndarray | None = None, graph: csr_matrix | None = None) -> np.ndarray:
-    """Connected-component labels of the graph (``pairs`` or a ``neighbour_graph``), by lowest member."""
+    """Connected-component labels of the graph (`pairs` or a `neighbour_graph`), by lowest member."""
     if graph is None:
         graph = neighbour_graph(n, pairs)
     return connected_components(graph, directed=False)[1]
@@ -78,7 +78,7 @@ def _relabel_by_size(raw: np.ndarray, min_points: int, max_points: int | None) -
 
 def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int | None = None, *,
                        pairs: np.ndarray | None = None, graph: csr_matrix | None = None) -> np.ndarray:
-    """Eq. 5: connected components of the ε-graph with at least ``min_points`` points.
+    """Eq. 5: connected components of the ε-graph with at least `min_points` points.
 
     Args:
         points: array-like, shape (n_points, 3), finite, metres.
@@ -86,8 +86,8 @@ def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int 
         min_points: MinPts, the smallest cluster kept (smaller ones, isolated outliers included,
             are labelled -1).
         max_points: the largest cluster kept (None: no limit).
-        pairs: the ε-pairs if already computed (``neighbour_pairs``), to share the k-d tree query.
-        graph: their ``neighbour_graph`` if already built (then ``pairs`` is not needed).
+        pairs: the ε-pairs if already computed (`neighbour_pairs`), to share the k-d tree query.
+        graph: their `neighbour_graph` if already built (then `pairs` is not needed).
 
     Returns:
         Labels, int64 shape (n_points,): 0 for the largest cluster, 1 for the next, ..., -1 noise.
@@ -104,7 +104,7 @@ def euclidean_clusters(points, eps: float, min_points: int = 1, max_points: int 
 def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
     """Unit eigenvectors of the smallest eigenvalue of symmetric 3×3 matrices, shape (n, 3).
 
-    Closed form instead of ``numpy.linalg.eigh``, which costs ~5 µs per matrix in a batch: the
+    Closed form instead of `numpy.linalg.eigh`, which costs ~5 µs per matrix in a batch: the
     eigenvalue by the trigonometric solution of the characteristic cubic (Smith 1961), the vector as
     the longest cross product of two rows of (C − λI), which is orthogonal to both. Matrices whose
     smallest eigenvalue is not simple (points on a line or a single point) give NaN.
@@ -142,13 +142,13 @@ def smallest_eigenvectors(cov: np.ndarray) -> np.ndarray:
 
 def estimate_normals(points, pairs: np.ndarray | None, min_neighbours: int = 3, *,
                      graph: csr_matrix | None = None) -> np.ndarray:
-    """Unit surface normals from the ε-neighbourhoods given by ``pairs`` (PCA of each neighbourhood).
+    """Unit surface normals from the ε-neighbourhoods given by `pairs` (PCA of each neighbourhood).
 
     Reuses the clustering's pair list, so no second k-d tree query: with A the neighbourhood matrix
     (itself included), the sums A·p and A·(p pᵀ) give every neighbourhood's mean and covariance in
     two sparse products. Coordinates are centred on their mean first so that E[p pᵀ] − μ μᵀ loses
-    no precision. Points with fewer than ``min_neighbours`` neighbours get NaN. Sign: towards the
-    sensor origin. ``graph``: the pairs' ``neighbour_graph`` if already built.
+    no precision. Points with fewer than `min_neighbours` neighbours get NaN. Sign: towards the
+    sensor origin. `graph`: the pairs' `neighbour_graph` if already built.
     """
     p = np.asarray(points, dtype=np.float64)
     n = len(p)
@@ -169,7 +169,7 @@ def estimate_normals(points, pairs: np.ndarray | None, min_neighbours: int = 3, 
 
 
 def estimate_normals_knn(points, k: int = 10) -> np.ndarray:
-    """Unit surface normals from each point's ``k`` nearest neighbours (itself included), by PCA.
+    """Unit surface normals from each point's `k` nearest neighbours (itself included), by PCA.
 
     Sign: towards the sensor origin. One k-d tree query and one batched 3×3 eigen-decomposition.
     """
@@ -199,7 +199,7 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
     """Split clusters of touching objects along surface-fold or colour discontinuities.
 
     An ε-edge inside a cluster is *discontinuous* when its ends differ by one of the enabled
-    criteria below. A point is a *boundary* point when more than ``boundary_fraction`` of its edges
+    criteria below. A point is a *boundary* point when more than `boundary_fraction` of its edges
     are discontinuous. Removing the boundary points (rather than single edges, which leaves a few
     noisy bridges across every crease) splits touching objects into separate pieces; the boundary
     points and small pieces then rejoin the piece they touch. Only a cluster that falls into at
@@ -207,9 +207,9 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
 
     Args:
         points: shape (n_points, 3), the clustered points, camera frame (sensor at the origin).
-        labels: their cluster labels from ``euclidean_clusters`` (-1 = noise).
+        labels: their cluster labels from `euclidean_clusters` (-1 = noise).
         pairs: the ε-pairs the clusters were built from.
-        normals: shape (n_points, 3) or None (``estimate_normals_knn``, towards the sensor). NaN
+        normals: shape (n_points, 3) or None (`estimate_normals_knn`, towards the sensor). NaN
             normals never make an edge discontinuous.
         concave_angle_deg: an edge is discontinuous when its ends' normals differ by more than this
             angle *and* the surface folds inwards there, (n_i - n_j) · (p_i - p_j) < 0 (the
@@ -217,16 +217,16 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
             or leans against another the surface folds inwards, while an object's own edges (a
             box's corners, a can's rim) fold outwards and stay joined. None: off.
         normal_angle_deg: discontinuous when the normals differ by more than this, either way.
-        colors: uint8 shape (n_points, 3) or None, with ``color_threshold``: discontinuous when the
+        colors: uint8 shape (n_points, 3) or None, with `color_threshold`: discontinuous when the
             RGB distance of the ends exceeds it (0..441). Off by default: printed boxes have
             colour edges of their own.
         boundary_fraction: the share of a point's edges that must be discontinuous.
-        min_points, min_fraction: a piece is large when it has at least ``min_points`` points and
-            ``min_fraction`` of its cluster.
+        min_points, min_fraction: a piece is large when it has at least `min_points` points and
+            `min_fraction` of its cluster.
         plane: the table (a, b, c, d), positive side up, or None. With it, a piece counts as an
             object only if it stands on its own: its bottom (2nd percentile of height) within
-            ``ground_m`` of the table (objects side by side), or at least at the top (98th
-            percentile) of another such piece minus ``stack_m`` (a can standing on a tin).
+            `ground_m` of the table (objects side by side), or at least at the top (98th
+            percentile) of another such piece minus `stack_m` (a can standing on a tin).
             Anything else, such as the inner wall of a mug or a bowl (concave by nature, so it
             falls apart from the outer wall), rejoins its cluster.
 
@@ -286,7 +286,7 @@ def refine_clusters(points, labels: np.ndarray, pairs: np.ndarray, *, normals=No
 
 def _drop_dependent(points: np.ndarray, members: np.ndarray, solid: np.ndarray, pieces: np.ndarray,
                     big: np.ndarray, plane, ground_m: float, stack_m: float) -> np.ndarray:
-    """The large pieces that stand on their own (see ``refine_clusters``), largest first."""
+    """The large pieces that stand on their own (see `refine_clusters`), largest first."""
     p = points[members].astype(np.float64)
     height = p @ np.asarray(plane[:3], dtype=np.float64) + float(plane[3])
     of_piece = np.where(solid, pieces[members], -1)
@@ -310,7 +310,7 @@ def _drop_dependent(points: np.ndarray, members: np.ndarray, solid: np.ndarray, 
 def _grow(members: np.ndarray, new: np.ndarray, edge_sets: list[np.ndarray], n: int) -> np.ndarray:
     """Give unlabelled members the label of a labelled ε-neighbour, one ring per pass.
 
-    ``edge_sets`` are tried in order: first the continuous edges (so a boundary point joins the
+    `edge_sets` are tried in order: first the continuous edges (so a boundary point joins the
     piece it is smooth and alike with), then all of them. The members form one connected component
     of the last set, so every member is reached.
     """

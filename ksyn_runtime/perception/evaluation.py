@@ -21,7 +21,7 @@ __all__ = ["SegmentationScore", "evaluate_files", "mosd_objects", "segmentation_
 
 @dataclass(frozen=True)
 class SegmentationScore:
-    """Scores of one scene; ``ious`` is the best IoU of each ground-truth object, in id order."""
+    """Scores of one scene; `ious` is the best IoU of each ground-truth object, in id order."""
 
     f1: float
     precision: float
@@ -38,7 +38,7 @@ class SegmentationScore:
 
 
 def mosd_objects(labels) -> dict[int, np.ndarray]:
-    """Ground-truth objects of an mOSD label field: ``{object id: point indices}``."""
+    """Ground-truth objects of an mOSD label field: `{object id: point indices}`."""
     lab = np.asarray(labels).astype(np.int64).reshape(-1)
     obj = np.where(lab >= 20, lab // 10, 0)
     order = np.argsort(obj, kind="stable")
@@ -49,7 +49,7 @@ def mosd_objects(labels) -> dict[int, np.ndarray]:
 
 def segmentation_score(objects: dict[int, np.ndarray], detections: Sequence[np.ndarray],
                        n_points: int, iou_threshold: float = 0.5) -> SegmentationScore:
-    """Object-level F1 of ``detections`` (point-index arrays) against ``objects`` (``mosd_objects``)."""
+    """Object-level F1 of `detections` (point-index arrays) against `objects` (`mosd_objects`)."""
     owner = np.zeros(n_points, dtype=np.int64)
     for oid, idx in objects.items():
         owner[idx] = oid

@@ -1,24 +1,24 @@
 """Shape and colour features of one segmented object, independent of its yaw on the table.
 
 The paper recognises each cluster from "shape and color characteristics using respective histogram
-features" (Sec. III-B) with an SVM. ``compute_features(points, colors, plane)`` returns one fixed-
-length vector made of blocks (``FEATURE_BLOCKS`` names them, in order):
+features" (Sec. III-B) with an SVM. `compute_features(points, colors, plane)` returns one fixed-
+length vector made of blocks (`FEATURE_BLOCKS` names them, in order):
 
-- ``extent``: the cluster's extents along its principal axes (2nd..98th percentile of the
+- `extent`: the cluster's extents along its principal axes (2nd..98th percentile of the
   projections), sorted largest first, metres. Invariant to any rotation.
-- ``radial``: histogram of the distances to the centroid (``RADIAL_BINS_M``), fractions of the
+- `radial`: histogram of the distances to the centroid (`RADIAL_BINS_M`), fractions of the
   points. Invariant to any rotation.
-- ``height``: histogram of the heights above the object's lowest point along the table normal
-  (``HEIGHT_BINS_M``), and the object's height (98th percentile), metres. Invariant to yaw, the
+- `height`: histogram of the heights above the object's lowest point along the table normal
+  (`HEIGHT_BINS_M`), and the object's height (98th percentile), metres. Invariant to yaw, the
   rotation about the normal.
-- ``spread``: histogram of the horizontal distances to the vertical axis through the centroid
-  (``SPREAD_BINS_M``). Invariant to yaw.
-- ``hue``: hue histogram (``HUE_BINS`` bins) of the saturated points weighted by saturation, plus
-  the fraction of grey points (saturation < ``GREY_SATURATION``), where hue is meaningless.
-- ``sat`` / ``val``: saturation and value histograms; ``rgb``: the mean colour (0..1).
+- `spread`: histogram of the horizontal distances to the vertical axis through the centroid
+  (`SPREAD_BINS_M`). Invariant to yaw.
+- `hue`: hue histogram (`HUE_BINS` bins) of the saturated points weighted by saturation, plus
+  the fraction of grey points (saturation < `GREY_SATURATION`), where hue is meaningless.
+- `sat` / `val`: saturation and value histograms; `rgb`: the mean colour (0..1).
 
 Histograms are fractions of the points, so they do not depend on the number of points. The table
-normal comes from ``plane`` (a, b, c, d in the points' frame, as ``DetectResult.plane``); without it
+normal comes from `plane` (a, b, c, d in the points' frame, as `DetectResult.plane`); without it
 the normal is estimated as the principal axis closest to the camera's "up" (−y of the optical
 frame), which is right for a camera looking down at a table but less exact: pass the plane.
 """
@@ -51,7 +51,7 @@ MIN_POINTS = 10
 
 
 def _hist(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Fractions per bin of uniform ``edges`` starting at 0; values beyond the last edge count in the
+    """Fractions per bin of uniform `edges` starting at 0; values beyond the last edge count in the
     last bin (and below the first, in the first)."""
     n_bins = len(edges) - 1
     idx = (values * (n_bins / edges[-1])).astype(np.int64)
@@ -60,7 +60,7 @@ def _hist(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def _order_stats(values: np.ndarray, fractions: tuple[float, ...]) -> np.ndarray:
-    """Order statistics at ``fractions`` of the sorted ``values`` along axis 0 (one partition)."""
+    """Order statistics at `fractions` of the sorted `values` along axis 0 (one partition)."""
     n = len(values)
     ks = sorted({min(n - 1, int(round(f * (n - 1)))) for f in fractions})
     part = np.partition(values, ks, axis=0)

@@ -1,21 +1,21 @@
 """Point filters with the Point Cloud Library's semantics, over numpy arrays.
 
-Every filter takes ``points`` (array-like, shape (n_points, 3), metres, any frame) and returns the
+Every filter takes `points` (array-like, shape (n_points, 3), metres, any frame) and returns the
 *indices* of the points it keeps (int64, ascending), so a caller can chain filters and still say
-which input point ended where (``detect`` reports indices into the file). ``voxel_downsample`` is
+which input point ended where (`detect` reports indices into the file). `voxel_downsample` is
 the exception: it returns the new points and, per input point, the voxel it fell in.
 
-The semantics follow PCL's filters (``pcl/filters``), checked against PCL's published test numbers
-in ``tests/test_perception_filters.py``:
+The semantics follow PCL's filters (`pcl/filters`), checked against PCL's published test numbers
+in `tests/test_perception_filters.py`:
 
-- ``pass_through``: keep ``lo <= p[axis] <= hi``; NaN never passes (``PassThrough``).
-- ``radius_outlier_removal``: keep a point when at least ``min_neighbors`` *other* points lie within
-  ``radius`` (``RadiusOutlierRemoval::setMinNeighborsInRadius``).
-- ``statistical_outlier_removal``: mean distance to the ``mean_k`` nearest neighbours (itself
-  excluded); keep when ``d <= mean + std_mul * std`` over all points (std with ddof=1)
-  (``StatisticalOutlierRemoval``).
-- ``voxel_downsample``: one point per occupied leaf of a grid with its origin at 0, the centroid of
-  the leaf's points, leaves in PCL's order (index i + j·nx + k·nx·ny ascending) (``VoxelGrid``).
+- `pass_through`: keep `lo <= p[axis] <= hi`; NaN never passes (`PassThrough`).
+- `radius_outlier_removal`: keep a point when at least `min_neighbors` *other* points lie within
+  `radius` (`RadiusOutlierRemoval::setMinNeighborsInRadius`).
+- `statistical_outlier_removal`: mean distance to the `mean_k` nearest neighbours (itself
+  excluded); keep when `d <= mean + std_mul * std` over all points (std with ddof=1)
+  (`StatisticalOutlierRemoval`).
+- `voxel_downsample`: one point per occupied leaf of a grid with its origin at 0, the centroid of
+  the leaf's points, leaves in PCL's order (index i + j·nx + k·nx·ny ascending) (`VoxelGrid`).
 """
 
 from __future__ import annotations
@@ -51,14 +51,14 @@ def finite_mask(points) -> np.ndarray:
 
 
 def finite_indices(points) -> np.ndarray:
-    """Indices of the points whose x, y and z are all finite (PCL's ``removeNaNFromPointCloud``)."""
+    """Indices of the points whose x, y and z are all finite (PCL's `removeNaNFromPointCloud`)."""
     return np.flatnonzero(finite_mask(points))
 
 
 def pass_through(points, axis: str | int, lo: float, hi: float, *, negative: bool = False) -> np.ndarray:
-    """Indices of the finite points with ``lo <= p[axis] <= hi`` (or outside it, if ``negative``).
+    """Indices of the finite points with `lo <= p[axis] <= hi` (or outside it, if `negative`).
 
-    ``axis`` is "x", "y", "z" or 0..2. As in PCL, a point with a NaN coordinate is dropped either way.
+    `axis` is "x", "y", "z" or 0..2. As in PCL, a point with a NaN coordinate is dropped either way.
     """
     p = _as_points(points)
     a = _AXES.get(axis, axis) if isinstance(axis, str) else int(axis)
@@ -73,7 +73,7 @@ def pass_through(points, axis: str | int, lo: float, hi: float, *, negative: boo
 
 
 def crop_box(points, lo, hi) -> np.ndarray:
-    """Indices of the finite points inside the axis-aligned box ``lo <= p <= hi`` (each shape (3,))."""
+    """Indices of the finite points inside the axis-aligned box `lo <= p <= hi` (each shape (3,))."""
     p = _as_points(points)
     lo = np.asarray(lo, dtype=np.float64).reshape(3)
     hi = np.asarray(hi, dtype=np.float64).reshape(3)
@@ -83,10 +83,10 @@ def crop_box(points, lo, hi) -> np.ndarray:
 
 
 def radius_outlier_removal(points, radius: float, min_neighbors: int) -> np.ndarray:
-    """Indices of the finite points with at least ``min_neighbors`` other points within ``radius``.
+    """Indices of the finite points with at least `min_neighbors` other points within `radius`.
 
     PCL counts the query point itself among its radius-search results, and keeps a point when the
-    number of results is greater than ``min_neighbors``; so this is "at least min_neighbors + 1
+    number of results is greater than `min_neighbors`; so this is "at least min_neighbors + 1
     points, itself included, within radius".
     """
     p = _as_points(points)
@@ -100,10 +100,10 @@ def radius_outlier_removal(points, radius: float, min_neighbors: int) -> np.ndar
 
 
 def statistical_outlier_removal(points, mean_k: int, std_mul: float) -> np.ndarray:
-    """Indices of the finite points whose mean distance to ``mean_k`` neighbours is not an outlier.
+    """Indices of the finite points whose mean distance to `mean_k` neighbours is not an outlier.
 
-    For each point, d = mean distance to its ``mean_k`` nearest neighbours (itself excluded); keep it
-    when ``d <= mean(d) + std_mul * std(d, ddof=1)``, as PCL's ``StatisticalOutlierRemoval``.
+    For each point, d = mean distance to its `mean_k` nearest neighbours (itself excluded); keep it
+    when `d <= mean(d) + std_mul * std(d, ddof=1)`, as PCL's `StatisticalOutlierRemoval`.
     """
     p = _as_points(points)
     idx = finite_indices(p)
@@ -119,7 +119,7 @@ def statistical_outlier_removal(points, mean_k: int, std_mul: float) -> np.ndarr
 
 def voxel_downsample(points, leaf: float | tuple[float, float, float], *,
                      colors=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """One point per occupied voxel: the centroid of the points in it (PCL ``VoxelGrid``).
+    """One point per occupied voxel: the centroid of the points in it (PCL `VoxelGrid`).
 
     Args:
         points: array-like, shape (n_points, 3), finite (filter NaN first).
@@ -127,9 +127,9 @@ def voxel_downsample(points, leaf: float | tuple[float, float, float], *,
         colors: optional uint8, shape (n_points, 3); averaged per voxel like the coordinates.
 
     Returns:
-        ``(centroids, colors, voxel_of)``: centroids float64 shape (n_voxels, 3) in PCL's leaf
-        order; their mean colours (uint8) or None; ``voxel_of`` shape (n_points,), the row of
-        ``centroids`` each input point went into (how voxel results map back to input points).
+        `(centroids, colors, voxel_of)`: centroids float64 shape (n_voxels, 3) in PCL's leaf
+        order; their mean colours (uint8) or None; `voxel_of` shape (n_points,), the row of
+        `centroids` each input point went into (how voxel results map back to input points).
     """
     p = _as_points(points)
     if len(p) == 0:
@@ -161,10 +161,10 @@ def voxel_downsample(points, leaf: float | tuple[float, float, float], *,
 
 
 def _dense_ranks(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(key, return_inverse=True, return_counts=True)[1:]`` for keys in [0, n_keys).
+    """`np.unique(key, return_inverse=True, return_counts=True)[1:]` for keys in [0, n_keys).
 
     When the key range is small next to the number of keys, one bincount over the range replaces
-    the sort (~2x faster on a tabletop's object points); otherwise it is ``np.unique``.
+    the sort (~2x faster on a tabletop's object points); otherwise it is `np.unique`.
     """
     if n_keys <= 16 * len(key) + 65536:
         counts = np.bincount(key, minlength=n_keys)
@@ -177,6 +177,6 @@ def _dense_ranks(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bincount_sum(out: np.ndarray, groups: np.ndarray, values: np.ndarray) -> None:
-    """``out[g] += values[i]`` per column, with bincount (much faster than ``np.add.at``)."""
+    """`out[g] += values[i]` per column, with bincount (much faster than `np.add.at`)."""
     for c in range(out.shape[1]):
         out[:, c] = np.bincount(groups, weights=values[:, c].astype(np.float64), minlength=out.shape[0])

@@ -1,23 +1,23 @@
-"""Point-cloud files: PCD (ascii, binary, binary_compressed) and PLY, read into a ``Cloud``.
+"""Point-cloud files: PCD (ascii, binary, binary_compressed) and PLY, read into a `Cloud`.
 
 PCD is PCL's format (https://pointclouds.org/documentation/tutorials/pcd_file_format.html): a text
 header (FIELDS, SIZE, TYPE, COUNT, WIDTH, HEIGHT, VIEWPOINT, POINTS, DATA) and then the data:
 
-- ``ascii``: one point per line, values separated by white space, ``nan`` for invalid ones;
-- ``binary``: the points as packed little-endian records, row after row;
-- ``binary_compressed``: two uint32 (compressed and uncompressed size) and an LZF stream that
+- `ascii`: one point per line, values separated by white space, `nan` for invalid ones;
+- `binary`: the points as packed little-endian records, row after row;
+- `binary_compressed`: two uint32 (compressed and uncompressed size) and an LZF stream that
   decompresses to the fields in *column* order (all x, then all y, ...). The stream is decoded by
   liblzf (compiled, from the `python-neo-lzf` package, the one pypcd4 uses); a pure-Python decoder
   with the same checks is the fallback when that package is missing (`LZF_DECODER` says which).
 
-Colour is either ``rgb`` stored as a float whose bits are the uint32 0x00RRGGBB, or ``rgba`` as a
+Colour is either `rgb` stored as a float whose bits are the uint32 0x00RRGGBB, or `rgba` as a
 uint32 (r = v >> 16 & 255, g = v >> 8 & 255, b = v & 255). Organized clouds (HEIGHT > 1) keep their
 NaN rows, so indices into the returned points are indices into the file.
 
 We read PCD ourselves (rather than through Open3D) for two reasons: Open3D's legacy reader drops
-fields such as mOSD's ``label``, and a user's broken file must produce a message naming the file
+fields such as mOSD's `label`, and a user's broken file must produce a message naming the file
 and the problem (truncated data, corrupt LZF stream, unknown field), which we raise as
-``UserInputError``. PLY goes through Open3D's tensor reader, which keeps extra attributes, after
+`UserInputError`. PLY goes through Open3D's tensor reader, which keeps extra attributes, after
 our own check of its header and size.
 
 Every input is bounded: only regular files are read (a FIFO would block forever), at most
@@ -25,7 +25,7 @@ Every input is bounded: only regular files are read (a FIFO would block forever)
 13 MB file may claim 1.2 GB), `MAX_RECORD_BYTES` per point, and the header's counts are checked
 before anything is allocated.
 
-Example::
+Example:
 
     cloud, fields = read_cloud("scene.pcd")      # fields["label"] for mOSD files
     write_pcd("out.pcd", cloud, fields, data="binary")
@@ -63,8 +63,8 @@ __all__ = [
     "write_pcd",
 ]
 
-#: Field names the reader accepts (``_`` is PCL's padding). Any other name is an error in strict
-#: mode (the default), or kept in the extra fields with ``strict=False``.
+#: Field names the reader accepts (`_` is PCL's padding). Any other name is an error in strict
+#: mode (the default), or kept in the extra fields with `strict=False`.
 KNOWN_FIELDS: frozenset[str] = frozenset({
     "x", "y", "z", "rgb", "rgba", "normal_x", "normal_y", "normal_z", "curvature", "label",
     "intensity", "ring", "time", "timestamp", "range", "reflectivity", "ambient", "noise",
@@ -132,7 +132,7 @@ def lzf_decompress_python(data: bytes, out_len: int) -> bytes:
 
     A control byte < 32 starts a literal run of ctrl + 1 bytes; otherwise its top 3 bits are the
     back-reference length - 2 (7 = one more length byte follows) and its low 5 bits with the next
-    byte are the offset - 1. Raises ``ValueError`` on a corrupt or short stream.
+    byte are the offset - 1. Raises `ValueError` on a corrupt or short stream.
     """
     out = bytearray()
     ip, n = 0, len(data)
@@ -174,9 +174,9 @@ def lzf_decompress_python(data: bytes, out_len: int) -> bytes:
 
 
 def lzf_compress_literal(data: bytes) -> bytes:
-    """A valid LZF stream holding ``data`` as literal runs only (no compression, 1/32 larger).
+    """A valid LZF stream holding `data` as literal runs only (no compression, 1/32 larger).
 
-    Enough to write ``binary_compressed`` files any LZF reader accepts (PCL, Open3D, ours).
+    Enough to write `binary_compressed` files any LZF reader accepts (PCL, Open3D, ours).
     """
     chunks = []
     for i in range(0, len(data), 32):
@@ -206,7 +206,7 @@ class _Header:
         return [np.dtype(_TYPES[(t, s)]) for t, s in zip(self.types, self.sizes, strict=True)]
 
     def record_dtype(self) -> np.dtype:
-        """One point as a packed structured dtype (padding fields ``_`` get unique names)."""
+        """One point as a packed structured dtype (padding fields `_` get unique names)."""
         names, formats = [], []
         for i, (name, dt, count) in enumerate(zip(self.fields, self.dtypes(), self.counts, strict=True)):
             names.append(f"_{i}" if name == "_" else name)
@@ -431,16 +431,16 @@ def read_pcd(path: str | Path, *, strict: bool = True, max_bytes: int = MAX_CLOU
     """Read a PCD file: the cloud (points in file order, NaN rows kept) and its other fields.
 
     Args:
-        path: the ``.pcd`` file.
-        strict: unknown field names (not in ``KNOWN_FIELDS``) are an error; with False they are
+        path: the `.pcd` file.
+        strict: unknown field names (not in `KNOWN_FIELDS`) are an error; with False they are
             returned among the extra fields.
         max_bytes: the largest file, and the largest point data it may declare, in bytes.
         lzf_decoder: the LZF decoder of `binary_compressed` data (see `lzf_decompress`).
 
     Returns:
-        ``(cloud, fields)``: ``cloud.points`` float32 shape (n_points, 3), ``cloud.colors`` uint8
-        shape (n_points, 3) or None, ``width``/``height`` for organized clouds (HEIGHT > 1), else 0;
-        ``fields`` maps every other field (``label``, ``normal_x``, ...) to an array of shape
+        `(cloud, fields)`: `cloud.points` float32 shape (n_points, 3), `cloud.colors` uint8
+        shape (n_points, 3) or None, `width`/`height` for organized clouds (HEIGHT > 1), else 0;
+        `fields` maps every other field (`label`, `normal_x`, ...) to an array of shape
         (n_points,) or (n_points, count).
 
     Raises:
@@ -622,13 +622,13 @@ def read_cloud(path: str | Path, *, strict: bool = True,
 
 
 def load_cloud(path: str | Path) -> Cloud:
-    """Just the ``Cloud`` of a PCD or PLY file (for sensors that replay files)."""
+    """Just the `Cloud` of a PCD or PLY file (for sensors that replay files)."""
     return read_cloud(path)[0]
 
 
 def write_pcd(path: str | Path, cloud: Cloud, fields: dict[str, np.ndarray] | None = None, *,
               data: str = "binary") -> None:
-    """Write ``cloud`` (and extra ``fields``, e.g. ``label``) as a PCD file PCL and Open3D read.
+    """Write `cloud` (and extra `fields`, e.g. `label`) as a PCD file PCL and Open3D read.
 
     Colour is written as `rgb` (float-packed, as PCL does); `data` is "ascii", "binary" or
     "binary_compressed" (compressed by liblzf when installed, else stored as literal runs: valid

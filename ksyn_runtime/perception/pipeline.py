@@ -1,25 +1,25 @@
-"""``detect``: Algorithm 1 of the paper on one cloud, every stage timed.
+"""`detect`: Algorithm 1 of the paper on one cloud, every stage timed.
 
-Stages (``DetectResult.timing_ms`` keys, plus "total"):
+Stages (`DetectResult.timing_ms` keys, plus "total"):
 
-1. ``finite``: mask out NaN rows (invalid pixels of an organized cloud) and the points outside the
+1. `finite`: mask out NaN rows (invalid pixels of an organized cloud) and the points outside the
    workspace; a mask only, the rows are never copied.
-2. ``plane``: batched RANSAC on the *full* finite cloud (scored on a random subset, refined by least
+2. `plane`: batched RANSAC on the *full* finite cloud (scored on a random subset, refined by least
    squares; its inlier pass gives every point's height for step 3): the table. Fitting it before anything else, instead of first running an outlier filter
    and a voxel grid over the whole frame as the Open3D tutorial does, is what makes the pipeline
    fast: the table is ~90 % of a tabletop frame, and every later stage only sees the rest.
-3. ``select``: the points between ``min_height_m`` and ``max_height_m`` above the table.
-4. ``voxel``: a voxel grid (centroids) over those points only.
-5. ``cluster``: Euclidean clustering with ε and MinPts (Eq. 5) on the voxels; isolated outliers
+3. `select`: the points between `min_height_m` and `max_height_m` above the table.
+4. `voxel`: a voxel grid (centroids) over those points only.
+5. `cluster`: Euclidean clustering with ε and MinPts (Eq. 5) on the voxels; isolated outliers
    fall into clusters below MinPts and vanish, so no separate outlier filter is needed.
-6. ``refine``: split clusters of touching or stacked objects at concave folds
-   (``clustering.refine_clusters``), with normals fitted to the same ε-neighbourhoods.
-7. ``features`` / ``classify``: shape and colour histograms of each cluster's input points and the
+6. `refine`: split clusters of touching or stacked objects at concave folds
+   (`clustering.refine_clusters`), with normals fitted to the same ε-neighbourhoods.
+7. `features` / `classify`: shape and colour histograms of each cluster's input points and the
    SVM (skipped without a classifier: labels are "unknown").
-8. ``pose``: centroid and oriented extent in the camera frame, and in the base frame (Eq. 6).
+8. `pose`: centroid and oriented extent in the camera frame, and in the base frame (Eq. 6).
 
 Each detection carries the indices of its points in the *input* cloud (voxels map back to the
-points they were made of). Bad input never raises: the result is empty with a ``reason``.
+points they were made of). Bad input never raises: the result is empty with a `reason`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ __all__ = ["PipelineParams", "detect", "min_object_height"]
 
 @dataclass(frozen=True, kw_only=True)
 class PipelineParams:
-    """Settings of ``detect``; every length in metres, in the cloud's (camera) frame.
+    """Settings of `detect`; every length in metres, in the cloud's (camera) frame.
 
     The defaults suit a RealSense D435 or a Kinect looking at a table from 0.5–1.5 m.
     """
@@ -76,7 +76,7 @@ class PipelineParams:
     min_cluster_points: int = 50
     #: The most voxels a cluster may have (larger ones are not objects); None: no limit.
     max_cluster_voxels: int | None = 20000
-    #: Split touching or stacked objects at concave folds (``clustering.refine_clusters``).
+    #: Split touching or stacked objects at concave folds (`clustering.refine_clusters`).
     refine: bool = True
     concave_angle_deg: float = 30.0
     #: Also split where the mean colours of neighbouring voxels differ by more than this RGB
@@ -104,7 +104,7 @@ class PipelineParams:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any] | None) -> PipelineParams:
-        """Params from a dict (a cell's perception params); unknown keys raise ``ValueError``."""
+        """Params from a dict (a cell's perception params); unknown keys raise `ValueError`."""
         values = dict(values or {})
         known = {f.name for f in fields(cls)}
         unknown = set(values) - known
@@ -137,20 +137,20 @@ class _Timer:
 
 def detect(cloud: Cloud, label: str | None = None, *, params: PipelineParams | None = None,
            classifier: Any = None, transforms: Any = None) -> DetectResult:
-    """Find the objects on the table in ``cloud`` (Algorithm 1), best first.
+    """Find the objects on the table in `cloud` (Algorithm 1), best first.
 
     Args:
-        cloud: the frame; ``points`` (n_points, 3) in the camera frame, NaN rows allowed.
+        cloud: the frame; `points` (n_points, 3) in the camera frame, NaN rows allowed.
         label: keep only detections of this label (None: all).
-        params: pipeline settings (default ``PipelineParams()``).
-        classifier: an object with ``predict(features (k, F)) -> [(label, score, probs)]``
-            (``ksyn_runtime.perception.classifier.Classifier``), or None: labels are "unknown",
+        params: pipeline settings (default `PipelineParams()`).
+        classifier: an object with `predict(features (k, F)) -> [(label, score, probs)]`
+            (`ksyn_runtime.perception.classifier.Classifier`), or None: labels are "unknown",
             scores 1.0, and segmentation still works.
-        transforms: camera -> base as a 4×4 matrix, or a cell's ``transforms`` mapping
-            (``pose.cam2base_from_transforms``); None: the ``*_base`` fields stay None.
+        transforms: camera -> base as a 4×4 matrix, or a cell's `transforms` mapping
+            (`pose.cam2base_from_transforms`); None: the `*_base` fields stay None.
 
     Returns:
-        ``DetectResult`` with detections sorted by score, then size; ``reason`` when empty.
+        `DetectResult` with detections sorted by score, then size; `reason` when empty.
     """
     with blas_threads():   # every product here is small (n x 3 by 3 x k); see ksyn_runtime.blas
         return _detect(cloud, label, params or PipelineParams(), classifier, transforms)
@@ -293,11 +293,11 @@ def _detect(cloud: Cloud, label: str | None, params: PipelineParams, classifier:
 
 
 def min_object_height(table_heights: np.ndarray, params: PipelineParams | None = None) -> float:
-    """How high above the table (m) ``detect`` starts taking points as objects.
+    """How high above the table (m) `detect` starts taking points as objects.
 
-    ``params.min_height_m`` when set; otherwise six robust standard deviations (1.4826 × the median
-    absolute deviation) of ``table_heights``, the signed distances of (a sample of) the table's
-    inliers, clipped to [4 mm, 15 mm]. Training uses the same rule, so that it sees what ``detect``
+    `params.min_height_m` when set; otherwise six robust standard deviations (1.4826 × the median
+    absolute deviation) of `table_heights`, the signed distances of (a sample of) the table's
+    inliers, clipped to [4 mm, 15 mm]. Training uses the same rule, so that it sees what `detect`
     sees.
     """
     params = params or PipelineParams()
@@ -311,8 +311,8 @@ def min_object_height(table_heights: np.ndarray, params: PipelineParams | None =
 
 
 def _median(values: np.ndarray) -> float:
-    """``np.median`` of a 1-D array, bit for bit, from one partition (~6x faster: no NaN scan of
-    a sorted copy); NaN when any value is NaN, as ``np.median``."""
+    """`np.median` of a 1-D array, bit for bit, from one partition (~6x faster: no NaN scan of
+    a sorted copy); NaN when any value is NaN, as `np.median`."""
     n = len(values)
     k = n // 2
     if n % 2:

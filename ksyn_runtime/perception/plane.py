@@ -22,7 +22,7 @@ __all__ = ["PlaneFit", "fit_plane", "fit_plane_ransac", "signed_distance"]
 
 @dataclass(frozen=True)
 class PlaneFit:
-    """A fitted plane: ``coefficients`` (a, b, c, d), ``inliers`` (indices into the input)."""
+    """A fitted plane: `coefficients` (a, b, c, d), `inliers` (indices into the input)."""
 
     coefficients: np.ndarray
     inliers: np.ndarray
@@ -40,7 +40,7 @@ def signed_distance(points, coefficients) -> np.ndarray:
 
 
 def fit_plane(points) -> np.ndarray:
-    """Least-squares plane through ``points`` (shape (n_points >= 3, 3)): (a, b, c, d), d >= 0.
+    """Least-squares plane through `points` (shape (n_points >= 3, 3)): (a, b, c, d), d >= 0.
 
     The normal is the eigenvector of the smallest eigenvalue of the points' covariance (total
     least squares: it minimises the sum of squared orthogonal distances).
@@ -68,7 +68,7 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
                      n_refits: int = 2, refit_threshold: float | None = None,
                      n_refit: int = 20000, rng: np.random.Generator | int | None = 0,
                      valid: np.ndarray | None = None) -> PlaneFit | None:
-    """The plane with the most points within ``threshold`` (m), by batched RANSAC + refits.
+    """The plane with the most points within `threshold` (m), by batched RANSAC + refits.
 
     Args:
         points: array-like, shape (n_points, 3), finite, metres.
@@ -76,13 +76,13 @@ def fit_plane_ransac(points, threshold: float, *, n_hypotheses: int = 128, n_sco
         n_hypotheses: three-point planes drawn (all scored in one batch).
         n_score: points the hypotheses are scored on (a random subset; all if fewer).
         n_refits: least-squares refits on the inliers after the best hypothesis.
-        refit_threshold: the band (m) of points each refit uses (default ``threshold``); a tighter
+        refit_threshold: the band (m) of points each refit uses (default `threshold`); a tighter
             band keeps a noisy sensor's thick table slab from tilting the refit.
         n_refit: refits use the band's points among at most this many random points (the
             least-squares plane of 20000 points is as good as that of 200000, ten times sooner).
-        rng: a ``numpy.random.Generator`` or a seed; the same seed gives the same plane.
+        rng: a `numpy.random.Generator` or a seed; the same seed gives the same plane.
         valid: boolean mask, shape (n_points,): fit only these rows (the others may be NaN). The
-            same as fitting ``points[valid]``, with indices into ``points``, without copying the
+            same as fitting `points[valid]`, with indices into `points`, without copying the
             valid rows out of an organized cloud.
 
     Returns:

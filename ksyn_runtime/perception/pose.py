@@ -5,16 +5,16 @@ The paper takes an object's position as "the centroid of the recognised object's
 
     P_o^b = T_m^b T_c^m P_o^c,
 
-where T_c^m (``cam2marker``) maps camera coordinates to the marker's, from a marker seen by the
-camera or a calibration, and T_m^b (``marker2base``) is the fixed marker -> base transform. Frame
-pairs are named ``a2b``: the transform that maps coordinates in frame a to frame b.
+where T_c^m (`cam2marker`) maps camera coordinates to the marker's, from a marker seen by the
+camera or a calibration, and T_m^b (`marker2base`) is the fixed marker -> base transform. Frame
+pairs are named `a2b`: the transform that maps coordinates in frame a to frame b.
 
-Transforms in a cell file (``transforms: {cam2marker: ..., marker2base: ...}``) may be written as
+Transforms in a cell file (`transforms: {cam2marker: ..., marker2base: ...}`) may be written as
 
 - a 4×4 matrix (list of 4 rows), last row 0 0 0 1;
-- ``{xyz: [x, y, z], rpy: [roll, pitch, yaw]}``: metres and radians, R = Rz(yaw) Ry(pitch) Rx(roll)
+- `{xyz: [x, y, z], rpy: [roll, pitch, yaw]}`: metres and radians, R = Rz(yaw) Ry(pitch) Rx(roll)
   (fixed axes x, then y, then z: the ROS / URDF convention);
-- ``{xyz: [x, y, z], quaternion: [w, x, y, z]}`` (scalar first; normalised on reading).
+- `{xyz: [x, y, z], quaternion: [w, x, y, z]}` (scalar first; normalised on reading).
 
 The extent is the size of an oriented box: with the table plane known, one axis is the table normal
 (objects stand upright, so "height" stays height whatever the camera's tilt) and the two others are
@@ -49,18 +49,18 @@ def centroid(points) -> np.ndarray:
 
 
 def oriented_extent(points, up=None, *, hull_points=None) -> tuple[np.ndarray, np.ndarray]:
-    """Side lengths (m) and axes of an oriented box around ``points``.
+    """Side lengths (m) and axes of an oriented box around `points`.
 
     Args:
         points: array-like, shape (n_points, 3), finite.
-        up: the table normal (3,), pointing up, or None. With it the box's third axis is ``up`` and
+        up: the table normal (3,), pointing up, or None. With it the box's third axis is `up` and
             the first two are the sides of the smallest rectangle around the points projected on
             the table; without it all three are the points' principal axes.
         hull_points: optional fewer points of the same object (e.g. its voxel centroids) to find
-            the rectangle's direction on; the extent is still measured on ``points``.
+            the rectangle's direction on; the extent is still measured on `points`.
 
     Returns:
-        ``(extent, axes)``: extent shape (3,), the box's side lengths along ``axes`` shape (3, 3)
+        `(extent, axes)`: extent shape (3,), the box's side lengths along `axes` shape (3, 3)
         (columns, right-handed), the horizontal axes first, longest first.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -119,7 +119,7 @@ def _min_area_angle(flat: np.ndarray) -> float:
 
 
 def transform_points(T, points) -> np.ndarray:
-    """Apply the 4×4 transform ``T`` to ``points`` (shape (3,) or (n_points, 3))."""
+    """Apply the 4×4 transform `T` to `points` (shape (3,) or (n_points, 3))."""
     T = np.asarray(T, dtype=np.float64)
     p = np.asarray(points, dtype=np.float64)
     return p @ T[:3, :3].T + T[:3, 3]
@@ -155,7 +155,7 @@ def _vector(value: Any, n: int, what: str) -> np.ndarray:
 def transform_from_spec(spec: Any, name: str = "transform") -> np.ndarray:
     """A 4×4 transform from a cell file's value (4×4 list, {xyz, rpy} or {xyz, quaternion}).
 
-    Raises ``UserInputError`` naming ``name`` and what is wrong.
+    Raises `UserInputError` naming `name` and what is wrong.
     """
     if isinstance(spec, Mapping):
         unknown = set(spec) - {"xyz", "rpy", "quaternion"}
@@ -189,10 +189,10 @@ def transform_from_spec(spec: Any, name: str = "transform") -> np.ndarray:
 
 
 def cam2base_from_transforms(transforms: Mapping[str, Any] | None) -> np.ndarray | None:
-    """T_c^b = T_m^b T_c^m (Eq. 6) from a cell's ``transforms`` section, or None without one.
+    """T_c^b = T_m^b T_c^m (Eq. 6) from a cell's `transforms` section, or None without one.
 
-    Accepts ``cam2marker`` and ``marker2base`` (either may be missing: identity), or a direct
-    ``cam2base`` alone. When both forms are there (a loaded cell's dict carries all three), the
+    Accepts `cam2marker` and `marker2base` (either may be missing: identity), or a direct
+    `cam2base` alone. When both forms are there (a loaded cell's dict carries all three), the
     chain of Eq. 6 wins.
     """
     if not transforms:

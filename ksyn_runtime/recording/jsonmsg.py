@@ -219,7 +219,7 @@ def _message_schema(cls: type) -> dict[str, Any]:
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and not optional:
             required.append(f.name)
     doc = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
-    return {"type": "object", "description": doc.replace("``", "`"), "properties": props, "required": required}
+    return {"type": "object", "description": doc, "properties": props, "required": required}
 
 
 def message_schema(name: str) -> dict[str, Any]:

@@ -2,8 +2,8 @@
 
 A killed writer leaves no summary section, so the seeking reader finds nothing; this module walks
 the file with `ksyn_runtime.recording.scan.walk`, which stops cleanly at the cut, keeping the
-prefix (DESIGN.md §10), and skips (and counts) damaged chunks instead of stopping at them. ``summarize`` is what ``ksyn log info`` prints; ``iter_messages`` and
-``iter_samples`` are for tests and tools that need the recorded values (e.g. the synergy trajectory
+prefix (DESIGN.md §10), and skips (and counts) damaged chunks instead of stopping at them. `summarize` is what `ksyn log info` prints; `iter_messages` and
+`iter_samples` are for tests and tools that need the recorded values (e.g. the synergy trajectory
 or the hand's grip force of a run).
 """
 
@@ -255,7 +255,7 @@ def read_attachments(path: str | Path) -> dict[str, bytes]:
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
-    """The metadata records (``ksyn.run``, ``ksyn.plugins``, ``ksyn.outcome``...)."""
+    """The metadata records (`ksyn.run`, `ksyn.plugins`, `ksyn.outcome`...)."""
     path = Path(path)
     _check_magic(path)
     scan = _Scan()

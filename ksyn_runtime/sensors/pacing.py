@@ -1,7 +1,7 @@
 """Frame pacing for sensors that make their own frames (simulated camera, file replay).
 
 A real camera paces itself; a simulated or replayed one must not hand out frames faster than its
-``rate_hz`` on the cell's clock, or a consumer polling ``read`` would spin. ``FramePacer.wait``
+`rate_hz` on the cell's clock, or a consumer polling `read` would spin. `FramePacer.wait`
 blocks until the next frame is due and returns its stamp, or returns None at once when the frame is
 not due within the caller's timeout. A consumer that falls behind gets the next frame immediately
 and the schedule restarts from then (no burst of catch-up frames).
@@ -13,7 +13,7 @@ from typing import Any
 
 
 class FramePacer:
-    """Due times ``1 / rate_hz`` apart on ``clock`` (a ``ksyn_runtime.clock.Clock``)."""
+    """Due times `1 / rate_hz` apart on `clock` (a `ksyn_runtime.clock.Clock`)."""
 
     def __init__(self, rate_hz: float, clock: Any) -> None:
         if not rate_hz > 0:

@@ -1,8 +1,8 @@
 """ksyn's built-in skills: the py_trees behaviours a task YAML names.
 
-``SKILLS`` maps each YAML name to its class; the core plugin returns it from ``ksyn_skills``, so a
-third-party plugin adds skills exactly the same way. Every class declares its ``PARAMETERS``
-(``ksyn_runtime.skills.params``) so ``ksyn validate`` checks a task without running it.
+`SKILLS` maps each YAML name to its class; the core plugin returns it from `ksyn_skills`, so a
+third-party plugin adds skills exactly the same way. Every class declares its `PARAMETERS`
+(`ksyn_runtime.skills.params`) so `ksyn validate` checks a task without running it.
 """
 
 from __future__ import annotations

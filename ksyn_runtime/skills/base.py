@@ -1,24 +1,24 @@
 """The base class of ksyn skills: declared parameters, cell clients, blackboard keys, safe halting.
 
-A skill is a ``py_trees.behaviour.Behaviour`` that never blocks a tick: it starts work in
-``initialise`` (a query to a backend, a goal to the hand), polls in ``update`` and cancels in
-``terminate`` (halting a skill that moves the hand or arm stops that motion). It talks to the
-backends only through the cell's clients (``ksyn_runtime.bus.open_cell``), handed to it in
-``setup(cell=...)``, so the same tree runs in one process or across machines.
+A skill is a `py_trees.behaviour.Behaviour` that never blocks a tick: it starts work in
+`initialise` (a query to a backend, a goal to the hand), polls in `update` and cancels in
+`terminate` (halting a skill that moves the hand or arm stops that motion). It talks to the
+backends only through the cell's clients (`ksyn_runtime.bus.open_cell`), handed to it in
+`setup(cell=...)`, so the same tree runs in one process or across machines.
 
-Subclasses declare::
+Subclasses declare:
 
     PARAMETERS = {"label": Param(Str(), help="object to find")}   # checked by `ksyn validate`
     READS = ("input",)      # parameters whose value names a blackboard key this skill reads
     WRITES = ("output",)    # ... and writes
     TITLE_PARAM = "label"   # default node name is "<skill> <label>"
 
-and get ``self.params`` (checked values with defaults), ``self.cell``, ``self.clock``,
-``self.read(key_param)`` / ``self.write(key_param, value)`` on a blackboard client in the tree's
-namespace, ``self.fail(why)``, ``self.feed_watchdog()`` and ``self.poll_hand()``.
+and get `self.params` (checked values with defaults), `self.cell`, `self.clock`,
+`self.read(key_param)` / `self.write(key_param, value)` on a blackboard client in the tree's
+namespace, `self.fail(why)`, `self.feed_watchdog()` and `self.poll_hand()`.
 
-Ticks are the hot path (``ksyn bench tree``): an ``update`` that sees the same feedback object as on
-the tick before, after a look that ended RUNNING, only checks its deadline (``NO_STATE`` marks "not
+Ticks are the hot path (`ksyn bench tree`): an `update` that sees the same feedback object as on
+the tick before, after a look that ended RUNNING, only checks its deadline (`NO_STATE` marks "not
 seen yet", as None is a valid "no state yet" from a client).
 """
 
@@ -47,14 +47,14 @@ NO_STATE: Any = object()
 
 
 def new_goal_id(prefix: str) -> str:
-    """A goal id unique in this process, e.g. ``"grasp-3"``, to match feedback to our goal."""
+    """A goal id unique in this process, e.g. `"grasp-3"`, to match feedback to our goal."""
     return f"{prefix}-{next(_goal_ids)}"
 
 
 class Skill(py_trees.behaviour.Behaviour):
     """A py_trees behaviour with declared parameters that uses the cell's clients."""
 
-    #: yaml name of the skill (set by the registration table in ``ksyn_runtime.skills``).
+    #: yaml name of the skill (set by the registration table in `ksyn_runtime.skills`).
     SKILL_NAME: ClassVar[str] = ""
     PARAMETERS: ClassVar[dict[str, Param]] = {}
     READS: ClassVar[tuple[str, ...]] = ()
@@ -74,7 +74,7 @@ class Skill(py_trees.behaviour.Behaviour):
 
     @classmethod
     def default_name(cls, params: dict[str, Any]) -> str:
-        """``"<skill> <title parameter>"``, e.g. ``"detect bulb"``."""
+        """`"<skill> <title parameter>"`, e.g. `"detect bulb"`."""
         base = cls.SKILL_NAME or cls.__name__
         if cls.TITLE_PARAM and isinstance(params.get(cls.TITLE_PARAM), str):
             return f"{base} {params[cls.TITLE_PARAM]}"
@@ -82,7 +82,7 @@ class Skill(py_trees.behaviour.Behaviour):
 
     # -- lifecycle ------------------------------------------------------------------------------
     def setup(self, **kwargs: Any) -> None:
-        """Take the cell (``cell=``), its clock and the tree's blackboard namespace."""
+        """Take the cell (`cell=`), its clock and the tree's blackboard namespace."""
         self.cell = kwargs.get("cell")
         clock = kwargs.get("clock") or getattr(self.cell, "clock", None)
         self.clock = clock or WallClock()
@@ -97,7 +97,7 @@ class Skill(py_trees.behaviour.Behaviour):
 
     # -- helpers for subclasses -----------------------------------------------------------------
     def read(self, key_param: str) -> Any:
-        """The blackboard value named by parameter ``key_param``, or None if not written yet."""
+        """The blackboard value named by parameter `key_param`, or None if not written yet."""
         assert self.blackboard is not None, "setup() first"
         try:
             return self.blackboard.get(self.params[key_param])
@@ -109,7 +109,7 @@ class Skill(py_trees.behaviour.Behaviour):
         self.blackboard.set(self.params[key_param], value, overwrite=True)
 
     def fail(self, why: str) -> Status:
-        """FAILURE with ``feedback_message`` saying why (the runner reports it)."""
+        """FAILURE with `feedback_message` saying why (the runner reports it)."""
         self.feedback_message = why
         return Status.FAILURE
 
@@ -134,7 +134,7 @@ class Skill(py_trees.behaviour.Behaviour):
     def poll_hand(self) -> Any:
         """The hand's latest state, after feeding its watchdog: the one hand call a skill makes per tick.
 
-        ``feed_watchdog`` inlined, as this runs on every tick of every skill that watches the hand.
+        `feed_watchdog` inlined, as this runs on every tick of every skill that watches the hand.
         """
         now = time.monotonic()
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:

@@ -1,8 +1,8 @@
-"""``detect``: find an object with the perception backend and put the best detection on the blackboard.
+"""`detect`: find an object with the perception backend and put the best detection on the blackboard.
 
-Asks ``perception/detect`` for ``label``; of the answer's detections with that label and a score of
-at least ``min_score`` it writes the best-scoring one (a ``Detection``) under ``output``. A query that
-fails, times out or finds nothing is retried up to ``retries`` more times; then the skill fails and
+Asks `perception/detect` for `label`; of the answer's detections with that label and a score of
+at least `min_score` it writes the best-scoring one (a `Detection`) under `output`. A query that
+fails, times out or finds nothing is retried up to `retries` more times; then the skill fails and
 says what the last attempt saw.
 """
 
@@ -18,7 +18,7 @@ from ksyn_runtime.skills.params import Float, Int, Param, Str
 
 
 class DetectObject(Skill):
-    """Query perception until an object of ``label`` is seen (or the retries run out)."""
+    """Query perception until an object of `label` is seen (or the retries run out)."""
 
     SKILL_NAME = "detect"
     SUMMARY = "find an object; write the best detection to the blackboard"
@@ -64,7 +64,7 @@ class DetectObject(Skill):
                          f"{self.attempt} attempt(s): {self.last_problem}")
 
     def best(self, result: DetectResult) -> Detection | None:
-        """The highest-scoring detection of our label that passes ``min_score``."""
+        """The highest-scoring detection of our label that passes `min_score`."""
         ok = [d for d in result.detections
               if d.label == self.params["label"] and d.score >= self.params["min_score"]]
         return max(ok, key=lambda d: d.score) if ok else None

@@ -1,11 +1,11 @@
-"""Grasping skills: ``pre_grasp`` (approach and preshape) and ``synergy_grasp`` (close on a synergy plan).
+"""Grasping skills: `pre_grasp` (approach and preshape) and `synergy_grasp` (close on a synergy plan).
 
-``synergy_grasp`` is the paper's grasp step: it sends the detected object's extent and pose to the
+`synergy_grasp` is the paper's grasp step: it sends the detected object's extent and pose to the
 synergy backend, which maps it to a synergy end-point (Eq. 7) and adapts the learned KMP to it
 (Eq. 2); the hand then follows θ = E e + θ0 (Eq. 8) in its own loop and stops each finger when its
 force or motor current passes the threshold (soft synergies, Eq. 4). The skill only watches the
 hand's feedback, feeding its watchdog meanwhile, and leaves the reached synergy values on the
-blackboard for ``manipulate``.
+blackboard for `manipulate`.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from ksyn_runtime.skills.base import NO_STATE, Skill, new_goal_id
 from ksyn_runtime.skills.motion import ArmGoalWatcher, detection_position
 from ksyn_runtime.skills.params import Float, OneOf, Param, Str, Vector
 
-#: The grasp primitives of the paper (Fig. 3 demonstrations; ``objects.ObjectModel.grasp``).
+#: The grasp primitives of the paper (Fig. 3 demonstrations; `objects.ObjectModel.grasp`).
 GRASP_PRIMITIVES = ("power", "precision", "tripod")
 
 
 def detection_request(detection: Any) -> dict[str, Any]:
-    """The object part of a synergy plan request, from a ``Detection``."""
+    """The object part of a synergy plan request, from a `Detection`."""
     extent = detection.extent_base if detection.extent_base is not None else detection.extent_camera
     req: dict[str, Any] = {"label": detection.label, "extent_m": [float(x) for x in extent]}
     if detection.centroid_base is not None:
@@ -34,7 +34,7 @@ def detection_request(detection: Any) -> dict[str, Any]:
 
 
 class HandGoalWatcher(Skill):
-    """Shared by skills that stream a synergy plan to the hand as one ``HandGoal``."""
+    """Shared by skills that stream a synergy plan to the hand as one `HandGoal`."""
 
     hand_goal_id = ""
     _seen_state: Any = None
@@ -60,13 +60,13 @@ class HandGoalWatcher(Skill):
     def hand_goal_state(self) -> tuple[str, Any]:
         """(goal status, state) of our goal; status is "pending" until the hand reports our goal id.
 
-        Called every tick while the goal runs, it also feeds the hand's watchdog (``poll_hand``).
-        A goal the hand refused (its ack is an error) is "aborted", and ``self.hand_refusal`` says why.
+        Called every tick while the goal runs, it also feeds the hand's watchdog (`poll_hand`).
+        A goal the hand refused (its ack is an error) is "aborted", and `self.hand_refusal` says why.
         """
         return self.goal_status_of(self.poll_hand())
 
     def goal_status_of(self, state: Any) -> tuple[str, Any]:
-        """``hand_goal_state`` for a ``state`` just polled."""
+        """`hand_goal_state` for a `state` just polled."""
         if state is self._seen_state and state is not None and self._seen_status != "pending":
             return self._seen_status, state                        # no news since the last tick
         self._seen_state = state
@@ -94,9 +94,9 @@ class HandGoalWatcher(Skill):
 
 
 class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
-    """Move the arm to ``offset_m`` from the detected object while the hand takes its preshape.
+    """Move the arm to `offset_m` from the detected object while the hand takes its preshape.
 
-    The preshape is a grasp primitive (the posture ``preshape_fraction`` of the way along the grasp
+    The preshape is a grasp primitive (the posture `preshape_fraction` of the way along the grasp
     plan for this object) or explicit synergy values mapped by the plan's E and θ0 (Eq. 8).
     """
 
@@ -146,7 +146,7 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
         self.pending = self.cell.synergy.plan_grasp(req, self.params["timeout_s"])
 
     def preshape_goal(self, plan: SynergyTrajectory) -> SynergyTrajectory:
-        """A two-point plan from the plan's start to the preshape posture in ``preshape_s``."""
+        """A two-point plan from the plan's start to the preshape posture in `preshape_s`."""
         theta = np.asarray(plan.theta, float)
         mean = np.asarray(plan.mean, float)
         if isinstance(self.params["preshape"], str):

@@ -1,10 +1,10 @@
-"""``manipulate``: in-hand manipulation through via-points in synergy space, with priorities (Eq. 3).
+"""`manipulate`: in-hand manipulation through via-points in synergy space, with priorities (Eq. 3).
 
 The skill asks the synergy backend for a plan through the task's via-points (KMP via-points, Eq. 2);
 a plan whose first via-point is not at t = 0 starts at the grasp's synergy values. Finger groups may carry priorities Υ: the backend fuses
 the groups' sub-plans as a product of Gaussians whose covariances are divided by Υ (Eq. 3). The hand
 follows the plan; the skill watches the grip force stay inside the task's band and stops the hand
-(FAILURE) if it leaves the band for longer than ``band_grace_s``.
+(FAILURE) if it leaves the band for longer than `band_grace_s`.
 """
 
 from __future__ import annotations

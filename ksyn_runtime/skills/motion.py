@@ -1,7 +1,7 @@
-"""Skills that move the arm or the hand without a synergy plan: ``move_arm``, ``open_hand``, ``wait``.
+"""Skills that move the arm or the hand without a synergy plan: `move_arm`, `open_hand`, `wait`.
 
-Both motion skills share the pattern of every ksyn skill: send a goal in ``initialise``, watch the
-backend's feedback (matched by goal id) in ``update``, stop the motion in ``terminate`` when halted.
+Both motion skills share the pattern of every ksyn skill: send a goal in `initialise`, watch the
+backend's feedback (matched by goal id) in `update`, stop the motion in `terminate` when halted.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def detection_position(detection: Any) -> np.ndarray | None:
 
 
 class ArmGoalWatcher(Skill):
-    """Shared by skills that send one ``ArmGoal`` and wait for it (``move_arm``, ``pre_grasp``)."""
+    """Shared by skills that send one `ArmGoal` and wait for it (`move_arm`, `pre_grasp`)."""
 
     arm_goal_id = ""
     #: The arm state of the last look that ended RUNNING on a status the state itself gave (not the
@@ -43,14 +43,14 @@ class ArmGoalWatcher(Skill):
         self.arm_ack = self.cell.arm.move(ArmGoal(goal_id=self.arm_goal_id, pose=pose, speed_mps=speed_mps))
 
     def arm_status(self) -> tuple[str, str]:
-        """(``"active"``/``"done"``/``"aborted"``, fault) of our goal; "active" until the arm reports it.
+        """(`"active"`/`"done"`/`"aborted"`, fault) of our goal; "active" until the arm reports it.
 
         A goal the arm refused (its ack is an error, e.g. outside the workspace) is "aborted".
         """
         return self.arm_status_of(self.cell.arm.state())
 
     def arm_status_of(self, state: Any) -> tuple[str, str]:
-        """``arm_status`` for a ``state`` just polled."""
+        """`arm_status` for a `state` just polled."""
         if state is None or state.goal_id != self.arm_goal_id:
             ack = getattr(self, "arm_ack", None)
             if ack is not None and ack.done():
@@ -75,7 +75,7 @@ class ArmGoalWatcher(Skill):
 
 
 class MoveArm(ArmGoalWatcher):
-    """Move the tool to ``position`` (base frame) or by ``offset`` from the tool or a detection."""
+    """Move the tool to `position` (base frame) or by `offset` from the tool or a detection."""
 
     SKILL_NAME = "move_arm"
     SUMMARY = "move the arm to a pose, or by an offset from the tool or from a detection"
@@ -98,7 +98,7 @@ class MoveArm(ArmGoalWatcher):
 
     @classmethod
     def check_combination(cls, values: dict[str, Any]) -> list[tuple[str, str]]:
-        """Cross-parameter rules: ``[(parameter, message)]``."""
+        """Cross-parameter rules: `[(parameter, message)]`."""
         if (values.get("position") is None) == (values.get("offset") is None):
             return [("position", "give exactly one of 'position' and 'offset'")]
         if values.get("relative_to") is not None and values.get("offset") is None:
@@ -225,7 +225,7 @@ class OpenHand(Skill):
 
 
 class Wait(Skill):
-    """Succeed after ``seconds`` of the cell's clock."""
+    """Succeed after `seconds` of the cell's clock."""
 
     SKILL_NAME = "wait"
     SUMMARY = "wait a while (cell clock)"

@@ -1,9 +1,9 @@
 """Declared skill parameters: type, default, range and help, checked before anything runs.
 
-Each skill class lists its parameters in ``PARAMETERS = {"label": Param(Str(), help=...), ...}``.
-``ksyn validate`` checks a task file's values against them without touching a backend, and
-``ksyn schema`` turns them into JSON Schema for editors. A type's ``check`` takes a marked YAML
-:class:`~ksyn_runtime.tasks.yamlmarks.Node` (so a bad element of a list is reported at its own
+Each skill class lists its parameters in `PARAMETERS = {"label": Param(Str(), help=...), ...}`.
+`ksyn validate` checks a task file's values against them without touching a backend, and
+`ksyn schema` turns them into JSON Schema for editors. A type's `check` takes a marked YAML
+`ksyn_runtime.tasks.yamlmarks.Node` (so a bad element of a list is reported at its own
 line) and returns the plain, normalised value (ints widened to float where a number is asked for).
 """
 
@@ -28,7 +28,7 @@ REQUIRED: Any = _Required()
 
 
 class ParamType:
-    """Base of parameter types: ``check(node) -> value`` (raises UserInputError), ``schema()``."""
+    """Base of parameter types: `check(node) -> value` (raises UserInputError), `schema()`."""
 
     description = "a value"
 
@@ -53,7 +53,7 @@ def _range_text(lo: float | None, hi: float | None, unit: str) -> str:
 
 @dataclass(frozen=True)
 class Float(ParamType):
-    """A real number, optionally in a closed range; ``exclusive_lo`` makes the lower bound open."""
+    """A real number, optionally in a closed range; `exclusive_lo` makes the lower bound open."""
 
     lo: float | None = None
     hi: float | None = None
@@ -113,7 +113,7 @@ class Int(ParamType):
 
 @dataclass(frozen=True)
 class Str(ParamType):
-    """A string; with ``choices`` one of them (a wrong one gets a close-match suggestion)."""
+    """A string; with `choices` one of them (a wrong one gets a close-match suggestion)."""
 
     choices: tuple[str, ...] = ()
     description = "a string"
@@ -134,7 +134,7 @@ class Str(ParamType):
 
 @dataclass(frozen=True)
 class JointName(Str):
-    """The name of a joint of some published hand (``ksyn_hands``), with a close-match suggestion.
+    """The name of a joint of some published hand (`ksyn_hands`), with a close-match suggestion.
 
     A task does not know its cell's hand when it is validated, so any published hand's joint is
     accepted; the synergy model checks the name against its own hand when it plans.
@@ -177,7 +177,7 @@ class Bool(ParamType):
 
 @dataclass(frozen=True)
 class Vector(ParamType):
-    """A list of numbers of length ``n`` (any length in [``min_len``, ``max_len``] when ``n`` is None)."""
+    """A list of numbers of length `n` (any length in [`min_len`, `max_len`] when `n` is None)."""
 
     n: int | None = None
     item: Float = Float()
@@ -207,7 +207,7 @@ class Vector(ParamType):
 
 @dataclass(frozen=True)
 class ListOf(ParamType):
-    """A list whose items all have type ``item``."""
+    """A list whose items all have type `item`."""
 
     item: ParamType
     min_len: int = 0
@@ -232,7 +232,7 @@ class ListOf(ParamType):
 
 @dataclass(frozen=True)
 class Record(ParamType):
-    """A mapping with named fields ``{name: (type, required)}``; unknown fields are errors."""
+    """A mapping with named fields `{name: (type, required)}`; unknown fields are errors."""
 
     fields: tuple[tuple[str, ParamType, bool], ...]
     what: str = "a mapping"
@@ -266,7 +266,7 @@ class Record(ParamType):
 
 @dataclass(frozen=True)
 class OneOf(ParamType):
-    """The first of ``options`` whose ``check`` accepts the value (e.g. a name or a vector)."""
+    """The first of `options` whose `check` accepts the value (e.g. a name or a vector)."""
 
     options: tuple[ParamType, ...]
 
@@ -324,11 +324,11 @@ class Param:
 
 def check_params(skill: str, parameters: dict[str, Param], given: Node, where: Node,
                  unchecked: frozenset[str] = frozenset()) -> tuple[dict[str, Any], list[UserInputError]]:
-    """Check ``given`` (a marked mapping) against ``parameters``; defaults fill the rest.
+    """Check `given` (a marked mapping) against `parameters`; defaults fill the rest.
 
     Returns the values and EVERY error found (unknown names with suggestions, missing required
-    ones, wrong types and ranges); ``where`` locates errors about the skill as a whole. Names in
-    ``unchecked`` are taken as given without a check (their value was already reported as wrong).
+    ones, wrong types and ranges); `where` locates errors about the skill as a whole. Names in
+    `unchecked` are taken as given without a check (their value was already reported as wrong).
     """
     values: dict[str, Any] = {}
     errors: list[UserInputError] = []
@@ -361,7 +361,7 @@ def check_params(skill: str, parameters: dict[str, Param], given: Node, where: N
 
 
 def check_plain_params(skill: str, parameters: dict[str, Param], given: dict[str, Any]) -> dict[str, Any]:
-    """``check_params`` for values given in Python (no file); raises the errors together."""
+    """`check_params` for values given in Python (no file); raises the errors together."""
     from ksyn_runtime.errors import ValidationErrors
 
     given = {k: v for k, v in given.items()       # an optional parameter left at its None default

@@ -1,14 +1,14 @@
 """The kernelized-synergies math core (the paper's Eqs. 1–4, 7 and 8): pure numpy, no I/O.
 
-* :class:`SynergySubspace` — PCA synergies, ``project`` (Eq. 1) and ``reconstruct`` (Eq. 8).
-* :class:`GMR` — Gaussian mixture regression: a reference trajectory from demonstrations.
-* :class:`KMP` — kernelized movement primitives: adapt the reference to via-/end-points (Eq. 2).
-* :func:`fuse` — priorities: product of Gaussians with precisions scaled by Υ (Eq. 3).
-* ``compliance`` — soft synergies and grasp forces (Eq. 4).
-* ``mapping`` — virtual-object mapping from an object's size and pose to a synergy end point (Eq. 7).
-* :class:`SynergyModel` — the trained bundle that plans grasps and manipulations.
+* `SynergySubspace` — PCA synergies, `project` (Eq. 1) and `reconstruct` (Eq. 8).
+* `GMR` — Gaussian mixture regression: a reference trajectory from demonstrations.
+* `KMP` — kernelized movement primitives: adapt the reference to via-/end-points (Eq. 2).
+* `fuse` — priorities: product of Gaussians with precisions scaled by Υ (Eq. 3).
+* `compliance` — soft synergies and grasp forces (Eq. 4).
+* `mapping` — virtual-object mapping from an object's size and pose to a synergy end point (Eq. 7).
+* `SynergyModel` — the trained bundle that plans grasps and manipulations.
 
-Every public function validates its input and raises ``ValueError`` naming the argument, index and
+Every public function validates its input and raises `ValueError` naming the argument, index and
 problem (NaN/inf, shapes, time order, non-positive-definite covariances).
 """
 

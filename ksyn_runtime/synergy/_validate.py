@@ -1,7 +1,7 @@
 """Input checks shared by the synergy math: float64 coercion, shapes, finiteness, time, SPD.
 
-Every public entry point of ``ksyn_runtime.synergy`` funnels its arguments through these helpers so
-that a bad value is reported the same way everywhere: a ``ValueError`` naming the argument, the
+Every public entry point of `ksyn_runtime.synergy` funnels its arguments through these helpers so
+that a bad value is reported the same way everywhere: a `ValueError` naming the argument, the
 offending index and what was expected versus received.
 """
 
@@ -11,7 +11,7 @@ import numpy as np
 
 
 def as_array(x, name: str, ndim: int | tuple[int, ...] | None = None) -> np.ndarray:
-    """``x`` as a finite float64 array; ``ndim`` (one or several allowed) is checked if given."""
+    """`x` as a finite float64 array; `ndim` (one or several allowed) is checked if given."""
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -26,7 +26,7 @@ def as_array(x, name: str, ndim: int | tuple[int, ...] | None = None) -> np.ndar
 
 
 def check_finite(a: np.ndarray, name: str) -> None:
-    """Raise if ``a`` holds NaN or inf, naming the first bad index."""
+    """Raise if `a` holds NaN or inf, naming the first bad index."""
     if a.size and not np.all(np.isfinite(a)):
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
         where = bad[0] if len(bad) == 1 else bad
@@ -34,7 +34,7 @@ def check_finite(a: np.ndarray, name: str) -> None:
 
 
 def check_shape(a: np.ndarray, name: str, shape: tuple[int | None, ...]) -> None:
-    """Raise unless ``a.shape`` matches ``shape`` (None = any size on that axis)."""
+    """Raise unless `a.shape` matches `shape` (None = any size on that axis)."""
     ok = a.ndim == len(shape) and all(s is None or s == n for s, n in zip(shape, a.shape, strict=True))
     if not ok:
         want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
@@ -42,7 +42,7 @@ def check_shape(a: np.ndarray, name: str, shape: tuple[int | None, ...]) -> None
 
 
 def check_increasing(t: np.ndarray, name: str) -> None:
-    """Raise unless the 1-D ``t`` is strictly increasing, naming the first offending index."""
+    """Raise unless the 1-D `t` is strictly increasing, naming the first offending index."""
     if t.size > 1:
         d = np.diff(t)
         if np.any(d <= 0):
@@ -52,7 +52,7 @@ def check_increasing(t: np.ndarray, name: str) -> None:
 
 
 def check_spd(cov: np.ndarray, name: str, rtol: float = 1e-8) -> None:
-    """Raise unless every matrix of ``cov`` (..., D, D) is symmetric positive definite.
+    """Raise unless every matrix of `cov` (..., D, D) is symmetric positive definite.
 
     Symmetry is checked relative to the matrix's largest entry; definiteness by a Cholesky factor,
     which numpy attempts on the whole batch at once (the cheap path), falling back to a per-matrix
@@ -90,7 +90,7 @@ def _at(where: tuple) -> str:
 
 
 def check_positive(value: float, name: str) -> float:
-    """``value`` as a float, raising unless it is finite and > 0."""
+    """`value` as a float, raising unless it is finite and > 0."""
     v = float(value)
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")

@@ -1,16 +1,16 @@
-"""The synergy backend ``kernelized``: a ``SynergyModel`` served to the runtime (protocol ``SynergyBackend``).
+"""The synergy backend `kernelized`: a `SynergyModel` served to the runtime (protocol `SynergyBackend`).
 
-Cell config example::
+Cell config example:
 
     synergy:
       backend: kernelized
       params: {model: models/hand.ksyn.npz}   # optional; default: a plugin's default model
 
-The hand is the cell's (``ksyn_runtime.hands.cell.cell_hand_name``: ``hand.params.spec`` or the hand
-plugin's name), or the ``hand`` parameter. Without ``model`` the backend asks the plugins for a
+The hand is the cell's (`ksyn_runtime.hands.cell.cell_hand_name`: `hand.params.spec` or the hand
+plugin's name), or the `hand` parameter. Without `model` the backend asks the plugins for a
 default model of its hand on this cell (`ksyn_default_model`, kind "synergy"; the sim plugin
 answers for a simulated cell, training it on first use, < 20 s); with no answer `connect()` fails
-naming `ksyn train synergies`. Requests are the dicts documented in ``ksyn_runtime.backends``.
+naming `ksyn train synergies`. Requests are the dicts documented in `ksyn_runtime.backends`.
 Planning runs with BLAS limited to one thread (`ksyn_runtime.blas.blas_threads`): the matrices are
 small and a multi-threaded OpenBLAS on a busy machine is many times slower on them.
 """
@@ -70,7 +70,7 @@ class KernelizedSynergyBackend:
     """Plans grasps and manipulations with a kernelized synergy model (KMP over a synergy subspace).
 
     Args:
-        model: path of a model file (``ksyn train synergies``); None = a plugin's default model.
+        model: path of a model file (`ksyn train synergies`); None = a plugin's default model.
         hand: the name of the hand's spec; default the cell's hand. A model for another hand is refused.
         clock, cell: passed by the runtime to every backend; `cell` names the hand and is what a
             plugin's default model is asked for.
@@ -117,7 +117,7 @@ class KernelizedSynergyBackend:
         return self.model
 
     def plan_grasp(self, request: dict[str, Any]) -> SynergyTrajectory:
-        """A grasp plan: ``primitive``, ``label``, ``extent_m``, optional ``end_point``, ``duration_s``."""
+        """A grasp plan: `primitive`, `label`, `extent_m`, optional `end_point`, `duration_s`."""
         model = self._loaded()
         obj = {k: request.get(k) for k in ("label", "extent_m", "end_point", "offset_m")}
         try:
@@ -128,7 +128,7 @@ class KernelizedSynergyBackend:
             raise UserInputError(f"grasp request: {exc}") from exc
 
     def plan_manipulation(self, request: dict[str, Any]) -> SynergyTrajectory:
-        """A manipulation plan: ``primitive``, ``via_points``, ``priorities``, ``start``, ``duration_s``."""
+        """A manipulation plan: `primitive`, `via_points`, `priorities`, `start`, `duration_s`."""
         model = self._loaded()
         try:
             with blas_threads():

@@ -14,7 +14,7 @@ grasp is balanced by
 with G the grasp matrix (6 × n_f: contact forces → object wrench), ω the wrench (N, N·m) the
 contacts must exert on the object (e.g. minus gravity), G⁺ω the minimal-norm balancing forces and
 ξ (n_f × n_e) the internal-force subspace reached by the synergies: forces in the null space of G
-that squeeze the object without moving it. :func:`internal_force_map` derives ξ from the hand's
+that squeeze the object without moving it. `internal_force_map` derives ξ from the hand's
 contact Jacobian, compliance and contact stiffness for a blocked object.
 
 Symbols and units: Ê (n_joints × n_e) synergy matrix; C_h hand compliance, rad/(N·m), a
@@ -33,7 +33,7 @@ from ksyn_runtime.synergy._validate import as_array, check_shape
 
 
 def _matrix(C, n: int, name: str) -> np.ndarray:
-    """``C`` as an (n, n) matrix: a (n,) vector is the diagonal, a scalar is c·I."""
+    """`C` as an (n, n) matrix: a (n,) vector is the diagonal, a scalar is c·I."""
     C = as_array(C, name, ndim=(0, 1, 2))
     if C.ndim == 0:
         return float(C) * np.eye(n)
@@ -94,7 +94,7 @@ def torque_from_posture(delta_q_ref, delta_q, C_h) -> np.ndarray:
 
 
 def contact_forces(G, wrench, xi, delta_e) -> np.ndarray:
-    """Eq. 4: f_c = G⁺ ω + ξ Δe, the contact forces (N) balancing ``wrench`` plus internal forces.
+    """Eq. 4: f_c = G⁺ ω + ξ Δe, the contact forces (N) balancing `wrench` plus internal forces.
 
     Args:
         G: grasp matrix, shape (6, n_f) (or (k, n_f)): contact forces → object wrench.
@@ -143,9 +143,9 @@ def internal_force_map(G, J, E, C_h, K_c) -> np.ndarray:
 class SoftSynergyHand:
     """Per-finger torques and fingertip forces of a compliant hand blocked by an object.
 
-    ``compliance`` rad/(N·m) per joint (or a matrix); ``moment_arm_m`` (n_joints,) the lever from each
+    `compliance` rad/(N·m) per joint (or a matrix); `moment_arm_m` (n_joints,) the lever from each
     joint to its fingertip contact, so the fingertip normal force is τ / moment_arm. Used by the
-    simulated hand: a finger that stops on the object at ``q`` while its reference is ``q_ref``
+    simulated hand: a finger that stops on the object at `q` while its reference is `q_ref`
     presses with the torque the compliance builds up (only closing counts: a finger pulled away from
     the object exerts no force).
     """
@@ -161,10 +161,10 @@ class SoftSynergyHand:
         self.compliance = _matrix(self.compliance, n, "compliance")
 
     def torques(self, q_ref, q) -> np.ndarray:
-        """Δτ (N·m, shape (..., n_joints)) for a reference ``q_ref`` blocked at ``q`` (rad)."""
+        """Δτ (N·m, shape (..., n_joints)) for a reference `q_ref` blocked at `q` (rad)."""
         return torque_from_posture(q_ref, q, self.compliance)
 
     def fingertip_forces(self, q_ref, q, closing_sign: float = 1.0) -> np.ndarray:
-        """Normal force (N, >= 0) at each fingertip; ``closing_sign`` = +1 if closing increases θ."""
+        """Normal force (N, >= 0) at each fingertip; `closing_sign` = +1 if closing increases θ."""
         tau = closing_sign * self.torques(q_ref, q)
         return np.maximum(tau, 0.0) / self.moment_arm_m

@@ -3,7 +3,7 @@
 A demonstration is one primitive performed once on one object: a time series of hand joint angles
 recorded while a person teleoperates the hand (the paper's Sec. II-A), from which training builds
 the synergy subspace (Eq. 1) and the per-primitive references (GMR, KMP). One file holds one
-demonstration::
+demonstration:
 
     # ksyn demonstration v1
     # source: simulated teleoperation (the sim plugin), not human data
@@ -18,15 +18,15 @@ demonstration::
 
 Rules (the loader enforces every one and names file, line and column when one is broken):
 
-- Comment lines ``# key: value`` come before the header; keys are lower-case words. ``hand`` (the
-  name of a hand some plugin publishes, see ``ksyn plugins``), ``object`` and ``primitive`` are
-  required; ``grasp`` (the grasp the object is held in) is expected on manipulations. The first line may be ``# ksyn demonstration v1`` (the format
-  version; another version is refused). Other keys (``source``, ``seed``, ...) are kept as metadata.
-- ``primitive`` is a grasp (``tripod``, ``precision``, ``power``) or a manipulation (``rotation``,
-  ``translation``, ``press``).
-- The header is ``t`` followed by every joint of the hand exactly once, in any order (columns are
-  reordered to the hand's order on load). Units: ``t`` in seconds, joints in radians.
-- At least two rows; every value a finite number; ``t`` strictly increasing; joint values inside the
+- Comment lines `# key: value` come before the header; keys are lower-case words. `hand` (the
+  name of a hand some plugin publishes, see `ksyn plugins`), `object` and `primitive` are
+  required; `grasp` (the grasp the object is held in) is expected on manipulations. The first line may be `# ksyn demonstration v1` (the format
+  version; another version is refused). Other keys (`source`, `seed`, ...) are kept as metadata.
+- `primitive` is a grasp (`tripod`, `precision`, `power`) or a manipulation (`rotation`,
+  `translation`, `press`).
+- The header is `t` followed by every joint of the hand exactly once, in any order (columns are
+  reordered to the hand's order on load). Units: `t` in seconds, joints in radians.
+- At least two rows; every value a finite number; `t` strictly increasing; joint values inside the
   hand's joint limits (with a 0.05 rad tolerance for sensor noise).
 - Blank lines are ignored; nothing but blank lines may follow the last row.
 """
@@ -58,9 +58,9 @@ _KEY = re.compile(r"^[a-z][a-z0-9_]*$")
 class Demonstration:
     """One demonstrated primitive on one object.
 
-    ``t``: shape (n_samples,), seconds, strictly increasing. ``theta``: shape (n_samples, n_joints),
-    radians, columns in ``joint_names`` order. ``grasp`` is the grasp the object is held in during a
-    manipulation (None for grasps). ``meta`` keeps the file's other ``# key: value`` lines.
+    `t`: shape (n_samples,), seconds, strictly increasing. `theta`: shape (n_samples, n_joints),
+    radians, columns in `joint_names` order. `grasp` is the grasp the object is held in during a
+    manipulation (None for grasps). `meta` keeps the file's other `# key: value` lines.
     """
 
     t: np.ndarray
@@ -75,7 +75,7 @@ class Demonstration:
 
     @property
     def kind(self) -> str:
-        """``"grasp"`` or ``"manipulation"``."""
+        """`"grasp"` or `"manipulation"`."""
         return "grasp" if self.primitive in GRASPS else "manipulation"
 
     @property
@@ -83,19 +83,19 @@ class Demonstration:
         return float(self.t[-1] - self.t[0])
 
 
-#: How a loader finds a hand's spec by name: ``Registry.hand_spec`` of the process-wide registry.
+#: How a loader finds a hand's spec by name: `Registry.hand_spec` of the process-wide registry.
 SpecLookup = Callable[[str], HandSpec]
 
 
 def published_spec(hand: str) -> HandSpec:
-    """The spec a plugin publishes as ``hand`` (UserInputError listing the published hands)."""
+    """The spec a plugin publishes as `hand` (UserInputError listing the published hands)."""
     from ksyn_runtime.registry import default_registry
 
     return default_registry().hand_spec(hand)
 
 
 def joint_limits(hand: str, spec_of: SpecLookup | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper joint limits (radians) of ``hand``, in its joint order."""
+    """Lower and upper joint limits (radians) of `hand`, in its joint order."""
     spec = (spec_of or published_spec)(hand)
     return np.array(spec.lower_rad), np.array(spec.upper_rad)
 
@@ -104,7 +104,7 @@ def joint_limits(hand: str, spec_of: SpecLookup | None = None) -> tuple[np.ndarr
 # writing
 # ------------------------------------------------------------------------------------------------
 def format_demo(demo: Demonstration) -> str:
-    """The CSV text of ``demo`` (see the module docstring); times to 1 µs, angles to 1 µrad."""
+    """The CSV text of `demo` (see the module docstring); times to 1 µs, angles to 1 µrad."""
     lines = [f"# {FORMAT_LINE}"]
     meta = dict(demo.meta)
     source = meta.pop("source", None)
@@ -121,7 +121,7 @@ def format_demo(demo: Demonstration) -> str:
 
 
 def write_demo(path: str | Path, demo: Demonstration) -> Path:
-    """Write ``demo`` to ``path`` atomically; returns the path."""
+    """Write `demo` to `path` atomically; returns the path."""
     path = Path(path)
     atomic_write_bytes(path, format_demo(demo).encode())
     return path
@@ -131,10 +131,10 @@ def write_demo(path: str | Path, demo: Demonstration) -> Path:
 # reading
 # ------------------------------------------------------------------------------------------------
 def parse_demo(text: str, path: str = "<string>", spec_of: SpecLookup | None = None) -> Demonstration:
-    """Parse the CSV ``text`` of one demonstration; ``path`` is used in error messages.
+    """Parse the CSV `text` of one demonstration; `path` is used in error messages.
 
-    ``spec_of`` finds the hand's spec by the file's ``# hand:`` name (default: the hands plugins
-    publish). Raises ``UserInputError`` (a ``ValueError``) naming ``path:line:col`` for every broken rule.
+    `spec_of` finds the hand's spec by the file's `# hand:` name (default: the hands plugins
+    publish). Raises `UserInputError` (a `ValueError`) naming `path:line:col` for every broken rule.
     """
     meta: dict[str, str] = {}
     meta_line: dict[str, int] = {}
@@ -186,7 +186,7 @@ class _Head:
 
 def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str, int], path: str,
                 spec_of: SpecLookup) -> _Head:
-    """Check the metadata (popping the known keys from ``meta``) and the header line."""
+    """Check the metadata (popping the known keys from `meta`) and the header line."""
     for key in ("hand", "object", "primitive"):
         if key not in meta:
             raise UserInputError(f"missing '# {key}: ...' line before the header", path, lineno)
@@ -226,7 +226,7 @@ def load_demo(path: str | Path, spec_of: SpecLookup | None = None) -> Demonstrat
 
 
 def find_demo_files(paths: Iterable[str | Path]) -> list[Path]:
-    """The CSV files named by ``paths``: files as given, folders searched recursively for ``*.csv``."""
+    """The CSV files named by `paths`: files as given, folders searched recursively for `*.csv`."""
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -244,7 +244,7 @@ def find_demo_files(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def load_demos(paths: Iterable[str | Path], spec_of: SpecLookup | None = None) -> list[Demonstration]:
-    """Load every demonstration under ``paths`` (files or folders); all must be for the same hand."""
+    """Load every demonstration under `paths` (files or folders); all must be for the same hand."""
     demos = [load_demo(p, spec_of) for p in find_demo_files(paths)]
     hands = {d.hand for d in demos}
     if len(hands) > 1:
@@ -289,7 +289,7 @@ def _parse_row(raw: str, path: str, lineno: int, n_fields: int) -> list[float]:
 
 
 def _check_header(header: list[str], joints: tuple[str, ...], path: str, lineno: int) -> list[int]:
-    """Column index (after ``t``) of each of ``joints``; errors name the bad column."""
+    """Column index (after `t`) of each of `joints`; errors name the bad column."""
     if header[0] != "t":
         raise UserInputError(f"first column must be 't' (seconds), got {header[0]!r}", path, lineno, 1)
     names = header[1:]

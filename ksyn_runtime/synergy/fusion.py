@@ -25,7 +25,7 @@ def fuse(means, covs, priorities) -> tuple[np.ndarray, np.ndarray]:
         priorities: array-like, shape (M,) or (M, Q), >= 0, with at least one positive per step.
 
     Returns:
-        ``(mean, cov)`` of shapes (D,), (D, D) or (Q, D), (Q, D, D).
+        `(mean, cov)` of shapes (D,), (D, D) or (Q, D), (Q, D, D).
     """
     means = as_array(means, "means", ndim=(2, 3))
     covs = as_array(covs, "covs", ndim=(3, 4))

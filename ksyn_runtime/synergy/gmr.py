@@ -14,7 +14,7 @@ and the mixture's conditional mean and covariance (law of total covariance):
 
 Everything is vectorised over the query times. The responsibilities are computed in the log domain
 so that a query far from every component still gets finite weights (the nearest component wins).
-scikit-learn is imported only inside :meth:`GMR.fit`.
+scikit-learn is imported only inside `GMR.fit`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from ksyn_runtime.synergy._validate import as_array, check_shape, check_spd
 class GMR:
     """A Gaussian mixture over [t, x] (time first) used as a regressor x | t.
 
-    ``priors`` (K,), ``means`` (K, 1 + D), ``covariances`` (K, 1 + D, 1 + D).
+    `priors` (K,), `means` (K, 1 + D), `covariances` (K, 1 + D, 1 + D).
     """
 
     def __init__(self, priors, means, covariances) -> None:
@@ -75,7 +75,7 @@ class GMR:
 
         Args:
             t: array-like, shape (n_samples,), seconds. Several demonstrations may be stacked, so
-                ``t`` need not be monotonic.
+                `t` need not be monotonic.
             X: array-like, shape (n_samples, D), e.g. synergy coefficients.
             n_components: number of Gaussians, 1 <= n_components <= n_samples.
             seed: random state of the EM initialisation (the fit is deterministic given it).
@@ -112,7 +112,7 @@ class GMR:
         return h
 
     def predict(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """Conditional mean (Q, D) and covariance (Q, D, D) of x given each time in ``t`` (Q,)."""
+        """Conditional mean (Q, D) and covariance (Q, D, D) of x given each time in `t` (Q,)."""
         t = as_array(t, "t", ndim=(0, 1)).reshape(-1)
         h = self.responsibilities(t)                                              # (Q, K)
         mu = self._mu_x[None] + (t[:, None] - self._mu_t[None])[..., None] * self._gain[None]  # (Q,K,D)

@@ -16,10 +16,10 @@ makes a point with a small covariance (a via-point) pull the mean through it; ks
 KMP form, (K + λΣ)⁻¹μ, for the mean and (K + λc Σ)⁻¹ for the covariance.
 
 Adaptation: a via-point (t, μ, Σ) replaces the reference point whose time is within
-``replace_tol`` of t (its time becomes t), else it is appended (the reference stays sorted by time).
+`replace_tol` of t (its time becomes t), else it is appended (the reference stays sorted by time).
 A via-point with Σ → 0 is passed exactly, and the predicted covariance there tends to N·Σ_via.
 
-``derivatives=True`` is the full formulation of Huang et al. §3: the state is ξ = [x, ẋ] (D even:
+`derivatives=True` is the full formulation of Huang et al. §3: the state is ξ = [x, ẋ] (D even:
 first half positions, second half velocities) and the kernel is the block
 
     [[k(t, t'),      ∂k/∂t'(t, t')   ],
@@ -31,13 +31,13 @@ derivatives of the RBF (with r = t − t'):  ∂k/∂t' = k r/ℓ²,  ∂k/∂t 
 
 Speed: the Cholesky factor of K + λΣ and the weights W = (K + λΣ)⁻¹μ are computed once per change
 of the reference (lazily, at the next query), so a mean query is k*·W: an exp of N values and an
-(N,)·(N, D) product. :meth:`KMP.predict_mean` with a scalar time reuses a preallocated buffer.
+(N,)·(N, D) product. `KMP.predict_mean` with a scalar time reuses a preallocated buffer.
 The covariance uses the explicit inverse of K + λcΣ (from its Cholesky factor, also cached) and
 the Kronecker structure of k* (cost Q·N²·D² for Q queries rather than Q·N²·D³). Via-points reuse
-the factor of the reference they were added to (a Schur-complement update, see ``_refresh``).
+the factor of the reference they were added to (a Schur-complement update, see `_refresh`).
 
 A KMP is not thread-safe (the scalar path writes a shared buffer): give each thread its own
-:meth:`KMP.copy`, which is cheap because the cached factors are shared read-only.
+`KMP.copy`, which is cheap because the cached factors are shared read-only.
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ class KMP:
 
     @property
     def dim(self) -> int:
-        """D, the state dimension (positions and velocities when ``derivatives``)."""
+        """D, the state dimension (positions and velocities when `derivatives`)."""
         if self._bmu is None:
             raise RuntimeError("KMP is not fitted: call fit(t, mean, cov) first")
         return self._bmu.shape[1]
@@ -131,12 +131,12 @@ class KMP:
 
     @property
     def mu(self) -> np.ndarray | None:
-        """Means (N, D) of the current reference points, in the order of :attr:`t`."""
+        """Means (N, D) of the current reference points, in the order of `t`."""
         return None if self._bt is None else self._current()[1]
 
     @property
     def sigma(self) -> np.ndarray | None:
-        """Covariances (N, D, D) of the current reference points, in the order of :attr:`t`."""
+        """Covariances (N, D, D) of the current reference points, in the order of `t`."""
         return None if self._bt is None else self._current()[2]
 
     def _working(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -195,7 +195,7 @@ class KMP:
         self._invalidate()
 
     def add_via_point(self, t: float, mean, cov) -> KMP:
-        """Insert a via-point (replaces the reference point within ``replace_tol`` of t).
+        """Insert a via-point (replaces the reference point within `replace_tol` of t).
 
         Args:
             t: time, seconds.
@@ -232,7 +232,7 @@ class KMP:
         return self
 
     def add_via_points(self, points) -> KMP:
-        """Insert several via-points, each ``(t, mean, cov)``; one update at the next query."""
+        """Insert several via-points, each `(t, mean, cov)`; one update at the next query."""
         for p in points:
             self.add_via_point(*p)
         return self
@@ -256,10 +256,10 @@ class KMP:
 
     # ---- kernel ---------------------------------------------------------------------------------
     def kernel_blocks(self, t, tref) -> np.ndarray:
-        """Φ, shape (Q, R, N, R): the scalar kernel blocks between times ``t`` (Q,) and ``tref`` (N,).
+        """Φ, shape (Q, R, N, R): the scalar kernel blocks between times `t` (Q,) and `tref` (N,).
 
-        R = 1 (k only) or 2 with ``derivatives`` (index 0 = position, 1 = velocity; the first R index
-        belongs to ``t``, the second to ``tref``).
+        R = 1 (k only) or 2 with `derivatives` (index 0 = position, 1 = velocity; the first R index
+        belongs to `t`, the second to `tref`).
         """
         r = t[:, None] - tref[None, :]
         k = np.exp(self._neg_half_inv_l2 * r * r)
@@ -317,7 +317,7 @@ class KMP:
         is a block (Schur-complement) solve that reuses the base factor: replaced base points R are
         eliminated exactly, (A_SS)⁻¹b = A⁻¹b − Z (Z_R)⁻¹ (A⁻¹b)_R with Z = A⁻¹E_R, and the appended
         via-points V are bordered on, S_c = C − Bᵀ A_SS⁻¹ B. Cost O(N²D²·(|R| + |V|)D) instead of a
-        new O(N³D³) factorisation. Once the via-points outnumber ``max(8, N/8)``, the current set
+        new O(N³D³) factorisation. Once the via-points outnumber `max(8, N/8)`, the current set
         becomes the new base and is factorised afresh.
         """
         if self._bt is None:
@@ -345,7 +345,7 @@ class KMP:
         self._dirty = False
 
     def _schur_solve(self, removed: np.ndarray, dd: int) -> np.ndarray:
-        """Solve the current system with the base factor (see ``_refresh``), plus one step of
+        """Solve the current system with the base factor (see `_refresh`), plus one step of
         iterative refinement against the explicit current matrix: eliminating a replaced point
         amplifies rounding by the conditioning of its neighbourhood (relative residuals of 1e-7 were
         seen with derivative kernels), and one refinement brings it back to a direct solve's ~1e-11."""
@@ -416,7 +416,7 @@ class KMP:
 
     # ---- prediction -----------------------------------------------------------------------------
     def predict_mean(self, t) -> np.ndarray:
-        """The predicted mean: shape (D,) for a scalar ``t``, (Q, D) for an array of Q times.
+        """The predicted mean: shape (D,) for a scalar `t`, (Q, D) for an array of Q times.
 
         The scalar path allocates only the result; use it in a control loop.
         """
@@ -440,7 +440,7 @@ class KMP:
         return self._mean(t)
 
     def _mean(self, t: np.ndarray) -> np.ndarray:
-        """Vectorised mean, in chunks of ``_MEAN_CHUNK`` queries so the kernel block stays in cache
+        """Vectorised mean, in chunks of `_MEAN_CHUNK` queries so the kernel block stays in cache
         (on a 3000 × 200 query the chunked in-place version is several times faster)."""
         q, n = t.shape[0], self._pt.shape[0]
         out = np.empty((q, self.dim))
@@ -484,7 +484,7 @@ class KMP:
         return np.diag(np.r_[np.ones(d), np.full(d, self._inv_l2)])
 
     def predict(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """Mean (Q, D) and covariance (Q, D, D) at the times ``t`` (Q,) (a scalar counts as Q = 1)."""
+        """Mean (Q, D) and covariance (Q, D, D) at the times `t` (Q,) (a scalar counts as Q = 1)."""
         t = as_array(t, "t", ndim=(0, 1)).reshape(-1)
         mean = self.predict_mean(t)
         inv = self._covariance_inverse()              # in working order, like self._pt

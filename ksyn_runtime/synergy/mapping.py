@@ -9,13 +9,13 @@ moves the contact coordinates at Ṗ, and Eq. 7 turns that into synergy rates, E
 grasp axis to that joint's fingertip contact, measured along the joint's closing direction u_j
 (unit vector in the hand frame, pointing from the grasp axis toward the finger). For an object with
 extent (x, y, z) in the hand frame (x = across the palm, the direction the hand closes) centred at
-``offset_m`` from the grasp axis, the finger of joint j touches it at
+`offset_m` from the grasp axis, the finger of joint j touches it at
 
     P*_j = h(u_j) + offset · u_j + pad,      h(u) = Σ_i |u_i| extent_i / 2
 
-(h is the support function of the object's box: how far it reaches along u; ``pad`` the fingertip
+(h is the support function of the object's box: how far it reaches along u; `pad` the fingertip
 pad thickness). When every u_j is ±x (as for a hand whose digits close across the palm), P* depends on
-the grasp width only. A hand's own geometry comes from its spec (``HandSpec.geometry()``).
+the grasp width only. A hand's own geometry comes from its spec (`HandSpec.geometry()`).
 
 **Motion transfer matrix A_m** (n_joints × n_joints), m/rad: how the contact coordinates move with
 the joints, Ṗ = A_m q̇ (the hand's contact Jacobian projected on the u_j; diagonal for a hand whose
@@ -27,7 +27,7 @@ three maps it names in the order their dimensions allow: the compliance-weighted
 motion transfer, q̇ = C_h A_mᵀ (A_m C_h A_mᵀ)⁺ Ṗ (the joint rates of least C_h⁻¹-weighted norm that
 move the contacts at Ṗ: compliant joints move more), then the synergy projection ė = Ê⁺ q̇. When A_m
 is square and invertible the C_h weighting cancels and ė = Ê⁺ A_m⁻¹ Ṗ. The virtual object closes
-at constant Ṗ = (P* − P(θ_start)) / duration; ``transfer`` may be a function of θ (a posture-
+at constant Ṗ = (P* − P(θ_start)) / duration; `transfer` may be a function of θ (a posture-
 dependent A_m), which is why the Euler integration is done step by step.
 """
 
@@ -140,7 +140,7 @@ def fit_hand_geometry(extents_m, postures, theta_open, joint_names, directions=N
 
 
 def virtual_object_contacts(extent_m, geometry: HandGeometry, offset_m=None) -> np.ndarray:
-    """P*, shape (n,), metres: where each finger touches a virtual box of ``extent_m`` (hand frame).
+    """P*, shape (n,), metres: where each finger touches a virtual box of `extent_m` (hand frame).
 
     Args:
         extent_m: (3,) side lengths (x across the palm, y, z), metres, all > 0.
@@ -190,19 +190,19 @@ def integrate_end_point(subspace: SynergySubspace, geometry: HandGeometry, exten
                         e_start=None, duration_s: float = 1.0, dt_s: float = 1e-3,
                         transfer: Callable[[np.ndarray], np.ndarray] | None = None,
                         return_path: bool = False):
-    """Close the hand onto a virtual object: Euler-integrate Eq. 7 from ``e_start`` for ``duration_s``.
+    """Close the hand onto a virtual object: Euler-integrate Eq. 7 from `e_start` for `duration_s`.
 
     Args:
         subspace: gives Ê and θ0 = q0 (θ = Ê e + q0).
         geometry: the hand's contact model (joint order must match the subspace's).
-        extent_m, offset_m: the object, see :func:`virtual_object_contacts`.
+        extent_m, offset_m: the object, see `virtual_object_contacts`.
         e_start: (n_e,) synergy values to start from; None = the projection of the open posture.
         duration_s: how long the virtual object takes to close; dt_s: the Euler step (1 ms).
         transfer: optional A_m(θ) for a posture-dependent motion transfer; default the constant one.
         return_path: also return the times (n_steps + 1,) and synergy values (n_steps + 1, n_e).
 
     Returns:
-        The end point e (n_e,), or ``(e, t, path)`` with ``return_path``.
+        The end point e (n_e,), or `(e, t, path)` with `return_path`.
     """
     if subspace.n_joints != len(geometry.joint_names):
         raise ValueError(f"geometry: {len(geometry.joint_names)} joints, subspace has {subspace.n_joints}")

@@ -1,20 +1,20 @@
 """The trained synergy model: a subspace plus one probabilistic reference per primitive.
 
-A :class:`SynergyModel` bundles what training produces — the synergy subspace (Ê, q0), and for each
+A `SynergyModel` bundles what training produces — the synergy subspace (Ê, q0), and for each
 primitive ("tripod", "precision", "power" grasps; "rotation", "translation", "press"
 manipulations) a reference trajectory (t, mean, cov) in synergy space, typically sampled from GMR —
 with the settings of the KMP that adapts those references at run time. It plans:
 
-* :meth:`SynergyModel.plan_grasp` — an object (label, extent) → end point (the object's own
-  ``end_point``, else virtual-object mapping, Eq. 7) → the grasp reference adapted by KMP to end
+* `SynergyModel.plan_grasp` — an object (label, extent) → end point (the object's own
+  `end_point`, else virtual-object mapping, Eq. 7) → the grasp reference adapted by KMP to end
   there (Eq. 2) → θ(t) = Ê e(t) + q0 (Eq. 8).
-* :meth:`SynergyModel.plan_manipulation` — a manipulation reference adapted to a start and
+* `SynergyModel.plan_manipulation` — a manipulation reference adapted to a start and
   via-points; with priorities, one sub-plan per finger group fused with Eq. 3.
 
-**Finger-group priorities.** A priority ``{"joints": [...], "weight": Υ, "via_points": [...]}`` names
+**Finger-group priorities.** A priority `{"joints": [...], "weight": Υ, "via_points": [...]}` names
 a finger group. Its sub-plan is the primitive's KMP adapted to the start and to the group's own
 via-points (or the shared ones when it has none). Via-points may be given in synergy space
-(``"e"``) or, for a group, as joint targets (``"theta": {joint: rad}``), converted to the synergy
+(`"e"`) or, for a group, as joint targets (`"theta": {joint: rad}`), converted to the synergy
 Gaussian that constrains only those joints. The group's Gaussian in synergy space constrains only the
 group's joints: with Ê_g the group's rows of Ê and 𝒩(μ_g, Σ_g) its sub-plan,
 
@@ -23,11 +23,11 @@ group's joints: with Ê_g the group's rows of Ê and 𝒩(μ_g, Σ_g) its sub-pl
 (δ = 1e-3 keeps the directions that do not move the group's joints barely informative), and the M
 group Gaussians are fused per time step with precisions scaled by Υ_g (Eq. 3).
 
-**Files.** ``save``/``load`` use the layout of `ksyn_runtime.modelfile` (an ``.npz`` of numeric
-arrays with a ``metadata`` entry holding JSON): format name and version, hand, joint order, units,
+**Files.** `save`/`load` use the layout of `ksyn_runtime.modelfile` (an `.npz` of numeric
+arrays with a `metadata` entry holding JSON): format name and version, hand, joint order, units,
 training objects, primitive names and kinds, KMP settings, package versions. Loading never unpickles;
 a file for another hand, with other joints, wrong-typed metadata or arrays of the wrong shape is
-refused with :class:`ModelFileError`.
+refused with `ModelFileError`.
 """
 
 from __future__ import annotations
@@ -100,14 +100,14 @@ class SynergyModel:
     """Subspace + per-primitive references + KMP settings; plans grasps and manipulations.
 
     Args:
-        subspace: the synergy subspace (with ``joint_names``: the hand's joint order).
-        primitives: the references, as :class:`Primitive` objects or a mapping name → Primitive.
+        subspace: the synergy subspace (with `joint_names`: the hand's joint order).
+        primitives: the references, as `Primitive` objects or a mapping name → Primitive.
         hand: the hand the model is for (a model file for another hand is refused).
         objects: names of the training objects (metadata).
-        geometry: the hand's contact model for virtual-object mapping (``HandSpec.geometry()`` or a
-            calibrated one); None = no Eq. 7 mapping (grasps then need an ``end_point``).
-        kmp: KMP settings ``length_scale`` (s; None = 5 % of each reference's duration), ``lam``,
-            ``lam_cov``.
+        geometry: the hand's contact model for virtual-object mapping (`HandSpec.geometry()` or a
+            calibrated one); None = no Eq. 7 mapping (grasps then need an `end_point`).
+        kmp: KMP settings `length_scale` (s; None = 5 % of each reference's duration), `lam`,
+            `lam_cov`.
         metadata: extra JSON-able metadata kept in the file.
     """
 
@@ -150,7 +150,7 @@ class SynergyModel:
         return self.subspace.q0
 
     def primitive(self, name: str) -> Primitive:
-        """The primitive called ``name``; a ValueError lists the known ones."""
+        """The primitive called `name`; a ValueError lists the known ones."""
         try:
             return self.primitives[name]
         except KeyError:
@@ -160,7 +160,7 @@ class SynergyModel:
         return [n for n, p in self.primitives.items() if kind is None or p.kind == kind]
 
     def kmp(self, name: str) -> KMP:
-        """A fresh copy of the fitted KMP of primitive ``name`` (the fit is cached)."""
+        """A fresh copy of the fitted KMP of primitive `name` (the fit is cached)."""
         if name not in self._kmps:
             p = self.primitive(name)
             k = self._new_kmp(p).fit(p.t, p.mean, p.cov)
@@ -173,7 +173,7 @@ class SynergyModel:
         return KMP(ell, self.kmp_settings["lam"], self.kmp_settings["lam_cov"])
 
     def retargeted_kmp(self, name: str, vias: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> Any:
-        """The KMP of primitive ``name`` moved onto ``vias`` and adapted to them.
+        """The KMP of primitive `name` moved onto `vias` and adapted to them.
 
         A KMP follows a via-point only within about one kernel length scale of it, and between
         points it shrinks towards its zero prior wherever the reference's covariance is wide; with
@@ -183,7 +183,7 @@ class SynergyModel:
         first and last) plus a KMP of the reference's own deviation from its chord at the same
         times: the plan keeps the learned shape of the motion, passes each via-point exactly, and
         the KMP only ever models small residuals. Times are on the primitive's reference axis.
-        With no via-points this is ``kmp(name)``.
+        With no via-points this is `kmp(name)`.
         """
         p = self.primitive(name)
         if not vias:
@@ -197,9 +197,9 @@ class SynergyModel:
 
     # ---- planning -------------------------------------------------------------------------------
     def grasp_end_point(self, obj: Any) -> np.ndarray:
-        """The synergy end point for ``obj``: its ``end_point`` if given, else Eq. 7 mapping.
+        """The synergy end point for `obj`: its `end_point` if given, else Eq. 7 mapping.
 
-        ``obj`` (dict or object) has ``extent_m`` (3,) and optionally ``offset_m`` (3,, hand frame).
+        `obj` (dict or object) has `extent_m` (3,) and optionally `offset_m` (3,, hand frame).
         The hand closes across the smaller horizontal side, so the extent is reordered to
         (min(x, y), max(x, y), z) in the hand frame.
         """
@@ -241,13 +241,13 @@ class SynergyModel:
 
     def plan_grasp(self, obj: Any, primitive: str | None = None, duration_s: float | None = None,
                    dt_s: float = 0.01) -> SynergyTrajectory:
-        """A grasp plan for ``obj``: a dict or object with ``label`` (or ``name``), ``extent_m`` (or a
-        Detection's ``extent_base``/``extent_camera``), optional ``end_point``, ``offset_m``,
-        ``primitive``, ``duration_s`` — so a request dict, a ``Detection`` or an ``ObjectModel`` work.
+        """A grasp plan for `obj`: a dict or object with `label` (or `name`), `extent_m` (or a
+        Detection's `extent_base`/`extent_camera`), optional `end_point`, `offset_m`,
+        `primitive`, `duration_s` — so a request dict, a `Detection` or an `ObjectModel` work.
 
-        The primitive is ``primitive``, else the object's, else the known object's grasp type, else
-        the model's first grasp. The plan's time runs from 0 to ``duration_s`` (default: the
-        reference's duration), sampled every ``dt_s``.
+        The primitive is `primitive`, else the object's, else the known object's grasp type, else
+        the model's first grasp. The plan's time runs from 0 to `duration_s` (default: the
+        reference's duration), sampled every `dt_s`.
         """
         name = self._grasp_primitive(obj, primitive)
         p = self.primitive(name)
@@ -260,14 +260,14 @@ class SynergyModel:
     def plan_manipulation(self, primitive: str, via_points: Sequence[Any] = (),
                           priorities: Sequence[Mapping[str, Any]] | None = None, start=None,
                           duration_s: float | None = None, dt_s: float = 0.01) -> SynergyTrajectory:
-        """A manipulation plan through ``via_points``, optionally fused from finger-group sub-plans.
+        """A manipulation plan through `via_points`, optionally fused from finger-group sub-plans.
 
         Args:
             primitive: a manipulation (or grasp) primitive of the model.
-            via_points: each ``{"t": s, "e": [...], "cov": optional}`` or ``(t, e[, cov])``; t in
+            via_points: each `{"t": s, "e": [...], "cov": optional}` or `(t, e[, cov])`; t in
                 seconds of the plan (0..duration_s).
-            priorities: finger groups ``{"joints": [...], "weight": Υ, "via_points": optional}``; see
-                the module docstring. None or empty: one plan through ``via_points``.
+            priorities: finger groups `{"joints": [...], "weight": Υ, "via_points": optional}`; see
+                the module docstring. None or empty: one plan through `via_points`.
             start: synergy values at t = 0 (e.g. the grasp's end point); None = the reference's.
             duration_s: the plan's duration (default the reference's); dt_s: sampling step.
         """
@@ -483,7 +483,7 @@ class SynergyModel:
             raise fail(str(exc)) from None
 
     def describe(self) -> dict[str, Any]:
-        """A summary for ``ksyn model info``: the metadata plus explained variance."""
+        """A summary for `ksyn model info`: the metadata plus explained variance."""
         d = self.to_metadata()
         d["explained_variance_ratio"] = self.subspace.explained_variance_ratio.tolist()
         d["explained_variance_ratio_total"] = self.subspace.explained_variance_ratio_total
@@ -491,12 +491,12 @@ class SynergyModel:
 
 
 def _interp_rows(t_grid: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
-    """``rows`` (N, D) sampled at ``t_grid`` (N,), linearly interpolated at ``t``."""
+    """`rows` (N, D) sampled at `t_grid` (N,), linearly interpolated at `t`."""
     return np.array([np.interp(t, t_grid, rows[:, d]) for d in range(rows.shape[1])])
 
 
 class _Chord:
-    """The piecewise-linear path through ``(t_k, e_k)``, held constant before the first and after the last."""
+    """The piecewise-linear path through `(t_k, e_k)`, held constant before the first and after the last."""
 
     def __init__(self, t: Sequence[float], e: Sequence[np.ndarray]) -> None:
         order = np.argsort(np.asarray(t, float), kind="stable")

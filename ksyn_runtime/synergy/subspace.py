@@ -2,16 +2,16 @@
 
 Demonstrated hand configurations θ_k (radians, one row per posture) are centred on a nominal
 posture q0, stacked into the configuration matrix C = [θ̂_1 … θ̂_K]ᵀ with θ̂_k = θ_k − q0, and
-decomposed by a singular value decomposition. The first ``n_components`` right singular vectors are
+decomposed by a singular value decomposition. The first `n_components` right singular vectors are
 the columns of the synergy matrix Ê (joints × components). Then
 
 * Eq. 1 — synergy coefficients of a configuration: e = Ê⁺ (θ − q0),
 * Eq. 8 — a configuration from synergy coefficients: θ = Ê e + θ0 (θ0 defaults to q0).
 
 Ê⁺ is the Moore–Penrose pseudo-inverse; for a fitted subspace the columns are orthonormal so
-Ê⁺ = Êᵀ, but a subspace built from a given Ê (``SynergySubspace(E=..., q0=...)``) may not be.
+Ê⁺ = Êᵀ, but a subspace built from a given Ê (`SynergySubspace(E=..., q0=...)`) may not be.
 
-With the default ``q0=None`` the nominal posture is the mean configuration (ordinary PCA). When a
+With the default `q0=None` the nominal posture is the mean configuration (ordinary PCA). When a
 nominal posture is given (e.g. the open hand), the decomposition is of the deviations from it,
 uncentred, so that the subspace spans the motions away from q0 — what Eq. 8 needs when θ0 = q0.
 
@@ -30,10 +30,10 @@ from ksyn_runtime.synergy._validate import as_array, check_shape
 class SynergySubspace:
     """A synergy matrix Ê (n_joints × n_components) and nominal posture q0 (radians).
 
-    Build it with :meth:`fit` from demonstrated configurations, or directly from a known ``E`` and
-    ``q0``. ``explained_variance_ratio`` holds the share of variance of *every* component of the
-    fit (length min(n_postures, n_joints)), ``explained_variance_ratio_total`` the share of the
-    ``n_components`` kept.
+    Build it with `fit` from demonstrated configurations, or directly from a known `E` and
+    `q0`. `explained_variance_ratio` holds the share of variance of *every* component of the
+    fit (length min(n_postures, n_joints)), `explained_variance_ratio_total` the share of the
+    `n_components` kept.
     """
 
     def __init__(self, E, q0, explained_variance_ratio=None,
@@ -66,7 +66,7 @@ class SynergySubspace:
     @classmethod
     def fit(cls, configs, n_components: int, q0=None,
             joint_names: Sequence[str] | None = None) -> SynergySubspace:
-        """PCA of ``configs`` (array-like, shape (n_postures, n_joints), radians).
+        """PCA of `configs` (array-like, shape (n_postures, n_joints), radians).
 
         Args:
             configs: one hand configuration per row.
@@ -113,7 +113,7 @@ class SynergySubspace:
 
     @property
     def explained_variance_ratio_total(self) -> float:
-        """Share of the variance explained by the ``n_components`` kept synergies (0..1)."""
+        """Share of the variance explained by the `n_components` kept synergies (0..1)."""
         return float(np.sum(self.explained_variance_ratio[: self.n_components]))
 
     # ---- Eq. 1 and Eq. 8 ------------------------------------------------------------------------
@@ -152,7 +152,7 @@ class SynergySubspace:
         return e @ self.E.T + theta0
 
     def joint_index(self, names: Sequence[str]) -> np.ndarray:
-        """Row indices of the joints called ``names``; a ValueError lists the valid names."""
+        """Row indices of the joints called `names`; a ValueError lists the valid names."""
         if self.joint_names is None:
             raise ValueError("joint names requested but this subspace has no joint_names")
         index = {n: i for i, n in enumerate(self.joint_names)}

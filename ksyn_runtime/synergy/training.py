@@ -1,17 +1,17 @@
-"""Training: demonstrations → a ``SynergyModel`` (the paper's Sec. II-A).
+"""Training: demonstrations → a `SynergyModel` (the paper's Sec. II-A).
 
 Steps, each a function here so that the baselines and the comparison reuse them:
 
-1. ``fit_subspace``: PCA over every sample of every demonstration (all grasps and manipulations
+1. `fit_subspace`: PCA over every sample of every demonstration (all grasps and manipulations
    share one subspace — the point of kernelized synergies), q0 = the mean configuration (Eq. 1).
-2. ``phase_resample``: each demonstration is resampled on a normalised phase u ∈ [0, 1] and
+2. `phase_resample`: each demonstration is resampled on a normalised phase u ∈ [0, 1] and
    mapped onto the primitive's nominal duration (the median of its demonstrations), so that
    demonstrations of different lengths line up.
-3. ``fit_references``: per primitive, GMR over the synergy trajectories [t, e(t)] of all its
-   demonstrations (``n_gaussians`` Gaussians, scikit-learn) sampled at ``n_reference`` times:
+3. `fit_references`: per primitive, GMR over the synergy trajectories [t, e(t)] of all its
+   demonstrations (`n_gaussians` Gaussians, scikit-learn) sampled at `n_reference` times:
    the reference {t_n, μ_n, Σ_n} a KMP is fitted on (Eq. 2).
-4. ``fit_via_maps``: per primitive, the synergy values at a few fixed phases (start, end and
-   points between, ``VIA_PHASES``) regressed on the object's grasp width (least squares on
+4. `fit_via_maps`: per primitive, the synergy values at a few fixed phases (start, end and
+   points between, `VIA_PHASES`) regressed on the object's grasp width (least squares on
    [1, w, w²]) — a learned counterpart of the virtual-object mapping (Eq. 7) that turns a perceived
    object size into the via- and end points the KMP is adapted to.
 
@@ -70,7 +70,7 @@ class Reference:
 # data helpers (shared with the baselines and the comparison)
 # ------------------------------------------------------------------------------------------------
 def object_width(demo: Demonstration) -> float | None:
-    """The grasp width (m) of a demonstration's object: ``# width_m`` if recorded, else the object table."""
+    """The grasp width (m) of a demonstration's object: `# width_m` if recorded, else the object table."""
     if "width_m" in demo.meta:
         try:
             return float(demo.meta["width_m"])
@@ -81,7 +81,7 @@ def object_width(demo: Demonstration) -> float | None:
 
 
 def phase_resample(demo: Demonstration, n_phase: int) -> np.ndarray:
-    """The demonstration's joint angles at ``n_phase`` evenly spaced phases u ∈ [0, 1], (n_phase, J)."""
+    """The demonstration's joint angles at `n_phase` evenly spaced phases u ∈ [0, 1], (n_phase, J)."""
     u = (demo.t - demo.t[0]) / (demo.t[-1] - demo.t[0])
     grid = np.linspace(0.0, 1.0, n_phase)
     return np.stack([np.interp(grid, u, demo.theta[:, j]) for j in range(demo.theta.shape[1])], axis=1)
@@ -96,7 +96,7 @@ def by_primitive(demos: Sequence[Demonstration]) -> dict[str, list[Demonstration
 
 
 def nominal_duration(demos: Sequence[Demonstration]) -> float:
-    """The median duration (s) of ``demos``."""
+    """The median duration (s) of `demos`."""
     return float(np.median([d.duration_s for d in demos]))
 
 
@@ -120,10 +120,10 @@ def check_demos(demos: Sequence[Demonstration]) -> None:
 # training steps
 # ------------------------------------------------------------------------------------------------
 def fit_subspace(demos: Sequence[Demonstration], n_components: int, spec: HandSpec | None = None) -> SynergySubspace:
-    """PCA over every sample of every demonstration (step 1); ``n_components`` ≤ the number of joints.
+    """PCA over every sample of every demonstration (step 1); `n_components` ≤ the number of joints.
 
-    With the hand's ``spec`` each synergy's sign is then chosen so that increasing e closes the hand
-    (``HandSpec.closing_oriented``): PCA leaves the sign arbitrary, and the paper's manipulation
+    With the hand's `spec` each synergy's sign is then chosen so that increasing e closes the hand
+    (`HandSpec.closing_oriented`): PCA leaves the sign arbitrary, and the paper's manipulation
     via-points (bulb e_m1 −0.19 → −0.05, ...) squeeze harder as e grows.
     """
     configs = np.concatenate([d.theta for d in demos])
@@ -171,8 +171,8 @@ VIA_PHASES: tuple[float, ...] = (0.0, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0)
 class ViaPointMap:
     """Synergy values at fixed phases of a primitive as quadratic functions of the object width.
 
-    ``phases``: shape (P,), 0..1; ``coef``: shape (P, 3, n_components), for the features [1, w, w²]
-    (w in metres); ``cov``: the residual covariances (P, n, n); ``width_range``: the widths seen in
+    `phases`: shape (P,), 0..1; `coef`: shape (P, 3, n_components), for the features [1, w, w²]
+    (w in metres); `cov`: the residual covariances (P, n, n); `width_range`: the widths seen in
     training (predictions clamp w to it: no extrapolation beyond the demonstrated sizes).
     """
 
@@ -182,14 +182,14 @@ class ViaPointMap:
     width_range: tuple[float, float]
 
     def predict(self, width_m: float) -> np.ndarray:
-        """Synergy values at ``phases``, shape (P, n_components), for an object of ``width_m``."""
+        """Synergy values at `phases`, shape (P, n_components), for an object of `width_m`."""
         w = float(np.clip(width_m, *self.width_range))
         return np.einsum("f,pfn->pn", np.array([1.0, w, w * w]), self.coef)
 
 
 def fit_via_maps(subspace: SynergySubspace, demos: Sequence[Demonstration],
                  phases: Sequence[float] = VIA_PHASES) -> dict[str, ViaPointMap]:
-    """Per primitive, the synergy values at ``phases`` regressed on the object width (step 4).
+    """Per primitive, the synergy values at `phases` regressed on the object width (step 4).
 
     Primitives whose demonstrations have no known object width, or fewer than three distinct widths,
     get no map (the model then plans with the unadapted reference there).
@@ -215,7 +215,7 @@ def fit_via_maps(subspace: SynergySubspace, demos: Sequence[Demonstration],
 
 
 def _at_phase(demo: Demonstration, u: float) -> np.ndarray:
-    """Joint angles of ``demo`` at phase ``u`` (0..1), linearly interpolated."""
+    """Joint angles of `demo` at phase `u` (0..1), linearly interpolated."""
     s = (demo.t - demo.t[0]) / (demo.t[-1] - demo.t[0])
     return np.array([np.interp(u, s, demo.theta[:, j]) for j in range(demo.theta.shape[1])])
 
@@ -228,7 +228,7 @@ def _lstsq(feats: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grasp_primitives(demos: Sequence[Demonstration]) -> list[str]:
-    """The grasp primitives present in ``demos``."""
+    """The grasp primitives present in `demos`."""
     return [p for p in by_primitive(demos) if p in GRASPS]
 
 
@@ -250,7 +250,7 @@ def fit_geometry(demos: Sequence[Demonstration], spec: HandSpec | None = None):
 
     Object extents are put in the hand frame (x = the grasp width, the side the hand closes across);
     the open posture is the spec's. With fewer than three grasp demonstrations of known objects the
-    spec's own geometry (``HandSpec.geometry()``) is used; None without a spec.
+    spec's own geometry (`HandSpec.geometry()`) is used; None without a spec.
     """
     from ksyn_runtime.synergy.mapping import fit_hand_geometry
 
@@ -281,12 +281,12 @@ def demo_counts(demos: Sequence[Demonstration]) -> dict[str, dict[str, int]]:
 
 def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEFAULT_SETTINGS,
                 spec: HandSpec | None = None):
-    """Demonstrations → ``SynergyModel`` (steps 1–4 of the module docstring).
+    """Demonstrations → `SynergyModel` (steps 1–4 of the module docstring).
 
-    ``spec`` is the demonstrations' hand: it orients the synergies (increasing e closes), gives the
-    open posture of the Eq. 7 geometry and is kept in the metadata (``extra.hand_spec``). Without
+    `spec` is the demonstrations' hand: it orients the synergies (increasing e closes), gives the
+    open posture of the Eq. 7 geometry and is kept in the metadata (`extra.hand_spec`). Without
     it the model has neither orientation nor geometry. The width maps of step 4 are kept in the
-    model's metadata (``extra.width_maps``) as JSON lists.
+    model's metadata (`extra.width_maps`) as JSON lists.
     """
     from ksyn_runtime.synergy.model import Primitive, SynergyModel
 
@@ -313,7 +313,7 @@ def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEF
 
 
 def width_maps(model) -> dict[str, ViaPointMap]:
-    """The width maps stored in a model's metadata by ``train_model`` (empty if none)."""
+    """The width maps stored in a model's metadata by `train_model` (empty if none)."""
     out = {}
     for name, m in (model.metadata.get("width_maps") or {}).items():
         out[name] = ViaPointMap(np.asarray(m["phases"], float), np.asarray(m["coef"], float),

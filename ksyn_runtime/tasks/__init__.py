@@ -4,9 +4,9 @@
     tree = build_tree(spec)                          # a py_trees tree (BuiltTree.root)
     result = run_tree(tree, cell, task=spec.name)    # tick it on an open cell
 
-The format is documented in ``ksyn_runtime.tasks.spec``; ``ksyn schema`` prints its JSON Schema.
-Names are imported lazily (PEP 562): the skills' parameter types use ``tasks.yamlmarks`` while the
-validator uses the skills, and ``import ksyn_runtime.tasks`` stays cheap for ``ksyn --help``.
+The format is documented in `ksyn_runtime.tasks.spec`; `ksyn schema` prints its JSON Schema.
+Names are imported lazily (PEP 562): the skills' parameter types use `tasks.yamlmarks` while the
+validator uses the skills, and `import ksyn_runtime.tasks` stays cheap for `ksyn --help`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""Build a py_trees tree from a checked ``TaskSpec`` and set it up on a cell.
+"""Build a py_trees tree from a checked `TaskSpec` and set it up on a cell.
 
-Each node kind maps to the py_trees class of the same meaning (``sequence`` -> ``Sequence``,
-``force_success`` -> ``FailureIsSuccess``, ...), so a ksyn tree is an ordinary py_trees tree that
-py_trees' own tools can display and tick. Only ``timeout`` differs: ``ClockTimeout`` measures its
+Each node kind maps to the py_trees class of the same meaning (`sequence` -> `Sequence`,
+`force_success` -> `FailureIsSuccess`, ...), so a ksyn tree is an ordinary py_trees tree that
+py_trees' own tools can display and tick. Only `timeout` differs: `ClockTimeout` measures its
 duration on the cell's clock, so a simulated cell running faster than real time times out in
 simulated seconds.
 """
@@ -21,7 +21,7 @@ from ksyn_runtime.tasks.spec import NodeSpec, TaskSpec
 
 
 class ClockTimeout(decorators.Timeout):
-    """py_trees' ``Timeout`` on a ``ksyn_runtime.clock.Clock`` (given in ``setup(clock=...)``)."""
+    """py_trees' `Timeout` on a `ksyn_runtime.clock.Clock` (given in `setup(clock=...)`)."""
 
     def __init__(self, name: str, child: Behaviour, duration: float) -> None:
         super().__init__(name=name, child=child, duration=duration)
@@ -89,7 +89,7 @@ class BuiltTree:
 
 
 def build_node(spec: NodeSpec, skills: dict[str, type], specs: dict[Any, NodeSpec]) -> Behaviour:
-    """The py_trees behaviour for ``spec`` (and its children)."""
+    """The py_trees behaviour for `spec` (and its children)."""
     children = [build_node(c, skills, specs) for c in spec.children]
     p = spec.params
     if spec.kind == "sequence":
@@ -111,10 +111,10 @@ def build_node(spec: NodeSpec, skills: dict[str, type], specs: dict[Any, NodeSpe
 
 
 def build_tree(task: TaskSpec, skills: dict[str, type] | None = None) -> BuiltTree:
-    """The py_trees tree of ``task``, with a fresh blackboard namespace of its own.
+    """The py_trees tree of `task`, with a fresh blackboard namespace of its own.
 
     The namespace keeps two trees in one process (a test, a benchmark) from seeing each other's
-    ``detection``.
+    `detection`.
     """
     if skills is None:
         from ksyn_runtime.registry import default_registry

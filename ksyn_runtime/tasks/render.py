@@ -1,4 +1,4 @@
-"""Text and Graphviz views of a checked task (``ksyn show``, ``ksyn show --dot``)."""
+"""Text and Graphviz views of a checked task (`ksyn show`, `ksyn show --dot`)."""
 
 from __future__ import annotations
 

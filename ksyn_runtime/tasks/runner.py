@@ -1,15 +1,15 @@
 """Run a task: tick its tree at a fixed period on the cell's clock until it succeeds or fails.
 
-``run_tree`` is the loop (any cell-shaped object: the bus cell, or ``ksyn_runtime.testing.FakeCell`` in tests);
-``run_task`` is what ``ksyn run`` does around it: check the task, load the cell with its overrides,
-open it on the bus with an MCAP log, run, and report a :class:`RunResult`::
+`run_tree` is the loop (any cell-shaped object: the bus cell, or `ksyn_runtime.testing.FakeCell` in tests);
+`run_task` is what `ksyn run` does around it: check the task, load the cell with its overrides,
+open it on the bus with an MCAP log, run, and report a `RunResult`:
 
     result = run_task("tasks/mount_bulb.yaml", overrides=["hand.port=/dev/ttyUSB0"])
     result.status, result.failed_node, result.reason
 
-Each tick publishes a tree snapshot (``cell.publish_tree``); live progress goes to a stream (stderr)
+Each tick publishes a tree snapshot (`cell.publish_tree`); live progress goes to a stream (stderr)
 as one line per skill that starts or ends. A failed run names the deepest failed node and its
-``feedback_message``, which every ksyn skill fills with the reason.
+`feedback_message`, which every ksyn skill fills with the reason.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ DEFAULT_MAX_DURATION_S = 600.0
 
 @dataclass
 class RunResult:
-    """The outcome of one run; ``to_json()`` is the last line ``ksyn run --json`` prints."""
+    """The outcome of one run; `to_json()` is the last line `ksyn run --json` prints."""
 
     status: str                     # "SUCCESS" | "FAILURE"
     task: str
@@ -67,7 +67,7 @@ def _kind_of(tree: BuiltTree, b: Behaviour) -> str:
 
 
 def preorder(root: Behaviour) -> list[Behaviour]:
-    """Every behaviour, parents before children (py_trees' ``iterate`` yields children first)."""
+    """Every behaviour, parents before children (py_trees' `iterate` yields children first)."""
     out = [root]
     for child in root.children:
         out.extend(preorder(child))
@@ -75,7 +75,7 @@ def preorder(root: Behaviour) -> list[Behaviour]:
 
 
 def raising_node(tree: BuiltTree, exc: BaseException) -> Behaviour:
-    """The deepest behaviour of ``tree`` whose method is on the traceback of ``exc`` (else the tip)."""
+    """The deepest behaviour of `tree` whose method is on the traceback of `exc` (else the tip)."""
     ids = {b.id for b in tree.root.iterate()}
     found = None
     tb = exc.__traceback__
@@ -172,7 +172,7 @@ class Progress:
     these events, with node `tree`, so the run log's `foxglove.Log` channel holds them.
 
     On a terminal it also keeps one live status line (the running skill's feedback), redrawn at most
-    ``LIVE_PERIOD_S`` of wall time apart; a log file gets the event lines only.
+    `LIVE_PERIOD_S` of wall time apart; a log file gets the event lines only.
     """
 
     LIVE_PERIOD_S = 0.2
@@ -261,10 +261,10 @@ def failed_node(tree: BuiltTree) -> tuple[Behaviour, str]:
 def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
              period_s: float = DEFAULT_PERIOD_S, max_duration_s: float = DEFAULT_MAX_DURATION_S,
              progress: TextIO | None = None) -> RunResult:
-    """Tick ``tree`` on ``cell`` every ``period_s`` of the cell clock until it ends; set the outcome.
+    """Tick `tree` on `cell` every `period_s` of the cell clock until it ends; set the outcome.
 
     Halting (Ctrl-C, an exception) stops the tree first, so every running skill stops its motion.
-    An exception inside a skill is a FAILURE of that node (its traceback goes to ``progress``
+    An exception inside a skill is a FAILURE of that node (its traceback goes to `progress`
     unless it is a ksyn error, whose message says it all). A cell with `bus_fault()` is asked
     before each tick; a reason ends the run as a FAILURE of the running skill.
     """
@@ -331,13 +331,13 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
 
 
 def default_log_path(log_dir: Path | str, task: str) -> Path:
-    """``<log_dir>/<UTC time>_<task>.mcap``."""
+    """`<log_dir>/<UTC time>_<task>.mcap`."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     return Path(log_dir) / f"{stamp}_{task}.mcap"
 
 
 def _noting_patch(exc: UserInputError, task: TaskSpec) -> UserInputError:
-    """``exc``, saying that the task's ``cell:`` settings were applied (they may be the cause)."""
+    """`exc`, saying that the task's `cell:` settings were applied (they may be the cause)."""
     if not task.cell_patch:
         return exc
     return UserInputError(f"{exc.message} (cell with the settings of {task.file}: "
@@ -346,10 +346,10 @@ def _noting_patch(exc: UserInputError, task: TaskSpec) -> UserInputError:
 
 def prepare_cell(task: TaskSpec, cell_path: str | Path | None, overrides: list[str], seed: int | None,
                  rate: float | None, allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> Any:
-    """The cell config for ``task``: its ``cell:`` patch, then ``--set`` overrides, seed and rate.
+    """The cell config for `task`: its `cell:` patch, then `--set` overrides, seed and rate.
 
     Files the cell's settings name (a scene) may come from the task's folder, the cell's, the shipped
-    library and ``allow_dirs``.
+    library and `allow_dirs`.
     """
     from ksyn_runtime.cellconfig import load_cell
     from ksyn_runtime.tasks.validate import task_roots

@@ -1,8 +1,8 @@
-"""The JSON Schema of task files (``ksyn schema``), generated from the installed skills.
+"""The JSON Schema of task files (`ksyn schema`), generated from the installed skills.
 
-For editors (e.g. the YAML language server: ``# yaml-language-server: $schema=task.schema.json``):
-completion of node kinds and skill parameters, with their help, ranges and defaults. ``ksyn
-validate`` does not use it: its own checks give file:line:col messages and check includes and
+For editors (e.g. the YAML language server: `# yaml-language-server: $schema=task.schema.json`):
+completion of node kinds and skill parameters, with their help, ranges and defaults. `ksyn
+validate` does not use it: its own checks give file:line:col messages and check includes and
 blackboard keys, which a schema cannot.
 """
 
@@ -12,7 +12,7 @@ from typing import Any
 
 from ksyn_runtime.tasks.spec import PARALLEL_POLICIES
 
-#: A ``${name}`` reference, accepted wherever a value is.
+#: A `${name}` reference, accepted wherever a value is.
 REF = {"type": "string", "pattern": r"^\$\{[A-Za-z_][A-Za-z0-9_]*\}$"}
 
 
@@ -21,7 +21,7 @@ def _or_ref(schema: dict[str, Any]) -> dict[str, Any]:
 
 
 def _allow_refs(schema: dict[str, Any]) -> dict[str, Any]:
-    """``schema`` with a ``${name}`` reference accepted at every level (a list item, a field)."""
+    """`schema` with a `${name}` reference accepted at every level (a list item, a field)."""
     s = dict(schema)
     if "items" in s:
         s["items"] = _allow_refs(s["items"])
@@ -39,7 +39,7 @@ def _kind(kind: str, body: dict[str, Any], extra: dict[str, Any] | None = None) 
 
 
 def _body(props: dict[str, Any], required: list[str], description: str, named: bool = True) -> dict[str, Any]:
-    """A node's mapping; composites and decorators may carry their ``name`` inside it too."""
+    """A node's mapping; composites and decorators may carry their `name` inside it too."""
     if named:
         props = {**props, "name": {"type": "string", "description": "node name"}}
     return {"type": "object", "description": description, "properties": props, "required": required,
@@ -47,7 +47,7 @@ def _body(props: dict[str, Any], required: list[str], description: str, named: b
 
 
 def task_schema(skills: dict[str, type] | None = None) -> dict[str, Any]:
-    """The JSON Schema (draft 2020-12) of a task file for ``skills`` (default: every plugin's)."""
+    """The JSON Schema (draft 2020-12) of a task file for `skills` (default: every plugin's)."""
     if skills is None:
         from ksyn_runtime.registry import default_registry
 

@@ -1,6 +1,6 @@
-"""The task format, and the checked form of a task (``TaskSpec`` of ``NodeSpec``).
+"""The task format, and the checked form of a task (`TaskSpec` of `NodeSpec`).
 
-A task file::
+A task file:
 
     task: mount_bulb                      # optional; default: the file's stem
     description: Mount a bulb on its socket.
@@ -18,23 +18,23 @@ A task file::
           - wait: {seconds: 0.5}          # a skill with its parameters
             name: settle                  # optional node name, next to the kind key
 
-A node is a mapping with exactly one kind key (and optionally ``name``; ``with`` for ``include``):
+A node is a mapping with exactly one kind key (and optionally `name`; `with` for `include`):
 
 =================  ==========================================================================
-``sequence``       ``{memory: bool, children: [node, ...]}`` (py_trees ``Sequence``)
-``selector``       ``{memory: bool, children: [node, ...]}`` (py_trees ``Selector``)
-``parallel``       ``{policy: success_on_all | success_on_one, synchronise: bool, children}``
-``retry``          ``{n: int, child: node}`` — at most n attempts (py_trees ``Retry``)
-``timeout``        ``{seconds: float, child: node}`` — on the cell's clock
-``repeat``         ``{n: int, child: node}`` — n successes in a row (py_trees ``Repeat``)
-``inverter``       ``{child: node}``
-``force_success``  ``{child: node}`` (py_trees ``FailureIsSuccess``)
-``force_failure``  ``{child: node}`` (py_trees ``SuccessIsFailure``)
-``include``        ``file.yaml`` with ``with: {param: value}``
-any skill          ``{param: value, ...}`` (``ksyn schema`` lists every skill's parameters)
+`sequence`       `{memory: bool, children: [node, ...]}` (py_trees `Sequence`)
+`selector`       `{memory: bool, children: [node, ...]}` (py_trees `Selector`)
+`parallel`       `{policy: success_on_all | success_on_one, synchronise: bool, children}`
+`retry`          `{n: int, child: node}` — at most n attempts (py_trees `Retry`)
+`timeout`        `{seconds: float, child: node}` — on the cell's clock
+`repeat`         `{n: int, child: node}` — n successes in a row (py_trees `Repeat`)
+`inverter`       `{child: node}`
+`force_success`  `{child: node}` (py_trees `FailureIsSuccess`)
+`force_failure`  `{child: node}` (py_trees `SuccessIsFailure`)
+`include`        `file.yaml` with `with: {param: value}`
+any skill          `{param: value, ...}` (`ksyn schema` lists every skill's parameters)
 =================  ==========================================================================
 
-``${name}`` anywhere in a value is replaced by the parameter: a string that is exactly ``${name}``
+`${name}` anywhere in a value is replaced by the parameter: a string that is exactly `${name}`
 takes the parameter's value with its type (a list stays a list); inside longer text it is formatted.
 """
 
@@ -58,8 +58,8 @@ PARALLEL_POLICIES = ("success_on_all", "success_on_one")
 class NodeSpec:
     """One checked node: its kind, name, values, children and where it was written.
 
-    ``kind`` is a composite or decorator word, or ``"skill"`` (then ``skill`` names it and ``params``
-    holds its checked values with defaults). ``included_from`` names the file of an include.
+    `kind` is a composite or decorator word, or `"skill"` (then `skill` names it and `params`
+    holds its checked values with defaults). `included_from` names the file of an include.
     """
 
     kind: str
@@ -93,7 +93,7 @@ class TaskSpec:
     params: dict[str, Any]
     root: NodeSpec
     files: list[str] = field(default_factory=list)     # the task file and every included file
-    cell_patch: dict[str, Any] = field(default_factory=dict)  # the task's ``cell:`` settings
+    cell_patch: dict[str, Any] = field(default_factory=dict)  # the task's `cell:` settings
 
     def walk(self) -> Iterator[NodeSpec]:
         return self.root.walk()

@@ -1,10 +1,10 @@
-"""Check a task file (and every file it includes) and turn it into a ``TaskSpec``.
+"""Check a task file (and every file it includes) and turn it into a `TaskSpec`.
 
-One pass collects EVERY error, each as ``file:line:col: message``: bad YAML syntax, unknown keys,
+One pass collects EVERY error, each as `file:line:col: message`: bad YAML syntax, unknown keys,
 unknown skills (with close-match suggestions), unknown or missing parameters, wrong types and
-ranges, ``${name}`` references to undeclared parameters, includes that are missing or cyclic, and
+ranges, `${name}` references to undeclared parameters, includes that are missing or cyclic, and
 blackboard keys that a skill reads but no node writes. Nothing is imported from a backend and
-nothing runs: skills are checked against their declared ``PARAMETERS``.
+nothing runs: skills are checked against their declared `PARAMETERS`.
 
     spec = load_task("tasks/mount_bulb.yaml")           # raises ValidationErrors
     spec, errors = check_task("tasks/mount_bulb.yaml")  # or get them as a list
@@ -93,7 +93,7 @@ class _Checker:
     # -- files ----------------------------------------------------------------------------------
     def check_file(self, path: Path, given: dict[str, Node] | None, site: Node | None,
                    stack: tuple[Path, ...]) -> tuple[NodeSpec | None, dict[str, Any], Node | None]:
-        """Check one file; ``given`` are the parameter values an include passes (``site``)."""
+        """Check one file; `given` are the parameter values an include passes (`site`)."""
         try:
             text = safeyaml.read_text(path)
             self.bytes_read += len(text)
@@ -147,7 +147,7 @@ class _Checker:
         return {k: v.plain() for k, v in scope.items() if not _contains_missing(v)}
 
     def scope(self, doc: Node, given: dict[str, Node], site: Node | None, path: Path) -> dict[str, Node]:
-        """The file's parameter values: ``given`` (from an include or --param) over the defaults."""
+        """The file's parameter values: `given` (from an include or --param) over the defaults."""
         declared: dict[str, Node | None] = {}
         params = doc.get("params")
         if params is not None and params.value is not None:
@@ -185,7 +185,7 @@ class _Checker:
         return scope
 
     def default_of(self, decl: Node) -> Node | None:
-        """The default of one ``params`` entry (short form or ``{default:, help:}``); None = required."""
+        """The default of one `params` entry (short form or `{default:, help:}`); None = required."""
         if decl.is_mapping and set(decl.value) <= {"default", "help"} and decl.value:
             if "help" in decl.value and not isinstance(decl["help"].value, str):
                 self.err(decl["help"].error("'help' must be a string"))
@@ -194,7 +194,7 @@ class _Checker:
 
     # -- substitution -----------------------------------------------------------------------------
     def subst(self, node: Node, scope: dict[str, Node]) -> Node:
-        """``node`` with every ``${name}`` replaced from ``scope`` (unknown names are errors)."""
+        """`node` with every `${name}` replaced from `scope` (unknown names are errors)."""
         if isinstance(node.value, dict):
             return Node({k: self.subst(v, scope) for k, v in node.value.items()}, node.file, node.line,
                         node.col, dict(node.key_marks), node.via)
@@ -278,9 +278,9 @@ class _Checker:
         return None
 
     def body(self, kind: str, node: Node, allowed: dict[str, bool]) -> Node | None:
-        """The mapping under ``kind``; unknown and missing keys are errors. ``allowed``: key -> required.
+        """The mapping under `kind`; unknown and missing keys are errors. `allowed`: key -> required.
 
-        A composite's or decorator's ``name`` may also be written inside this mapping.
+        A composite's or decorator's `name` may also be written inside this mapping.
         """
         body = node[kind]
         if not body.is_mapping:
@@ -463,7 +463,7 @@ def _check_blackboard(spec: NodeSpec, skills: dict[str, type], errors: list[User
 
 def task_roots(path: Path | str, allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> list[Path]:
     """The folders a task's includes and scenes may come from: its own folder, the shipped task library
-    and ``allow_dirs`` (``--allow-dir``); a folder that does not exist is a UserInputError."""
+    and `allow_dirs` (`--allow-dir`); a folder that does not exist is a UserInputError."""
     roots = [Path(path).resolve().parent, safeyaml.shipped_library()]
     for d in allow_dirs:
         if not Path(d).is_dir():
@@ -475,10 +475,10 @@ def task_roots(path: Path | str, allow_dirs: list[str | Path] | tuple[str | Path
 def check_task(path: Path | str, params: dict[str, Any] | None = None,
                skills: dict[str, type] | None = None,
                allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> tuple[TaskSpec | None, list[UserInputError]]:
-    """Check the task file ``path``; returns (spec or None, every error).
+    """Check the task file `path`; returns (spec or None, every error).
 
-    ``params`` override the task's parameters (e.g. ``--param label=lemon``); ``skills`` defaults to
-    the skills of every loaded plugin. Includes must resolve inside ``task_roots(path, allow_dirs)``.
+    `params` override the task's parameters (e.g. `--param label=lemon`); `skills` defaults to
+    the skills of every loaded plugin. Includes must resolve inside `task_roots(path, allow_dirs)`.
     """
     if skills is None:
         from ksyn_runtime.registry import default_registry
@@ -504,7 +504,7 @@ def check_task(path: Path | str, params: dict[str, Any] | None = None,
 def load_task(path: Path | str, params: dict[str, Any] | None = None,
               skills: dict[str, type] | None = None,
               allow_dirs: list[str | Path] | tuple[str | Path, ...] = ()) -> TaskSpec:
-    """Check and return the task; raises ``ValidationErrors`` with every error found."""
+    """Check and return the task; raises `ValidationErrors` with every error found."""
     spec, errors = check_task(path, params, skills, allow_dirs)
     if errors:
         raise ValidationErrors(errors)

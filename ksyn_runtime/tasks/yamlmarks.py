@@ -1,17 +1,17 @@
 """YAML with line numbers: every value remembers where it was written.
 
-PyYAML's ``compose`` step yields nodes that carry start marks; ``load_marked`` turns them into a tree
-of :class:`Node` (value + file, 1-based line and column), so that every later check (unknown skill,
-wrong type, missing include) can point at the exact place in the user's file, as a compiler does::
+PyYAML's `compose` step yields nodes that carry start marks; `load_marked` turns them into a tree
+of `Node` (value + file, 1-based line and column), so that every later check (unknown skill,
+wrong type, missing include) can point at the exact place in the user's file, as a compiler does:
 
     root = load_marked(Path("tasks/mount_bulb.yaml"))
     root["root"].line          # -> 7
     root.plain()               # the same data without marks
 
-Mapping values are ``dict[str, Node]``, sequences ``list[Node]``, scalars plain Python values
-(str, int, float, bool, None) as YAML's safe schema resolves them (plus ``1e-3`` as a float, as in
+Mapping values are `dict[str, Node]`, sequences `list[Node]`, scalars plain Python values
+(str, int, float, bool, None) as YAML's safe schema resolves them (plus `1e-3` as a float, as in
 YAML 1.2). Duplicate keys, non-string keys
-and syntax errors are reported as :class:`~ksyn_runtime.errors.UserInputError` with their position.
+and syntax errors are reported as `ksyn_runtime.errors.UserInputError` with their position.
 """
 
 from __future__ import annotations
@@ -29,10 +29,10 @@ from ksyn_runtime.errors import UserInputError
 
 @dataclass(eq=False)
 class Node:
-    """One YAML value and where it was written (``line``/``col`` 1-based; 0 when made in code).
+    """One YAML value and where it was written (`line`/`col` 1-based; 0 when made in code).
 
-    ``key_marks`` gives the (line, col) of each key of a mapping, ``via`` a note on how the value got
-    here (``${name}`` substitution), for messages.
+    `key_marks` gives the (line, col) of each key of a mapping, `via` a note on how the value got
+    here (`${name}` substitution), for messages.
     """
 
     value: Any
@@ -58,7 +58,7 @@ class Node:
         return isinstance(self.value, list)
 
     def key_error(self, key: str, message: str) -> UserInputError:
-        """An error located at ``key`` of this mapping (or at the mapping if the key is absent)."""
+        """An error located at `key` of this mapping (or at the mapping if the key is absent)."""
         line, col = self.key_marks.get(key, (self.line, self.col))
         return UserInputError(message, self.file, line or None, col or None)
 
@@ -77,7 +77,7 @@ class Node:
 
     @classmethod
     def from_plain(cls, value: Any, file: str = "<code>", line: int = 0, col: int = 0, via: str = "") -> Node:
-        """Wrap plain data (all children get this node's mark), e.g. a ``--param`` from the CLI."""
+        """Wrap plain data (all children get this node's mark), e.g. a `--param` from the CLI."""
         if isinstance(value, Node):
             return value
         if isinstance(value, dict):
@@ -89,7 +89,7 @@ class Node:
         return cls(inner, file, line, col, via=via)
 
     def with_via(self, via: str) -> Node:
-        """A copy of this tree whose every node carries the note ``via``."""
+        """A copy of this tree whose every node carries the note `via`."""
         if isinstance(self.value, dict):
             inner: Any = {k: v.with_via(via) for k, v in self.value.items()}
         elif isinstance(self.value, list):
@@ -122,7 +122,7 @@ def yaml_type_name(value: Any) -> str:
 
 
 class _Loader(safeyaml.Loader):
-    """PyYAML's safe loader, plus YAML 1.2 floats: ``1e-3`` is a number, not the string "1e-3"."""
+    """PyYAML's safe loader, plus YAML 1.2 floats: `1e-3` is a number, not the string "1e-3"."""
 
 
 _Loader.add_implicit_resolver(
@@ -132,10 +132,10 @@ _Loader.add_implicit_resolver(
 
 
 def loads_marked(text: str, file: str = "<string>") -> Node:
-    """Parse YAML ``text`` into a marked :class:`Node` tree; an empty document is ``Node(None)``.
+    """Parse YAML `text` into a marked `Node` tree; an empty document is `Node(None)`.
 
-    The limits of ``ksyn_runtime.safeyaml`` apply: characters, size, depth, and at most
-    ``safeyaml.MAX_NODES`` values once aliases are expanded.
+    The limits of `ksyn_runtime.safeyaml` apply: characters, size, depth, and at most
+    `safeyaml.MAX_NODES` values once aliases are expanded.
     """
     root, loader = safeyaml.compose(text, file, _Loader)
     try:
@@ -149,7 +149,7 @@ def loads_marked(text: str, file: str = "<string>") -> Node:
 
 
 def load_marked(path: Path | str) -> Node:
-    """Read and parse the YAML file ``path``; a missing, non-regular or oversized file is a UserInputError."""
+    """Read and parse the YAML file `path`; a missing, non-regular or oversized file is a UserInputError."""
     path = Path(path)
     return loads_marked(safeyaml.read_text(path), str(path))
 

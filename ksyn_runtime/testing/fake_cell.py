@@ -1,9 +1,9 @@
-"""A fake cell with instant, scriptable clients: for skill tests, runner tests and ``ksyn bench tree``.
+"""A fake cell with instant, scriptable clients: for skill tests, runner tests and `ksyn bench tree`.
 
-It has the shape of the cell ``ksyn_runtime.bus.open_cell`` yields (``perception``, ``synergy``,
-``hand``, ``arm`` clients, ``clock``, ``publish_tree``, ``set_outcome``) but no bus, no threads and
-no physics: requests answer after ``latency_s`` of the cell clock, hand and arm goals finish after
-their duration. With a `ksyn_runtime.clock.ManualClock` (advanced by the runner's ``sleep``) a whole
+It has the shape of the cell `ksyn_runtime.bus.open_cell` yields (`perception`, `synergy`,
+`hand`, `arm` clients, `clock`, `publish_tree`, `set_outcome`) but no bus, no threads and
+no physics: requests answer after `latency_s` of the cell clock, hand and arm goals finish after
+their duration. With a `ksyn_runtime.clock.ManualClock` (advanced by the runner's `sleep`) a whole
 task runs in microseconds and deterministically.
 
     cell = FakeCell(scene=("bulb", "socket"))
@@ -33,7 +33,7 @@ from ksyn_runtime.messages import (
 
 
 class FakePending:
-    """A bus request's answer: done once the clock passes ``ready_at``; ``error`` is raised by result()."""
+    """A bus request's answer: done once the clock passes `ready_at`; `error` is raised by result()."""
 
     def __init__(self, clock: Any, value: Any = None, error: Exception | None = None,
                  latency_s: float = 0.0) -> None:
@@ -63,7 +63,7 @@ SCENE_POSITIONS = {"bulb": (0.45, 0.05, 0.05), "socket": (0.45, -0.20, 0.03), "l
 
 
 def fake_detection(label: str, score: float = 0.9) -> Detection:
-    """A detection of ``label`` at its SCENE_POSITIONS place (default: in front of the robot)."""
+    """A detection of `label` at its SCENE_POSITIONS place (default: in front of the robot)."""
     c = np.asarray(SCENE_POSITIONS.get(label, (0.45, 0.0, 0.05)), float)
     extent = np.array([0.06, 0.06, 0.08])
     return Detection(label=label, score=score, centroid_camera=c + [0.0, 0.0, 0.6], extent_camera=extent,
@@ -103,7 +103,7 @@ E_FAKE = np.array([[0.8, 0.1], [0.8, 0.1], [0.8, 0.2], [0.7, 0.5], [0.4, -0.6], 
 
 
 def _trajectory(points: list[tuple[float, list[float]]], primitive: str, n: int = 20) -> SynergyTrajectory:
-    """A piecewise-linear synergy trajectory through ``points`` (t, e), mapped by E_FAKE (Eq. 8)."""
+    """A piecewise-linear synergy trajectory through `points` (t, e), mapped by E_FAKE (Eq. 8)."""
     ts = np.array([p[0] for p in points], float)
     es = np.array([p[1] for p in points], float)
     t = np.linspace(ts[0], ts[-1], n)
@@ -149,11 +149,11 @@ _REACHED = ["reached"] * 6
 
 
 class FakeHand(_Recorder):
-    """Goals finish after their last time stamp; grasp goals end in "contact" at ``grip_n``.
+    """Goals finish after their last time stamp; grasp goals end in "contact" at `grip_n`.
 
-    The state moves in ``steps`` equal steps of the goal's duration (an instant client changes only
-    when there is news): a manipulation goal (no ``stop_on_contact``) raises the grip force by steps
-    to ``final_grip_n``. ``outcome`` forces a goal status ("aborted", "done" without contact, ...).
+    The state moves in `steps` equal steps of the goal's duration (an instant client changes only
+    when there is news): a manipulation goal (no `stop_on_contact`) raises the grip force by steps
+    to `final_grip_n`. `outcome` forces a goal status ("aborted", "done" without contact, ...).
     """
 
     joint_names = FAKE_JOINTS
@@ -176,7 +176,7 @@ class FakeHand(_Recorder):
         self._state: HandState | None = None
         self._next_change = 0.0
         self._manual = isinstance(clock, ManualClock)
-        self._force_of: float | None = None     # the grip force ``_force_n`` was computed for
+        self._force_of: float | None = None     # the grip force `_force_n` was computed for
         self._force_n = _FORCE_SHARE * 0.0
 
     def follow(self, goal: HandGoal) -> None:
@@ -235,7 +235,7 @@ class FakeHand(_Recorder):
 
 
 class FakeArm(_Recorder):
-    """Moves finish after distance / speed of the cell clock; ``outcome`` forces "aborted"."""
+    """Moves finish after distance / speed of the cell clock; `outcome` forces "aborted"."""
 
     def __init__(self, clock: Any, outcome: str | None = None) -> None:
         super().__init__()
@@ -248,7 +248,7 @@ class FakeArm(_Recorder):
         self._key: tuple = ()
         self._state: ArmState | None = None
         self._manual = isinstance(clock, ManualClock)
-        self._valid_until = -math.inf      # state() may return ``_state`` unlooked-at until then
+        self._valid_until = -math.inf      # state() may return `_state` unlooked-at until then
 
     def move(self, goal: ArmGoal) -> None:
         self.record("move", goal)

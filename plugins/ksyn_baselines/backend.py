@@ -1,11 +1,11 @@
-"""Synergy backends of the two baselines (``manipulation``, ``complex``) for running tasks with them.
+"""Synergy backends of the two baselines (`manipulation`, `complex`) for running tasks with them.
 
-They train at ``connect()`` (a second or so: PCA and averages) with ``n_components`` (default 2),
-on the demonstration files ``demos`` (CSV files or folders, ``ksyn_runtime.synergy.demos``) or, without
+They train at `connect()` (a second or so: PCA and averages) with `n_components` (default 2),
+on the demonstration files `demos` (CSV files or folders, `ksyn_runtime.synergy.demos`) or, without
 them, on the demonstrations of the 24 training objects a plugin provides for the cell
-(``ksyn_training_data``: the sim plugin's simulated demonstrator, for a simulated cell). A grasp plan replays the
+(`ksyn_training_data`: the sim plugin's simulated demonstrator, for a simulated cell). A grasp plan replays the
 nearest-width training object; a manipulation plan with via-points goes through them in the
-baseline's own synergy space by minimum-jerk segments from ``start`` (the baselines have no
+baseline's own synergy space by minimum-jerk segments from `start` (the baselines have no
 movement primitive to adapt), and without via-points replays the primitive's trajectory of the
 first training object.
 """
@@ -23,7 +23,7 @@ from ksyn_runtime.synergy.backend import width_from_extent
 
 
 class BaselineSynergyBackend:
-    """A synergy backend around one baseline method (see ``ksyn_baselines.methods``)."""
+    """A synergy backend around one baseline method (see `ksyn_baselines.methods`)."""
 
     method = "manipulation"
 

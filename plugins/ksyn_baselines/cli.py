@@ -1,9 +1,9 @@
-"""``ksyn bench synergies``: the paper's comparison (Fig. 7) of kernelized, manipulation and complex synergies.
+"""`ksyn bench synergies`: the paper's comparison (Fig. 7) of kernelized, manipulation and complex synergies.
 
 Example:
     ksyn bench synergies --plot fig7.png [--json]
 
-The comparison is in ``ksyn_baselines.comparison``; the demonstrations come from the plugin that
+The comparison is in `ksyn_baselines.comparison`; the demonstrations come from the plugin that
 provides them (the sim plugin's simulated demonstrator).
 """
 

@@ -1,24 +1,24 @@
 """The paper's comparison (Sec. III, Fig. 7): kernelized vs manipulation vs complex synergies.
 
-Protocol (``compare``):
+Protocol (`compare`):
 
 * **Data.** Every method is trained on the demonstrations of the 24 training objects (Fig. 3) and
   tested on demonstrations of the 6 test objects (Fig. 8), recorded in another session (another
   seed). They come from the plugin that provides demonstrations (`ksyn_training_data`, kind
   "synergy"): the sim plugin's simulated demonstrator, simulated, not human data.
 * **Tasks.** A precision grasp and a rotation, as in the paper. The ground truth is the
-  demonstrator's hand configurations: each test demonstration resampled at ``n_phase`` evenly spaced
+  demonstrator's hand configurations: each test demonstration resampled at `n_phase` evenly spaced
   phases u ∈ [0, 1] (so demonstrations of different durations line up); each row is one test
   configuration θ.
 * **Prediction.** A method gets what perception would give it — the primitive and the object's grasp
   width (the smaller horizontal side of its box, metres) — and plans a joint trajectory; θ̂ is that
-  plan at the same phases. Kernelized synergies (``KernelizedSynergies``): one shared PCA subspace,
+  plan at the same phases. Kernelized synergies (`KernelizedSynergies`): one shared PCA subspace,
   GMR references and a KMP adapted to the via-points that the learned width → synergy map gives
-  (``training.fit_via_maps``). The baselines are in ``ksyn_baselines.methods``. A fourth line,
-  ``kernelized_eq7``, plans as the runtime does when a task gives no end point: the grasp's end point
+  (`training.fit_via_maps`). The baselines are in `ksyn_baselines.methods`. A fourth line,
+  `kernelized_eq7`, plans as the runtime does when a task gives no end point: the grasp's end point
   from the virtual-object mapping (Eq. 7) alone, manipulations unadapted but for their start.
 * **Components** n = 1..8. The hand has 6 joints, so a PCA has at most 6 components: kernelized and
-  manipulation synergies use min(n, 6) (their curves are flat from 6 on; ``effective_components`` in
+  manipulation synergies use min(n, 6) (their curves are flat from 6 on; `effective_components` in
   the result says so); complex synergies split n into grasp and corrective components (⌈n/2⌉ and
   the rest), so 7 and 8 are real for them.
 
@@ -29,12 +29,12 @@ Metrics, over all test configurations θ_k of a task (K of them) and the predict
 
 (PA: the share of test configurations with every joint within 5 % of its range.) The overall
 figures pool both tasks: NSE sums numerators and denominators (each task centred on its own mean),
-PA counts configurations. Both are reported as fractions (0..1). ``ceiling`` is the score of a
+PA counts configurations. Both are reported as fractions (0..1). `ceiling` is the score of a
 predictor that knows each test object perfectly (the leave-one-out mean of the same object's other
 test demonstrations): the demonstrator's own trial-to-trial variation, which bounds every method.
 
 The paper reports manipulation synergies reaching 15 % NSE and 85 % PA with about 8 components and
-kernelized synergies doing better with 2; ``PAPER`` holds those figures for the report.
+kernelized synergies doing better with 2; `PAPER` holds those figures for the report.
 """
 
 from __future__ import annotations
@@ -72,11 +72,11 @@ PAPER = {"manipulation": {"nse": 0.15, "pa": 0.85, "components": 8},
 
 
 class KernelizedSynergies:
-    """Kernelized synergies for the comparison: the ``SynergyModel`` of ``training.train_model``.
+    """Kernelized synergies for the comparison: the `SynergyModel` of `training.train_model`.
 
     For an object of width w the plan is the model's KMP of the primitive adapted to the via-points
-    of its learned width map (``training.fit_via_maps``: start, end and points between, each with its
-    residual covariance; Eq. 2), through ``SynergyModel.plan_manipulation``; θ = Ê e + q0 (Eq. 8).
+    of its learned width map (`training.fit_via_maps`: start, end and points between, each with its
+    residual covariance; Eq. 2), through `SynergyModel.plan_manipulation`; θ = Ê e + q0 (Eq. 8).
     """
 
     name = "kernelized"
@@ -108,10 +108,10 @@ class KernelizedSynergies:
 class KernelizedEq7(KernelizedSynergies):
     """Kernelized synergies planning as the runtime does without a given end point: Eq. 7 only.
 
-    A grasp is ``SynergyModel.plan_grasp`` (end point from the virtual-object mapping, Eq. 7, with
-    the hand geometry ``training.fit_geometry`` calibrated on all grasp demonstrations); a
+    A grasp is `SynergyModel.plan_grasp` (end point from the virtual-object mapping, Eq. 7, with
+    the hand geometry `training.fit_geometry` calibrated on all grasp demonstrations); a
     manipulation starts from the Eq. 7 end point of the precision grasp and is otherwise the
-    unadapted reference. Reported beside ``kernelized`` to show what the learned width maps add.
+    unadapted reference. Reported beside `kernelized` to show what the learned width maps add.
     """
 
     name = "kernelized_eq7"
@@ -129,13 +129,13 @@ class KernelizedEq7(KernelizedSynergies):
 
 
 def method_factories() -> dict[str, Callable[[int], object]]:
-    """Name → ``factory(n_components)`` of each compared method."""
+    """Name → `factory(n_components)` of each compared method."""
     return {"kernelized": KernelizedSynergies, "manipulation": ManipulationSynergies,
             "complex": ComplexSynergies, "kernelized_eq7": KernelizedEq7}
 
 
 def effective_components(method: str, n: int, n_joints: int) -> int:
-    """Components a method really uses for ``n`` requested (see the module docstring)."""
+    """Components a method really uses for `n` requested (see the module docstring)."""
     if method == "complex":
         return sum(split_components(n, n_joints))
     return min(n, n_joints)
@@ -185,7 +185,7 @@ def compare(train: Sequence[Demonstration], test: Sequence[Demonstration],
             components: Sequence[int] = COMPONENTS, methods: Sequence[str] = METHODS,
             tasks: Sequence[str] = TASKS, n_phase: int = 50,
             progress: Callable[[str], None] | None = None) -> dict:
-    """Run the comparison; returns a JSON-ready dict (see the module docstring and ``format_table``)."""
+    """Run the comparison; returns a JSON-ready dict (see the module docstring and `format_table`)."""
     with blas_threads(openmp=True):
         return _compare(train, test, components, methods, tasks, n_phase, progress)
 

@@ -1,26 +1,26 @@
 """The two methods the paper compares kernelized synergies with (Sec. III, Fig. 7).
 
-Both are built from the same demonstrations as the kernelized model (``ksyn_runtime.synergy.demos``)
+Both are built from the same demonstrations as the kernelized model (`ksyn_runtime.synergy.demos`)
 and answer the same question: the hand's joint trajectory for a primitive on an object of a given
 grasp width. Neither has a kernel or a movement primitive, so neither can *adapt* a learned
 trajectory to a new object's size; at test time there is no demonstration of the new object either,
 so both replay what they learned on the **training object of nearest grasp width** — the most
 favourable use of their subspaces without new data — through their own, truncated, subspaces.
 
-* ``ManipulationSynergies`` — *manipulation synergies*, the paper's reference [16]: the synergy
+* `ManipulationSynergies` — *manipulation synergies*, the paper's reference [16]: the synergy
   subspace is **recomputed per task**: one PCA over the demonstrations of each primitive, with
-  ``n_components`` kept (at most the hand's joints: with 6 joints, 7 and 8 components are 6). The
+  `n_components` kept (at most the hand's joints: with 6 joints, 7 and 8 components are 6). The
   grasping properties of a shared subspace are not kept; each task has its own.
-* ``ComplexSynergies`` — *complex synergies*, the paper's reference [17]: **grasp synergies plus
+* `ComplexSynergies` — *complex synergies*, the paper's reference [17]: **grasp synergies plus
   corrective manipulation components**. One PCA over all grasp demonstrations gives the grasp
   synergies; the manipulation is the held grasp posture (in grasp synergies) plus a correction
   θ(t) − θ(t₀) expressed in a second PCA over the manipulation demonstrations' corrections. The
-  ``n_components`` are split as n_grasp = ⌈n/2⌉, n_corrective = n − n_grasp (each at most the number of
+  `n_components` are split as n_grasp = ⌈n/2⌉, n_corrective = n − n_grasp (each at most the number of
   joints), so with 6 joints this method is the only one for which 7 and 8 components are real.
 
 The seed text of the paper omits its bibliography; [16] and [17] are its reference numbers. Both
-classes produce ``SynergyTrajectory`` plans like the kernelized model, so they also serve as synergy
-backends (``ksyn_baselines.backend``).
+classes produce `SynergyTrajectory` plans like the kernelized model, so they also serve as synergy
+backends (`ksyn_baselines.backend`).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def _nearest(entries: list[_Entry], width_m: float | None) -> _Entry:
 
 
 def split_components(n: int, n_joints: int) -> tuple[int, int]:
-    """Complex synergies' split of ``n`` components: (grasp, corrective) = (⌈n/2⌉, n − ⌈n/2⌉), capped."""
+    """Complex synergies' split of `n` components: (grasp, corrective) = (⌈n/2⌉, n − ⌈n/2⌉), capped."""
     n_grasp = min(math.ceil(n / 2), n_joints)
     return n_grasp, min(n - n_grasp, n_joints)
 
@@ -89,7 +89,7 @@ def _trajectory(t: np.ndarray, e: np.ndarray, cov: np.ndarray, E: np.ndarray, th
 
 
 def _resample_time(phase_values: np.ndarray, n_steps: int) -> np.ndarray:
-    """Values on an even phase grid (P, ...) linearly resampled to ``n_steps`` (n_steps, ...)."""
+    """Values on an even phase grid (P, ...) linearly resampled to `n_steps` (n_steps, ...)."""
     p = phase_values.shape[0]
     src, dst = np.linspace(0, 1, p), np.linspace(0, 1, n_steps)
     flat = phase_values.reshape(p, -1)

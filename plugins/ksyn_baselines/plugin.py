@@ -1,9 +1,9 @@
 """The baselines plugin: the two methods the paper compares kernelized synergies with.
 
-Registered under the entry point ``baselines`` of group ``ksyn``. It provides the synergy backends
-``manipulation`` (manipulation synergies, the paper's ref. [16]) and ``complex`` (complex synergies,
-ref. [17]); the methods are explained in ``ksyn_baselines.methods``. It owns the comparison of the
-paper's Fig. 7 (``ksyn_baselines.comparison``) and registers ``ksyn bench synergies`` for it.
+Registered under the entry point `baselines` of group `ksyn`. It provides the synergy backends
+`manipulation` (manipulation synergies, the paper's ref. [16]) and `complex` (complex synergies,
+ref. [17]); the methods are explained in `ksyn_baselines.methods`. It owns the comparison of the
+paper's Fig. 7 (`ksyn_baselines.comparison`) and registers `ksyn bench synergies` for it.
 """
 
 from __future__ import annotations

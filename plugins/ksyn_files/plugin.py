@@ -1,6 +1,6 @@
-"""Sensors that replay recorded point clouds: ``file`` (a PCD/PLY file or a folder of them).
+"""Sensors that replay recorded point clouds: `file` (a PCD/PLY file or a folder of them).
 
-Registered under the entry point ``files`` of group ``ksyn``. Example cell snippet::
+Registered under the entry point `files` of group `ksyn`. Example cell snippet:
 
     sensor:
       plugin: file

@@ -1,10 +1,10 @@
-"""The ``file`` sensor: frames from a PCD/PLY file, or from every PCD/PLY file of a folder in name order.
+"""The `file` sensor: frames from a PCD/PLY file, or from every PCD/PLY file of a folder in name order.
 
-Every file is read (with ``ksyn_runtime.perception.io.read_cloud``) and checked in ``connect()``, so
+Every file is read (with `ksyn_runtime.perception.io.read_cloud`) and checked in `connect()`, so
 a truncated or corrupt file fails at start-up with its name rather than in the middle of a run; the
-clouds are then kept in memory. ``read`` returns the next one at ``rate_hz`` on the cell's clock,
+clouds are then kept in memory. `read` returns the next one at `rate_hz` on the cell's clock,
 stamped with the clock's time and a running sequence number, and starts over after the last file
-(``loop``, default on) or returns None from then on (``loop: false``).
+(`loop`, default on) or returns None from then on (`loop: false`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ SUFFIXES = (".pcd", ".ply")
 
 
 def cloud_files(path: str | Path) -> list[Path]:
-    """The cloud files ``path`` names: itself, or the PCD/PLY files in the folder, sorted by name."""
+    """The cloud files `path` names: itself, or the PCD/PLY files in the folder, sorted by name."""
     p = Path(path)
     if p.is_dir():
         files = sorted(f for f in p.iterdir() if f.suffix.lower() in SUFFIXES and f.is_file())
@@ -38,8 +38,8 @@ def cloud_files(path: str | Path) -> list[Path]:
 
 
 class FileSensor:
-    """Sensor backend ``file``. Parameters: ``path`` (file or folder), ``rate_hz`` (default 15),
-    ``loop`` (default True), ``frame_id`` (default "camera")."""
+    """Sensor backend `file`. Parameters: `path` (file or folder), `rate_hz` (default 15),
+    `loop` (default True), `frame_id` (default "camera")."""
 
     def __init__(self, path: str, rate_hz: float = 15.0, loop: bool = True, frame_id: str = "camera", *,
                  clock: Any = None, cell: Any = None) -> None:

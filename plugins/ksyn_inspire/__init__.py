@@ -1,15 +1,15 @@
 """INSPIRE RH56 dexterous hand for ksyn: serial protocol, pyserial driver, emulator, hand backend.
 
-Modules (``inspire-protocol.md`` is the spec):
+Modules (`inspire-protocol.md` is the spec):
 
-- ``registers``: the register map as pure data; ``protocol``: framing, checksum, value coding, and
-  the one vendor-unit <-> SI conversion; ``config_inspire``: the driver's and backend's configs.
-- ``driver``: ``InspireDriver``, one checked transaction at a time per port (shared by every hand
-  on an RS485 bus); ``emulator``: ``RH56Emulator``, a byte-exact hand on a pseudo-terminal paced at
-  wire speed; ``backend``: ``InspireHand``, the ``hand`` backend ``inspire``; ``cli``/``bench``:
-  ``ksyn hand ...`` and ``ksyn bench hand``; ``plugin``: the pluggy hooks.
+- `registers`: the register map as pure data; `protocol`: framing, checksum, value coding, and
+  the one vendor-unit <-> SI conversion; `config_inspire`: the driver's and backend's configs.
+- `driver`: `InspireDriver`, one checked transaction at a time per port (shared by every hand
+  on an RS485 bus); `emulator`: `RH56Emulator`, a byte-exact hand on a pseudo-terminal paced at
+  wire speed; `backend`: `InspireHand`, the `hand` backend `inspire`; `cli`/`bench`:
+  `ksyn hand ...` and `ksyn bench hand`; `plugin`: the pluggy hooks.
 
-Names are imported on first use, so loading the plugin (``ksyn --help``) stays cheap.
+Names are imported on first use, so loading the plugin (`ksyn --help`) stays cheap.
 """
 
 from __future__ import annotations

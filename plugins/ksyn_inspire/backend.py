@@ -1,24 +1,24 @@
-"""The ``hand`` backend ``inspire``: a real (or emulated) RH56 following goals in its own loop.
+"""The `hand` backend `inspire`: a real (or emulated) RH56 following goals in its own loop.
 
 Each cycle of the loop thread is one full state read (one 90-byte request) and, while a goal or
 command is active, one 6-angle ANGLE_SET write, back to back, so the loop runs at the rate the wire
-allows (about 60 Hz at 115200 baud). Goal following is the core's ``GoalTracker`` (the simulated
+allows (about 60 Hz at 115200 baud). Goal following is the core's `GoalTracker` (the simulated
 hand uses the same), so the same task runs on either:
 
-- ``follow(goal)``: the goal's joint trajectory is interpolated at the cell clock's current time.
+- `follow(goal)`: the goal's joint trajectory is interpolated at the cell clock's current time.
   A multi-sample goal that arrives while digits hold the object is applied to those digits as an
   increment from where they hold (Δq = E Δe about the grasp).
 - Stops: each finger stops closing at its force threshold (written to FORCE_SET, so the hand stops
   itself, STATUS 3) or at its current threshold (checked here on CURRENT every cycle; the finger's
   target is frozen where it is). Either latches "contact" for the rest of the goal. A
-  ``stop_on_contact`` goal ends "contact" once some finger stopped on contact and none still closes.
-- Watchdog (wall time, or the ``watchdog_clock`` given): with a goal active or a finger moving, no
-  ``follow``/``command``/heartbeat for ``watchdog_s`` makes the hand hold (ANGLE_ACT written as the
+  `stop_on_contact` goal ends "contact" once some finger stopped on contact and none still closes.
+- Watchdog (wall time, or the `watchdog_clock` given): with a goal active or a finger moving, no
+  `follow`/`command`/heartbeat for `watchdog_s` makes the hand hold (ANGLE_ACT written as the
   target), goal status "watchdog". A hold, not a latched fault: the next goal or command is accepted.
 - Faults: a link error (no reply, bad replies) ends the goal "aborted", tries to write a hold, and
-  reports ``fault``; the loop then keeps probing the link every ``fault_retry_s``. ERROR bits the
+  reports `fault`; the loop then keeps probing the link every `fault_retry_s`. ERROR bits the
   hand reports mark those fingers "fault" and abort an active goal with a hold until they are
-  cleared on the hand (``ksyn hand clear``).
+  cleared on the hand (`ksyn hand clear`).
 
 Joint positions outside the limits are clamped (logged); forces above 1000 g (9.81 N), the
 FORCE_SET maximum, are clamped too.
@@ -62,15 +62,15 @@ _MAX_FORCE_G = REGISTERS["FORCE_SET"].hi
 
 
 class InspireHand:
-    """INSPIRE RH56 hand backend (kind ``hand``, name ``inspire``).
+    """INSPIRE RH56 hand backend (kind `hand`, name `inspire`).
 
-    Parameters (cell ``hand.params``, see ``InspireHandConfig``): ``port`` (required), ``hand_id`` (1),
-    ``baudrate`` (115200), ``timeout_s`` (0.05), ``retries`` (2), ``watchdog_s`` (0.2),
-    ``force_limit_n`` (default per-finger force threshold, 8 N), ``current_limit_a`` (default software
-    current threshold, 1 A), ``contact_current_a`` (that of a stop_on_contact goal, 0.288 A),
-    ``speed`` (1.0), ``idle_period_s`` (0.02), ``fault_retry_s`` (0.1), ``protocol`` ("rh56", or
-    "modbus" for Modbus RTU). ``clock`` and ``cell`` come from the runtime; ``watchdog_clock`` (a
-    function returning seconds, default ``time.monotonic``) is for tests.
+    Parameters (cell `hand.params`, see `InspireHandConfig`): `port` (required), `hand_id` (1),
+    `baudrate` (115200), `timeout_s` (0.05), `retries` (2), `watchdog_s` (0.2),
+    `force_limit_n` (default per-finger force threshold, 8 N), `current_limit_a` (default software
+    current threshold, 1 A), `contact_current_a` (that of a stop_on_contact goal, 0.288 A),
+    `speed` (1.0), `idle_period_s` (0.02), `fault_retry_s` (0.1), `protocol` ("rh56", or
+    "modbus" for Modbus RTU). `clock` and `cell` come from the runtime; `watchdog_clock` (a
+    function returning seconds, default `time.monotonic`) is for tests.
     """
 
     spec = SPEC
@@ -158,7 +158,7 @@ class InspireHand:
 
     # -- HandBackend --------------------------------------------------------------------------
     def follow(self, goal: HandGoal) -> None:
-        """Start following ``goal`` now (replaces any active goal)."""
+        """Start following `goal` now (replaces any active goal)."""
         g = check_goal(goal, SPEC)
         n = SPEC.n_joints
         with self._lock:
@@ -355,7 +355,7 @@ class InspireHand:
         self.tracker.end(status, self.clock.now())
 
     def _link_fault(self, exc: Exception, what: str = "link") -> None:
-        """Abort, report ``fault`` (kept until the next goal or command) and try to write a hold."""
+        """Abort, report `fault` (kept until the next goal or command) and try to write a hold."""
         with self._lock:
             first = not self.link_down
             self.link_down = True

@@ -1,9 +1,9 @@
-"""``ksyn bench hand``: how close the driver's control cycle comes to what the serial wire allows.
+"""`ksyn bench hand`: how close the driver's control cycle comes to what the serial wire allows.
 
 Four loops in one run on one link: the single-request state read alone; the control cycle (state
 read + one 6-angle write, what the hand backend does each cycle); the same cycle with the feedback
 read one register group at a time (7 requests), as common drivers do: the baseline; and the hand
-backend's own loop holding its posture under a goal (``backend_cycle_hz``). The
+backend's own loop holding its posture under a goal (`backend_cycle_hz`). The
 wire limit is computed from the bytes each loop moves (10 bits a byte) plus one reply latency per
 request. The angle written is the angle just read (the backend's goal is the posture it found), so a real
 hand holds still.
@@ -34,7 +34,7 @@ def limit_hz(n_bytes: int, n_requests: int, baudrate: int, latency_s: float) -> 
 
 
 def _backend_rate(port: str, hand_id: int, baudrate: int, timeout_s: float, seconds: float) -> float:
-    """Control-loop cycles per second of the ``inspire`` hand backend holding its posture under a goal."""
+    """Control-loop cycles per second of the `inspire` hand backend holding its posture under a goal."""
     import numpy as np
 
     from ksyn_inspire.backend import InspireHand
@@ -56,7 +56,7 @@ def _backend_rate(port: str, hand_id: int, baudrate: int, timeout_s: float, seco
 
 def bench_hand(*, port: str | None = None, hand_id: int = 1, baudrate: int = 115200, seconds: float = 3.0,
                latency_s: float = 0.002, timeout_s: float = 0.05) -> dict[str, Any]:
-    """Measure state, cycle and legacy-cycle rates; with ``port=None`` against an in-process emulator."""
+    """Measure state, cycle and legacy-cycle rates; with `port=None` against an in-process emulator."""
     from ksyn_inspire.driver import InspireDriver
 
     emulator = None

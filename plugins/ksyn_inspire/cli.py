@@ -1,6 +1,6 @@
-"""``ksyn hand ...`` and ``ksyn bench hand``: talk to a real or emulated INSPIRE RH56 hand.
+"""`ksyn hand ...` and `ksyn bench hand`: talk to a real or emulated INSPIRE RH56 hand.
 
-Examples::
+Examples:
 
     ksyn hand emulate --latency-ms 2            # prints "PTY /dev/pts/N", serves until Ctrl-C
     ksyn hand emulate --object bulb             # ... with a virtual bulb between the tripod's digits
@@ -11,7 +11,7 @@ Examples::
     ksyn bench hand --seconds 3 --json          # against an in-process emulator
 
 Every value is checked before the port is opened: a value out of range exits 2 and writes nothing.
-Changing the ID or baud rate, SAVE and RESET_PARA need ``--yes``. Heavy imports stay inside ``run``.
+Changing the ID or baud rate, SAVE and RESET_PARA need `--yes`. Heavy imports stay inside `run`.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def _driver(args: argparse.Namespace, **overrides: Any):
 
 
 def _six(option: str, text: str | None, register: str) -> list[int] | None:
-    """``a,b,c,d,e,f`` (or one value for all six) as checked ints of ``register``; None if absent."""
+    """`a,b,c,d,e,f` (or one value for all six) as checked ints of `register`; None if absent."""
     if text is None:
         return None
     from ksyn_inspire.protocol import check_values
@@ -80,7 +80,7 @@ def _six(option: str, text: str | None, register: str) -> list[int] | None:
 
 
 def _id_range(text: str) -> list[int]:
-    """``1-10`` or ``1,3,5`` (or a mix) as a list of IDs 1..254."""
+    """`1-10` or `1,3,5` (or a mix) as a list of IDs 1..254."""
     ids: list[int] = []
     shown = text if len(text) <= 40 else text[:37] + "..."
     if len(text) > 2000:
@@ -197,7 +197,7 @@ def _run_status(args: argparse.Namespace) -> int:
 
 # -- ksyn hand set ----------------------------------------------------------------------------
 def _accept_negative_lists(parser: argparse.ArgumentParser) -> None:
-    """Let ``--angle -1,-1,-1,500,-1,-1`` parse: argparse takes a value starting with '-' for an option
+    """Let `--angle -1,-1,-1,500,-1,-1` parse: argparse takes a value starting with '-' for an option
     unless it looks like a negative number, and its test for that is this (instance) pattern."""
     parser._negative_number_matcher = re.compile(r"^-\d+(,-?\d+)*$|^-\d*\.\d+$")
 

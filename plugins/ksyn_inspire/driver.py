@@ -1,18 +1,18 @@
 """The INSPIRE RH56 serial driver over pyserial: one request, one checked reply, under a port lock.
 
-Example::
+Example:
 
     with InspireDriver("/dev/ttyUSB0", hand_id=1) as hand:
         fb = hand.read_state()                 # the whole feedback in ONE transaction
         hand.set_angles([-1, -1, -1, 500, -1, -1])
 
-Each transaction (``inspire-protocol.md`` §5.2): clear stale input, send the request, then read
-against a deadline with exact byte counts, skip an echoed request (``EB 90 ...``) and junk,
-resynchronise on the reply header ``90 EB`` and check length, checksum, ID, command and address.
-A missing or corrupt reply is retried; after the last attempt a ``HardwareError`` says which hand on
-which port failed and how. Several hands on one RS485 bus share one ``serial.Serial`` and one lock
-(``shared_port``), so only one request is ever on the wire. Values are checked against the register
-ranges before anything is sent; HAND_ID, the baud rate, SAVE and RESET_PARA need ``confirm=True``.
+Each transaction (`inspire-protocol.md` §5.2): clear stale input, send the request, then read
+against a deadline with exact byte counts, skip an echoed request (`EB 90 ...`) and junk,
+resynchronise on the reply header `90 EB` and check length, checksum, ID, command and address.
+A missing or corrupt reply is retried; after the last attempt a `HardwareError` says which hand on
+which port failed and how. Several hands on one RS485 bus share one `serial.Serial` and one lock
+(`shared_port`), so only one request is ever on the wire. Values are checked against the register
+ranges before anything is sent; HAND_ID, the baud rate, SAVE and RESET_PARA need `confirm=True`.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def _open_serial(port: str, baudrate: int) -> Any:
 
 
 def acquire_port(port: str, baudrate: int, opener: Callable[[str, int], Any] = _open_serial) -> SharedPort:
-    """The shared port for ``port``, opened on first use; every call needs a ``release_port``."""
+    """The shared port for `port`, opened on first use; every call needs a `release_port`."""
     key = _port_key(port)
     with _PORTS_LOCK:
         shared = _PORTS.get(key)
@@ -102,7 +102,7 @@ def acquire_port(port: str, baudrate: int, opener: Callable[[str, int], Any] = _
 
 
 def release_port(shared: SharedPort) -> None:
-    """Drop one user of ``shared``; the last one closes the port."""
+    """Drop one user of `shared`; the last one closes the port."""
     with _PORTS_LOCK:
         shared.users -= 1
         if shared.users <= 0:
@@ -121,8 +121,8 @@ class RH56Port:
     """What every RH56 transport shares (framed serial, Modbus RTU): joining a shared port, the
     context manager, checked register writes, the one-request state read and the commands.
 
-    A subclass provides ``port``, ``hand_id``, ``baudrate``, ``read(address, n_bytes)`` and
-    ``_write_checked(register, values)``.
+    A subclass provides `port`, `hand_id`, `baudrate`, `read(address, n_bytes)` and
+    `_write_checked(register, values)`.
     """
 
     port: str
@@ -140,7 +140,7 @@ class RH56Port:
         return self._shared is not None
 
     def connect(self) -> None:
-        """Open (or join) the port. Sends nothing: use ``ping()`` to see whether the hand answers."""
+        """Open (or join) the port. Sends nothing: use `ping()` to see whether the hand answers."""
         if self._shared is None:
             self._shared = acquire_port(self.port, self.baudrate)
 
@@ -159,14 +159,14 @@ class RH56Port:
 
     # -- registers ----------------------------------------------------------------------------
     def read(self, address: int, n_bytes: int) -> bytes:
-        """Raw bytes ``address .. address + n_bytes`` of the hand's register map."""
+        """Raw bytes `address .. address + n_bytes` of the hand's register map."""
         raise NotImplementedError
 
     def _write_checked(self, reg: Register, values: list[int]) -> None:
         raise NotImplementedError
 
     def write_register(self, name: str, values: Sequence[int], *, confirm: bool = False) -> None:
-        """Write register group ``name`` after checking every value; -1 keeps a channel where allowed."""
+        """Write register group `name` after checking every value; -1 keeps a channel where allowed."""
         reg = _register(name)
         if not reg.writable:
             raise UserInputError(f"register {name} is read-only")
@@ -227,7 +227,7 @@ class InspireDriver(RH56Port):
 
     # -- transactions -------------------------------------------------------------------------
     def transact(self, request: bytes, *, retries: int | None = None, timeout_s: float | None = None) -> p.Frame:
-        """Send ``request`` and return its checked reply, retrying up to ``retries`` times."""
+        """Send `request` and return its checked reply, retrying up to `retries` times."""
         if self._shared is None:
             raise DeviceNotConnectedError(f"INSPIRE hand {self.hand_id} on {self.port} is not connected; "
                                           f"call connect() first")
@@ -270,7 +270,7 @@ class InspireDriver(RH56Port):
                            f"({retries + 1} attempts, {what}): {detail}")
 
     def _read_reply(self, ser: Any, request: bytes, deadline: float, problems: list[str]) -> p.Frame:
-        """Read until the reply to ``request`` is complete and valid, or raise _Timeout at ``deadline``."""
+        """Read until the reply to `request` is complete and valid, or raise _Timeout at `deadline`."""
         expected_len = p.reply_length(request)
         want = (request[2], request[4], request[5] | request[6] << 8)
         buf = bytearray()
@@ -318,11 +318,11 @@ class InspireDriver(RH56Port):
             buf += chunk
 
     def read(self, address: int, n_bytes: int) -> bytes:
-        """Raw bytes ``address .. address + n_bytes`` (one transaction)."""
+        """Raw bytes `address .. address + n_bytes` (one transaction)."""
         return self.transact(p.build_read(self.hand_id, address, n_bytes)).data
 
     def write(self, address: int, data: bytes) -> None:
-        """Write raw bytes at ``address`` (one transaction); a rejection (RR != 01) raises."""
+        """Write raw bytes at `address` (one transaction); a rejection (RR != 01) raises."""
         frame = self.transact(p.build_write(self.hand_id, address, data))
         if frame.data != bytes((p.ACK_OK,)):
             raise BadReplyError(f"hand {self.hand_id} on {self.port} rejected the write at {address} "
@@ -330,7 +330,7 @@ class InspireDriver(RH56Port):
 
     # -- registers ----------------------------------------------------------------------------
     def read_register(self, name: str) -> list[int]:
-        """The decoded values of register group ``name`` (see ``registers.REGISTERS``)."""
+        """The decoded values of register group `name` (see `registers.REGISTERS`)."""
         reg = _register(name)
         return p.unpack_register(reg, self.read(reg.address, reg.n_bytes))
 
@@ -348,13 +348,13 @@ class InspireDriver(RH56Port):
         self.write(REGISTERS["CLEAR_ERROR"].address, b"\x01")
 
     def set_hand_id(self, new_id: int, *, confirm: bool = False) -> None:
-        """Give the hand a new bus ID (stored in flash only after ``save``); needs ``confirm``."""
+        """Give the hand a new bus ID (stored in flash only after `save`); needs `confirm`."""
         self.write_register("HAND_ID", [new_id], confirm=confirm)
 
     def set_baud(self, baudrate: int, *, confirm: bool = False) -> None:
         """Store a new line rate code in BAUD_RATE (1002) and REDU_RATIO (1001), as the sources disagree.
 
-        It applies after ``save`` and a power cycle; needs ``confirm``.
+        It applies after `save` and a power cycle; needs `confirm`.
         """
         codes = {b: c for c, b in BAUD_CODES.items()}
         if baudrate not in codes:
@@ -382,16 +382,16 @@ class InspireDriver(RH56Port):
         return frame.data == b"\x00"
 
     def reset_parameters(self, *, confirm: bool = False) -> None:
-        """RESET_PARA: restore the factory parameters; needs ``confirm``."""
+        """RESET_PARA: restore the factory parameters; needs `confirm`."""
         self.write_register("RESET_PARA", [1], confirm=confirm)
 
     def calibrate_force(self, *, confirm: bool = False) -> None:
         """GESTURE_FORCE_CLB: zero the force sensors (hand open and unloaded; it moves by itself for
-        about 6 s, during which nothing else should be sent); needs ``confirm``."""
+        about 6 s, during which nothing else should be sent); needs `confirm`."""
         self.write_register("GESTURE_FORCE_CLB", [1], confirm=confirm)
 
     def ping(self, timeout_s: float = 0.02, retries: int = 0) -> bool:
-        """Whether the hand answers a HAND_ID read within ``timeout_s`` (1 + ``retries`` attempts)."""
+        """Whether the hand answers a HAND_ID read within `timeout_s` (1 + `retries` attempts)."""
         try:
             self.transact(p.build_read(self.hand_id, REGISTERS["HAND_ID"].address, 1), retries=retries,
                           timeout_s=timeout_s)
@@ -408,7 +408,7 @@ def _register(name: str) -> Register:
 
 
 def _find_header(buf: bytearray) -> int:
-    """Index of the first ``90 EB`` or ``EB 90`` in ``buf``; a lone trailing half-header is kept."""
+    """Index of the first `90 EB` or `EB 90` in `buf`; a lone trailing half-header is kept."""
     for i in range(len(buf) - 1):
         if (buf[i], buf[i + 1]) in ((0x90, 0xEB), (0xEB, 0x90)):
             return i
@@ -418,11 +418,11 @@ def _find_header(buf: bytearray) -> int:
 
 
 def _set_read_timeout(ser: Any, timeout_s: float) -> None:
-    """Set the timeout of the next ``ser.read``.
+    """Set the timeout of the next `ser.read`.
 
-    pyserial's public ``timeout`` setter re-applies the whole termios configuration on every change
-    (tcgetattr + tcsetattr, slow on some USB adapters), yet its POSIX ``read`` only consults
-    ``_timeout``; the deadline shrinks on every read, so set that directly where it exists.
+    pyserial's public `timeout` setter re-applies the whole termios configuration on every change
+    (tcgetattr + tcsetattr, slow on some USB adapters), yet its POSIX `read` only consults
+    `_timeout`; the deadline shrinks on every read, so set that directly where it exists.
     """
     if hasattr(ser, "_timeout") and hasattr(ser, "fd"):
         ser._timeout = timeout_s

@@ -1,27 +1,27 @@
 """A byte-exact INSPIRE RH56 emulator on a pseudo-terminal, paced at the wire speed of a real link.
 
-Any RH56 client (ours, Inspire's demo, pyrh56, ...) opens the printed ``/dev/pts/N`` like a USB-RS485
+Any RH56 client (ours, Inspire's demo, pyrh56, ...) opens the printed `/dev/pts/N` like a USB-RS485
 adapter. Two parts:
 
-- ``HandSim``: the hand itself, pure state without I/O: a 64 KiB register memory laid out as
-  ``inspire-protocol.md`` §2, power-up values of §2.5 (STATUS 255, ANGLE_SET -1), motion at SPEED_SET
+- `HandSim`: the hand itself, pure state without I/O: a 64 KiB register memory laid out as
+  `inspire-protocol.md` §2, power-up values of §2.5 (STATUS 255, ANGLE_SET -1), motion at SPEED_SET
   (1000 = full range in 0.8 s), a virtual object that each finger may meet at some angle (force rises
   with further closing, the finger stops at FORCE_SET with STATUS 3; current rises with load and
   CURRENT_LIMIT stops it with STATUS 5), injected faults (ERROR bits, STATUS 7), CLEAR_ERROR (all but
   over-temperature), SAVE (ACK, then a
-  result frame ``90 EB ID 04 12 ED 03 00 CS`` about 1 s later, the §1.4 suggestion), RESET_PARA,
+  result frame `90 EB ID 04 12 ED 03 00 CS` about 1 s later, the §1.4 suggestion), RESET_PARA,
   force calibration, HAND_ID (takes effect at once; the ACK still carries the old ID).
-- ``RH56Emulator``: the serial side. It resynchronises on ``EB 90``, drops partial frames after an
+- `RH56Emulator`: the serial side. It resynchronises on `EB 90`, drops partial frames after an
   inter-byte timeout and stays silent on a bad checksum, a foreign ID or an unknown command (no NAK
-  exists). A pty is instant, so it paces everything at ``wire_baud`` (10 bits per byte): a request
-  counts as received one wire time after its first byte appeared, the reply starts ``latency_s``
+  exists). A pty is instant, so it paces everything at `wire_baud` (10 bits per byte): a request
+  counts as received one wire time after its first byte appeared, the reply starts `latency_s`
   later and its bytes leave at wire speed. Fault injection (echo, silence, corrupt checksum, partial
   reply, wrong ID, garbage before the reply) serves the driver's tests. With
-  ``protocol="modbus"`` it answers Modbus RTU instead (``ksyn_inspire.modbus``), and EB 90 frames
+  `protocol="modbus"` it answers Modbus RTU instead (`ksyn_inspire.modbus`), and EB 90 frames
   get silence, as reported for a Modbus-only RH56DFQ.
 
-Choices where the sources are silent ([?] in the notes), each a field of ``EmulatorConfig``:
-writes into the read-only feedback block are answered ``RR = 00`` and not stored; a new baud rate is
+Choices where the sources are silent ([?] in the notes), each a field of `EmulatorConfig`:
+writes into the read-only feedback block are answered `RR = 00` and not stored; a new baud rate is
 only stored (a pty has no baud), so a test never loses the link.
 """
 
@@ -73,7 +73,7 @@ class EmulatorConfig:
     current_limit_ma: int = 1000           # CURRENT_LIMIT at power-up
     reject_feedback_writes: bool = True    # writes into 1534..1623: RR = 00 (False: ACK, not stored)
     #: "rh56": the EB 90 serial protocol; "modbus": Modbus RTU only (EB 90 frames get no answer, as
-    #: reported for some RH56DFQ units), see ``ksyn_inspire.modbus``.
+    #: reported for some RH56DFQ units), see `ksyn_inspire.modbus`.
     protocol: str = "rh56"
 
     def __post_init__(self) -> None:
@@ -90,7 +90,7 @@ class EmulatorConfig:
 
 
 def contact_angles_for(label: str) -> tuple[int | None, ...]:
-    """Vendor angles at which the digits that grasp object ``label`` touch it (None for the others).
+    """Vendor angles at which the digits that grasp object `label` touch it (None for the others).
 
     From the hand spec: the object's grasp width and grasp type give the contact posture.
     """
@@ -115,8 +115,8 @@ def _put(mem: bytearray, name: str, values: Sequence[int]) -> None:
 class HandSim:
     """The emulated hand: register memory plus actuator and contact physics, no I/O.
 
-    ``handle(frame, now)`` applies one request at time ``now`` (seconds, monotonic) and returns the
-    replies as ``(bytes, delay_s)`` pairs (delay after the normal reply time; SAVE's result frame).
+    `handle(frame, now)` applies one request at time `now` (seconds, monotonic) and returns the
+    replies as `(bytes, delay_s)` pairs (delay after the normal reply time; SAVE's result frame).
     """
 
     def __init__(self, config: EmulatorConfig | None = None) -> None:
@@ -163,7 +163,7 @@ class HandSim:
 
     # -- physics ------------------------------------------------------------------------------
     def force_g(self, i: int, angle: float | None = None) -> float:
-        """Contact force of actuator ``i`` (grams) at ``angle`` (default: where it is)."""
+        """Contact force of actuator `i` (grams) at `angle` (default: where it is)."""
         c = self.config.contact_angle[i]
         a = self.angle[i] if angle is None else angle
         return 0.0 if c is None or a >= c else (c - a) * self.config.stiffness_g_per_unit
@@ -173,7 +173,7 @@ class HandSim:
         return (self.config.free_current_ma if self.moving[i] else 0.0) + self.config.ma_per_g * self.force_g(i)
 
     def advance(self, now: float) -> None:
-        """Move the actuators from the last update to ``now`` (analytic, any step length)."""
+        """Move the actuators from the last update to `now` (analytic, any step length)."""
         dt = max(0.0, now - self.t)
         self.t = max(self.t, now)
         speed = _shorts(self.mem, "SPEED_SET")
@@ -223,7 +223,7 @@ class HandSim:
         _put(self.mem, "TEMP", [self.config.temperature_c] * 6)
 
     def set_error(self, i: int, bits: int) -> None:
-        """Inject a fault on actuator ``i`` (e.g. over-temperature), stopping it with STATUS 7."""
+        """Inject a fault on actuator `i` (e.g. over-temperature), stopping it with STATUS 7."""
         self.error[i] |= bits
         self.target[i] = None
         self.moving[i] = False
@@ -245,7 +245,7 @@ class HandSim:
         return replies + extra
 
     def write_bytes(self, address: int, data: bytes) -> bool:
-        """Apply a write of ``data`` at ``address`` now (side effects included); False if refused."""
+        """Apply a write of `data` at `address` now (side effects included); False if refused."""
         ok, _ = self._write(address, data, self.t)
         return ok
 
@@ -316,7 +316,7 @@ class HandSim:
 
 
 class _StreamParser:
-    """Splits an incoming byte stream into request frames, resynchronising on ``EB 90``."""
+    """Splits an incoming byte stream into request frames, resynchronising on `EB 90`."""
 
     def __init__(self, inter_byte_timeout_s: float) -> None:
         self.buf = bytearray()
@@ -394,12 +394,12 @@ class Faults:
 
 
 class RH56Emulator:
-    """An emulated RH56 served on a pseudo-terminal; ``port`` is the path a client opens.
+    """An emulated RH56 served on a pseudo-terminal; `port` is the path a client opens.
 
-    Use ``start()`` / ``stop()`` (a thread, for tests and the in-process benchmark) or
-    ``serve_forever(stop_event)`` (``ksyn hand emulate``). ``extra_hand_ids`` puts more hands on the
-    same emulated RS485 bus. ``writes`` logs every accepted or
-    rejected write request as ``(address, data)``; ``requests`` counts the frames answered.
+    Use `start()` / `stop()` (a thread, for tests and the in-process benchmark) or
+    `serve_forever(stop_event)` (`ksyn hand emulate`). `extra_hand_ids` puts more hands on the
+    same emulated RS485 bus. `writes` logs every accepted or
+    rejected write request as `(address, data)`; `requests` counts the frames answered.
     """
 
     def __init__(self, config: EmulatorConfig | None = None, *, extra_hand_ids: Sequence[int] = (),
@@ -407,7 +407,7 @@ class RH56Emulator:
         self.config = config or EmulatorConfig()
         self.clock = clock
         self.sim = HandSim(self.config)
-        #: Every hand on this emulated bus (``sim`` first); each answers only its own ID.
+        #: Every hand on this emulated bus (`sim` first); each answers only its own ID.
         self.sims = [self.sim] + [HandSim(replace(self.config, hand_id=i)) for i in extra_hand_ids]
         for sim in self.sims:
             sim.power_up(clock())
@@ -453,7 +453,7 @@ class RH56Emulator:
         self.stop()
 
     def serve_forever(self, stop: threading.Event | None = None) -> None:
-        """Answer requests until ``stop`` (or ``self.stop()``) is set."""
+        """Answer requests until `stop` (or `self.stop()`) is set."""
         stop = stop or self._stop
         while not stop.is_set() and not self._stop.is_set():
             now = self.clock()
@@ -541,7 +541,7 @@ class RH56Emulator:
             self._send_at(raw, now)
 
     def _send_at(self, data: bytes, start_t: float, chunk: int = 8) -> float:
-        """Write ``data`` so that byte i is complete at ``start_t + (i+1)`` byte times; returns the end."""
+        """Write `data` so that byte i is complete at `start_t + (i+1)` byte times; returns the end."""
         sent = 0
         while sent < len(data):
             now = self.clock()
@@ -556,7 +556,7 @@ class RH56Emulator:
 
     # -- helpers for tests --------------------------------------------------------------------
     def write_count(self, address: int | None = None) -> int:
-        """Number of write requests seen (optionally only those starting at ``address``)."""
+        """Number of write requests seen (optionally only those starting at `address`)."""
         with self.lock:
             return sum(1 for a, _ in self.writes if address is None or a == address)
 

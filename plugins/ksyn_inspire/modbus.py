@@ -1,16 +1,16 @@
-"""Modbus RTU for the RH56DFTP / Modbus-only RH56 units (``inspire-protocol.md`` §4), without pymodbus.
+"""Modbus RTU for the RH56DFTP / Modbus-only RH56 units (`inspire-protocol.md` §4), without pymodbus.
 
-Frames are standard RTU: ``unit, function, data, CRC16`` (poly 0xA001, init 0xFFFF, low byte first),
+Frames are standard RTU: `unit, function, data, CRC16` (poly 0xA001, init 0xFFFF, low byte first),
 words big-endian. Function codes: 0x03 read holding registers, 0x06 write one register, 0x10 write
 several. The register model public code implies (§4.2, marked [C][?] there): a Modbus address is
-the byte address of the serial map and N registers cover 2N bytes, so ``read(1546, 6)`` is
-ANGLE_ACT and ``read(1534, 45)`` the whole feedback block. A 16-bit field's register holds its
+the byte address of the serial map and N registers cover 2N bytes, so `read(1546, 6)` is
+ANGLE_ACT and `read(1534, 45)` the whole feedback block. A 16-bit field's register holds its
 value; a pair of byte fields (ERROR, STATUS, TEMP) is packed high byte first. A one-byte system
 register (CLEAR_ERROR 1004, ...) is written with function 0x06, value in the low byte.
 
-``ModbusRtuDriver`` offers the ``InspireDriver`` calls the backend and the CLI use (``read_state``,
-``set_angles``/``speeds``/``forces``, ``clear_error``, ``ping``) over the same shared-port lock, so
-``--modbus`` is one switch. The emulator answers these frames when run with ``protocol="modbus"``.
+`ModbusRtuDriver` offers the `InspireDriver` calls the backend and the CLI use (`read_state`,
+`set_angles`/`speeds`/`forces`, `clear_error`, `ping`) over the same shared-port lock, so
+`--modbus` is one switch. The emulator answers these frames when run with `protocol="modbus"`.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def crc16(data: bytes) -> int:
 
 
 def with_crc(body: bytes) -> bytes:
-    """``body`` followed by its CRC, low byte first."""
+    """`body` followed by its CRC, low byte first."""
     return body + crc16(body).to_bytes(2, "little")
 
 
@@ -65,7 +65,7 @@ def check_crc(frame: bytes) -> bytes:
 
 
 def build_read(unit: int, address: int, count: int) -> bytes:
-    """Read ``count`` holding registers from ``address`` (8 bytes)."""
+    """Read `count` holding registers from `address` (8 bytes)."""
     return with_crc(bytes((unit, READ_HOLDING)) + address.to_bytes(2, "big") + count.to_bytes(2, "big"))
 
 
@@ -75,14 +75,14 @@ def build_write_single(unit: int, address: int, value: int) -> bytes:
 
 
 def build_write_multiple(unit: int, address: int, words: Sequence[int]) -> bytes:
-    """Write ``len(words)`` registers from ``address``."""
+    """Write `len(words)` registers from `address`."""
     data = b"".join((w & 0xFFFF).to_bytes(2, "big") for w in words)
     return with_crc(bytes((unit, WRITE_MULTIPLE)) + address.to_bytes(2, "big") + len(words).to_bytes(2, "big")
                     + bytes((len(data),)) + data)
 
 
 def request_length(buf: bytes) -> int | None:
-    """Total length of the request starting ``buf``, None while unknown, 0 for an unknown function."""
+    """Total length of the request starting `buf`, None while unknown, 0 for an unknown function."""
     if len(buf) < 2:
         return None
     if buf[1] in (READ_HOLDING, WRITE_SINGLE):
@@ -93,7 +93,7 @@ def request_length(buf: bytes) -> int | None:
 
 
 def reply_length(request: bytes) -> int:
-    """Bytes of the normal reply to ``request`` (an exception reply has 5)."""
+    """Bytes of the normal reply to `request` (an exception reply has 5)."""
     if request[1] == READ_HOLDING:
         return 5 + 2 * int.from_bytes(request[4:6], "big")
     return 8
@@ -105,13 +105,13 @@ def _byte_wide(address: int) -> bool:
 
 
 def words_from_memory(mem: bytes, address: int) -> list[int]:
-    """Registers for the bytes ``mem`` that start at byte ``address`` (len(mem) even)."""
+    """Registers for the bytes `mem` that start at byte `address` (len(mem) even)."""
     return [(mem[i] << 8 | mem[i + 1]) if _byte_wide(address + i) else (mem[i] | mem[i + 1] << 8)
             for i in range(0, len(mem), 2)]
 
 
 def memory_from_words(words: Sequence[int], address: int) -> bytes:
-    """The bytes registers ``words`` stand for, from byte ``address``: the inverse of the above."""
+    """The bytes registers `words` stand for, from byte `address`: the inverse of the above."""
     out = bytearray()
     for k, w in enumerate(words):
         w &= 0xFFFF
@@ -133,7 +133,7 @@ class ModbusRtuDriver(RH56Port):
         self.timeout_s, self.retries = timeout_s, retries
 
     def transact(self, request: bytes, *, retries: int | None = None, timeout_s: float | None = None) -> bytes:
-        """Send ``request``; the checked reply without its CRC. Exceptions from the hand raise."""
+        """Send `request`; the checked reply without its CRC. Exceptions from the hand raise."""
         if self._shared is None:
             raise DeviceNotConnectedError(f"INSPIRE hand {self.hand_id} (Modbus) on {self.port} is not connected; "
                                           f"call connect() first")
@@ -180,7 +180,7 @@ class ModbusRtuDriver(RH56Port):
 
     @staticmethod
     def _exchange(ser: Any, request: bytes, expected: int, wire_s: float, budget: float) -> bytearray:
-        """Send ``request``; read until ``expected`` bytes, a 5-byte exception reply, or the deadline."""
+        """Send `request`; read until `expected` bytes, a 5-byte exception reply, or the deadline."""
         ser.reset_input_buffer()
         ser.write(request)
         deadline = time.monotonic() + budget
@@ -198,7 +198,7 @@ class ModbusRtuDriver(RH56Port):
 
     # -- registers ----------------------------------------------------------------------------
     def read(self, address: int, n_bytes: int) -> bytes:
-        """Raw bytes of the serial map from ``address`` (n_bytes even), via the register model."""
+        """Raw bytes of the serial map from `address` (n_bytes even), via the register model."""
         body = self.transact(build_read(self.hand_id, address, n_bytes // 2))
         words = [int.from_bytes(body[3 + 2 * i:5 + 2 * i], "big") for i in range(body[2] // 2)]
         return memory_from_words(words, address)
@@ -225,7 +225,7 @@ class ModbusRtuDriver(RH56Port):
 def serve_modbus(sim: Any, frame: bytes) -> bytes | None:
     """The emulated hand's answer to one Modbus RTU request (None = silence: bad CRC, other unit).
 
-    ``sim`` is an ``emulator.HandSim`` already advanced to the request's time.
+    `sim` is an `emulator.HandSim` already advanced to the request's time.
     """
     try:
         body = check_crc(frame)

@@ -1,7 +1,7 @@
-"""The INSPIRE RH56 plugin: the ``hand`` backend ``inspire`` and the ``ksyn hand ...`` tools.
+"""The INSPIRE RH56 plugin: the `hand` backend `inspire` and the `ksyn hand ...` tools.
 
-Registered under the entry point ``inspire`` of group ``ksyn``, like any third-party plugin. The
-backend is imported only when a cell selects it (``--set hand=inspire --set hand.port=...``).
+Registered under the entry point `inspire` of group `ksyn`, like any third-party plugin. The
+backend is imported only when a cell selects it (`--set hand=inspire --set hand.port=...`).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Framing of the INSPIRE RH56 serial protocol, value coding and vendor-unit conversions.
 
-A frame (``inspire-protocol.md`` §1.2) is ``H0 H1 ID LEN CMD ADDR_L ADDR_H DATA[n] CS`` with the
-header ``EB 90`` from the host and ``90 EB`` from the hand, ``LEN = n + 3`` and
-``CS = sum(frame[2:-1]) & 0xFF``. Reads carry one data byte, the number of bytes to read; their
+A frame (`inspire-protocol.md` §1.2) is `H0 H1 ID LEN CMD ADDR_L ADDR_H DATA[n] CS` with the
+header `EB 90` from the host and `90 EB` from the hand, `LEN = n + 3` and
+`CS = sum(frame[2:-1]) & 0xFF`. Reads carry one data byte, the number of bytes to read; their
 reply carries those bytes. Writes carry the bytes; their reply (ACK) carries one result byte,
-``01`` = accepted. All 16-bit values are little-endian two's complement (-1 = ``FF FF``).
+`01` = accepted. All 16-bit values are little-endian two's complement (-1 = `FF FF`).
 
 Pure functions only: no serial port, no clock. This is also the ONE place where vendor units turn
 into SI units (angle 0..1000 <-> radians, grams <-> newtons, mA <-> A).
@@ -45,7 +45,7 @@ class FrameError(ValueError):
 
 @dataclass(frozen=True)
 class Frame:
-    """A decoded frame. ``reply`` is True for ``90 EB`` frames (hand -> host)."""
+    """A decoded frame. `reply` is True for `90 EB` frames (hand -> host)."""
 
     hand_id: int
     cmd: int
@@ -78,14 +78,14 @@ def build_frame(hand_id: int, cmd: int, address: int, data: bytes, *, reply: boo
 
 
 def build_read(hand_id: int, address: int, n_bytes: int) -> bytes:
-    """Request to read ``n_bytes`` bytes from ``address`` (always 9 bytes)."""
+    """Request to read `n_bytes` bytes from `address` (always 9 bytes)."""
     if not 1 <= n_bytes <= MAX_DATA_BYTES:
         raise ValueError(f"a read asks for 1..{MAX_DATA_BYTES} bytes, got {n_bytes}")
     return build_frame(hand_id, CMD_READ, address, bytes((n_bytes,)))
 
 
 def build_write(hand_id: int, address: int, data: bytes) -> bytes:
-    """Request to write ``data`` at ``address``."""
+    """Request to write `data` at `address`."""
     if not data:
         raise ValueError("a write needs at least one data byte")
     return build_frame(hand_id, CMD_WRITE, address, data)
@@ -97,22 +97,22 @@ def build_read_reply(hand_id: int, address: int, data: bytes) -> bytes:
 
 
 def build_write_ack(hand_id: int, address: int, result: int = ACK_OK) -> bytes:
-    """The hand's answer to a write (always 9 bytes); ``result`` 1 = accepted."""
+    """The hand's answer to a write (always 9 bytes); `result` 1 = accepted."""
     return build_frame(hand_id, CMD_WRITE, address, bytes((result,)), reply=True)
 
 
 def frame_length(len_byte: int) -> int:
-    """Total bytes of a frame whose LEN byte is ``len_byte``."""
+    """Total bytes of a frame whose LEN byte is `len_byte`."""
     return len_byte + 5
 
 
 def reply_length(request: bytes) -> int:
-    """Bytes the hand sends back for ``request``: ``n + 8`` for a read of n bytes, 9 for a write."""
+    """Bytes the hand sends back for `request`: `n + 8` for a read of n bytes, 9 for a write."""
     return request[7] + OVERHEAD if request[4] == CMD_READ else 9
 
 
 def parse_frame(raw: bytes, *, reply: bool | None = None) -> Frame:
-    """Decode and check one complete frame; ``reply`` True/False insists on a direction.
+    """Decode and check one complete frame; `reply` True/False insists on a direction.
 
     Raises:
         FrameError: wrong header, length, checksum or command.
@@ -142,13 +142,13 @@ def parse_frame(raw: bytes, *, reply: bool | None = None) -> Frame:
 
 
 def wire_time_s(n_bytes: int, baudrate: int) -> float:
-    """Seconds ``n_bytes`` take on an 8N1 line at ``baudrate``."""
+    """Seconds `n_bytes` take on an 8N1 line at `baudrate`."""
     return n_bytes * BITS_PER_BYTE / baudrate
 
 
 # -- value coding -----------------------------------------------------------------------------
 def pack_values(values: Sequence[int], width: int = 2) -> bytes:
-    """Little-endian two's-complement bytes of ``values`` (-1 -> ``FF FF`` for shorts)."""
+    """Little-endian two's-complement bytes of `values` (-1 -> `FF FF` for shorts)."""
     out = bytearray()
     for v in values:
         v = int(v)
@@ -160,19 +160,19 @@ def pack_values(values: Sequence[int], width: int = 2) -> bytes:
 
 
 def unpack_values(data: bytes, width: int = 2, signed: bool = True) -> list[int]:
-    """Integers from little-endian ``data`` (``signed`` decodes two's complement)."""
+    """Integers from little-endian `data` (`signed` decodes two's complement)."""
     if len(data) % width:
         raise FrameError(f"{len(data)} bytes is not a whole number of {width}-byte values")
     return [int.from_bytes(data[i:i + width], "little", signed=signed) for i in range(0, len(data), width)]
 
 
 def unpack_register(reg: Register, data: bytes) -> list[int]:
-    """The values of ``reg`` from its raw bytes."""
+    """The values of `reg` from its raw bytes."""
     return unpack_values(data, reg.width, reg.signed)
 
 
 def check_values(reg: Register, values: Sequence[int]) -> list[int]:
-    """``values`` as ints if every one is in ``reg``'s range (or -1 where allowed), else ValueError.
+    """`values` as ints if every one is in `reg`'s range (or -1 where allowed), else ValueError.
 
     The message names the register, the channel and the allowed range, so the CLI can show it as is.
     """
@@ -224,7 +224,7 @@ def decode_groups(raw: dict[str, bytes]) -> Feedback:
 def rad_from_angle(angle: Sequence[float]) -> np.ndarray:
     """Joint angles in radians, shape (6,), from vendor ANGLE values 0..1000.
 
-    Linear on the manual's physical ranges (``ksyn_inspire.spec.LOWER_RAD`` .. ``UPPER_RAD``), 1000 =
+    Linear on the manual's physical ranges (`ksyn_inspire.spec.LOWER_RAD` .. `UPPER_RAD`), 1000 =
     open = the upper limit.
     """
     return hs.rad_from_raw(np.asarray(angle, dtype=float))

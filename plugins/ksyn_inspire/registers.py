@@ -1,8 +1,8 @@
 """The INSPIRE RH56 register map (RH56DFX/BFX/DFQ/DFTP, the 1486/1546 map) as pure data.
 
-Byte addresses in decimal, as in ``inspire-protocol.md`` §2. Each 6-element group is in actuator
-order little, ring, middle, index, thumb bend, thumb rotation (``ksyn_inspire.spec.JOINT_NAMES``); a 16-bit register
-takes two addresses, so actuator *m* of a short group sits at ``address + 2*m``. Nothing here does
+Byte addresses in decimal, as in `inspire-protocol.md` §2. Each 6-element group is in actuator
+order little, ring, middle, index, thumb bend, thumb rotation (`ksyn_inspire.spec.JOINT_NAMES`); a 16-bit register
+takes two addresses, so actuator *m* of a short group sits at `address + 2*m`. Nothing here does
 I/O: the driver, the emulator and the CLI all read this one table.
 """
 
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 class Register:
     """One register group of the hand.
 
-    ``width`` is 1 (byte) or 2 (16-bit little-endian); ``count`` the number of elements (1 or 6);
-    ``lo``/``hi`` the valid range of a written value (``keep`` = -1 also accepted, meaning "this
-    channel does not change"); ``signed`` says how to decode it (FORCE_ACT is signed).
+    `width` is 1 (byte) or 2 (16-bit little-endian); `count` the number of elements (1 or 6);
+    `lo`/`hi` the valid range of a written value (`keep` = -1 also accepted, meaning "this
+    channel does not change"); `signed` says how to decode it (FORCE_ACT is signed).
     """
 
     name: str
@@ -117,7 +117,7 @@ BAUD_CODES: dict[int, int] = {0: 115200, 1: 57600, 2: 19200, 3: 921600}
 
 #: Vendor angle of the fully open hand. The physical joint ranges (19..176.7 deg for the fingers,
 #: -13..53.6 thumb bend, 90..165 thumb rotation) and the 0.8 s full stroke are the hand spec's
-#: (``ksyn_inspire.spec``); ``protocol`` converts with them.
+#: (`ksyn_inspire.spec`); `protocol` converts with them.
 ANGLE_OPEN = 1000
 
 
@@ -127,5 +127,5 @@ def decode_status(code: int) -> str:
 
 
 def decode_error(bits: int) -> list[str]:
-    """An ERROR byte as the list of its faults ([] for 0), unknown bits kept as ``bitN``."""
+    """An ERROR byte as the list of its faults ([] for 0), unknown bits kept as `bitN`."""
     return [ERROR_BITS.get(b, f"bit{b}") for b in range(8) if bits >> b & 1]

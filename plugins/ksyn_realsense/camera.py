@@ -1,15 +1,15 @@
-"""Sensor backend ``realsense``: organized, coloured point clouds from an Intel RealSense D435.
+"""Sensor backend `realsense`: organized, coloured point clouds from an Intel RealSense D435.
 
-``connect()`` starts a pyrealsense2 pipeline with a depth (z16) and a colour (rgb8) stream of the
-same size and rate, and aligns depth to colour (``rs.align``), so each pixel's depth and colour
+`connect()` starts a pyrealsense2 pipeline with a depth (z16) and a colour (rgb8) stream of the
+same size and rate, and aligns depth to colour (`rs.align`), so each pixel's depth and colour
 belong together and the cloud is in the colour camera's optical frame (x right, y down, z forward).
-``read()`` waits for the next frame set and deprojects every pixel with the colour intrinsics:
-``x = (u - ppx) / fx · z``, ``y = (v - ppy) / fy · z``, ``z = depth · depth_scale`` (metres); the
+`read()` waits for the next frame set and deprojects every pixel with the colour intrinsics:
+`x = (u - ppx) / fx · z`, `y = (v - ppy) / fy · z`, `z = depth · depth_scale` (metres); the
 D435's colour stream reports no lens distortion, so the pinhole model is exact. Pixels without
-depth (0) and beyond ``max_range_m`` are NaN, as in the simulated camera.
+depth (0) and beyond `max_range_m` are NaN, as in the simulated camera.
 
-Parameters: ``serial`` (pick one camera; default the first found), ``width``/``height`` (640×480),
-``fps`` (30), ``max_range_m`` (3.0). Example cell snippet::
+Parameters: `serial` (pick one camera; default the first found), `width`/`height` (640×480),
+`fps` (30), `max_range_m` (3.0). Example cell snippet:
 
     sensor:
       plugin: realsense
@@ -49,7 +49,7 @@ def deproject(depth_m: np.ndarray, fx: float, fy: float, ppx: float, ppy: float)
 
 
 class RealSenseCamera:
-    """A D435 over USB; construction checks that pyrealsense2 is there, ``connect()`` opens the camera."""
+    """A D435 over USB; construction checks that pyrealsense2 is there, `connect()` opens the camera."""
 
     def __init__(self, serial: str | None = None, width: int = 640, height: int = 480, fps: int = 30,
                  max_range_m: float = 3.0, *, clock: Any = None, cell: Any = None) -> None:

@@ -1,7 +1,7 @@
-"""The Intel RealSense D435 as a ksyn sensor (``realsense``), through pyrealsense2.
+"""The Intel RealSense D435 as a ksyn sensor (`realsense`), through pyrealsense2.
 
-Registered under the entry point ``realsense`` of group ``ksyn``. pyrealsense2 is an optional
-extra (``pip install 'ksyn[realsense]'``); it is imported only when the backend is built, so a
+Registered under the entry point `realsense` of group `ksyn`. pyrealsense2 is an optional
+extra (`pip install 'ksyn[realsense]'`); it is imported only when the backend is built, so a
 machine without it lists the backend and gets a clear message when a cell selects it.
 """
 

@@ -1,17 +1,17 @@
 """The simulated arm: a kinematic tool frame that moves in straight lines inside a workspace.
 
 No dynamics and no joints: the tool (hand) frame moves from where it is to the goal pose along the
-straight line between them at a constant speed, min(goal ``speed_mps``, ``max_speed_mps``), while its
+straight line between them at a constant speed, min(goal `speed_mps`, `max_speed_mps`), while its
 orientation turns along the shortest arc (quaternion slerp, (w, x, y, z)) at the same share of the
-way, limited to ``max_angular_speed_rad_s``. The pose at any instant is evaluated exactly from the
-clock, so a ``SimClock`` faster than real time is followed at any rate.
+way, limited to `max_angular_speed_rad_s`. The pose at any instant is evaluated exactly from the
+clock, so a `SimClock` faster than real time is followed at any rate.
 
-Workspace (base frame, metres): a reach shell around ``shoulder_m`` — a goal farther than
-``reach_m`` or nearer than ``min_reach_m`` is out — and above ``min_z_m`` (the table). The straight
+Workspace (base frame, metres): a reach shell around `shoulder_m` — a goal farther than
+`reach_m` or nearer than `min_reach_m` is out — and above `min_z_m` (the table). The straight
 path must stay out of the inner sphere too (the outer sphere and the half-space are convex, so the
 path stays inside them when its ends do). A goal that breaks a limit, or that is malformed (non-finite
-numbers, a zero quaternion, a speed ≤ 0), is not started: its status is "aborted" and ``fault`` says
-where the goal is and which limit it breaks. ``stop()`` halts the tool where it is ("aborted", fault
+numbers, a zero quaternion, a speed ≤ 0), is not started: its status is "aborted" and `fault` says
+where the goal is and which limit it breaks. `stop()` halts the tool where it is ("aborted", fault
 "stopped").
 """
 
@@ -31,7 +31,7 @@ from ksyn_runtime.messages import ArmGoal, ArmState, Pose
 
 
 def _unit_quaternion(q: Any) -> np.ndarray | None:
-    """``q`` (w, x, y, z) normalised, or None when it is not 4 finite numbers with a norm > 0."""
+    """`q` (w, x, y, z) normalised, or None when it is not 4 finite numbers with a norm > 0."""
     try:
         q = np.asarray(q, dtype=float).reshape(4)
     except (TypeError, ValueError):
@@ -60,12 +60,12 @@ def rotation_angle_rad(q0: np.ndarray, q1: np.ndarray) -> float:
 
 
 class SimArm:
-    """The ``arm`` backend ``sim`` (see the module docstring).
+    """The `arm` backend `sim` (see the module docstring).
 
-    Parameters (cell ``arm.params``): ``home_m`` ([0.30, 0.0, 0.40]) and ``home_orientation``
-    ([1, 0, 0, 0]) the start pose; ``max_speed_mps`` (1.0); ``max_angular_speed_rad_s`` (2.0);
-    ``shoulder_m`` ([0, 0, 0]), ``reach_m`` (0.85), ``min_reach_m`` (0.10), ``min_z_m`` (−0.02);
-    ``poll_s`` (0.02, wall seconds between the thread's updates).
+    Parameters (cell `arm.params`): `home_m` ([0.30, 0.0, 0.40]) and `home_orientation`
+    ([1, 0, 0, 0]) the start pose; `max_speed_mps` (1.0); `max_angular_speed_rad_s` (2.0);
+    `shoulder_m` ([0, 0, 0]), `reach_m` (0.85), `min_reach_m` (0.10), `min_z_m` (−0.02);
+    `poll_s` (0.02, wall seconds between the thread's updates).
     """
 
     def __init__(self, *, clock: Clock | None = None, cell: dict | None = None,
@@ -104,7 +104,7 @@ class SimArm:
 
     # ---- limits ---------------------------------------------------------------------------------
     def workspace_problem(self, position: np.ndarray, start: np.ndarray | None = None) -> str:
-        """Why ``position`` (or the straight path from ``start`` to it) is outside the workspace, or ""."""
+        """Why `position` (or the straight path from `start` to it) is outside the workspace, or ""."""
         p = np.asarray(position, float)
         where = f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m"
         r = float(np.linalg.norm(p - self.shoulder))
@@ -141,7 +141,7 @@ class SimArm:
 
     # ---- ArmBackend -----------------------------------------------------------------------------
     def move(self, goal: ArmGoal) -> None:
-        """Start moving to ``goal`` (replacing any motion), or abort it with a fault saying why."""
+        """Start moving to `goal` (replacing any motion), or abort it with a fault saying why."""
         with self._lock:
             now = self.clock.now()
             p_now, q_now = self._pose_at(now)

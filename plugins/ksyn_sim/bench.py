@@ -1,8 +1,8 @@
-"""Perception benchmark (``ksyn bench perception``): ``detect`` vs the Open3D tutorial pipeline.
+"""Perception benchmark (`ksyn bench perception`): `detect` vs the Open3D tutorial pipeline.
 
-Both run in this process on the same rendered 640x480 frame (the scene ``bench_5_objects`` of the
-simulated D435), interleaved (``ksyn_runtime.bench.timing.interleaved``); the ratio is the median
-of the baseline over the median of ``detect``, and ``same_objects`` says whether both found the
+Both run in this process on the same rendered 640x480 frame (the scene `bench_5_objects` of the
+simulated D435), interleaved (`ksyn_runtime.bench.timing.interleaved`); the ratio is the median
+of the baseline over the median of `detect`, and `same_objects` says whether both found the
 same objects. The sim plugin owns it because it renders the frame.
 """
 

@@ -1,13 +1,13 @@
 """The simulated RGB-D camera: ray-cast frames of a scene at RealSense D435 intrinsics.
 
 Geometry: one ray per pixel through a pinhole with the D435's colour-camera intrinsics at 640×480,
-fx = fy = 615 px, cx = 320, cy = 240 (``D435_INTRINSICS``; typical factory values of that sensor
+fx = fy = 615 px, cx = 320, cy = 240 (`D435_INTRINSICS`; typical factory values of that sensor
 are fx ≈ 615..617, cx ≈ 318..324, cy ≈ 238..244; the depth stream is aligned to colour, as
-``rs2::align`` gives it). Other image sizes scale these. Rays are cast with Open3D's
-``RaycastingScene`` against the table and each primitive of each object (one mesh per primitive,
+`rs2::align` gives it). Other image sizes scale these. Rays are cast with Open3D's
+`RaycastingScene` against the table and each primitive of each object (one mesh per primitive,
 so the hit's geometry id tells the object and the colour).
 
-Depth noise (``DepthNoise``): the D435's RMS depth error is σ_z = z² · s / (f · b) (Intel's
+Depth noise (`DepthNoise`): the D435's RMS depth error is σ_z = z² · s / (f · b) (Intel's
 "depth RMS error" formula, stereo disparity error propagated to depth), with baseline b = 50 mm,
 depth focal length f = 383 px at 640×480 and sub-pixel matching noise s = 0.03 px, i.e.
 σ_z ≈ 0.0015 · z² m (1.5 mm at 1 m, 0.5 mm at 0.6 m). It is applied along the ray, so a point's
@@ -15,16 +15,16 @@ x and y move with its depth as a re-projected disparity error does.
 
 Invalid pixels (NaN, as an organized RealSense cloud has them):
 
-- no hit, or depth outside the D435's range ``RANGE_M`` (0.1 m .. 3 m);
+- no hit, or depth outside the D435's range `RANGE_M` (0.1 m .. 3 m);
 - stereo shadow: the point is hidden from the second imager, 50 mm along the camera's +x;
 - depth edges: the far side of a depth jump larger than 1 cm + 2 % of the depth always; the near
-  side with probability ``edge_dropout`` per frame (stereo matching fails at discontinuities).
+  side with probability `edge_dropout` per frame (stereo matching fails at discontinuities).
 
 Colour: the primitive's linear RGB, Lambert shading under an overhead light plus a head light,
-gamma-encoded to sRGB, with Gaussian noise of ``color_noise`` (in 0..255 units) per channel.
+gamma-encoded to sRGB, with Gaussian noise of `color_noise` (in 0..255 units) per channel.
 
 The static part (ray hits, shading, masks) is cached per scene: a frame only adds fresh noise, so
-``SimCamera.read`` costs a few milliseconds. Example::
+`SimCamera.read` costs a few milliseconds. Example:
 
     cloud = render_scene("bench_5_objects", seed=1)        # organized 640x480 Cloud, camera frame
 """
@@ -69,7 +69,7 @@ class DepthNoise:
 
 
 def intrinsics(width: int = 640, height: int = 480) -> np.ndarray:
-    """The 3×3 camera matrix K for a ``width``×``height`` image (the D435's, scaled)."""
+    """The 3×3 camera matrix K for a `width`×`height` image (the D435's, scaled)."""
     sx, sy = width / D435_INTRINSICS["width"], height / D435_INTRINSICS["height"]
     return np.array([[D435_INTRINSICS["fx"] * sx, 0.0, D435_INTRINSICS["cx"] * sx],
                      [0.0, D435_INTRINSICS["fy"] * sy, D435_INTRINSICS["cy"] * sy],
@@ -97,7 +97,7 @@ def _srgb(linear: np.ndarray) -> np.ndarray:
 class SceneRenderer:
     """Casts the rays of one scene once and makes noisy frames of it.
 
-    ``window`` = (u0, v0, u1, v1) renders only that pixel rectangle (u1, v1 exclusive), e.g. around
+    `window` = (u0, v0, u1, v1) renders only that pixel rectangle (u1, v1 exclusive), e.g. around
     one object for training; frames are then organized clouds of the window's size.
     """
 
@@ -191,7 +191,7 @@ class SceneRenderer:
 
     # -- frames -------------------------------------------------------------------------------
     def frame(self, rng: np.random.Generator, *, stamp_s: float = 0.0, seq: int = 0) -> tuple[Cloud, np.ndarray]:
-        """A noisy frame and the ground-truth label of each pixel (``LABEL_*`` or object index + 1)."""
+        """A noisy frame and the ground-truth label of each pixel (`LABEL_*` or object index + 1)."""
         s = self.static
         z_true = s["z"]
         n = z_true.size
@@ -211,9 +211,9 @@ class SceneRenderer:
 
 
 def render_scene(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: int = 640, height: int = 480) -> Cloud:
-    """One organized frame (``width``×``height``, NaN where invalid) of ``scene``, camera optical frame.
+    """One organized frame (`width`×`height`, NaN where invalid) of `scene`, camera optical frame.
 
-    ``scene`` is a dict from ``load_scene``/``make_scene``, a shipped scene's name or a file path
+    `scene` is a dict from `load_scene`/`make_scene`, a shipped scene's name or a file path
     (the ray casting of a named or file scene is cached: a repeated call only draws new noise).
     """
     cloud, _ = render_labelled(scene, seed, width=width, height=height)
@@ -222,7 +222,7 @@ def render_scene(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: in
 
 def render_labelled(scene: dict[str, Any] | str | Path, seed: int = 0, *, width: int = 640, height: int = 480,
                     window: tuple[int, int, int, int] | None = None) -> tuple[Cloud, np.ndarray]:
-    """Like ``render_scene``, plus each pixel's ground-truth label (-1 none/invalid, 0 table, i + 1 object i)."""
+    """Like `render_scene`, plus each pixel's ground-truth label (-1 none/invalid, 0 table, i + 1 object i)."""
     if isinstance(scene, dict):
         renderer = SceneRenderer(scene, width=width, height=height, window=window)
     else:   # a scene file: reuse its cast rays while the file is unchanged
@@ -240,7 +240,7 @@ def _file_renderer(path: str, mtime_ns: int, width: int, height: int,
 
 
 def object_pixels(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480) -> np.ndarray:
-    """Image coordinates (u, v) of the 8 corners of object ``index``'s bounding box, shape (8, 2).
+    """Image coordinates (u, v) of the 8 corners of object `index`'s bounding box, shape (8, 2).
 
     Corners behind the camera get NaN.
     """
@@ -261,7 +261,7 @@ def object_pixels(scene: dict[str, Any], index: int, *, width: int = 640, height
 
 def object_in_view(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
                    margin_px: int = 0) -> bool:
-    """Whether object ``index`` lies wholly inside the image (with ``margin_px`` to spare)."""
+    """Whether object `index` lies wholly inside the image (with `margin_px` to spare)."""
     uv = object_pixels(scene, index, width=width, height=height)
     return bool(np.all(np.isfinite(uv)) and uv.min() >= margin_px and uv[:, 0].max() < width - margin_px
                 and uv[:, 1].max() < height - margin_px)
@@ -269,7 +269,7 @@ def object_in_view(scene: dict[str, Any], index: int, *, width: int = 640, heigh
 
 def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height: int = 480,
                   margin_px: int = 6) -> tuple[int, int, int, int]:
-    """The pixel rectangle (u0, v0, u1, v1) that holds object ``index`` of ``scene`` in the image."""
+    """The pixel rectangle (u0, v0, u1, v1) that holds object `index` of `scene` in the image."""
     uv = object_pixels(scene, index, width=width, height=height)
     if not np.all(np.isfinite(uv)):
         return 0, 0, width, height
@@ -279,11 +279,11 @@ def object_window(scene: dict[str, Any], index: int, *, width: int = 640, height
 
 
 class SimCamera:
-    """Sensor backend ``sim``: frames of a scene at ``rate_hz``, fresh noise each, on ``clock``'s time.
+    """Sensor backend `sim`: frames of a scene at `rate_hz`, fresh noise each, on `clock`'s time.
 
-    Parameters: ``scene`` (a shipped scene's name or a path), ``rate_hz`` (default 15), ``seed``
-    (noise of the frame sequence), ``width``/``height`` (default 640×480). ``read`` blocks until the
-    next frame is due (at most ``timeout_s``) and returns it, or None when it is not due in time.
+    Parameters: `scene` (a shipped scene's name or a path), `rate_hz` (default 15), `seed`
+    (noise of the frame sequence), `width`/`height` (default 640×480). `read` blocks until the
+    next frame is due (at most `timeout_s`) and returns it, or None when it is not due in time.
     """
 
     def __init__(self, scene: str = "bench_5_objects", rate_hz: float = 15.0, seed: int = 0, *,

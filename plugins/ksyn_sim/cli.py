@@ -1,13 +1,13 @@
-"""``ksyn sim ...`` commands of the simulated cell, ``ksyn bench perception`` and ``ksyn bench recorder``.
+"""`ksyn sim ...` commands of the simulated cell, `ksyn bench perception` and `ksyn bench recorder`.
 
-Example::
+Example:
 
     ksyn sim demos --out demos/ --seed 0 --per-object 5
     ksyn train synergies demos/train --out inspire.ksyn.npz
     ksyn bench perception --json
 
-``sim demos`` writes simulated teleoperation demonstrations (``ksyn_sim.demos``; not human data) of
-the paper's 24 training objects to ``OUT/train/`` and of its 6 test objects to ``OUT/test/``.
+`sim demos` writes simulated teleoperation demonstrations (`ksyn_sim.demos`; not human data) of
+the paper's 24 training objects to `OUT/train/` and of its 6 test objects to `OUT/test/`.
 """
 
 from __future__ import annotations

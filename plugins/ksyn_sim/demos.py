@@ -4,19 +4,19 @@
 person teleoperates the INSPIRE hand on 24 everyday objects (Fig. 3) and tests on 6 more (Fig. 8).
 Lacking those recordings, this module produces demonstrations of the same shape from a model of the
 demonstrator, so that training, the runtime and the comparison of Fig. 7 can run anywhere. Every
-file it writes says so in its ``# source:`` line. What the model assumes:
+file it writes says so in its `# source:` line. What the model assumes:
 
-Any hand (a published ``HandSpec``, default ``inspire``): the demonstrator's postures come from the
+Any hand (a published `HandSpec`, default `inspire`): the demonstrator's postures come from the
 spec's closure kinematics, grasp fingers, thumb opposition and finger groups.
 
-Posture (``HandSpec``). A grasp ends at ``spec.grasp_posture(ŵ, grasp)`` for the
+Posture (`HandSpec`). A grasp ends at `spec.grasp_posture(ŵ, grasp)` for the
 object's grasp width ŵ (the smaller horizontal side of its box): the engaged digits closed a fixed
 squeeze past the contact posture (where the real hand stops on its current threshold), the others
 tucked, the thumb rotated for the grasp type. The person
-misjudges the size by a relative error ``size_error`` (ŵ = w (1 + ε)) and holds the hand with a
-personal bias per demonstration: a closure offset with standard deviation ``posture_noise``,
-correlated between neighbouring closing joints of one finger group (ρ = ``finger_coupling`` per
-step, as the human hand's tendons couple them), and an offset of ``thumb_noise_rad`` on every
+misjudges the size by a relative error `size_error` (ŵ = w (1 + ε)) and holds the hand with a
+personal bias per demonstration: a closure offset with standard deviation `posture_noise`,
+correlated between neighbouring closing joints of one finger group (ρ = `finger_coupling` per
+step, as the human hand's tendons couple them), and an offset of `thumb_noise_rad` on every
 non-closing joint (e.g. the thumb rotation).
 
 Motion. A grasp goes from a relaxed open hand to that posture along a minimum-jerk profile
@@ -24,28 +24,28 @@ Motion. A grasp goes from a relaxed open hand to that posture along a minimum-je
 objects grasped so, precision otherwise: in-hand motions use the fingertips), holds it for the first
 15 % of the demonstration, moves along a minimum-jerk profile to the manipulated posture and holds
 that for the last 15 %. Fingertip travel is turned into joint motion through each digit's lever
-(``spec.lever_m``, metres per radian at the contact posture). The grasp's engaged digits on the
-+x side of the grasp axis (``spec.contact_direction``) are the "fingers", those on the -x side
+(`spec.lever_m`, metres per radian at the contact posture). The grasp's engaged digits on the
++x side of the grasp axis (`spec.contact_direction`) are the "fingers", those on the -x side
 the "thumb" (for the INSPIRE: index and middle in a tripod against the thumb bend):
 
-- ``rotation`` (screwing a bulb): the object turns by ``rotation_rad``; the fingers roll it by
+- `rotation` (screwing a bulb): the object turns by `rotation_rad`; the fingers roll it by
   closing, the thumb by opening, each by a fingertip travel of φ·ŵ/2, and the thumb side's
-  non-closing joints (the thumb rotation) follow with ``thumb_roll_rad`` per 5 cm of width;
-- ``translation`` (squeezing a lemon): the fingers stretch out by ``translation_m`` of fingertip
+  non-closing joints (the thumb rotation) follow with `thumb_roll_rad` per 5 cm of width;
+- `translation` (squeezing a lemon): the fingers stretch out by `translation_m` of fingertip
   travel while the thumb bends in by half of it;
-- ``press`` (a spray's nozzle): the fingers press in by ``press_m``; the others hold.
+- `press` (a spray's nozzle): the fingers press in by `press_m`; the others hold.
 
-Timing. The duration is the nominal one times a log-normal factor (σ = ``duration_sigma``); the
-phase is warped monotonically, s = u + a·sin(2πu)/(2π) with |a| ≤ ``warp_max`` < 1; each digit
-starts late by a random share of the motion (up to ``finger_lag``). Sampling at ``rate_hz``.
+Timing. The duration is the nominal one times a log-normal factor (σ = `duration_sigma`); the
+phase is warped monotonically, s = u + a·sin(2πu)/(2π) with |a| ≤ `warp_max` < 1; each digit
+starts late by a random share of the motion (up to `finger_lag`). Sampling at `rate_hz`.
 
 Noise. The recorded angles carry tremor and glove noise: an AR(1) process (time constant
-``tremor_tau_s``, stationary standard deviation ``tremor_rad``). Every angle is clamped to the
+`tremor_tau_s`, stationary standard deviation `tremor_rad`). Every angle is clamped to the
 joint limits.
 
-Which demonstrations (``plan_for``): for every object its own grasp (``ObjectModel.grasp``), a
+Which demonstrations (`plan_for`): for every object its own grasp (`ObjectModel.grasp`), a
 precision grasp (if that is not already its own), and the three manipulations.
-Randomness comes only from ``numpy.random.default_rng((seed, object, primitive, k))``, so one
+Randomness comes only from `numpy.random.default_rng((seed, object, primitive, k))`, so one
 demonstration does not depend on which others are generated.
 """
 
@@ -110,7 +110,7 @@ def held_grasp(obj_grasp: str) -> str:
 
 
 def plan_for(name: str) -> list[str]:
-    """The primitives demonstrated on object ``name``: its grasp, precision, three manipulations."""
+    """The primitives demonstrated on object `name`: its grasp, precision, three manipulations."""
     own = get_object(name).grasp
     grasps = [own] + (["precision"] if own != "precision" else [])
     return grasps + list(MANIPULATIONS)
@@ -119,7 +119,7 @@ def plan_for(name: str) -> list[str]:
 def demonstrate(name: str, primitive: str, rng: np.random.Generator,
                 demonstrator: Demonstrator = DEFAULT_DEMONSTRATOR,
                 spec: str | HandSpec = DEFAULT_SPEC) -> Demonstration:
-    """One simulated demonstration of ``primitive`` on object ``name`` with hand ``spec``."""
+    """One simulated demonstration of `primitive` on object `name` with hand `spec`."""
     if primitive not in PRIMITIVES:
         raise ValueError(f"unknown primitive {primitive!r}; known: {', '.join(PRIMITIVES)}")
     spec = resolve_spec(spec)
@@ -172,11 +172,11 @@ def generate_demos(objects: Iterable[str] | None = None, per_object: int = 5, se
                    primitives: Sequence[str] | None = None,
                    progress: Callable[[str], None] | None = None,
                    spec: str | HandSpec = DEFAULT_SPEC) -> list[Demonstration]:
-    """``per_object`` demonstrations of every planned primitive (``plan_for``) on every object.
+    """`per_object` demonstrations of every planned primitive (`plan_for`) on every object.
 
-    ``objects`` defaults to the 24 training and 6 test objects; ``primitives``, if given, keeps only
-    those of the plan; ``spec`` is the hand (a published hand's name or a ``HandSpec``).
-    ``meta["seed"]`` and ``meta["index"]`` record how to regenerate each one.
+    `objects` defaults to the 24 training and 6 test objects; `primitives`, if given, keeps only
+    those of the plan; `spec` is the hand (a published hand's name or a `HandSpec`).
+    `meta["seed"]` and `meta["index"]` record how to regenerate each one.
     """
     if per_object < 1:
         raise ValueError(f"per_object must be >= 1, got {per_object}")
@@ -198,13 +198,13 @@ def generate_demos(objects: Iterable[str] | None = None, per_object: int = 5, se
 
 
 def demo_filename(demo: Demonstration) -> str:
-    """``<split>/<object>_<primitive>_<index>.csv``: train and test objects in separate folders."""
+    """`<split>/<object>_<primitive>_<index>.csv`: train and test objects in separate folders."""
     split = demo.meta.get("split", "other")
     return f"{split}/{demo.object}_{demo.primitive}_{int(demo.meta.get('index', 0)):02d}.csv"
 
 
 def write_demos(out_dir: str | Path, demos: Iterable[Demonstration]) -> list[Path]:
-    """Write each demonstration under ``out_dir`` (``demo_filename``); returns the paths."""
+    """Write each demonstration under `out_dir` (`demo_filename`); returns the paths."""
     out_dir = Path(out_dir)
     return [write_demo(out_dir / demo_filename(d), d) for d in demos]
 
@@ -265,7 +265,7 @@ def _manipulation_delta(primitive: str, grasp: str, width: float, contact: np.nd
 
 
 def _tremor(rng: np.random.Generator, n: int, d: Demonstrator, n_joints: int) -> np.ndarray:
-    """AR(1) recording noise, shape (n, n_joints), stationary standard deviation ``tremor_rad``."""
+    """AR(1) recording noise, shape (n, n_joints), stationary standard deviation `tremor_rad`."""
     alpha = float(np.exp(-1.0 / (d.rate_hz * d.tremor_tau_s)))
     w = rng.standard_normal((n, n_joints)) * d.tremor_rad * np.sqrt(1 - alpha ** 2)
     x = np.empty_like(w)

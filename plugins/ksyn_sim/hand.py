@@ -1,42 +1,42 @@
 """The simulated hand: any published `HandSpec`, first-order actuators, a compliant contact model, a watchdog.
 
-``HandSim`` is the deterministic model, stepped explicitly (``advance``); ``SimHand`` runs it in its
-own thread against a ``Clock`` (a ``SimClock`` may run faster than real time) and is the ``hand``
-backend ``sim``. Joint order, limits, speeds, closing directions, grasp fingers, compliance and the
-current model are the spec's: the cell names it with ``hand: {plugin: sim, params: {spec: NAME}}``
-(default ``inspire``), looked up among the hands plugins publish (``ksyn_hands``). Goal following
-(interpolation, goal end, watchdog, synergy echo) is the core's ``GoalTracker``.
+`HandSim` is the deterministic model, stepped explicitly (`advance`); `SimHand` runs it in its
+own thread against a `Clock` (a `SimClock` may run faster than real time) and is the `hand`
+backend `sim`. Joint order, limits, speeds, closing directions, grasp fingers, compliance and the
+current model are the spec's: the cell names it with `hand: {plugin: sim, params: {spec: NAME}}`
+(default `inspire`), looked up among the hands plugins publish (`ksyn_hands`). Goal following
+(interpolation, goal end, watchdog, synergy echo) is the core's `GoalTracker`.
 
 Actuators. Each joint's actuator follows its reference r(t) as a first-order lag with time
-constant ``spec.actuator_tau_s`` (INSPIRE: 0.03 s), rate-limited to ``spec.max_speed_rad_s`` × speed. The lag
-is integrated exactly (a ← r + (a − r)·exp(−dt/τ)) in fixed substeps of ``step_s`` (1 ms of sim
+constant `spec.actuator_tau_s` (INSPIRE: 0.03 s), rate-limited to `spec.max_speed_rad_s` × speed. The lag
+is integrated exactly (a ← r + (a − r)·exp(−dt/τ)) in fixed substeps of `step_s` (1 ms of sim
 time), so the model is stable and identical at any clock rate.
 
-Contact (the paper's soft synergies, Eq. 4). The goal's ``object_label`` places a virtual object
-centred between the digits, fixed in the hand: the object table (``ksyn_runtime.objects``) is the
-simulated world's truth, so it gives the grasp width (``grasp_width_m``), the grasp type (hence the
+Contact (the paper's soft synergies, Eq. 4). The goal's `object_label` places a virtual object
+centred between the digits, fixed in the hand: the object table (`ksyn_runtime.objects`) is the
+simulated world's truth, so it gives the grasp width (`grasp_width_m`), the grasp type (hence the
 engaged digits) and the stiffness. Only for a label the table does not know does the perceived
-``object_extent_m`` give the width (the median side of the box), with all closing digits engaged. A
+`object_extent_m` give the width (the median side of the box), with all closing digits engaged. A
 goal naming no object keeps the one held. An engaged digit touches the object at the contact
-closure of ``spec.contact_closure``. When the actuator closes a further Δq_ref beyond contact,
+closure of `spec.contact_closure`. When the actuator closes a further Δq_ref beyond contact,
 the commanded motion splits into joint deflection C_h Δτ and object indentation, and the fingertip
 normal force is f = K Δq_ref with K = 1 / (C_h J + 1 / (k J)) (series compliance of joint and
-object through the contact lever J, from ``ksyn_runtime.synergy.compliance.internal_force_map``).
-The digit's joint angle (the reported position) stops at contact plus the indentation's share. Motor current is ``spec.current_from_force`` (free
+object through the contact lever J, from `ksyn_runtime.synergy.compliance.internal_force_map`).
+The digit's joint angle (the reported position) stops at contact plus the indentation's share. Motor current is `spec.current_from_force` (free
 current while the actuator moves plus a current per newton). Each digit is an independent spring
 against the fixed object: the grasp's equilibrium (the G⁺ω term) is not resolved.
 
-``grip_force_n`` in ``HandState`` is the mean fingertip normal force over the grasp's engaged digits
+`grip_force_n` in `HandState` is the mean fingertip normal force over the grasp's engaged digits
 (a digit that lost contact counts as 0, so the value is continuous; 0 with no contact at all).
 
 Stops. While closing, a digit stops (reference frozen where the threshold is crossed, status
-"contact") when its current reaches ``current_limit_a`` or its force ``force_limit_n`` (the goal's,
-else the defaults below). Defaults: a goal with ``stop_on_contact`` stops at
-``spec.grasp_current_threshold_a`` (the current of a moving digit pressing with the paper's
-2.38 N); any other goal or command only at the safety force ``safety_force_n`` (8 N). A
-``stop_on_contact`` goal ends with status "contact" once some digit stopped on contact and no other
+"contact") when its current reaches `current_limit_a` or its force `force_limit_n` (the goal's,
+else the defaults below). Defaults: a goal with `stop_on_contact` stops at
+`spec.grasp_current_threshold_a` (the current of a moving digit pressing with the paper's
+2.38 N); any other goal or command only at the safety force `safety_force_n` (8 N). A
+`stop_on_contact` goal ends with status "contact" once some digit stopped on contact and no other
 digit is still closing towards its reference. When its trajectory ends before an engaged digit has
-touched, that digit keeps closing at ``squeeze_speed`` (0.2 of full speed) until it stops on contact or
+touched, that digit keeps closing at `squeeze_speed` (0.2 of full speed) until it stops on contact or
 reaches its limit (the INSPIRE's way of grasping: close against a force threshold), so the grasp force
 does not depend on how far past contact the plan reaches.
 
@@ -45,27 +45,27 @@ to those digits as an increment from where they hold: r_i(t) = a_i + θ_i(t) −
 manipulation plan (θ = E e + θ0 from the grasp's synergy values on) thus presses each holding digit
 by E Δe beyond the posture its current threshold stopped it at, which is the soft-synergy model's
 Δq = E Δe about the established grasp; free digits follow θ(t) as it is. A one-sample goal is a point
-target and always absolute. ``open`` and ``position`` commands are absolute.
+target and always absolute. `open` and `position` commands are absolute.
 
 Limits. Goal and command positions outside the joint limits are clamped (a warning names the joints
 and values); NaN/inf or wrong shapes are rejected with ValueError. Speeds are capped at 1.
 
-Watchdog (wall time, ``time.monotonic``, or the ``watchdog_clock`` given): with a goal active or a
-joint moving, if no ``follow``, ``command`` or heartbeat arrived for ``watchdog_s`` (0.2 s), the hand
+Watchdog (wall time, `time.monotonic`, or the `watchdog_clock` given): with a goal active or a
+joint moving, if no `follow`, `command` or heartbeat arrived for `watchdog_s` (0.2 s), the hand
 holds its posture and the goal ends with status "watchdog"; the next goal or command is accepted.
 
 Calibration (what was tuned to match the paper, Sec. IV): the paper gives neither stiffnesses nor
-compliances. The grasp force 2.38 N is the threshold setting (``spec.grasp_force_n``), as in the
+compliances. The grasp force 2.38 N is the threshold setting (`spec.grasp_force_n`), as in the
 paper ("conditioned by the threshold on the robot hand motors' current"). The rises during
 manipulation come out of Eq. 4 above, and their size depends on the synergy matrix E (through E Δe),
-on C_h (``spec.compliance_rad_per_nm``) and on the contact stiffness of each object. The object
+on C_h (`spec.compliance_rad_per_nm`) and on the contact stiffness of each object. The object
 table's generic stiffnesses (lemon softer than the bulb) cannot give the paper's ordering (bulb rises
 least, spray most, lemon in between, for nearly equal Δe of bulb and lemon), so the effective contact
 stiffness of the three task objects was fitted, on the trained synergy matrix, with
-``ksyn_sim.hand_calibration`` (``python -m ksyn_sim.hand_calibration`` prints the fit) and is stored in
-``TASK_CONTACT_STIFFNESS_N_PER_M``: bulb 482, lemon 1194, spray 1143 N/m (table: 2000, 400, 1000),
+`ksyn_sim.hand_calibration` (`python -m ksyn_sim.hand_calibration` prints the fit) and is stored in
+`TASK_CONTACT_STIFFNESS_N_PER_M`: bulb 482, lemon 1194, spray 1143 N/m (table: 2000, 400, 1000),
 with C_h = 0.5 rad/(N·m) chosen. Every other object uses its table stiffness. The fit assumes the
-synergy matrix oriented so that increasing e closes the hand (``spec.closing_oriented``), as the
+synergy matrix oriented so that increasing e closes the hand (`spec.closing_oriented`), as the
 paper's via-points press harder as e grows; with an opening-oriented E the same via-points open the
 grasp and the force falls.
 """
@@ -107,7 +107,7 @@ REACHED_TOL_RAD = 0.01
 MOVING_EPS_RAD_S = 1e-3
 #: An actuator this close to its reference lands on it (ends the exponential tail), radians.
 SNAP_RAD = 1e-6
-#: Most substeps integrated while holding the lock once (see ``SimHand._catch_up``).
+#: Most substeps integrated while holding the lock once (see `SimHand._catch_up`).
 MAX_CATCH_UP_STEPS = 500
 
 
@@ -156,7 +156,7 @@ class ContactObject:
     def gain_n_per_rad(self, compliance: np.ndarray, spec: HandSpec) -> np.ndarray:
         """Fingertip force per radian of closure beyond contact, per digit (0 for unengaged ones).
 
-        Eq. 4 through ``ksyn_runtime.synergy.compliance.internal_force_map`` with Ê = I (so ξ maps a
+        Eq. 4 through `ksyn_runtime.synergy.compliance.internal_force_map` with Ê = I (so ξ maps a
         joint reference motion to contact forces), the contact Jacobian J = diag(lever) of the
         engaged digits, C_h and the object's contact stiffness, and G = 0: the object is held
         fixed between the digits, so every contact force counts (no G⁺ω balance).
@@ -175,19 +175,19 @@ class ContactObject:
 
 
 class HandSim:
-    """The deterministic hand model, stepped by ``advance``; not thread-safe (``SimHand`` locks it).
+    """The deterministic hand model, stepped by `advance`; not thread-safe (`SimHand` locks it).
 
     Args:
         spec: the hand simulated (a `HandSpec`, or the name of a published one).
         step_s: integration substep, seconds of sim time.
         tau_s: actuator time constant, seconds; default the spec's.
         safety_force_n: force at which any digit stops pressing further, N.
-        squeeze_speed: speed (share of the maximum) at which a ``stop_on_contact`` goal keeps closing
+        squeeze_speed: speed (share of the maximum) at which a `stop_on_contact` goal keeps closing
             the engaged digits that have not touched when its trajectory ends.
         compliance_rad_per_nm: joint compliance C_h (n,), rad/(N·m); default the spec's.
         force_noise_n: standard deviation of the force sensor noise, N (0 = none).
         seed: seed of the noise generator.
-        watchdog_s, watchdog_clock: the goal tracker's watchdog (``SimHand`` checks it).
+        watchdog_s, watchdog_clock: the goal tracker's watchdog (`SimHand` checks it).
     """
 
     def __init__(self, *, spec: str | HandSpec = DEFAULT_SPEC, step_s: float = 0.001, tau_s: float | None = None,
@@ -242,7 +242,7 @@ class HandSim:
 
     # ---- inputs ---------------------------------------------------------------------------------
     def follow(self, goal: HandGoal) -> None:
-        """Start following ``goal`` now (sim time ``self.t``); see the module docstring."""
+        """Start following `goal` now (sim time `self.t`); see the module docstring."""
         g = check_goal(goal, self.spec)
         obj = ContactObject.from_goal(goal.object_label, goal.object_extent_m, self.spec)
         if obj is not None:
@@ -285,7 +285,7 @@ class HandSim:
         self.commanded = True
 
     def hold(self, status: str = "aborted") -> None:
-        """Freeze the reference at the actuators' positions and end the goal with ``status``."""
+        """Freeze the reference at the actuators' positions and end the goal with `status`."""
         self.reference = self.actuator.copy()
         self.tracker.end(status, self.t)
 
@@ -298,7 +298,7 @@ class HandSim:
 
     # ---- simulation -----------------------------------------------------------------------------
     def advance(self, duration_s: float) -> None:
-        """Integrate ``duration_s`` of sim time in whole substeps (a remainder waits for the next call)."""
+        """Integrate `duration_s` of sim time in whole substeps (a remainder waits for the next call)."""
         n = int((duration_s + 1e-12) / self.step_s)
         for k in range(n):
             if self.idle():
@@ -313,7 +313,7 @@ class HandSim:
         return not self.tracker.active and bool(np.all(self.actuator == self.reference))
 
     def advance_to(self, t_s: float) -> None:
-        """Integrate up to sim time ``t_s`` (in whole substeps)."""
+        """Integrate up to sim time `t_s` (in whole substeps)."""
         if t_s > self.t:
             self.advance(t_s - self.t)
 
@@ -353,8 +353,8 @@ class HandSim:
     def _contact(self, prev: np.ndarray) -> None:
         """Forces from the actuators' closure beyond contact; stop digits that cross their limits.
 
-        ``gain`` is zero for unengaged digits, so they never press. A closing digit is moving, so
-        its current limit means a force of (limit − free current) / current per newton: ``f_stop``.
+        `gain` is zero for unengaged digits, so they never press. A closing digit is moving, so
+        its current limit means a force of (limit − free current) / current per newton: `f_stop`.
         """
         obj = self.object
         assert obj is not None
@@ -391,7 +391,7 @@ class HandSim:
         return bool(np.any(np.abs(self.velocity) > MOVING_EPS_RAD_S))
 
     def state(self, stamp_s: float | None = None) -> HandState:
-        """The feedback at the current sim time (or stamped ``stamp_s``)."""
+        """The feedback at the current sim time (or stamped `stamp_s`)."""
         force = self.force.copy()
         if self.force_noise_n > 0:
             force = np.where(force > 0, np.maximum(force + self.rng.normal(0, self.force_noise_n, force.shape), 0), 0.0)
@@ -435,13 +435,13 @@ class HandSim:
 
 
 class SimHand:
-    """The ``hand`` backend ``sim``: a ``HandSim`` stepped in its own thread on the cell's clock.
+    """The `hand` backend `sim`: a `HandSim` stepped in its own thread on the cell's clock.
 
-    Parameters (cell ``hand.params``): ``spec`` (the published hand to simulate, default
-    ``inspire``), ``watchdog_s`` (0.2, wall seconds), ``step_s`` (0.001, sim seconds per substep),
-    ``tau_s``, ``safety_force_n``, ``squeeze_speed``, ``force_noise_n`` (0), ``seed`` (0),
-    ``compliance_rad_per_nm``, ``poll_s`` (0.002, wall seconds between the thread's wake-ups).
-    ``watchdog_clock`` (a function returning seconds, default ``time.monotonic``) is for tests.
+    Parameters (cell `hand.params`): `spec` (the published hand to simulate, default
+    `inspire`), `watchdog_s` (0.2, wall seconds), `step_s` (0.001, sim seconds per substep),
+    `tau_s`, `safety_force_n`, `squeeze_speed`, `force_noise_n` (0), `seed` (0),
+    `compliance_rad_per_nm`, `poll_s` (0.002, wall seconds between the thread's wake-ups).
+    `watchdog_clock` (a function returning seconds, default `time.monotonic`) is for tests.
     """
 
     def __init__(self, *, clock: Clock | None = None, cell: dict | None = None, watchdog_s: float = DEFAULT_WATCHDOG_S,
@@ -518,7 +518,7 @@ class SimHand:
 
     # ---- thread ---------------------------------------------------------------------------------
     def _catch_up(self) -> bool:
-        """Integrate towards the clock's time, at most ``MAX_CATCH_UP_STEPS`` substeps per call.
+        """Integrate towards the clock's time, at most `MAX_CATCH_UP_STEPS` substeps per call.
 
         Returns True when the model has reached the clock. Bounding the work keeps the lock short
         when a very fast clock outruns the integration (the model then lags the clock, it never

@@ -3,16 +3,16 @@
 The paper reports the grip force of its three tasks: about 2.38 N after the tripod grasp, rising
 during manipulation to about 3.57 N (bulb, rotation through e_m1 −0.19 → −0.05, e_m2 0.21 → 0.37),
 4.16 N (lemon, translation 0.13 → 0.26, 0.33 → 0.47) and 4.76 N (spray, press −0.1 → 0.14,
-0.39 → 0.48). It gives no stiffness or compliance. ``ksyn_sim.hand`` produces the grasp force from
+0.39 → 0.48). It gives no stiffness or compliance. `ksyn_sim.hand` produces the grasp force from
 its current threshold and the rise from Eq. 4 (soft synergies: the plan's Δq_ref = E Δe about the
 grasp, turned into fingertip force through C_h, the contact lever and the object's stiffness).
 
-What is tuned, and how: with C_h fixed (the INSPIRE spec's ``compliance_rad_per_nm``), the contact stiffness of
-each task object is the one free number per band; ``fit_task_stiffness`` solves for it (bisection)
-so that the static Eq. 4 prediction ``predicted_rise_n`` hits the paper's rise on the synergy
-matrix of the trained model (``calibration_synergies``). The results are stored in
-``ksyn_sim.hand.TASK_CONTACT_STIFFNESS_N_PER_M``; the test drives the full dynamic hand through the
-three tasks and checks the bands. Run ``python -m ksyn_sim.hand_calibration`` to print the fit for
+What is tuned, and how: with C_h fixed (the INSPIRE spec's `compliance_rad_per_nm`), the contact stiffness of
+each task object is the one free number per band; `fit_task_stiffness` solves for it (bisection)
+so that the static Eq. 4 prediction `predicted_rise_n` hits the paper's rise on the synergy
+matrix of the trained model (`calibration_synergies`). The results are stored in
+`ksyn_sim.hand.TASK_CONTACT_STIFFNESS_N_PER_M`; the test drives the full dynamic hand through the
+three tasks and checks the bands. Run `python -m ksyn_sim.hand_calibration` to print the fit for
 the current model.
 """
 
@@ -62,7 +62,7 @@ def calibration_synergies() -> np.ndarray:
 
 def predicted_rise_n(E: np.ndarray, task: PaperTask, stiffness_n_per_m: float | None = None,
                      compliance_rad_per_nm: np.ndarray | None = None) -> float:
-    """Eq. 4's mean grip-force rise (N) over the engaged digits for ``task`` on synergy matrix ``E``.
+    """Eq. 4's mean grip-force rise (N) over the engaged digits for `task` on synergy matrix `E`.
 
     Each engaged digit presses by its share of −E Δe (closing only) times its contact gain.
     """
@@ -78,7 +78,7 @@ def predicted_rise_n(E: np.ndarray, task: PaperTask, stiffness_n_per_m: float | 
 
 
 def fit_task_stiffness(E: np.ndarray, compliance_rad_per_nm: np.ndarray | None = None) -> dict[str, float]:
-    """The contact stiffness (N/m) per task object for which ``predicted_rise_n`` hits the paper's rise.
+    """The contact stiffness (N/m) per task object for which `predicted_rise_n` hits the paper's rise.
 
     Raises ValueError when a rise is out of reach for any stiffness (C_h too large, or E Δe opens
     the grasp: check the synergies' orientation).

@@ -1,12 +1,12 @@
-"""Triangle meshes of the parametric objects of ``ksyn_runtime.objects`` and of the table.
+"""Triangle meshes of the parametric objects of `ksyn_runtime.objects` and of the table.
 
 The object table describes every object as a union of coloured primitives (box, cylinder with its
 axis along z or x, sphere, ellipsoid, cone) in the object's frame, whose origin sits on the table
 plane below the object's centre. This module turns them into Open3D triangle meshes, one mesh per
 primitive so that a ray caster can tell which part (and so which colour) a ray hit, placed in the
-world (robot base) frame by a table-top pose ``(x, y, yaw)``.
+world (robot base) frame by a table-top pose `(x, y, yaw)`.
 
-Example::
+Example:
 
     meshes = object_part_meshes("lemon", x=0.5, y=0.0, yaw_rad=0.3, z0=0.0)
     table = table_mesh(size_m=(0.8, 1.2), center_m=(0.5, 0.0), top_z_m=0.0)
@@ -81,7 +81,7 @@ def pose_matrix(x: float, y: float, yaw_rad: float, z0: float = 0.0) -> np.ndarr
 
 def object_part_meshes(obj: str | ObjectModel, x: float = 0.0, y: float = 0.0, yaw_rad: float = 0.0,
                        z0: float = 0.0) -> list[PartMesh]:
-    """The object's primitives as world-frame meshes, standing at (x, y, z0) turned by ``yaw_rad``."""
+    """The object's primitives as world-frame meshes, standing at (x, y, z0) turned by `yaw_rad`."""
     name = obj if isinstance(obj, str) else obj.name
     T = pose_matrix(x, y, yaw_rad, z0)
     out = []
@@ -103,7 +103,7 @@ def object_mesh(obj: str | ObjectModel, x: float = 0.0, y: float = 0.0, yaw_rad:
 
 def table_mesh(size_m: tuple[float, float], center_m: tuple[float, float] = (0.0, 0.0), top_z_m: float = 0.0,
                color: tuple[float, float, float] = (0.55, 0.42, 0.30)) -> PartMesh:
-    """The table top: a slab of ``size_m`` (x, y) whose upper surface is at ``top_z_m``, world frame."""
+    """The table top: a slab of `size_m` (x, y) whose upper surface is at `top_z_m`, world frame."""
     sx, sy = size_m
     mesh = o3d.geometry.TriangleMesh.create_box(sx, sy, TABLE_THICKNESS_M)
     mesh.translate((center_m[0] - sx / 2, center_m[1] - sy / 2, top_z_m - TABLE_THICKNESS_M))

@@ -1,7 +1,7 @@
 """The simulated cell: rendered RGB-D camera, a hand of any published spec, kinematic arm, demonstrations.
 
-Registered under the entry point ``sim`` of group ``ksyn``, like any third-party plugin. With no
-hardware, ``tasks/cells/sim.yaml`` selects these backends. The plugin also provides, for a simulated
+Registered under the entry point `sim` of group `ksyn`, like any third-party plugin. With no
+hardware, `tasks/cells/sim.yaml` selects these backends. The plugin also provides, for a simulated
 cell, the default perception and synergy models and their training data (`ksyn_sim.provide`), and
 the commands `ksyn sim demos` and `ksyn bench perception`.
 """

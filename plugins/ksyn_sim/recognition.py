@@ -2,18 +2,18 @@
 
 As the paper (Sec. III-B): each of the 24 training objects in 10 orientations, 240 instances. Each
 instance is the object alone on the table at a random position and yaw, rendered by the simulated
-D435 (``ksyn_sim.camera``, with its depth and colour noise), and segmented in one of two ways:
+D435 (`ksyn_sim.camera`, with its depth and colour noise), and segmented in one of two ways:
 
-- ``"pipeline"`` (default): the real ``detect`` (plane, clustering, refinement, feature
+- `"pipeline"` (default): the real `detect` (plane, clustering, refinement, feature
   subsampling) on a window of the frame with plenty of table around the object; the cluster
   overlapping the object's pixels best (IoU >= 0.5) is the instance, and its features are the ones
-  ``detect`` computed (a stand-in classifier taps them). The model learns what the runtime sees.
-- ``"ground-truth"`` (fast, for tests): the pixels whose ray hit the object (the ray caster's hit
-  ids), minus the points no higher above the table than ``detect``'s object band starts
-  (``_table_margin_m``), subsampled as ``detect`` subsamples. Only the pixels around the object
+  `detect` computed (a stand-in classifier taps them). The model learns what the runtime sees.
+- `"ground-truth"` (fast, for tests): the pixels whose ray hit the object (the ray caster's hit
+  ids), minus the points no higher above the table than `detect`'s object band starts
+  (`_table_margin_m`), subsampled as `detect` subsamples. Only the pixels around the object
   are cast.
 
-Features are computed with the table plane, as ``detect`` does. The core asks for this data through
+Features are computed with the table plane, as `detect` does. The core asks for this data through
 the `ksyn_training_data` hook (kind "perception") and fits or scores the model itself
 (`ksyn_runtime.perception.recognition`). `default_model_path` is the cached default model the plugin
 answers `ksyn_default_model` with (kind "perception"), trained on first use.
@@ -79,9 +79,9 @@ def table_plane_camera(cam2base: np.ndarray, table_z_m: float) -> np.ndarray:
 
 
 def _table_margin_m(table_heights: np.ndarray) -> float:
-    """How high above the table ``detect`` starts taking points as objects.
+    """How high above the table `detect` starts taking points as objects.
 
-    ``PipelineParams.min_height_m``, or when that is None (adaptive) the rule ``detect`` applies:
+    `PipelineParams.min_height_m`, or when that is None (adaptive) the rule `detect` applies:
     six robust standard deviations of the table's heights, clipped to 4..15 mm.
     """
     from ksyn_runtime.perception.pipeline import PipelineParams
@@ -94,7 +94,7 @@ def _table_margin_m(table_heights: np.ndarray) -> float:
 
 
 class _FeatureTap:
-    """A stand-in classifier for ``detect``: keeps the feature rows it is given and labels each
+    """A stand-in classifier for `detect`: keeps the feature rows it is given and labels each
     cluster with its row number, so the features of a detection are exactly the runtime's."""
 
     def __init__(self) -> None:
@@ -110,12 +110,12 @@ Segment = tuple[np.ndarray, np.ndarray, np.ndarray]      # points (n, 3), colour
 
 def render_segments(name: str, x: float, y: float, yaw_rad: float, seed: int, *, pipeline: bool = False,
                     cam2base: np.ndarray | None = None) -> dict[str, Any]:
-    """One render of ``name`` alone on the table, segmented by ground truth and (if asked) by ``detect``.
+    """One render of `name` alone on the table, segmented by ground truth and (if asked) by `detect`.
 
-    Returns ``{"ground-truth": (points, colours, plane), "pipeline": (points, colours, plane) or
-    None, "pipeline_features": (F,) or None}`` in the camera frame. The pipeline entries are None
+    Returns `{"ground-truth": (points, colours, plane), "pipeline": (points, colours, plane) or
+    None, "pipeline_features": (F,) or None}` in the camera frame. The pipeline entries are None
     when not asked for or when no cluster overlaps the object's pixels at IoU >= 0.5;
-    ``pipeline_features`` are the very features ``detect`` computed for that cluster. ``cam2base``:
+    `pipeline_features` are the very features `detect` computed for that cluster. `cam2base`:
     the camera pose (default: the shipped scenes' camera).
     """
     scene = scene_mod.make_scene([{"name": name, "x": x, "y": y, "yaw_rad": yaw_rad}], cam2base=cam2base)
@@ -152,7 +152,7 @@ def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int,
                     segmentation: str = "ground-truth") -> Segment:
     """One object alone on the table: its segmented points, colours and the table plane (camera frame).
 
-    With ``segmentation="pipeline"``: ``detect``'s best-matching cluster, or 0 points when it
+    With `segmentation="pipeline"`: `detect`'s best-matching cluster, or 0 points when it
     found none.
     """
     if segmentation not in SEGMENTATIONS:
@@ -162,7 +162,7 @@ def render_instance(name: str, x: float, y: float, yaw_rad: float, seed: int,
 
 
 def ground_truth_features(segment: Segment, seed: int = 0) -> np.ndarray:
-    """Features of a ground-truth segment, subsampled as ``detect`` subsamples a cluster."""
+    """Features of a ground-truth segment, subsampled as `detect` subsamples a cluster."""
     from ksyn_runtime.perception.pipeline import PipelineParams
 
     pts, cols, plane = segment
@@ -176,13 +176,13 @@ def ground_truth_features(segment: Segment, seed: int = 0) -> np.ndarray:
 def make_dataset(objects: Sequence[str] = TRAINING_OBJECTS, n_orientations: int = 10, seed: int = 0,
                  progress: Progress | None = None, segmentation: str = "ground-truth",
                  fallback: bool = False, viewpoints: str = "fixed") -> Dataset:
-    """Render ``n_orientations`` instances of each object and compute their features.
+    """Render `n_orientations` instances of each object and compute their features.
 
     Yaws are spread over the full turn (one per sector of 2π/n, at a random place in it); positions
-    are uniform in ``X_RANGE_M`` × ``Y_RANGE_M`` (redrawn until the object is wholly in view); every
-    instance has its own noise, and with ``viewpoints="random"`` its own camera pose. With
-    ``fallback``, an instance the pipeline misses is taken with its ground-truth segment instead
-    (and still listed in ``missed``), so that every object keeps its training instances.
+    are uniform in `X_RANGE_M` × `Y_RANGE_M` (redrawn until the object is wholly in view); every
+    instance has its own noise, and with `viewpoints="random"` its own camera pose. With
+    `fallback`, an instance the pipeline misses is taken with its ground-truth segment instead
+    (and still listed in `missed`), so that every object keeps its training instances.
     """
     if segmentation not in SEGMENTATIONS:
         raise ValueError(f"unknown segmentation {segmentation!r}; use one of {', '.join(SEGMENTATIONS)}")

@@ -1,8 +1,8 @@
 """Scene files of the simulated camera: a camera, a table and objects standing on it.
 
-A scene is a YAML file in ``plugins/ksyn_sim/scenes/`` (select it by name, e.g. ``mount_bulb``) or
+A scene is a YAML file in `plugins/ksyn_sim/scenes/` (select it by name, e.g. `mount_bulb`) or
 anywhere (select it by path). Every position is in the robot base frame (x forward, y left, z up),
-metres; angles in radians::
+metres; angles in radians:
 
     camera:                      # where the RGB-D camera is; give look-at OR cam2base
       position_m: [1.0, 0.0, 0.55]
@@ -18,8 +18,8 @@ metres; angles in radians::
         position_m: [0.45, 0.10] # x, y of the object's origin on the table
         yaw_rad: 0.0             # rotation about z (optional, default 0)
 
-``load_scene`` checks every key and value and reports mistakes as ``file:line:col: message``.
-The camera optical frame is x right, y down, z forward (as ``Cloud`` says).
+`load_scene` checks every key and value and reports mistakes as `file:line:col: message`.
+The camera optical frame is x right, y down, z forward (as `Cloud` says).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _co
 
 
 def scene_names() -> list[str]:
-    """The scenes shipped in ``plugins/ksyn_sim/scenes/``."""
+    """The scenes shipped in `plugins/ksyn_sim/scenes/`."""
     return sorted(p.stem for p in SCENES_DIR.glob("*.yaml"))
 
 
@@ -150,9 +150,9 @@ class _Checker:
 
 def cam2base_look_at(position_m: np.ndarray, look_at_m: np.ndarray,
                      up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """The 4×4 camera-optical-to-base transform of a camera at ``position_m`` looking at ``look_at_m``.
+    """The 4×4 camera-optical-to-base transform of a camera at `position_m` looking at `look_at_m`.
 
-    Optical frame: z along the view direction, x to the image's right, y down (image "up" is ``up``).
+    Optical frame: z along the view direction, x to the image's right, y down (image "up" is `up`).
     """
     z = np.asarray(look_at_m, float) - np.asarray(position_m, float)
     z /= np.linalg.norm(z)
@@ -169,8 +169,8 @@ def cam2base_look_at(position_m: np.ndarray, look_at_m: np.ndarray,
 def load_scene(name_or_path: str | Path) -> dict[str, Any]:
     """Load and check a scene file; returns a plain dict with the camera pose as a 4×4 array.
 
-    Returns ``{"name", "path", "cam2base" (4×4), "table": {"size_m" (2,), "center_m" (2,),
-    "height_m", "color" (3,)}, "objects": [{"name", "x", "y", "yaw_rad"}]}``.
+    Returns `{"name", "path", "cam2base" (4×4), "table": {"size_m" (2,), "center_m" (2,),
+    "height_m", "color" (3,)}, "objects": [{"name", "x", "y", "yaw_rad"}]}`.
     """
     path = resolve_scene_path(name_or_path)
     chk = _Checker(path)
@@ -251,9 +251,9 @@ def load_scene(name_or_path: str | Path) -> dict[str, Any]:
 
 def make_scene(objects: list[dict[str, Any]], *, cam2base: np.ndarray | None = None,
                table: dict[str, Any] | None = None, name: str = "generated") -> dict[str, Any]:
-    """A scene dict built in code (same shape as ``load_scene``'s), e.g. for training renders.
+    """A scene dict built in code (same shape as `load_scene`'s), e.g. for training renders.
 
-    Defaults: the camera and table of the shipped scenes (``DEFAULT_CAMERA``, ``DEFAULT_TABLE``).
+    Defaults: the camera and table of the shipped scenes (`DEFAULT_CAMERA`, `DEFAULT_TABLE`).
     """
     tab = dict(DEFAULT_TABLE)
     tab.update(table or {})
