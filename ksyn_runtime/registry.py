@@ -75,15 +75,8 @@ class Registry:
         try:
             return self.backends()[(kind, name)][0]
         except KeyError:
-            names = self.backend_names(kind)
-            hint = difflib.get_close_matches(name, names, n=1)
-            msg = f"no {kind} backend named {name!r}; installed: {', '.join(names) or 'none'}"
-            if hint:
-                msg += f" (did you mean {hint[0]!r}?)"
-            failed = [p for p in self.plugins if p.error]
-            if failed:
-                msg += "; plugins that failed to load: " + ", ".join(p.name for p in failed)
-            raise UserInputError(msg) from None
+            raise self._not_found(f"no {kind} backend named {name!r}; installed", name,
+                                  self.backend_names(kind)) from None
 
     def create(self, kind: str, name: str, **params: Any) -> Any:
         """Build backend `kind`/`name` from its parameters."""
@@ -123,14 +116,18 @@ class Registry:
         try:
             return hands[name]
         except KeyError:
-            hint = difflib.get_close_matches(str(name), list(hands), n=1)
-            msg = f"no hand spec named {name!r}; published: {', '.join(sorted(hands)) or 'none'}"
-            if hint:
-                msg += f" (did you mean {hint[0]!r}?)"
-            failed = [p for p in self.plugins if p.error]
-            if failed:
-                msg += "; plugins that failed to load: " + ", ".join(p.name for p in failed)
-            raise UserInputError(msg) from None
+            raise self._not_found(f"no hand spec named {name!r}; published", str(name), sorted(hands)) from None
+
+    def _not_found(self, what: str, name: str, known: list[str]) -> UserInputError:
+        """The error for a name nobody provides: the known names, a close match, and broken plugins."""
+        msg = f"{what}: {', '.join(known) or 'none'}"
+        hint = difflib.get_close_matches(name, known, n=1)
+        if hint:
+            msg += f" (did you mean {hint[0]!r}?)"
+        failed = [p for p in self.plugins if p.error]
+        if failed:
+            msg += "; plugins that failed to load: " + ", ".join(p.name for p in failed)
+        return UserInputError(msg)
 
     # -- retargeting --------------------------------------------------------------------------
     def retarget_configs(self) -> dict[str, Any]:
