@@ -80,11 +80,8 @@ class MujocoArm:
         if w is None:
             return
         self.stop()
-        with w.lock:
-            if self._control in w.controllers:
-                w.controllers.remove(self._control)
         self.world = None
-        release_world(w, self)
+        release_world(w, self, self._control)
 
     def _need_world(self) -> None:
         if self.world is None:

@@ -116,10 +116,8 @@ class MujocoHand:
             return
         with w.lock:
             self._hold("aborted")
-            if self._control in w.controllers:
-                w.controllers.remove(self._control)
         self.world = None
-        release_world(w, self)
+        release_world(w, self, self._control)
 
     def _need_world(self) -> None:
         if self.world is None:

@@ -528,8 +528,11 @@ def acquire_world(cell: dict[str, Any] | None, clock: Clock | None, user: object
         return entry[0]
 
 
-def release_world(world: World, user: object) -> None:
-    """Give back `user`'s use of `world`; the last one stops and forgets it."""
+def release_world(world: World, user: object, controller: Any = None) -> None:
+    """Give back `user`'s use of `world` (and drop its `controller`); the last one stops and forgets it."""
+    with world.lock:
+        if controller in world.controllers:
+            world.controllers.remove(controller)
     with _worlds_lock:
         entry = _worlds.get(world.cell_name)
         if entry is None or entry[0] is not world:
