@@ -166,3 +166,17 @@ class GoalTracker:
         self._tripped = True
         self.watchdog_fault = f"no goal, command or heartbeat for {self.watchdog_s:g} s: holding"
         return True
+
+
+class TrackedGoal:
+    """The goal id and status a hand backend reports, read from its `tracker` (a `GoalTracker`)."""
+
+    tracker: GoalTracker
+
+    @property
+    def goal_status(self) -> str:
+        return self.tracker.status
+
+    @property
+    def goal_id(self) -> str:
+        return self.tracker.goal_id

@@ -43,7 +43,7 @@ from ksyn_inspire.spec import SPEC
 from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import HardwareError, UserInputError
 from ksyn_runtime.hands.goals import check_command, check_goal
-from ksyn_runtime.hands.tracker import GoalTracker
+from ksyn_runtime.hands.tracker import GoalTracker, TrackedGoal
 from ksyn_runtime.loop import LoopThread
 from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 
@@ -61,7 +61,7 @@ _FAULT = (6, 7, 8)
 _MAX_FORCE_G = REGISTERS["FORCE_SET"].hi
 
 
-class InspireHand:
+class InspireHand(TrackedGoal):
     """INSPIRE RH56 hand backend (kind `hand`, name `inspire`).
 
     Parameters (cell `hand.params`, see `InspireHandConfig`): `port` (required), `hand_id` (1),
@@ -229,14 +229,6 @@ class InspireHand:
                              goal_id=self.tracker.goal_id, goal_status=self.tracker.status,
                              grip_force_n=self._grip_force(), synergy=self.tracker.synergy(self.clock.now()),
                              fault=self.fault or self.tracker.watchdog_fault)
-
-    @property
-    def goal_status(self) -> str:
-        return self.tracker.status
-
-    @property
-    def goal_id(self) -> str:
-        return self.tracker.goal_id
 
     # -- the loop -----------------------------------------------------------------------------
     def _run(self) -> None:

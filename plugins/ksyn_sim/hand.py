@@ -87,7 +87,7 @@ from ksyn_runtime.clock import Clock, WallClock
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hands.goals import check_command, check_goal
 from ksyn_runtime.hands.spec import HandSpec
-from ksyn_runtime.hands.tracker import GoalTracker
+from ksyn_runtime.hands.tracker import GoalTracker, TrackedGoal
 from ksyn_runtime.loop import LoopThread
 from ksyn_runtime.messages import HandCommand, HandGoal, HandState
 from ksyn_runtime.objects import OBJECTS
@@ -174,7 +174,7 @@ class ContactObject:
         return out
 
 
-class HandSim:
+class HandSim(TrackedGoal):
     """The deterministic hand model, stepped by `advance`; not thread-safe (`SimHand` locks it).
 
     Args:
@@ -227,14 +227,6 @@ class HandSim:
         self.current_limit = np.full(n, np.inf)
         self.stop_on_contact = False
         self._set_speed(1.0)
-
-    @property
-    def goal_status(self) -> str:
-        return self.tracker.status
-
-    @property
-    def goal_id(self) -> str:
-        return self.tracker.goal_id
 
     @property
     def fault(self) -> str:
