@@ -107,12 +107,32 @@ def test_width_maps_survive_the_model_file(model, tmp_path):
 def test_training_refuses_bad_sets(demos):
     """Too few demonstrations of a primitive, or more synergies than joints, are user errors."""
     one = [d for d in demos if d.primitive != "rotation"] + [next(d for d in demos if d.primitive == "rotation")]
-    with pytest.raises(UserInputError, match="'rotation' has only one demonstration"):
-        check_demos(one)
+    check_demos(one)                            # the synergy model trains from one (see below)
+    with pytest.raises(UserInputError, match=r"'rotation' has only 1 demonstration\(s\); need at least 2"):
+        check_demos(one, min_per_primitive=2)    # the baselines need a spread over demonstrations
     with pytest.raises(UserInputError, match=r"n_components must be in 1\.\.6"):
         train_model(demos, TrainingSettings(n_components=7))
     with pytest.raises(UserInputError, match="no demonstrations"):
         check_demos([])
+
+
+def test_one_demonstration_of_a_primitive_trains(model, demos):
+    """A single demonstration (one teaching session) trains a model whose reference follows it; the
+    model records that no variability across demonstrations was learned. More demos: nothing recorded."""
+    one = next(d for d in demos if d.primitive == "rotation")
+    single = train_model([one], TrainingSettings(n_components=2), hm)
+    assert list(single.primitives) == ["rotation"] and single.objects == (one.object,)
+    assert single.metadata["n_demos"] == 1 and single.metadata["single_demo_primitives"] == ["rotation"]
+    ref = single.primitives["rotation"]
+    assert ref.t[-1] == pytest.approx(one.duration_s)
+    theta = single.subspace.reconstruct(ref.mean)
+    demo_theta = phase_resample(one, len(ref.t))
+    err = np.abs(theta - demo_theta).max()
+    # the GMR mean over one demo's samples stays on it, within what two synergies reconstruct
+    recon = np.abs(single.subspace.reconstruct(single.subspace.project(demo_theta)) - demo_theta).max()
+    assert err < recon + 0.05
+    assert np.all(np.linalg.eigvalsh(ref.cov) > 0)
+    assert model.metadata["single_demo_primitives"] == []
 
 
 def test_default_model_is_built_once_and_cached(tmp_path, monkeypatch):

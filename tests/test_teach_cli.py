@@ -97,21 +97,57 @@ def test_measured_joints_follow_the_targets_within_the_speed_limits(tmp_path: Pa
 
 
 def test_two_sessions_train_a_synergy_model(tmp_path: Path, capsys) -> None:
-    for start in (100, 400):
-        _teach(capsys, tmp_path, _clip(tmp_path, start=start, n=30))
+    clips = [_clip(tmp_path, start=start, n=30) for start in (100, 400)]
+    for clip in clips:
+        _teach(capsys, tmp_path, clip)
     csvs = sorted(str(p) for p in (tmp_path / "demos").glob("*.csv"))
     assert len(csvs) == 2
     model = tmp_path / "human.ksyn.npz"
     assert main(["train", "synergies", *csvs, "--out", str(model)]) == 0
-    capsys.readouterr()
+    assert "cannot be learned from one" not in capsys.readouterr().err
     assert main(["model", "info", str(model), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     counts = info["extra"]["demo_counts"]
     assert counts["primitive"] == {"rotation": 2} and counts["object"] == {"bulb": 2}
-    assert counts["source"] == {"human teleoperation (ksyn teach)": 2}
+    assert counts["source"] == {f"keypoints:{clip.name}": 1 for clip in clips}
+    assert info["extra"]["single_demo_primitives"] == []
     assert main(["model", "info", str(model)]) == 0
     text = capsys.readouterr().out
-    assert "demos       2" in text and "human teleoperation (ksyn teach) (2)" in text
+    assert "demos       2" in text and f"keypoints:{clips[0].name} (1)" in text and "one demo of" not in text
+
+
+def _train_from_one_session(capsys, tmp_path: Path, csvs: list[str]) -> dict:
+    """`ksyn train synergies` on one session's CSV, then `ksyn model info --json`: the info."""
+    model = tmp_path / "one.ksyn.npz"
+    assert main(["train", "synergies", *csvs, "--out", str(model), "--json"]) == 0
+    captured = capsys.readouterr()
+    trained = json.loads(captured.out)
+    assert trained["demos"] == 1 and trained["primitives"] == ["rotation"]
+    assert trained["single_demo_primitives"] == ["rotation"]
+    assert captured.err.count("variability across demonstrations cannot be learned from one") == 1
+    assert main(["model", "info", str(model), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert main(["model", "info", str(model)]) == 0
+    text = capsys.readouterr().out
+    assert "demos       1" in text and "one demo of   rotation" in text
+    return info | {"path": str(model)}
+
+
+def test_one_session_trains_a_model_that_says_what_it_lacks(tmp_path: Path, capsys) -> None:
+    """One demonstration of one primitive trains; the model knows only `rotation`, so a task that needs
+    a tripod grasp is refused at validation (file:line:col, exit 2), not after the hand moved."""
+    clip = _clip(tmp_path, start=150, n=40)
+    result = _teach(capsys, tmp_path, clip)
+    info = _train_from_one_session(capsys, tmp_path, result["demos"])
+    counts = info["extra"]["demo_counts"]
+    assert info["extra"]["n_demos"] == 1 and counts["object"] == {"bulb": 1}
+    assert counts["primitive"] == {"rotation": 1} and counts["source"] == {f"keypoints:{clip.name}": 1}
+    [prim] = info["primitives"]
+    assert prim["name"] == "rotation" and prim["n_points"] == 60
+    assert main(["validate", "mount_bulb", "--set", f"synergy.params.model={info['path']}"]) == 2
+    err = capsys.readouterr().err
+    assert "pick.yaml:19:9: pre_grasp: 'preshape': grasp primitive 'tripod' is not in model" in err
+    assert "trained on rotation only" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("args, message", [
@@ -129,8 +165,8 @@ def test_teach_user_errors_exit_2(tmp_path: Path, capsys, args: list[str], messa
 
 
 @pytest.mark.slow
-def test_done_when_command_on_the_whole_human_file(tmp_path: Path) -> None:
-    """The issue's command, verbatim, on all 621 frames at 30 Hz (about 21 s)."""
+def test_done_when_command_on_the_whole_human_file(tmp_path: Path, capsys) -> None:
+    """The issue's command, verbatim, on all 621 frames at 30 Hz (about 21 s), then training on its CSV."""
     if not HUMAN.is_file():
         pytest.skip(f"test data not available: {HUMAN} is absent")
     run = subprocess.run([sys.executable, "-m", "ksyn_runtime", "teach", "--object", "bulb", "--primitive", "rotation",
@@ -140,6 +176,13 @@ def test_done_when_command_on_the_whole_human_file(tmp_path: Path) -> None:
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert result["frames"] == 621 and result["hand_rate_hz"] >= 30
     assert load_demo(result["demos"][0]).duration_s > 20.0
+    # ... and `ksyn train synergies /tmp/demos/*.csv` accepts that one session's demo
+    csvs = sorted(str(p) for p in (tmp_path / "demos").glob("*.csv"))
+    assert csvs == result["demos"]
+    info = _train_from_one_session(capsys, tmp_path, csvs)
+    counts = info["extra"]["demo_counts"]
+    assert counts == {"object": {"bulb": 1}, "primitive": {"rotation": 1},
+                      "source": {"keypoints:human_joint_right.npy": 1}}
 
 
 @pytest.mark.slow

@@ -37,7 +37,7 @@ def _configure_train(p: argparse.ArgumentParser) -> None:
 
 def _run_train(args: argparse.Namespace) -> int:
     from ksyn_runtime.synergy.demos import load_demos, published_spec
-    from ksyn_runtime.synergy.training import TrainingSettings, train_model
+    from ksyn_runtime.synergy.training import SINGLE_DEMO_NOTE, TrainingSettings, train_model
 
     if args.gaussians < 1:
         raise UserInputError(f"--gaussians must be >= 1, got {args.gaussians}")
@@ -46,11 +46,14 @@ def _run_train(args: argparse.Namespace) -> int:
     model = train_model(demos, settings, published_spec(demos[0].hand))
     path = model.save(args.out)
     sub = model.subspace
+    single = model.metadata.get("single_demo_primitives") or []
+    if single:
+        print(f"ksyn: note: {SINGLE_DEMO_NOTE.format(names=', '.join(single))}", file=sys.stderr)
     if args.json:
         print(json.dumps({"status": "OK", "out": str(path), "demos": len(demos), "objects": len(model.objects),
                           "components": sub.n_components,
                           "explained_variance": float(sub.explained_variance_ratio_total),
-                          "primitives": list(model.primitives)}))
+                          "primitives": list(model.primitives), "single_demo_primitives": list(single)}))
         return 0
     print(f"trained on {len(demos)} demonstrations of {len(model.objects)} objects: "
           f"{sub.n_components} synergies explain {100 * sub.explained_variance_ratio_total:.1f} % of the variance; "
@@ -98,6 +101,10 @@ def _run_info(args: argparse.Namespace) -> int:
         group = counts.get(field_name)
         if isinstance(group, dict) and group:
             print(f"  {label:<14}" + ", ".join(f"{k} ({v})" for k, v in group.items()))
+    single = extra.get("single_demo_primitives")
+    if isinstance(single, list) and single:
+        print(f"  {'one demo of':<14}" + ", ".join(str(p) for p in single)
+              + " (no variability across demonstrations learned)")
     sources = extra.get("sources")
     if isinstance(sources, list) and sources and not counts:
         print(f"trained on  {'; '.join(str(s) for s in sources)}")

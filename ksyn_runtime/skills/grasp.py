@@ -117,8 +117,12 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
 
     @classmethod
     def check_cell(cls, values: dict[str, Any], limits: Any) -> list[tuple[str, str]]:
-        """An explicit preshape must be synergy values of the cell's model."""
-        preshape = values.get("preshape")
+        """The preshape's primitive (tripod for explicit values, whose plan gives E and theta0) must be
+        one of the cell's model, and explicit values synergy values of it."""
+        preshape = values.get("preshape", "tripod")
+        problem = limits.primitive_problem(preshape if isinstance(preshape, str) else "tripod", "grasp primitive")
+        if problem:
+            return [("preshape", problem)]
         if isinstance(preshape, list):
             problem = limits.synergy_problem(preshape, "preshape")
             if problem:
@@ -245,7 +249,10 @@ class CloseHandOnSynergy(HandGoalWatcher):
 
     @classmethod
     def check_cell(cls, values: dict[str, Any], limits: Any) -> list[tuple[str, str]]:
-        """An explicit end-point must be synergy values of the cell's model."""
+        """The primitive must be one of the cell's model, an explicit end-point synergy values of it."""
+        problem = limits.primitive_problem(values.get("primitive"), "grasp primitive")
+        if problem:
+            return [("primitive", problem)]
         if values.get("end_point") is not None:
             problem = limits.synergy_problem(values["end_point"], "end_point")
             if problem:

@@ -73,8 +73,12 @@ class ManipulateInSynergySpace(HandGoalWatcher):
 
     @classmethod
     def check_cell(cls, values: dict[str, Any], limits: Any) -> list[tuple[str, str]]:
-        """Via-points against the cell's model: as many values as it has synergies, inside its range."""
+        """The primitive must be one of the cell's model; via-points as many values as it has synergies,
+        inside its range."""
         out: list[tuple[str, str]] = []
+        problem = limits.primitive_problem(values.get("primitive"), "manipulation primitive")
+        if problem:
+            out.append(("primitive", problem))
         for i, v in enumerate(values.get("via_points") or ()):
             problem = limits.synergy_problem(v["e"], f"via-point {i + 1}")
             if problem:

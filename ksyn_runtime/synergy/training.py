@@ -100,8 +100,14 @@ def nominal_duration(demos: Sequence[Demonstration]) -> float:
     return float(np.median([d.duration_s for d in demos]))
 
 
-def check_demos(demos: Sequence[Demonstration]) -> None:
-    """Training needs demonstrations of one hand, with at least two of each primitive."""
+def check_demos(demos: Sequence[Demonstration], min_per_primitive: int = 1) -> None:
+    """Training needs demonstrations of one hand, with at least `min_per_primitive` of each primitive.
+
+    The synergy model trains from a single demonstration of a primitive (one `ksyn teach` session):
+    GMR over that demonstration's time-synergy samples is still defined, but the reference then
+    carries no variability across demonstrations (`single_demo_primitives` says which; the model
+    records it). Methods that need a spread over demonstrations ask for 2.
+    """
     if not demos:
         raise UserInputError("no demonstrations to train on")
     hands = {d.hand for d in demos}
@@ -111,9 +117,19 @@ def check_demos(demos: Sequence[Demonstration]) -> None:
     if len(names) != 1:
         raise UserInputError("demonstrations with different joint orders")
     for primitive, group in by_primitive(demos).items():
-        if len(group) < 2:
-            raise UserInputError(f"primitive {primitive!r} has only one demonstration; need at least 2",
-                                 group[0].source)
+        if len(group) < min_per_primitive:
+            raise UserInputError(f"primitive {primitive!r} has only {len(group)} demonstration(s); need at least "
+                                 f"{min_per_primitive}", group[0].source)
+
+
+def single_demo_primitives(demos: Sequence[Demonstration]) -> list[str]:
+    """The primitives with exactly one demonstration (their variability across demos is not learned)."""
+    return [p for p, group in by_primitive(demos).items() if len(group) == 1]
+
+
+SINGLE_DEMO_NOTE = ("one demonstration of {names}: the reference follows it, and the variability across "
+                    "demonstrations cannot be learned from one (the covariance is its spread over time only); "
+                    "record more sessions to learn it")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -269,12 +285,17 @@ def fit_geometry(demos: Sequence[Demonstration], spec: HandSpec | None = None):
     return fit_hand_geometry(extents, postures, spec.open_posture_rad, spec.joint_names)
 
 
+def demo_source(demo: Demonstration) -> str:
+    """Where a demonstration came from: its teleoperation source (`# teleop`, e.g. `keypoints:FILE`,
+    written by `ksyn teach`) when it has one, else its `# source` line ("recorded" without either)."""
+    return demo.meta.get("teleop") or demo.meta.get("source", "recorded")
+
+
 def demo_counts(demos: Sequence[Demonstration]) -> dict[str, dict[str, int]]:
     """How many demonstrations there are per object, per primitive and per source (model metadata)."""
     out: dict[str, dict[str, int]] = {"object": {}, "primitive": {}, "source": {}}
     for d in demos:
-        for field_name, value in (("object", d.object), ("primitive", d.primitive),
-                                  ("source", d.meta.get("source", "recorded"))):
+        for field_name, value in (("object", d.object), ("primitive", d.primitive), ("source", demo_source(d))):
             out[field_name][value] = out[field_name].get(value, 0) + 1
     return {k: dict(sorted(v.items())) for k, v in out.items()}
 
@@ -302,6 +323,7 @@ def train_model(demos: Sequence[Demonstration], settings: TrainingSettings = DEF
         "n_demos": len(demos),
         "sources": sorted({d.meta.get("source", "recorded") for d in demos}),
         "demo_counts": demo_counts(demos),
+        "single_demo_primitives": single_demo_primitives(demos),
         "width_maps": {p: {"phases": m.phases.tolist(), "coef": m.coef.tolist(), "cov": m.cov.tolist(),
                            "width_range": list(m.width_range)} for p, m in maps.items()},
     }

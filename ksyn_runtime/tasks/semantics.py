@@ -1,9 +1,9 @@
-"""Checks of a task against the cell it will run on: the synergy model's size and trained range.
+"""Checks of a task against the cell it will run on: the synergy model's size, range and primitives.
 
 `ksyn validate` and `ksyn run` call `check_against_cell` before anything moves, so a via-point
 with 5 synergy values for a 2-synergy model, or values 10 times outside what the model was trained
-on, is a `file:line:col: message` error (exit 2) instead of a failure after the hand has moved or a
-run that "succeeds" clamped far from what the task asked.
+on, or a primitive the model was not trained on, is a `file:line:col: message` error (exit 2) instead
+of a failure after the hand has moved or a run that "succeeds" clamped far from what the task asked.
 
 Skills take part by a classmethod `check_cell(values, limits) -> [(param, message)]`; the limits
 come from the model the cell's synergy backend will load (`cell_model`), obtained the same way the
@@ -41,6 +41,8 @@ class CellLimits:
     trained_lo: np.ndarray
     trained_hi: np.ndarray
     model: str = "the cell's synergy model"
+    #: The primitives the model was trained on (empty: not known, not checked).
+    primitives: tuple[str, ...] = ()
 
     @property
     def lo(self) -> np.ndarray:
@@ -51,6 +53,17 @@ class CellLimits:
     def hi(self) -> np.ndarray:
         span = self.trained_hi - self.trained_lo
         return self.trained_hi + np.maximum(RANGE_MARGIN * span, MIN_MARGIN)
+
+    def primitive_problem(self, name: Any, what: str) -> str | None:
+        """Why the model cannot plan primitive `name` (it was not trained on it), or None if it can.
+
+        A model taught from a person's sessions may hold only the primitives demonstrated (e.g.
+        `rotation` and no grasp); a task needing another one is then refused before anything moves.
+        """
+        if not self.primitives or not isinstance(name, str) or name in self.primitives:
+            return None
+        return (f"{what} {name!r} is not in {self.model}, which was trained on {', '.join(self.primitives)} "
+                f"only (train it with demonstrations of {name!r}, or use another model)")
 
     def synergy_problem(self, values: Sequence[float], what: str) -> str | None:
         """Why `values` cannot be synergy values of this model, or None if they can."""
@@ -99,7 +112,8 @@ def cell_model(cfg: Any, registry: Any = None) -> Any:
 def limits_of(model: Any, name: str = "the cell's synergy model") -> CellLimits:
     """The limits of a loaded `SynergyModel`: its synergy count and the range of its primitives' means."""
     means = np.concatenate([np.asarray(p.mean, float) for p in model.primitives.values()])
-    return CellLimits(int(model.subspace.n_components), means.min(axis=0), means.max(axis=0), name)
+    return CellLimits(int(model.subspace.n_components), means.min(axis=0), means.max(axis=0), name,
+                      primitives=tuple(model.primitives))
 
 
 def cell_limits(cfg: Any) -> CellLimits | None:

@@ -119,7 +119,7 @@ class ManipulationSynergies:
         self.joint_names: tuple[str, ...] = ()
 
     def fit(self, demos: Sequence[Demonstration]) -> ManipulationSynergies:
-        check_demos(demos)
+        check_demos(demos, min_per_primitive=2)
         self.joint_names = demos[0].joint_names
         n = min(self.n_components, len(self.joint_names))
         for primitive, group in by_primitive(demos).items():
@@ -166,7 +166,7 @@ class ComplexSynergies:
         self.joint_names: tuple[str, ...] = ()
 
     def fit(self, demos: Sequence[Demonstration]) -> ComplexSynergies:
-        check_demos(demos)
+        check_demos(demos, min_per_primitive=2)
         self.joint_names = demos[0].joint_names
         n_grasp, n_corr = split_components(self.n_components, len(self.joint_names))
         grasps = [d for d in demos if d.primitive in GRASPS]
