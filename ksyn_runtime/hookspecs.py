@@ -185,9 +185,10 @@ def lazy(target: str) -> Callable[..., Any]:
 
 @hookspec
 def ksyn_retargeting() -> Iterable[Any]:
-    """Return the hand-tracking retargeting setups this plugin publishes, one per hand.
+    """Return the hand-tracking retargeting setups this plugin publishes, one per hand and method.
 
     Each is a `ksyn_runtime.teleop.config.VectorRetargetConfig` naming its hand (the `HandSpec`
-    name): the robot links and human keypoints that span the vectors to match, the scaling from a
-    person's hand, filter settings and the map from URDF joints to the spec's joints.
+    name) and method (`vector`, the default, or `dexpilot`): the robot links and human keypoints
+    that span the vectors to match, the scaling from a person's hand, filter settings and the map
+    from URDF joints to the spec's joints.
     """

@@ -45,7 +45,7 @@ class Registry:
         self._backends: dict[tuple[str, str], tuple[BackendSpec, str]] | None = None
         self._skills: dict[str, tuple[type, str]] | None = None
         self._hands: dict[str, tuple[Any, str]] | None = None
-        self._retarget: dict[str, tuple[Any, str]] | None = None
+        self._retarget: dict[tuple[str, str], tuple[Any, str]] | None = None
 
     # -- backends -----------------------------------------------------------------------------
     def backends(self) -> dict[tuple[str, str], tuple[BackendSpec, str]]:
@@ -130,26 +130,33 @@ class Registry:
         return UserInputError(msg)
 
     # -- retargeting --------------------------------------------------------------------------
-    def retarget_configs(self) -> dict[str, Any]:
-        """Every published retargeting setup as `{hand_name: VectorRetargetConfig}`."""
+    def retarget_configs(self) -> dict[str, dict[str, Any]]:
+        """Every published retargeting setup as `{hand_name: {method: VectorRetargetConfig}}`."""
         if self._retarget is None:
-            found: dict[str, tuple[Any, str]] = {}
+            found: dict[tuple[str, str], tuple[Any, str]] = {}
             for plugin, result in self._call_each("ksyn_retargeting"):
                 for config in result or ():
-                    if config.hand in found:
-                        raise PluginError(f"retargeting for hand {config.hand!r} is published by both "
-                                          f"{found[config.hand][1]!r} and {plugin!r}", plugin)
-                    found[config.hand] = (config, plugin)
+                    k = (config.hand, config.method)
+                    if k in found:
+                        raise PluginError(f"{config.method} retargeting for hand {config.hand!r} is published by "
+                                          f"both {found[k][1]!r} and {plugin!r}", plugin)
+                    found[k] = (config, plugin)
             self._retarget = found
-        return {name: c for name, (c, _) in self._retarget.items()}
+        out: dict[str, dict[str, Any]] = {}
+        for (hand, method), (config, _) in self._retarget.items():
+            out.setdefault(hand, {})[method] = config
+        return out
 
-    def retarget_config(self, hand: str) -> Any:
-        """The retargeting setup of hand `hand`; a UserInputError lists the hands that have one."""
+    def retarget_config(self, hand: str, method: str = "vector") -> Any:
+        """The retargeting setup of hand `hand` by `method`; a UserInputError lists what is published."""
         configs = self.retarget_configs()
         if hand not in configs:
             raise UserInputError(f"no retargeting setup for hand {hand!r} (a hand plugin publishes one through "
                                  f"ksyn_retargeting); hands with one: {', '.join(sorted(configs)) or 'none'}")
-        return configs[hand]
+        if method not in configs[hand]:
+            raise UserInputError(f"no {method!r} retargeting setup for hand {hand!r}; it has: "
+                                 f"{', '.join(sorted(configs[hand]))}")
+        return configs[hand][method]
 
     # -- skills and commands ------------------------------------------------------------------
     def skills(self) -> dict[str, type]:

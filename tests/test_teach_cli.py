@@ -221,6 +221,45 @@ def test_bench_teleop_reports_against_its_baseline_and_goals(capsys) -> None:
     assert result["residual_mm_median"] < 10
     assert len(result["pca_explained_variance_ratio"]) == 6
     assert sum(result["pca_explained_variance_ratio"]) == pytest.approx(1.0, abs=1e-3)
+    assert result["retargeting"] == "vector" and result["goal_spearman"] == 0.8
+    dex = result["methods"]["dexpilot"]
+    assert dex["retargeting"] == "dexpilot" and dex["frames"] == 20 and dex["fps"] > 0 and dex["ratio"] > 0
+    assert dex["residual_mm_median"] < 15 and -1 <= dex["spearman_thumb_index"] <= 1
+
+
+def test_bench_teleop_on_the_human_file_reports_both_correlations(capsys) -> None:
+    if not HUMAN.is_file():
+        pytest.skip(f"test data not available: {HUMAN} is absent")
+    assert main(["bench", "teleop", "--keypoints", str(HUMAN), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    dex = result["methods"]["dexpilot"]
+    assert result["frames"] == dex["frames"] == 621
+    assert result["spearman_thumb_index"] == pytest.approx(0.754, abs=0.002)
+    assert dex["spearman_thumb_index"] == pytest.approx(0.773, abs=0.002)
+    assert result["spearman_thumb_index_low_passed"] < result["spearman_thumb_index"]
+
+
+def test_teach_with_dexpilot_retargeting(tmp_path: Path, capsys) -> None:
+    """`--retargeting dexpilot` (or teleop.params.retargeting) picks the DexPilot setup; the demo says so."""
+    clip = _clip(tmp_path, start=200, n=20)
+    result = _teach(capsys, tmp_path, clip, "--retargeting", "dexpilot")
+    assert result["retargeting"] == "dexpilot" and result["frames"] == 20
+    assert load_demo(result["demos"][0]).meta["retargeting"].startswith("dexpilot retargeting, scaling 1.15")
+    result = _teach(capsys, tmp_path, clip, "--set", "teleop.params.retargeting=dexpilot")
+    assert result["retargeting"] == "dexpilot"
+    assert main(["teach", "--object", "bulb", "--primitive", "rotation", "--source", f"keypoints:{clip}",
+                 "--set", "teleop.params.retargeting=position", "--out", str(tmp_path / "x")]) == 2
+    assert "teleop.params.retargeting must be one of vector, dexpilot" in capsys.readouterr().err
+    from ksyn_runtime.cli.cmd_teach import METHODS as CLI_METHODS
+    from ksyn_runtime.errors import UserInputError
+    from ksyn_runtime.registry import default_registry
+    from ksyn_runtime.teleop.config import METHODS
+
+    assert CLI_METHODS == METHODS
+    reg = default_registry()
+    assert set(reg.retarget_configs()["inspire"]) == {"vector", "dexpilot"}
+    with pytest.raises(UserInputError, match="no 'position' retargeting setup for hand 'inspire'; it has: dexpilot, vector"):
+        reg.retarget_config("inspire", "position")
 
 
 def test_teach_with_mediapipe_names_the_missing_model(tmp_path: Path, capsys) -> None:

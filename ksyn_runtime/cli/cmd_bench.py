@@ -4,7 +4,8 @@ Examples:
     ksyn bench kmp [--json] [--check]     # KMP query/adaptation vs a naive implementation
     ksyn bench tree [--json]              # task tree tick cost vs a bare py_trees tree
     ksyn bench bus [--repeat N] [--json]  # codec and query round trips vs in-process baselines
-    ksyn bench teleop [--keypoints F]     # retargeting frames/s vs finite-difference SLSQP, latency
+    ksyn bench teleop [--keypoints F]     # retargeting frames/s vs finite-difference SLSQP, latency, pinch rank
+                                          # correlation; for each method (vector, dexpilot)
     ksyn bench watchdog [--hand sim|inspire] [--trials 20] [--json]   # commander killed -> hand still
     ksyn bench pcd [FILE...] [--json]     # PCD reading, liblzf vs the pure-Python LZF decoder
 
@@ -114,7 +115,8 @@ def _run_teleop(args: argparse.Namespace) -> int:
 
     if not 10 <= args.frames <= 100_000:
         raise UserInputError(f"--frames must be in 10..100000, got {args.frames}")
-    teaching = build_teaching(args.hand, default_registry())
+    registry = default_registry()
+    teaching = build_teaching(args.hand, registry)
     if args.keypoints:
         from ksyn_runtime.teleop.keyfile import load_keypoints
 
@@ -123,16 +125,25 @@ def _run_teleop(args: argparse.Namespace) -> int:
         keypoints = bench.synthetic_keypoints(teaching, args.frames)
     result = bench.run(teaching, keypoints)
     result["input"] = args.keypoints or f"synthetic ({args.frames} frames)"
+    methods = {"vector": result}
+    for method in sorted(set(registry.retarget_configs().get(args.hand, {})) - {"vector"}):
+        methods[method] = bench.run(build_teaching(args.hand, registry, method=method), keypoints)
+    result["methods"] = {m: r for m, r in methods.items() if m != "vector"}
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"retargeting  {result['fps']:.0f} frames/s ({result['fps_over_goal']:.2f}x the 200 frames/s goal), "
-          f"{result['ratio']:.1f}x the baseline ({result['baseline']}: {result['baseline_fps']:.0f} frames/s)")
-    print(f"latency      keypoints -> command median {result['latency_ms_median']:.2f} ms, p95 "
-          f"{result['latency_ms_p95']:.2f} ms (goal <= 20 ms)")
-    print(f"residual     median {result['residual_mm_median']:.1f} mm, max {result['residual_mm_max']:.1f} mm a vector")
-    evr = result["pca_explained_variance_ratio"]
-    print("pca          " + ", ".join(f"{100 * v:.1f} %" for v in evr[:3]) + " of the variance (first components)")
+    for method, r in methods.items():
+        print(f"[{method}]")
+        print(f"retargeting  {r['fps']:.0f} frames/s ({r['fps_over_goal']:.2f}x the 200 frames/s goal), "
+              f"{r['ratio']:.1f}x the baseline ({r['baseline']}: {r['baseline_fps']:.0f} frames/s)")
+        print(f"latency      keypoints -> command median {r['latency_ms_median']:.2f} ms, p95 "
+              f"{r['latency_ms_p95']:.2f} ms (goal <= 20 ms)")
+        print(f"residual     median {r['residual_mm_median']:.1f} mm, max {r['residual_mm_max']:.1f} mm a "
+              f"wrist-to-tip vector")
+        print(f"pinch        Spearman of the thumb-index tip distance, person vs robot: "
+              f"{r['spearman_thumb_index']:.3f} (low-passed {r['spearman_thumb_index_low_passed']:.3f}; goal >= 0.8)")
+        evr = r["pca_explained_variance_ratio"]
+        print("pca          " + ", ".join(f"{100 * v:.1f} %" for v in evr[:3]) + " of the variance (first components)")
     return 0
 
 

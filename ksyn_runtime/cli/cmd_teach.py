@@ -7,6 +7,7 @@ Examples:
     ksyn teach --object lemon --primitive tripod --source mediapipe:0 \\
         --set teleop.params.model_file=hand_landmarker.task --out demos/     # webcam, keys s/e/d/q
     ksyn teach ... --set hand=inspire --set hand.port=/dev/ttyUSB0          # the real (or emulated) hand
+    ksyn teach ... --retargeting dexpilot                                   # DexPilot: pinches close the hand's tips
     ksyn train synergies /tmp/demos/*.csv --out human.ksyn.npz
 
 The hand follows the person's hand live (retargeted, low-pass filtered, clamped at the hand's limits,
@@ -31,6 +32,8 @@ from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
 SOURCE_KINDS = ("keypoints", "mediapipe")
+#: `ksyn_runtime.teleop.config.METHODS`, spelled out so that building the parser imports no numpy.
+METHODS = ("vector", "dexpilot")
 _WORD = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
@@ -47,6 +50,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override the cell, e.g. hand=inspire, hand.port=/dev/ttyUSB0, teleop.params.model_file=F")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the demonstration CSVs and the session log")
+    p.add_argument("--retargeting", choices=METHODS, default=None,
+                   help="vector (default: wrist-to-tip vectors, dex-retargeting's vector setup) or dexpilot "
+                        "(also tip-to-tip vectors, pinch-aware); also teleop.params.retargeting")
     p.add_argument("--segment", choices=("keys", "whole"),
                    help="keys: start/stop/discard in the terminal; whole: one demonstration (default for "
                         "files and non-interactive terminals)")
@@ -129,7 +135,7 @@ def _run(args: argparse.Namespace) -> int:
     from ksyn_runtime.cellconfig import load_cell
     from ksyn_runtime.clock import WallClock
     from ksyn_runtime.registry import default_registry
-    from ksyn_runtime.teleop.hand import build_teaching, cell_hand_name
+    from ksyn_runtime.teleop.hand import OVERRIDABLE, build_teaching, cell_hand_name
     from ksyn_runtime.teleop.session import TeachSettings, run_session
 
     _check_args(args)
@@ -141,9 +147,13 @@ def _run(args: argparse.Namespace) -> int:
     registry = default_registry()
     teleop_cfg = cell.backends["teleop"]
     source_params = dict(teleop_cfg.params)
-    retarget_overrides = {k: source_params.pop(k) for k in ("scaling", "low_pass_alpha", "huber_delta", "norm_delta")
-                          if k in source_params}
-    teaching = build_teaching(cell_hand_name(cell, registry), registry, retarget_overrides)
+    retarget_overrides = {k: source_params.pop(k) for k in OVERRIDABLE if k in source_params}
+    method = source_params.pop("retargeting", "vector")
+    if args.retargeting:
+        method = args.retargeting
+    if method not in METHODS:
+        raise UserInputError(f"teleop.params.retargeting must be one of {', '.join(METHODS)}, got {method!r}")
+    teaching = build_teaching(cell_hand_name(cell, registry), registry, retarget_overrides, method)
     source = registry.create("teleop", teleop_cfg.plugin, clock=WallClock(), cell=cell.to_dict(), **source_params)
     interactive = sys.stdin.isatty()
     segment = args.segment or ("keys" if interactive and kind == "mediapipe" else "whole")
@@ -185,7 +195,7 @@ def _run(args: argparse.Namespace) -> int:
                "hand_rate_hz": round(result.hand_rate_hz, 2),
                "latency_ms_median": round(result.latency_ms_median, 3) if result.latency_ms else None,
                "session": str(log_path), "clamped_frames": result.clamped_frames,
-               "speed_limited_frames": result.limited_frames,
+               "speed_limited_frames": result.limited_frames, "retargeting": teaching.config.method,
                "residual_mm_median": round(1e3 * float(_median(result.residual_m)), 2) if result.residual_m else None}
     if args.json:
         print(json.dumps(summary))

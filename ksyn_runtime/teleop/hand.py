@@ -17,7 +17,7 @@ from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hands.cell import cell_hand_name as _cell_hand_name
 from ksyn_runtime.hands.spec import HandSpec
 from ksyn_runtime.messages import HandCommand
-from ksyn_runtime.teleop.config import VectorRetargetConfig
+from ksyn_runtime.teleop.config import METHODS, VectorRetargetConfig
 from ksyn_runtime.teleop.kinematics import MAX_URDF_BYTES, HandKinematics
 from ksyn_runtime.teleop.retarget import VectorRetargeter
 from ksyn_runtime.teleop.stream import JointMap
@@ -68,19 +68,25 @@ def _check_against_spec(spec: HandSpec, config: VectorRetargetConfig) -> None:
                                  f"but hand spec {spec.name!r} says {named!r}")
 
 
-def build_teaching(hand: str, registry: Any, overrides: dict[str, Any] | None = None) -> Teaching:
+#: Retargeting settings a user may override (`--set teleop.params.scaling=1.2`); the last four are DexPilot's.
+OVERRIDABLE = ("scaling", "low_pass_alpha", "huber_delta", "norm_delta", "project_dist", "escape_dist", "eta1", "eta2")
+
+
+def build_teaching(hand: str, registry: Any, overrides: dict[str, Any] | None = None,
+                   method: str = "vector") -> Teaching:
     """The retargeter and joint map of hand `hand` from its spec and its published configuration.
 
-    `overrides` may replace `scaling`, `low_pass_alpha`, `huber_delta` or `norm_delta` (e.g. from
-    `--set teleop.params.scaling=1.2`).
+    `method` picks the published setup (`vector`, the default, or `dexpilot`); `overrides` may
+    replace any of `OVERRIDABLE` (e.g. from `--set teleop.params.scaling=1.2`).
     """
+    if method not in METHODS:
+        raise UserInputError(f"retargeting must be one of {', '.join(METHODS)}, got {method!r}")
     spec = registry.hand_spec(hand)
-    config = registry.retarget_config(hand)
+    config = registry.retarget_config(hand, method)
     if overrides:
-        bad = sorted(set(overrides) - {"scaling", "low_pass_alpha", "huber_delta", "norm_delta"})
+        bad = sorted(set(overrides) - set(OVERRIDABLE))
         if bad:
-            raise UserInputError(f"retargeting: unknown setting(s) {', '.join(bad)}; known: scaling, "
-                                 f"low_pass_alpha, huber_delta, norm_delta")
+            raise UserInputError(f"retargeting: unknown setting(s) {', '.join(bad)}; known: {', '.join(OVERRIDABLE)}")
         try:
             config = dataclasses.replace(config, **overrides)
         except (TypeError, ValueError) as exc:

@@ -14,6 +14,16 @@ frame starts at the middle of the limits, each next one at the last solution (cl
 limits). Mimic joints follow their source joint in the kinematics and in the gradient. The solution
 then passes a first-order low-pass filter y += alpha (q - y) (the filter starts at the first value);
 the warm start stays the unfiltered solution. Inputs are rounded to float32 as dex-retargeting's are.
+
+DexPilot (`method: dexpilot`, dex-retargeting's `DexPilotOptimizer`): the same solver on the
+vectors between fingertips and from the wrist to each tip, with a per-frame target and weight:
+
+    min_q  sum_i w_i huber_delta(|| r_i(q) - t_i ||) / n_vectors
+
+where t_i = scaling * v_i, except for a pinching pair (see `VectorRetargetConfig`): there t_i is
+the person's direction v_i / (|v_i| + 1e-6) times eta1 (thumb pairs) or eta2 (finger pairs), so
+the robot's tips close when the person's nearly touch, whatever the scaling. The pinch state has
+hysteresis (on below `project_dist`, off above `escape_dist`) and is kept from frame to frame.
 """
 
 from __future__ import annotations
@@ -36,8 +46,9 @@ MAX_EVAL = 400
 @dataclass(frozen=True)
 class RetargetResult:
     """One retargeted frame: every URDF joint (`q`, filtered, pinocchio order), the optimiser's own
-    unfiltered solution of the target joints (`q_target`), each vector's residual in metres at that
-    solution (`residual_m`: || r_i - scaling v_i ||) and the number of objective evaluations."""
+    unfiltered solution of the target joints (`q_target`), the residual in metres of each wrist-to-tip
+    vector at that solution (`residual_m`: || r_i - scaling v_i ||; every vector of a `vector` setup,
+    the wrist vectors of a `dexpilot` one) and the number of objective evaluations."""
 
     q: np.ndarray
     q_target: np.ndarray
@@ -113,6 +124,18 @@ class VectorRetargeter:
         self._opt.set_ftol_abs(FTOL_ABS)
         self._opt.set_maxeval(MAX_EVAL)
         self.filter = LowPassFilter(config.low_pass_alpha)
+        self.tips = np.array(config.tip_vectors, dtype=int)
+        self.dexpilot = config.method == "dexpilot"
+        if self.dexpilot:
+            nf = config.n_fingers
+            self.n_pairs = nf * (nf - 1) // 2
+            self.n_thumb = nf - 1
+            pairs = [(j, i) for i in range(nf - 2) for j in range(i + 1, nf - 1)]
+            self.s2_origin = np.array([j for j, _ in pairs], dtype=int)
+            self.s2_task = np.array([i for _, i in pairs], dtype=int)
+            self.pinch_dist = np.array([config.eta1] * self.n_thumb + [config.eta2] * len(pairs))
+            self.pinch_weight = np.array([200.0] * self.n_thumb + [400.0] * len(pairs), dtype=np.float32)
+            self.wrist_weight = np.float32(self.n_pairs + nf)
         self.reset()
 
     @property
@@ -124,6 +147,8 @@ class VectorRetargeter:
         """Forget the last solution and the filter (the next frame starts from the middle of the limits)."""
         self.last = ((self.lower + self.upper) / 2).astype(np.float32)
         self.filter.reset()
+        if self.dexpilot:
+            self.pinching = np.zeros(self.n_pairs, dtype=bool)
 
     def full_q(self, x: np.ndarray) -> np.ndarray:
         """Every URDF joint from the target joints `x`: mimic joints coupled, the others at 0."""
@@ -143,7 +168,29 @@ class VectorRetargeter:
         pos = self.kin.positions(self.full_q(np.asarray(x, dtype=float)), self.frame_ids)
         return pos[self.task] - pos[self.origin]
 
-    def _objective(self, target: np.ndarray, last: np.ndarray, counter: list[int]):
+    def frame_targets(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """This frame's targets t_i, weights w_i (None: all equal, the `vector` method) and the scaled
+        person's vectors, from the person's vectors (n_vectors, 3); updates DexPilot's pinch state."""
+        v32 = np.asarray(vectors, dtype=float).astype(np.float32)
+        scaled = v32 * np.float32(self.config.scaling)
+        if not self.dexpilot:
+            return scaled.astype(float), None, scaled.astype(float)
+        n_pairs, n_thumb, cfg = self.n_pairs, self.n_thumb, self.config
+        dist = np.linalg.norm(v32[:n_pairs], axis=1)
+        pinch = self.pinching
+        pinch[:n_thumb][dist[:n_thumb] < cfg.project_dist] = True
+        pinch[:n_thumb][dist[:n_thumb] > cfg.escape_dist] = False
+        pinch[n_thumb:] = pinch[:n_thumb][self.s2_origin] & pinch[:n_thumb][self.s2_task] & (dist[n_thumb:] <= 0.03)
+        weights = np.concatenate([np.where(pinch, self.pinch_weight, np.float32(1.0)),
+                                  np.full(len(self.task) - n_pairs, self.wrist_weight, dtype=np.float32)])
+        direction = v32[:n_pairs] / (dist[:, None] + np.float32(1e-6))
+        near = np.where(pinch[:, None], direction * self.pinch_dist[:, None], scaled[:n_pairs])
+        target = np.concatenate([near, scaled[n_pairs:]]).astype(np.float32).astype(float)
+        return target, weights.astype(float), scaled.astype(float)
+
+    def _objective(self, target: np.ndarray, last: np.ndarray, counter: list[int], weights: np.ndarray | None = None):
+        if weights is not None:
+            return self._weighted_objective(target, last, counter, weights)
         delta, norm_delta, n_vec = self.config.huber_delta, self.config.norm_delta, len(self.task)
         origin, task, n_links = self.origin, self.task, self.n_links
         mimic_idx, mimic_src, mimic_mul, target_idx = self.mimic_idx, self.mimic_src, self.mimic_mul, self.target_idx
@@ -170,15 +217,43 @@ class VectorRetargeter:
 
         return objective
 
+    def _weighted_objective(self, target: np.ndarray, last: np.ndarray, counter: list[int], weights: np.ndarray):
+        """sum_i w_i huber(|| r_i - t_i ||) / n_vectors and its gradient (DexPilot's objective)."""
+        delta, norm_delta, n_vec = self.config.huber_delta, self.config.norm_delta, len(self.task)
+        origin, task, n_links = self.origin, self.task, self.n_links
+        mimic_idx, mimic_src, mimic_mul, target_idx = self.mimic_idx, self.mimic_src, self.mimic_mul, self.target_idx
+        kin, frame_ids, full_q = self.kin, self.frame_ids, self.full_q
+
+        def objective(x: np.ndarray, grad: np.ndarray) -> float:
+            counter[0] += 1
+            pos, jac = kin.positions_and_jacobians(full_q(x), frame_ids)
+            diff = pos[task] - pos[origin] - target
+            d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+            value = float((huber(d, delta) * weights / n_vec).sum())
+            if grad.size > 0:
+                dl_dd = np.where(d < delta, d / delta, 1.0) * weights / n_vec
+                g_vec = (dl_dd / np.maximum(d, 1e-300))[:, None] * diff
+                g_pos = np.zeros((n_links, 3))
+                np.add.at(g_pos, task, g_vec)
+                np.subtract.at(g_pos, origin, g_vec)
+                g_q = np.einsum("li,lij->j", g_pos, jac)
+                g_x = g_q[target_idx]
+                if mimic_idx.size:
+                    np.add.at(g_x, mimic_src, g_q[mimic_idx] * mimic_mul)
+                grad[:] = g_x + 2.0 * norm_delta * (x - last)
+            return value
+
+        return objective
+
     def retarget(self, vectors: np.ndarray) -> RetargetResult:
         """Solve one frame for the person's vectors (n_vectors, 3), metres; updates the warm start."""
         v = np.asarray(vectors, dtype=float)
         if v.shape != (len(self.task), 3) or not np.all(np.isfinite(v)):
             raise ValueError(f"retargeting needs {len(self.task)} finite 3-vectors, got shape {v.shape}")
-        target = (v.astype(np.float32) * np.float32(self.config.scaling)).astype(float)
+        target, weights, scaled = self.frame_targets(v)
         last = np.clip(self.last, self.lower, self.upper).astype(np.float32).astype(float)
         counter = [0]
-        self._opt.set_min_objective(self._objective(target, last, counter))
+        self._opt.set_min_objective(self._objective(target, last, counter, weights))
         nlopt = self._nlopt
         try:
             x = np.asarray(self._opt.optimize(last.tolist()), dtype=float)
@@ -187,7 +262,8 @@ class VectorRetargeter:
         x32 = x.astype(np.float32)
         self.last = x32
         xs = x32.astype(float)
-        residual = np.linalg.norm(self.robot_vectors(xs) - target, axis=1)
+        tips = self.tips
+        residual = np.linalg.norm(self.robot_vectors(xs)[tips] - scaled[tips], axis=1)
         return RetargetResult(q=self.filter(self.full_q(xs)), q_target=xs, residual_m=residual,
                               evaluations=counter[0])
 

@@ -254,7 +254,7 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     else:
         segments = segmenter.finish(end)
     meta = {"source": "human teleoperation (ksyn teach)", "teleop": settings.source_label,
-            "retargeting": f"vector retargeting, scaling {teaching.config.scaling:g}, "
+            "retargeting": f"{teaching.config.method} retargeting, scaling {teaching.config.scaling:g}, "
                            f"low-pass {teaching.config.low_pass_alpha:g}",
             "operator": settings.note or "-", "session": session_file or "-",
             "recorded_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}

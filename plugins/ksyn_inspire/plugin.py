@@ -33,6 +33,6 @@ def ksyn_commands():
 
 @hookimpl
 def ksyn_retargeting():
-    from ksyn_inspire.retargeting import make_config
+    from ksyn_inspire.retargeting import make_config, make_dexpilot_config
 
-    return [make_config()]
+    return [make_config(), make_dexpilot_config()]
