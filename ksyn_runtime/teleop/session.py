@@ -184,8 +184,10 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     while not states.snapshot() and time.monotonic() - started < FIRST_STATE_S:
         time.sleep(0.01)
     current = states.snapshot()
+    lower, upper = np.asarray(spec.lower_rad, dtype=float), np.asarray(spec.upper_rad, dtype=float)
     if current:            # the speed limit starts from where the hand is, not from the first frame
-        limiter.last = current[-1][2].copy()
+        # (clamped: a physics hand may rest a hair beyond a limit, and the first steps would follow it)
+        limiter.last = np.clip(current[-1][2], lower, upper)
     else:
         say(f"no hand state within {FIRST_STATE_S:g} s: the speed limit starts from the first frame")
     quit_requested = False
@@ -220,6 +222,7 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
                 dt = 0.0 if last_stamp is None else max(frame.stamp_s - last_stamp, 0.0)
                 last_stamp = frame.stamp_s
                 theta, was_limited = limiter(theta, dt)
+                theta = np.clip(theta, lower, upper)
                 cell.hand.command(position_command(spec, theta))
                 latency.append((time.perf_counter() - t_in) * 1e3)
                 kp_pub.put(codec.encode(frame))
