@@ -212,6 +212,23 @@ def test_teach_drives_the_emulated_inspire_hand(tmp_path: Path) -> None:
             emu.wait()
 
 
+def test_teach_drives_the_mujoco_hand(tmp_path: Path, capsys) -> None:
+    """The MuJoCo cell's hand is taught like the sim one; its measured start (a hair beyond a limit)
+    does not make every first command a clamped one."""
+    pytest.importorskip("mujoco")
+    cell = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "mujoco.yaml"
+    clip = _clip(tmp_path, start=240, n=30)
+    code = main(["teach", "--object", "bulb", "--primitive", "rotation", "--source", f"keypoints:{clip}",
+                 "--rate-hz", "60", "--cell", str(cell), "--out", str(tmp_path / "demos"), "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    result = json.loads(captured.out.strip().splitlines()[-1])
+    assert result["frames"] == 30 and result["hand_rate_hz"] >= 30
+    demo = load_demo(result["demos"][0])
+    assert demo.hand == "inspire" and np.ptp(demo.theta, axis=0).max() > 0.3      # the MuJoCo hand moved
+    assert "clamped" not in captured.err
+
+
 def test_bench_teleop_reports_against_its_baseline_and_goals(capsys) -> None:
     assert main(["bench", "teleop", "--frames", "20", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
