@@ -52,6 +52,10 @@ class BackendSpec:
     #: For a hand backend: the published hand spec (`ksyn_hands`) it drives when the cell's
     #: `hand.params.spec` names none ("" = a spec named like the backend).
     hand_spec: str = ""
+    #: Backends of one plugin that share an in-process world (e.g. a physics simulation): a non-empty
+    #: name here makes `ksyn serve` of one of them serve every backend of the cell with the same
+    #: plugin and `world` from its process, so the world is not split across processes.
+    world: str = ""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,17 +13,19 @@ from ksyn_runtime import hookimpl
 from ksyn_runtime.hookspecs import BackendSpec, CommandSpec, lazy
 
 KINDS = ("sensor", "hand", "arm")
+#: The three backends share one MuJoCo world per process: `ksyn serve` of one serves them all.
+WORLD = "mujoco"
 
 
 @hookimpl
 def ksyn_backends():
     return [
-        BackendSpec(kind="sensor", name="mujoco", factory=lazy("ksyn_mujoco.camera:MujocoCamera"),
+        BackendSpec(kind="sensor", name="mujoco", factory=lazy("ksyn_mujoco.camera:MujocoCamera"), world=WORLD,
                     description="ray-cast RGB-D camera at D435 intrinsics over the MuJoCo world's objects"),
-        BackendSpec(kind="hand", name="mujoco", factory=lazy("ksyn_mujoco.hand:MujocoHand"),
+        BackendSpec(kind="hand", name="mujoco", factory=lazy("ksyn_mujoco.hand:MujocoHand"), world=WORLD,
                     description="a published hand (default INSPIRE RH56) from its URDF in MuJoCo: position "
                                 "actuators, contact forces, currents", hand_spec="inspire"),
-        BackendSpec(kind="arm", name="mujoco", factory=lazy("ksyn_mujoco.arm:MujocoArm"),
+        BackendSpec(kind="arm", name="mujoco", factory=lazy("ksyn_mujoco.arm:MujocoArm"), world=WORLD,
                     description="wrist welded to a mocap target moved under speed and acceleration limits"),
     ]
 
