@@ -1,22 +1,33 @@
 # Squeeze a lemon into a glass of water (paper, Sec. IV, task 2): tripod grasp at e_g = (0.12, 0.32),
 # carry it over the glass, then the translation primitive (index and middle fingers stretch in)
 # through e_m1 0.13 -> 0.26, e_m2 0.33 -> 0.47; the grip force rises from 2.38 N to about 4.16 N.
+# The lemon lies low (5.2 cm high). Held upright over it, the INSPIRE's preshaped fingers reach 5 cm
+# below the grasp centre and its thumb stays 3.5 cm above it: the fingertips hit the table before the
+# hand closes, and the thumb meets the lemon's top. So the hand tilts first, 35 degrees about the tool
+# x axis (thumb side down) and 30 about y (fingers forward): the fingertips hang 2 cm below the grasp
+# centre, clear of the table, and the thumb closes at the lemon's equator, opposite the index. The
+# approach offset puts the tilted grasp centre (8.7 cm along the tool's -z, 1.5 cm back) where the
+# upright hand's was, 0.5 cm lower. The glass is 12 cm high: the lemon is carried with its bottom
+# 3 cm over the rim.
 task: squeeze_lemon
 description: Pick the lemon, hold it over the glass and squeeze it with the translation primitive.
 cell:
   sensor: {scene: squeeze_lemon}
 params:
   label: lemon
-  glass_m: {default: [0.42, -0.12, 0.22], help: "hand position over the glass, base frame (m)"}
+  glass_m: {default: [0.42, -0.12, 0.27], help: "hand position over the glass, base frame (m)"}
 root:
   sequence:
     name: squeeze lemon
     memory: true
     children:
       - open_hand: {}
+      - name: tilt hand
+        move_arm: {offset: [0.0, 0.0, 0.0], orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
       - include: lib/pick.yaml
         name: pick lemon
-        with: {label: "${label}", primitive: tripod, grasp_point: [0.12, 0.32]}
+        with: {label: "${label}", primitive: tripod, grasp_point: [0.12, 0.32],
+               approach_m: [-0.0376, 0.0499, 0.0572]}
       - include: lib/carry.yaml
         name: bring lemon over glass
         with: {position_m: "${glass_m}"}

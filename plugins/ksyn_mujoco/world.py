@@ -18,7 +18,8 @@ Built with `mujoco.MjSpec`:
   one geom per render primitive of the catalogue (cones become cylinders), with the catalogue's mass
   (split over the primitives by volume), friction, and the cell's `world.objects.<label>` overrides.
   The `socket` is a mechanism, not a free body: a fixed collar whose thread catches a bulb pushed
-  into it and screws it in as it turns (`ksyn_mujoco.socket`).
+  into it and screws it in as it turns (`ksyn_mujoco.socket`). The `lemon` is a free body with a
+  sprung skin that gives under a squeeze (`ksyn_mujoco.lemon`).
 
 The world steps in its own thread to the cell clock's time (a `SimClock` with rate > 1 runs it
 faster than real time as far as the machine allows; it never skips time: it lags). Before every step
@@ -236,6 +237,7 @@ class World:
                     pos=[cx, cy, h - 0.02], friction=[s.friction, 0.005, 0.0001], contype=1, conaffinity=3)
         self.object_labels: list[str] = []
         self.socket: Any = None
+        self.lemon: Any = None
         for obj in self.scene["objects"]:
             self._add_object(spec, obj, h)
         # wrist: mocap target + free body welded to it, carrying the hand
@@ -287,8 +289,11 @@ class World:
             self.socket.add(spec, mj, (obj["x"], obj["y"], table_z), radius, height, friction)
             self.object_labels.append(label)
             return
-        volumes = np.array([_part_volume(p) for p in parts])
         yaw = float(obj.get("yaw_rad", 0.0))
+        if label == "lemon" and len(parts) == 1 and parts[0].shape == "ellipsoid":
+            self._add_lemon(spec, obj, table_z, yaw, parts[0], mass, friction)
+            return
+        volumes = np.array([_part_volume(p) for p in parts])
         body = spec.worldbody.add_body(name=label, pos=[obj["x"], obj["y"], table_z + 0.0005],
                                        quat=[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         body.add_freejoint(name=label + "_free")
@@ -309,6 +314,15 @@ class World:
                           mass=mass * float(vol / volumes.sum()), friction=[friction, 0.005, 0.0001],
                           rgba=[*part.color, 1.0], contype=1, conaffinity=3, condim=4)
         self.object_labels.append(label)
+
+    def _add_lemon(self, spec: Any, obj: dict[str, Any], table_z: float, yaw: float, part: Any, mass: float,
+                   friction: float) -> None:
+        """The lemon as a sprung-skin mechanism (`ksyn_mujoco.lemon`), not a rigid ellipsoid."""
+        from ksyn_mujoco.lemon import Lemon
+
+        self.lemon = Lemon(obj["name"])
+        self.lemon.add(spec, self.mj, (obj["x"], obj["y"], table_z), yaw, part.size, mass, friction, (*part.color, 1.0))
+        self.object_labels.append(obj["name"])
 
     def _index(self) -> None:
         m, mj = self.model, self.mj
@@ -347,6 +361,8 @@ class World:
                 self.socket.bind(m, mj)
             else:
                 self.socket = None                   # nothing to screw in: a plain fixed socket
+        if self.lemon is not None:
+            self.lemon.bind(m)
         self.start_pos = {label: self.data.xpos[i].copy() for label, i in self.body_of.items()}
 
     # ---- joint units: the spec's radians (upper = open) <-> the URDF's joint angles (0 = open) ------

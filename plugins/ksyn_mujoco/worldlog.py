@@ -3,7 +3,8 @@
 One sample per `world.log_hz` of sim time (20 Hz by default) while the process has a zenoh session
 (the cell's): `{"stamp_s", "transforms": [foxglove.FrameTransform-shaped dicts, parent "base",
 child the object label], "finger_force_n": {joint: N}, "tool_m": [x, y, z]}`, plus, in a world with a
-socket mechanism, `"socket": {"engaged", "turn_rad", "advance_m", "seated"}` (`ksyn_mujoco.socket`). The recorder stores
+socket mechanism, `"socket": {"engaged", "turn_rad", "advance_m", "seated"}` (`ksyn_mujoco.socket`), and in a
+world with the sprung lemon, `"lemon": {"compression_m", "mean_pressed_m", "pressed"}` (`ksyn_mujoco.lemon`). The recorder stores
 it like every `ksyn/<cell>/**` sample. This is the only place the plugin logs the world.
 """
 
@@ -39,7 +40,14 @@ def snapshot(world: Any) -> dict[str, Any]:
         st = world.socket.state(world.data)
         out["socket"] = {"engaged": st.engaged, "turn_rad": st.turn_rad, "advance_m": st.advance_m,
                          "seated": st.seated}
+    if getattr(world, "lemon", None) is not None:
+        out["lemon"] = lemon_sample(world.lemon.state(world.data))
     return out
+
+
+def lemon_sample(state: Any) -> dict[str, Any]:
+    """The lemon's skin state as logged: compression (m, the deepest pad), mean travel of the pressed pads, count."""
+    return {"compression_m": state.compression_m, "mean_pressed_m": state.mean_pressed_m, "pressed": state.pressed}
 
 
 class WorldLog:
