@@ -49,6 +49,9 @@ PAD_MASS_FRACTION = 0.3
 #: damping is near critical, so a pad follows a finger without ringing.
 PAD_ARMATURE_KG = 0.02
 PAD_DAMPING_NS_PER_M = 8.0
+#: The travel's end stop (MuJoCo's limit time constant, s; the fastest the 2 ms step resolves): a
+#: finger pressing harder than the spring's end force (k x travel, 9.6 N) meets the core.
+PAD_LIMIT_TIMECONST_S = 0.004
 #: A pad pushed in further than this (m) counts as pressed.
 PRESSED_M = 0.0002
 #: Collision bits: the hand's geoms have contype 2 and conaffinity 1, so a pad with contype 4 and
@@ -117,7 +120,7 @@ class Lemon:
             pad.add_joint(name=f"{self.label}_pad{i}", type=mj.mjtJoint.mjJNT_SLIDE, axis=n.tolist(),
                           stiffness=PAD_STIFFNESS_N_PER_M, damping=PAD_DAMPING_NS_PER_M,
                           armature=PAD_ARMATURE_KG, range=[-PAD_TRAVEL_M, 0.0],
-                          limited=mj.mjtLimited.mjLIMITED_TRUE)
+                          limited=mj.mjtLimited.mjLIMITED_TRUE, solref_limit=[PAD_LIMIT_TIMECONST_S, 1.0])
             pad.add_geom(type=mj.mjtGeom.mjGEOM_SPHERE, size=[PAD_RADIUS_M, 0.0, 0.0], mass=pad_mass,
                          friction=fr, rgba=list(rgba), contype=PAD_CONTYPE, conaffinity=PAD_CONAFFINITY,
                          condim=4)
