@@ -3,7 +3,7 @@
 # through e_m1 0.13 -> 0.26, e_m2 0.33 -> 0.47; the grip force rises from 2.38 N to about 4.16 N.
 # The lemon lies low (5.2 cm high). Held upright over it, the INSPIRE's preshaped fingers reach 5 cm
 # below the grasp centre and its thumb stays 3.5 cm above it: the fingertips hit the table before the
-# hand closes, and the thumb meets the lemon's top. So the hand tilts first, 35 degrees about the tool
+# hand closes, and the thumb meets the lemon's top. So the hand approaches tilted, 35 degrees about the tool
 # x axis (thumb side down) and 30 about y (fingers forward): the fingertips hang 2 cm below the grasp
 # centre, clear of the table, and the thumb closes at the lemon's equator, opposite the index. The
 # approach offset puts the tilted grasp centre (8.7 cm along the tool's -z, 1.5 cm back) where the
@@ -22,12 +22,10 @@ root:
     memory: true
     children:
       - open_hand: {}
-      - name: tilt hand
-        move_arm: {offset: [0.0, 0.0, 0.0], orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
       - include: lib/pick.yaml
         name: pick lemon
         with: {label: "${label}", primitive: tripod, grasp_point: [0.12, 0.32],
-               approach_m: [-0.0376, 0.0499, 0.0572]}
+               approach_m: [-0.0376, 0.0499, 0.0572], approach_orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
       - include: lib/carry.yaml
         name: bring lemon over glass
         with: {position_m: "${glass_m}"}

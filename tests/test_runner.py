@@ -64,7 +64,7 @@ def test_scene_without_target_fails_and_names_the_node():
     result, cell = run_on_fake(MOUNT_BULB, scene=("cube", "coke_can"))
     assert (result.status, result.exit_code, result.failed_node) == ("FAILURE", 1, "find bulb")
     assert result.reason.startswith("'find bulb' (detect at ")
-    assert "lib/pick.yaml:17:9" in result.reason
+    assert "lib/pick.yaml:18:9" in result.reason
     assert "no 'bulb' with score >= 0.5 after 3 attempt(s): saw cube 0.90, coke_can 0.90" in result.reason
     assert cell.perception.names() == ["detect"] * 3
     assert cell.outcome == ("FAILURE", result.reason, "find bulb")

@@ -109,6 +109,8 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                           "approach position relative to the object's centroid, base frame (m)"),
         "preshape": Param(OneOf((Str(GRASP_PRIMITIVES), Vector(None, Float(-5.0, 5.0)))), "tripod",
                           "grasp primitive, or synergy values [e1, e2, ...]"),
+        "orientation": Param(Vector(4), None,
+                             "tool orientation quaternion (w, x, y, z) to approach with; default: keep"),
         "preshape_fraction": Param(Float(0.0, 1.0), 0.3, "how far along the grasp plan the preshape is"),
         "preshape_s": Param(Float(0.0, 30.0, "s", exclusive_lo=True), 0.5, "time to reach the preshape"),
         "speed_mps": Param(Float(0.0, 2.0, "m/s", exclusive_lo=True), 0.25, "arm speed"),
@@ -144,7 +146,9 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                             "(run detect first; is the camera transform in the cell config?)")
             return
         self.target = position + np.asarray(self.params["offset_m"], float)
-        self.send_arm(self.target, self.current_orientation(), self.params["speed_mps"])
+        orientation = self.params["orientation"]
+        self.send_arm(self.target, self.current_orientation() if orientation is None else orientation,
+                      self.params["speed_mps"])
         primitive = self.params["preshape"] if isinstance(self.params["preshape"], str) else "tripod"
         req = detection_request(self.detection) | {"primitive": primitive}
         self.pending = self.cell.synergy.plan_grasp(req, self.params["timeout_s"])

@@ -8,6 +8,7 @@ params:
   grasp_point: {default: null, help: "synergy end-point e_g [e1, e2]; null: from the object (Eq. 7)"}
   current_threshold_a: {default: 0.288, help: "motor current (A) at which a finger stops closing: 0.288 A is a moving INSPIRE digit pressing 2.38 N, the paper's grasp force"}
   approach_m: {default: [0.0, 0.0, 0.08], help: "pre-grasp position relative to the object (m)"}
+  approach_orientation: {default: null, help: "tool orientation (w, x, y, z) to approach with; null: keep the current one"}
   retries: {default: 2, help: "perception queries after the first"}
 root:
   sequence:
@@ -16,7 +17,7 @@ root:
       - name: find ${label}
         detect: {label: "${label}", retries: "${retries}", min_score: 0.5, timeout_s: 5.0}
       - name: approach ${label}
-        pre_grasp: {offset_m: "${approach_m}", preshape: "${primitive}"}
+        pre_grasp: {offset_m: "${approach_m}", preshape: "${primitive}", orientation: "${approach_orientation}"}
       - name: grasp ${label}
         synergy_grasp:
           primitive: ${primitive}
