@@ -7,8 +7,10 @@
 # x axis (thumb side down) and 30 about y (fingers forward): the fingertips hang 2 cm below the grasp
 # centre, clear of the table, and the thumb closes at the lemon's equator, opposite the index. The
 # approach offset puts the tilted grasp centre (8.7 cm along the tool's -z, 1.5 cm back) where the
-# upright hand's was, 0.5 cm lower. The glass is 12 cm high: the lemon is carried with its bottom
-# 3 cm over the rim.
+# upright hand's was, then 0.5 cm lower and 1.5 cm along the tool's -x (towards the robot and down,
+# where the closing fingers go). On the physics cell that is the middle of the placements that hold
+# (each of +-7 mm along the tool's x and y and +-5 mm in z still lifts, carries and squeezes it). The
+# glass is 12 cm high: the lemon is carried with its bottom 3 cm over the rim.
 task: squeeze_lemon
 description: Pick the lemon, hold it over the glass and squeeze it with the translation primitive.
 cell:
@@ -25,7 +27,7 @@ root:
       - include: lib/pick.yaml
         name: pick lemon
         with: {label: "${label}", primitive: tripod, grasp_point: [0.12, 0.32],
-               approach_m: [-0.0376, 0.0499, 0.0572], approach_orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
+               approach_m: [-0.0506, 0.0499, 0.0497], approach_orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
       - include: lib/carry.yaml
         name: bring lemon over glass
         with: {position_m: "${glass_m}"}
