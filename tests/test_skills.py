@@ -118,6 +118,16 @@ def test_pre_grasp_moves_to_offset_and_preshapes():
     assert ticks == 64
 
 
+def test_pre_grasp_approaches_with_the_given_orientation_or_keeps_the_current_one():
+    tilted = [0.9212, -0.2905, -0.2468, -0.0778]
+    rig = Rig(skill("pre_grasp", orientation=tilted), blackboard={"detection": fake_detection("bulb")})
+    assert rig.run()[0] == S
+    np.testing.assert_allclose(rig.cell.arm.calls[0][1].pose.orientation, tilted)
+    rig = Rig(skill("pre_grasp"), blackboard={"detection": fake_detection("bulb")})
+    assert rig.run()[0] == S
+    np.testing.assert_allclose(rig.cell.arm.calls[0][1].pose.orientation, [1.0, 0.0, 0.0, 0.0])
+
+
 def test_pre_grasp_synergy_values_map_through_eq8():
     rig = Rig(skill("pre_grasp", preshape=[0.1, -0.2], preshape_s=0.3),
               blackboard={"detection": fake_detection("bulb")})
