@@ -179,3 +179,14 @@ def test_squeeze_lemon_lifts_carries_and_squeezes_the_sprung_lemon(tmp_path):
     assert len(pressing) >= 2                                  # thumb and a finger at least
     assert np.all(np.abs(first.force_n[pressing] - 2.38) < 0.5), first.force_n
     assert np.all(last.force_n[pressing] > first.force_n[pressing])
+
+
+@needs_urdf
+@pytest.mark.slow
+def test_a_lemon_too_heavy_to_hold_fails_the_lift_with_a_sensed_reason(tmp_path):
+    from ksyn_runtime.tasks.runner import run_task
+
+    result = run_task(TASK, cell_path=CELL, log_path=tmp_path / "heavy.mcap", progress=None,
+                      overrides=["world.objects.lemon.mass_kg=1.0"])
+    assert (result.status, result.failed_node) == ("FAILURE", "lift")
+    assert "grip lost" in result.reason
