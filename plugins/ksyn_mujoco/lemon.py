@@ -1,22 +1,25 @@
 """The lemon as a mechanism: a rigid core under a skin of sprung pads that gives under a squeeze.
 
-The lemon (catalogue `lemon`: an ellipsoid of 3.6 x 2.6 x 2.6 cm semi-axes, 0.1 kg) is a free body
-whose core is the ellipsoid shrunk by `CORE_INSET_M`: it stops a finger that presses a pad through
-its travel. It stands on the table on a flat foot under the core (`FOOT_RADIUS_M`), at the full
-lemon's height, so the skin is where the catalogue's (and the camera's) lemon is. Over it lie `PAD_COUNT` skin pads, spread evenly over the surface
-(a Fibonacci lattice of directions). Each pad is a small sphere tangent to the lemon's surface at its
-point, on a slide joint along the surface normal there: a spring of `PAD_STIFFNESS_N_PER_M` with
-damping, `PAD_TRAVEL_M` of travel inward and none outward. A finger pressing a pad with force F
-pushes it in by about F / k (4 N: 3.4 mm), and the pad springs back when the finger lets go.
+The lemon (catalogue `lemon`: an ellipsoid of 3.6 x 2.6 x 2.6 cm semi-axes, 0.1 kg) is a free body.
+Its core is the ellipsoid shrunk by `CORE_INSET_M`: it stops a finger that presses a pad through its
+travel. It stands on the table on a flat foot under the core (`FOOT_RADIUS_M`), at the full lemon's
+height, so the skin is where the catalogue's (and the camera's) lemon is.
+
+Over the core lie `PAD_COUNT` skin pads, spread evenly over the surface (a Fibonacci lattice of
+directions). Each pad is a small sphere tangent to the lemon's surface at its point, on a slide
+joint along the surface normal there: a spring of `PAD_STIFFNESS_N_PER_M` with damping,
+`PAD_TRAVEL_M` of travel inward and none outward. A finger pressing a pad with force F pushes it in
+by F / k (4 N: 3.3 mm), and the pad springs back when the finger lets go.
 
 The stiffness is the contact stiffness the kinematic cell's hand feels for the lemon (fitted there
-so that the paper's translation primitive raises the grip 2.38 -> 4.16 N): on both cells a
-squeeze of the lemon meets the same spring. A real lemon's peel gives a few millimetres under a
-few newtons, as this one does.
+so that the paper's translation primitive raises the grip 2.38 -> 4.16 N): on both cells a squeeze
+of the lemon meets the same spring. A real lemon's peel gives a few millimetres under a few newtons,
+as this one does.
 
 Only the hand touches the pads (their collision bits meet the hand's and nothing else's), so the
-table, the other objects and the pads themselves never press them; only the table touches the foot. The body's mass is the
-catalogue's (or the cell's override): the pads carry `PAD_MASS_FRACTION` of it, the core the rest.
+table, the other objects and the pads themselves never press them; only the table touches the foot.
+The body's mass is the catalogue's (or the cell's override): the pads carry `PAD_MASS_FRACTION` of
+it, the core the rest.
 
 `Lemon.add(spec, mj, ...)` builds it into a `mujoco.MjSpec`; `Lemon.bind(model)` finds its pad joints
 in the compiled model; `Lemon.state(data)` reports the compression (the deepest pad's travel, m) and
