@@ -19,7 +19,8 @@ Built with `mujoco.MjSpec`:
   (split over the primitives by volume), friction, and the cell's `world.objects.<label>` overrides.
   The `socket` is a mechanism, not a free body: a fixed collar whose thread catches a bulb pushed
   into it and screws it in as it turns (`ksyn_mujoco.socket`). The `lemon` is a free body with a
-  sprung skin that gives under a squeeze (`ksyn_mujoco.lemon`).
+  sprung skin that gives under a squeeze (`ksyn_mujoco.lemon`). The `spray` bottle carries a sprung
+  trigger on a hinge in front of its head (`ksyn_mujoco.spray`).
 
 The world steps in its own thread to the cell clock's time (a `SimClock` with rate > 1 runs it
 faster than real time as far as the machine allows; it never skips time: it lags). Before every step
@@ -238,6 +239,7 @@ class World:
         self.object_labels: list[str] = []
         self.socket: Any = None
         self.lemon: Any = None
+        self.trigger: Any = None
         for obj in self.scene["objects"]:
             self._add_object(spec, obj, h)
         # wrist: mocap target + free body welded to it, carrying the hand
@@ -313,6 +315,11 @@ class World:
             body.add_geom(type=kind, size=size, pos=list(part.offset_m), quat=quat,
                           mass=mass * float(vol / volumes.sum()), friction=[friction, 0.005, 0.0001],
                           rgba=[*part.color, 1.0], contype=1, conaffinity=3, condim=4)
+        if label == "spray":                        # the bottle's sprung trigger (ksyn_mujoco.spray)
+            from ksyn_mujoco.spray import Trigger
+
+            self.trigger = Trigger(label)
+            self.trigger.add(spec, mj, body, friction, head_half_depth_m=parts[-1].size[1] / 2)
         self.object_labels.append(label)
 
     def _add_lemon(self, spec: Any, obj: dict[str, Any], table_z: float, yaw: float, part: Any, mass: float,
@@ -363,6 +370,8 @@ class World:
                 self.socket = None                   # nothing to screw in: a plain fixed socket
         if self.lemon is not None:
             self.lemon.bind(m)
+        if self.trigger is not None:
+            self.trigger.bind(m)
         self.start_pos = {label: self.data.xpos[i].copy() for label, i in self.body_of.items()}
 
     # ---- joint units: the spec's radians (upper = open) <-> the URDF's joint angles (0 = open) ------

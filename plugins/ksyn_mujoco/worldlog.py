@@ -4,7 +4,9 @@ One sample per `world.log_hz` of sim time (20 Hz by default) while the process h
 (the cell's): `{"stamp_s", "transforms": [foxglove.FrameTransform-shaped dicts, parent "base",
 child the object label], "finger_force_n": {joint: N}, "tool_m": [x, y, z]}`, plus, in a world with a
 socket mechanism, `"socket": {"engaged", "turn_rad", "advance_m", "seated"}` (`ksyn_mujoco.socket`), and in a
-world with the sprung lemon, `"lemon": {"compression_m", "mean_pressed_m", "pressed"}` (`ksyn_mujoco.lemon`). The recorder stores
+world with the sprung lemon, `"lemon": {"compression_m", "mean_pressed_m", "pressed"}` (`ksyn_mujoco.lemon`), and in
+a world with a spray bottle, `"spray": {"trigger_rad", "trigger_travel_m", "trigger_torque_nm"}`
+(`ksyn_mujoco.spray`). The recorder stores
 it like every `ksyn/<cell>/**` sample. This is the only place the plugin logs the world.
 """
 
@@ -42,12 +44,19 @@ def snapshot(world: Any) -> dict[str, Any]:
                          "seated": st.seated}
     if getattr(world, "lemon", None) is not None:
         out["lemon"] = lemon_sample(world.lemon.state(world.data))
+    if getattr(world, "trigger", None) is not None:
+        out[world.trigger.label] = trigger_sample(world.trigger.state(world.data))
     return out
 
 
 def lemon_sample(state: Any) -> dict[str, Any]:
     """The lemon's skin state as logged: compression (m, the deepest pad), mean travel of the pressed pads, count."""
     return {"compression_m": state.compression_m, "mean_pressed_m": state.mean_pressed_m, "pressed": state.pressed}
+
+
+def trigger_sample(state: Any) -> dict[str, float]:
+    """The log's value of a spray trigger (`ksyn_mujoco.spray.TriggerState`)."""
+    return {"trigger_rad": state.angle_rad, "trigger_travel_m": state.travel_m, "trigger_torque_nm": state.torque_nm}
 
 
 class WorldLog:

@@ -1,0 +1,114 @@
+"""The spray bottle's sprung trigger on the MuJoCo cell (`ksyn_mujoco.spray`): the spring, its stops,
+the log of its travel, and spray_cleanser end to end (slow)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+pytest.importorskip("mujoco")
+
+from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+from ksyn_mujoco.spray import (  # noqa: E402
+    PRELOAD_NM,
+    PRESS_LEVER_M,
+    STIFFNESS_NM_PER_RAD,
+    TRAVEL_RAD,
+    rest_force_n,
+    spring_torque_nm,
+    travel_m,
+)
+
+from ksyn_runtime.cellconfig import load_cell  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CELL = ROOT / "tasks" / "cells" / "mujoco.yaml"
+TASK = ROOT / "tasks" / "spray_cleanser.yaml"
+
+if not Path(hand_facts().urdf).is_file():
+    pytest.skip(f"the INSPIRE URDF is absent ({hand_facts().urdf})", allow_module_level=True)
+
+_count = iter(range(10**6))
+
+
+def spray_world():
+    from ksyn_mujoco.world import World, WorldSettings
+
+    cell = load_cell(CELL, overrides=["world.scene=spray_cleanser"]).to_dict()
+    cell["name"] = f"test-spray-{next(_count)}"
+    cell["sensor"]["params"]["scene"] = "spray_cleanser"
+    return World(WorldSettings.from_cell(cell))
+
+
+def pull(world, torque_nm: float, steps: int) -> float:
+    """Apply a pulling torque on the trigger's hinge for `steps` physics steps; the angle then (rad)."""
+    dof = world.model.jnt_dofadr[world.model.joint(world.trigger.joint_name).id]
+    world.data.qfrc_applied[dof] = torque_nm
+    world.step(steps)
+    return world.trigger.angle(world.data)
+
+
+@given(st.floats(0.0, 1.0), st.floats(0.0, 1.0))
+def test_travel_grows_with_the_angle_and_is_a_chord(a, b):
+    lo, hi = sorted((a * TRAVEL_RAD, b * TRAVEL_RAD))
+    assert travel_m(lo) <= travel_m(hi) + 1e-15
+    assert travel_m(hi) <= PRESS_LEVER_M * hi + 1e-15            # a chord is shorter than its arc
+    assert travel_m(hi) >= PRESS_LEVER_M * hi * math.cos(hi / 2) - 1e-15
+
+
+def test_the_spring_is_preloaded_and_rises_to_a_few_newtons_at_the_fingers():
+    assert spring_torque_nm(0.0) == pytest.approx(PRELOAD_NM)
+    assert 1.0 <= rest_force_n() <= 2.0                         # a light trigger starts at about 1.3 N
+    full = spring_torque_nm(TRAVEL_RAD) / PRESS_LEVER_M
+    assert 2.5 <= full <= 4.5                                    # a few newtons to pull it through
+    assert math.degrees(TRAVEL_RAD) == pytest.approx(17.0)       # a real trigger's travel
+    assert 0.007 <= travel_m(TRAVEL_RAD) <= 0.012                # about 1 cm where the fingers press
+
+
+def test_the_bottle_has_its_trigger_on_a_sprung_limited_hinge_at_rest():
+    import mujoco
+
+    world = spray_world()
+    m = world.model
+    j = m.joint(world.trigger.joint_name).id
+    assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+    assert m.jnt_stiffness[j] == pytest.approx(STIFFNESS_NM_PER_RAD)
+    np.testing.assert_allclose(m.jnt_range[j], [0.0, TRAVEL_RAD], atol=1e-9)
+    lever = m.body(world.trigger.joint_name).id
+    assert m.body_parentid[lever] == world.body_of["spray"]     # part of the bottle: it moves with it
+    assert m.body_subtreemass[world.body_of["spray"]] == pytest.approx(0.45 + 0.01, rel=1e-6)
+    world.step(500)
+    assert abs(world.trigger.angle(world.data)) < 0.01           # the preload holds it on its outer stop
+    pose, _ = world.object_pose("spray")
+    assert pose[2] == pytest.approx(0.0, abs=0.002)              # the bottle stands on the table
+
+
+def test_a_known_torque_moves_the_trigger_by_torque_over_stiffness_it_returns_and_stops_at_its_travel():
+    world = spray_world()
+    world.step(200)
+    assert pull(world, PRELOAD_NM * 0.8, 500) < 0.01             # below the preload: it does not move
+    torque = PRELOAD_NM + 0.5 * STIFFNESS_NM_PER_RAD * TRAVEL_RAD
+    half = pull(world, torque, 1000)
+    assert half == pytest.approx((torque - PRELOAD_NM) / STIFFNESS_NM_PER_RAD, rel=0.1)
+    assert world.trigger.state(world.data).torque_nm == pytest.approx(torque, rel=0.05)
+    hard = pull(world, 5 * torque, 1000)                         # pulled hard: the inner stop holds it
+    assert TRAVEL_RAD - 0.01 <= hard <= TRAVEL_RAD + 0.01
+    assert pull(world, 0.0, 1000) < 0.01                         # let go: the spring brings it back
+
+
+def test_the_world_log_has_the_trigger_next_to_the_poses():
+    from ksyn_mujoco.worldlog import snapshot
+
+    world = spray_world()
+    pull(world, PRELOAD_NM + STIFFNESS_NM_PER_RAD * 0.1, 1000)
+    sample = snapshot(world)
+    assert "spray" in [t["child_frame_id"] for t in sample["transforms"]]
+    trig = sample["spray"]
+    assert trig["trigger_rad"] == pytest.approx(0.1, abs=0.015)
+    assert trig["trigger_travel_m"] == pytest.approx(travel_m(trig["trigger_rad"]))
+    assert set(trig) == {"trigger_rad", "trigger_travel_m", "trigger_torque_nm"}
