@@ -112,3 +112,92 @@ def test_the_world_log_has_the_trigger_next_to_the_poses():
     assert trig["trigger_rad"] == pytest.approx(0.1, abs=0.015)
     assert trig["trigger_travel_m"] == pytest.approx(travel_m(trig["trigger_rad"]))
     assert set(trig) == {"trigger_rad", "trigger_travel_m", "trigger_torque_nm"}
+
+
+def test_a_grasp_that_pushed_the_object_away_says_which_digits_lost_it():
+    """The settle-abort reason names the digits that touched something during the grasp and feel nothing now."""
+    from ksyn_mujoco.hand import MujocoHand
+
+    cell = load_cell(CELL).to_dict()
+    cell["name"] = f"test-spray-{next(_count)}"
+    hand = MujocoHand(cell=cell, watchdog_s=1e9)
+    names = list(hand.joint_names)
+    hand.engaged[[names.index("thumb_bend"), names.index("middle")]] = True
+    hand.force[names.index("middle")] = 1.5                     # the middle still presses: not lost
+    late = np.zeros(len(names), bool)
+    late[names.index("index")] = True
+    reason = hand._not_arrived(late)
+    assert reason.startswith("digits index (0.00 N) neither reached")
+    assert reason.endswith("; thumb_bend touched the object and lost it (pushed away before the grasp closed)")
+    hand.engaged[:] = False
+    assert "lost it" not in hand._not_arrived(late)
+
+
+# ---- end to end: spray_cleanser on the physics cell, judged from the log's world truth ----------
+def world_samples(log: str) -> list[dict]:
+    from ksyn_runtime.recording.reader import iter_samples
+
+    return [s for _, s in iter_samples(log, "ksyn/mujoco/world/objects")]
+
+
+def carry_figures(samples: list[dict]) -> tuple[float, float]:
+    """The bottle's lift above where it stood (m) and its slip against the tool while lifted (m)."""
+    bottle = np.array([[t["translation"][k] for k in "xyz"] for s in samples for t in s["transforms"]
+                       if t["child_frame_id"] == "spray"])
+    tool = np.array([s["tool_m"] for s in samples])
+    lift = bottle[:, 2] - bottle[0, 2]
+    lifted = lift > 0.03
+    if not lifted.any():
+        return float(lift.max()), float("inf")
+    offset = bottle[lifted] - tool[lifted]
+    return float(lift.max()), float(np.linalg.norm(offset - offset[0], axis=1).max())
+
+
+@pytest.fixture(scope="module")
+def spray_run(tmp_path_factory):
+    from ksyn_runtime.tasks.runner import run_task
+
+    log = tmp_path_factory.mktemp("spray") / "run.mcap"
+    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None)
+    return result, str(log)
+
+
+@pytest.mark.slow
+def test_spray_cleanser_on_the_physics_cell_sees_the_bottle_logs_its_trigger_and_ends_with_a_reason(spray_run):
+    """What holds today: perception labels the bottle, the trigger is logged next to the poses all along,
+    it rests on its stop until something presses it, and the run ends with a sensed reason, never a crash."""
+    from ksyn_runtime.recording.reader import iter_samples
+
+    result, log = spray_run
+    found = [d for _, r in iter_samples(log, "ksyn/mujoco/perception/detections") for d in r.detections]
+    assert found and found[0].label == "spray" and found[0].score >= 0.5
+    samples = world_samples(log)
+    assert len(samples) >= 10 * 4                               # >= 10 Hz of sim time over the run
+    assert all("spray" in s for s in samples)
+    assert abs(samples[0]["spray"]["trigger_rad"]) < 0.01        # at rest on its outer stop
+    assert result.status in ("SUCCESS", "FAILURE")
+    if result.status == "FAILURE":
+        assert result.failed_node and result.reason
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the tripod from above does not hold the 0.45 kg bottle on this cell: "
+                   "the grasp tips it over (see /work/wt/notes/spray.md); strict: a fix makes this fail until it "
+                   "loses the mark")
+def test_spray_cleanser_lifts_the_bottle_and_the_press_pulls_the_trigger(spray_run):
+    """Issue 11's done-when for the spray: SUCCESS, carried >= 3 cm up with < 1 cm slip, the press pulls the
+    trigger, the grip rises from 2.38 N to 4.76 +- 0.5 N during the press."""
+    from ksyn_runtime.recording.reader import iter_samples
+
+    result, log = spray_run
+    assert result.status == "SUCCESS", result.reason
+    samples = world_samples(log)
+    lift, slip = carry_figures(samples)
+    assert lift >= 0.03 and slip < 0.01
+    states = [s for _, s in iter_samples(log, "ksyn/mujoco/hand/state")]
+    press = [s for s in states if s.goal_id.startswith("manipulate")]
+    t0, t1 = press[0].stamp_s, press[-1].stamp_s
+    travel = [s["spray"]["trigger_travel_m"] for s in samples if t0 <= s["stamp_s"] <= t1]
+    assert max(travel) > 0.001
+    assert press[0].grip_force_n == pytest.approx(2.38, abs=0.3)
+    assert press[-1].grip_force_n == pytest.approx(4.76, abs=0.5)

@@ -281,8 +281,18 @@ class MujocoHand:
     def _not_arrived(self, late: np.ndarray) -> str:
         """Why a goal was aborted at its settle time: the digits that neither arrived nor stopped, and their force."""
         names = ", ".join(f"{self.joint_names[i]} ({self.force[i]:.2f} N)" for i in np.flatnonzero(late))
-        return (f"digits {names or 'none'} neither reached the plan's end nor stopped on contact "
-                f"{SETTLE_S:g} s after it ended (blocked below the stop current, or held back)")
+        reason = (f"digits {names or 'none'} neither reached the plan's end nor stopped on contact "
+                  f"{SETTLE_S:g} s after it ended (blocked below the stop current, or held back)")
+        return reason + self._lost_contact()
+
+    def _lost_contact(self) -> str:
+        """The digits that touched something during the grasp and feel nothing now, said as a clause ("" if none):
+        what the fingers sense when the object was pushed away (a tall object tipped over) before the grasp closed."""
+        lost = self.engaged & self.facts.closing_mask & (self.force <= TOUCH_N)
+        if not lost.any():
+            return ""
+        names = ", ".join(self.joint_names[i] for i in np.flatnonzero(lost))
+        return f"; {names} touched the object and lost it (pushed away before the grasp closed)"
 
     def _hold(self, status: str) -> None:
         self.reference = np.where(self.stopped, self.reference, self.world.hand_position())

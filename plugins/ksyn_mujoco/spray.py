@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 #: The lever (width along the face, thickness, length down from the hinge), m.
-TRIGGER_SIZE_M = (0.036, 0.005, 0.045)
+TRIGGER_SIZE_M = (0.042, 0.005, 0.045)
 #: The hinge: on the head's front face (the head is 3 cm deep: its face is 1.5 cm from the axis), this far
 #: in front of it (m) and this high above the table (m; the head spans 18 to 23.5 cm).
 HINGE_GAP_M = 0.004
