@@ -1,18 +1,21 @@
-"""The spray bottle's trigger as a mechanism: a sprung lever on a hinge in front of the bottle's head.
+"""The spray bottle's trigger as a mechanism: a sprung lever on a hinge in front of the bottle's shoulder.
 
 The bottle itself is the catalogue's `spray` (a 3.3 cm radius body 18 cm high and a 4.5 x 3 x 5.5 cm
 head on it), a free body with the catalogue's mass and the cell's friction, built like every object
-by `ksyn_mujoco.world`. This module adds the trigger to that body: a plate `TRIGGER_SIZE_M` hanging
-from a hinge along the head's front face (the face at the head's -y, its broad side), just below the
-head's top. The hinge is a torsion spring: at rest the spring presses the lever onto its outer stop
-with `PRELOAD_NM`, so a finger must push `rest_force_n()` to start it; pulled, the torque rises with
-`STIFFNESS_NM_PER_RAD` up to the inner stop after `TRAVEL_RAD` (17 degrees, about 9 mm at the
-fingers' height on the lever), where the lever meets the head. Let go, it springs back.
+by `ksyn_mujoco.world`. This module adds the trigger to that body: a nozzle shroud from the head's
+front face (the head's broad side, at its -y) forward to just in front of the body, and under it a
+lever `TRIGGER_SIZE_M` hanging from a hinge in front of the body's shoulder, where the index and
+middle fingers of a tripod grasp from above meet the bottle (3 to 4 cm below the head). The hinge is
+a torsion spring: at rest the spring presses the lever onto its outer stop with `PRELOAD_NM`, so a
+finger must push `rest_force_n()` to start it; pulled, the torque rises with `STIFFNESS_NM_PER_RAD`
+up to the inner stop after `TRAVEL_RAD` (17 degrees, about 9 mm where the fingers press). Let go, it
+springs back. The lever swings into the bottle's outline (a real bottle's neck is recessed behind
+its trigger); it never touches its own bottle.
 
-The trigger is pulled by pushing it into the head (towards the bottle's +y). The fingers that
-press it are whatever the physics puts there: nothing in the hand or the skills knows about it.
-The camera (`ksyn_mujoco.camera`) draws the catalogue's shape; the lever lies within a few millimetres
-of the head's face, so perception sees the same bottle.
+The trigger is pulled by pushing it towards the bottle's axis. The fingers that press it are
+whatever the physics puts there: nothing in the hand or the skills knows about it. The camera
+(`ksyn_mujoco.camera`) draws the catalogue's shape; shroud and lever stand out of it by less than
+1 cm, so perception sees the same bottle.
 
 `Trigger.add(spec, mj, body, friction)` builds it into the bottle's `mujoco.MjSpec` body;
 `Trigger.bind(model)` finds its ids; `Trigger.state(data)` reports the angle (rad, pulled positive),
@@ -26,12 +29,15 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-#: The lever (width along the face, thickness, length down from the hinge), m.
-TRIGGER_SIZE_M = (0.042, 0.005, 0.045)
-#: The hinge: on the head's front face (the head is 3 cm deep: its face is 1.5 cm from the axis), this far
-#: in front of it (m) and this high above the table (m; the head spans 18 to 23.5 cm).
-HINGE_GAP_M = 0.004
-HINGE_HEIGHT_M = 0.232
+#: The lever (width, thickness, length down from the hinge), m.
+TRIGGER_SIZE_M = (0.040, 0.005, 0.045)
+#: The hinge: this far from the bottle's axis towards its front (m; the body's radius is 3.3 cm) and this
+#: high above the table (m; the body's top and the head's bottom are at 18 cm).
+HINGE_RADIUS_M = 0.040
+HINGE_HEIGHT_M = 0.195
+#: The nozzle shroud carrying the hinge (width, height, m) and its mass (kg).
+SHROUD_SIZE_M = (0.030, 0.012)
+SHROUD_MASS_KG = 0.005
 #: Where on the lever the fingers press (m below the hinge): the travel the log reports is there.
 PRESS_LEVER_M = 0.03
 #: Travel between the stops (rad): 17 degrees, a real trigger's.
@@ -84,10 +90,15 @@ class Trigger:
         return self.label + "_trigger"
 
     def add(self, spec: Any, mj: Any, body: Any, friction: float, head_half_depth_m: float = 0.015) -> None:
-        """Build the lever on its sprung hinge into the bottle's `body` (an `MjsBody` of `spec`)."""
+        """Build shroud and lever on its sprung hinge into the bottle's `body` (an `MjsBody` of `spec`)."""
         w, t, length = TRIGGER_SIZE_M
-        hinge_y = -(head_half_depth_m + HINGE_GAP_M + t / 2)
-        lever = body.add_body(name=self.joint_name, pos=[0.0, hinge_y, HINGE_HEIGHT_M])
+        fr = [friction, 0.005, 0.0001]
+        sw, sh = SHROUD_SIZE_M
+        depth = HINGE_RADIUS_M + t / 2 - head_half_depth_m
+        body.add_geom(type=mj.mjtGeom.mjGEOM_BOX, size=[sw / 2, depth / 2, sh / 2],
+                      pos=[0.0, -(head_half_depth_m + depth / 2), HINGE_HEIGHT_M + sh / 2], mass=SHROUD_MASS_KG,
+                      friction=fr, rgba=[0.10, 0.40, 0.85, 1.0], contype=1, conaffinity=3, condim=4)
+        lever = body.add_body(name=self.joint_name, pos=[0.0, -HINGE_RADIUS_M, HINGE_HEIGHT_M])
         degree = 180.0 / math.pi if spec.compiler.degree else 1.0      # a spec's angles are degrees by default
         # the spring's zero lies beyond the outer stop: at rest it presses the lever onto it with the preload
         lever.add_joint(name=self.joint_name, type=mj.mjtJoint.mjJNT_HINGE, axis=[1.0, 0.0, 0.0],
@@ -95,7 +106,7 @@ class Trigger:
                         range=[0.0, TRAVEL_RAD * degree], limited=mj.mjtLimited.mjLIMITED_TRUE,
                         damping=DAMPING_NMS_PER_RAD, armature=INERTIA_KGM2, solref_limit=[0.004, 1.0])
         lever.add_geom(type=mj.mjtGeom.mjGEOM_BOX, size=[w / 2, t / 2, length / 2], pos=[0.0, 0.0, -length / 2],
-                       mass=MASS_KG, friction=[friction, 0.005, 0.0001], rgba=[0.10, 0.40, 0.85, 1.0],
+                       mass=MASS_KG, friction=fr, rgba=[0.10, 0.40, 0.85, 1.0],
                        contype=1, conaffinity=3, condim=4)
 
     def bind(self, model: Any) -> None:
