@@ -103,6 +103,30 @@ def test_a_known_torque_moves_the_trigger_by_torque_over_stiffness_it_returns_an
     assert pull(world, 0.0, 1000) < 0.01                         # let go: the spring brings it back
 
 
+def test_a_finger_push_on_the_lever_moves_it_by_the_push_times_its_lever_over_the_stiffness():
+    """A push of known force where the fingers press, towards the bottle's axis, held against by the bottle (as
+    a thumb would): the lever settles where the spring balances the push."""
+    import mujoco
+
+    world = spray_world()
+    world.step(200)
+    m, d = world.model, world.data
+    lever = m.body(world.trigger.joint_name).id
+    force_n = 2.5
+    expected = (force_n * PRESS_LEVER_M - PRELOAD_NM) / STIFFNESS_NM_PER_RAD
+    for _ in range(1500):                                     # the push follows the lever as it swings
+        d.qfrc_applied[:] = 0.0
+        rot = d.xmat[lever].reshape(3, 3)
+        point = d.xpos[lever] - PRESS_LEVER_M * rot[:, 2]     # on the lever, PRESS_LEVER_M below the hinge
+        mujoco.mj_applyFT(m, d, force_n * rot[:, 1], np.zeros(3), point, lever, d.qfrc_applied)
+        mujoco.mj_applyFT(m, d, -force_n * rot[:, 1], np.zeros(3), point, world.body_of["spray"], d.qfrc_applied)
+        world.step(1)
+    pose, quat = world.object_pose("spray")
+    assert pose[2] == pytest.approx(0.0, abs=0.002) and abs(quat[1]) + abs(quat[2]) < 0.01   # still standing
+    assert world.trigger.angle(d) == pytest.approx(expected, rel=0.1)
+    assert world.trigger.state(d).travel_m == pytest.approx(travel_m(expected), rel=0.1)
+
+
 def test_the_world_log_has_the_trigger_next_to_the_poses():
     from ksyn_mujoco.worldlog import snapshot
 
