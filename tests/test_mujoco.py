@@ -69,8 +69,11 @@ def test_world_from_urdf_has_mimic_equalities_actuators_and_objects(backends):
     assert world.object_labels == ["bulb", "socket", "cube", "coke_can"]
     bulb = m.body("bulb").id
     assert m.body_subtreemass[bulb] == pytest.approx(0.03, rel=1e-6)
+    facts = hand.facts
+    s = (world.urdf_upper - world.urdf_lower) / (facts.upper_rad - facts.lower_rad)   # URDF rad per spec rad
     torque = m.actuator_forcerange[:, 1]
-    assert np.allclose(torque, 12.0 * 0.05)                   # 12 N rated fingertip force at 5 cm
+    assert np.allclose(torque * s, 12.0 * 0.05)               # 12 N rated fingertip force at 5 cm, in spec units
+    assert np.allclose(m.actuator_gainprm[:, 0] * s * s, 1.0 / 0.5)   # the spec's stiffness 1 / C_h per spec radian
     assert world.build_s < 5.0
 
 
@@ -392,7 +395,8 @@ def test_the_socket_thread_catches_the_bulb_it_advances_as_it_turns_and_resists_
     world.step(1000)
     part = socket.state(world.data)
     assert 0.3 < part.turn_rad < 2 * np.pi * SEAT_TURN - 0.2 and not part.seated
-    down = top[2] - world.object_pose("bulb")[0][2]
+    assert socket.caught_above_m == pytest.approx(0.001, abs=3e-4)   # caught where it met the thread: 1 mm above
+    down = top[2] + socket.caught_above_m - world.object_pose("bulb")[0][2]
     assert down == pytest.approx(PITCH_M * part.turn_rad / (2 * np.pi), abs=3e-4)   # it advances as it turns
     world.data.xfrc_applied[b, 5] = -0.016                     # twice the torque: further, the spring resists more
     world.step(1000)

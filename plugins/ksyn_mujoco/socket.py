@@ -8,10 +8,13 @@ the bulb turns in, and it ends at the seat after `SEAT_TURN` of a turn (clockwis
 screws in, a right-hand thread): a seated bulb turns no further, so the grip must rise to turn it.
 
 The thread catches the bulb as a real socket does when a bulb is pushed into it: once the base of
-an upright bulb is in the bore's mouth (within `CAPTURE_RADIUS_M` of the axis and `CAPTURE_DEPTH_M`
-above the thread), a weld between thread and bulb is switched on, pulling the base onto the axis;
-from then on the bulb turns with the thread, and the weld's offset along the axis follows the turn
-(`PITCH_M` per turn: the helix), so the bulb advances into the socket as it turns. Nothing else of
+an upright bulb reaches the thread (within `CAPTURE_RADIUS_M` of the axis and `CAPTURE_DEPTH_M`
+above the thread), a weld between thread and bulb is switched on, pulling the base onto the axis
+and upright, at the height where it was caught (the thread takes the base where it meets it: a
+catch that pulled the base along the axis would drag it through the fingers that hold it); from
+then on the bulb turns with the thread, and the weld's offset along the axis follows the turn
+(`PITCH_M` per turn: the helix), so the bulb advances into the socket as it turns. The bore is wide
+enough for a base held off the axis by the bulb's tilt in the hand (the mouth's lead-in). Nothing else of
 the bulb is special: its body, mass and friction are the catalogue's and the cell's, and the hand
 must turn it.
 
@@ -28,8 +31,9 @@ from typing import Any
 
 import numpy as np
 
-#: The bore the bulb's base enters, m (the bulb's base cylinder has a 1.4 cm radius).
-BORE_RADIUS_M = 0.016
+#: The bore the bulb's base enters, m: the base cylinder's 1.4 cm radius plus 9 mm, so a base held off
+#: the hand's axis by the bulb's tilt in the hand (about 8 mm at 6 degrees) enters without landing on the rim.
+BORE_RADIUS_M = 0.023
 COLLAR_SEGMENTS = 12
 #: Thread pitch (m per turn; an E27 thread is 3.6 mm) and the turn after which the bulb is seated.
 PITCH_M = 0.0036
@@ -42,14 +46,19 @@ THREAD_FRICTION_NM = 0.002
 #: inertia, so a light thread would let the catch's weld twist instead of turning the thread.
 THREAD_INERTIA_KGM2 = 1e-4
 #: Where the thread catches a bulb: its base within this of the axis (m), this far above the thread (m),
-#: and tilted less than this (rad). The depth reaches 2 mm over the collar's top (the thread is 1 cm down):
-#: the mouth's lead-in, where a base resting on the rim off the axis by more than the bore's 2 mm
-#: clearance (a bulb held 8 degrees tilted is 7 mm off at its base) is guided in.
+#: and tilted less than this (rad).
 CAPTURE_RADIUS_M = 0.012
-CAPTURE_DEPTH_M = 0.012
-#: ... or pushed this far past the thread into the bore (m): the weld then draws it back onto the thread.
+CAPTURE_DEPTH_M = 0.004
+#: ... or this far past the thread into the bore (m), where it is caught as it is.
 CAPTURE_BELOW_M = 0.006
 CAPTURE_TILT_RAD = 0.35
+#: The catch's constraint softness (MuJoCo's solref time constant, s, and solimp). MuJoCo scales a
+#: constraint's stiffness by the mass and inertia it moves: for a 30 g bulb the default (0.02 s) holds
+#: the caught base against the fingers' newtons like a 1.5 kN/m, 0.5 N m/rad spring, so the grip tilts
+#: the bulb in the thread by 15 degrees. A thread holds a bulb rigidly: the shortest stable time
+#: constant (two physics steps of 2 ms) and a hard impedance.
+CATCH_TIMECONST_S = 0.004
+CATCH_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 #: How deep in the bore the thread starts (m below the socket's top).
 THREAD_DEPTH_M = 0.01
 
@@ -70,6 +79,7 @@ class Socket:
     def __init__(self, label: str = "socket", bulb: str = "bulb") -> None:
         self.label, self.bulb = label, bulb
         self.engaged = False
+        self.caught_above_m = 0.0          # the base's height over the thread when it was caught
         self._ids: dict[str, int] = {}
 
     def add(self, spec: Any, mj: Any, position: tuple[float, float, float], radius: float, height: float,
@@ -102,13 +112,15 @@ class Socket:
         catch = spec.add_equality(type=mj.mjtEq.mjEQ_WELD, name1=thread.name, name2=self.bulb,
                                   objtype=mj.mjtObj.mjOBJ_BODY, name=self.label + "_catch")
         catch.active = False
-        catch.solref = [0.02, 1.0]
+        catch.solref = [CATCH_TIMECONST_S, 1.0]
+        catch.solimp = list(CATCH_SOLIMP)
         weld = np.zeros(len(catch.data))
         weld[6], weld[10] = 1.0, 1.0                 # relative pose identity, torque scale 1
         catch.data = weld
 
     def bind(self, model: Any, mj: Any) -> None:
         """Find the socket's ids in the compiled `model`."""
+        self.caught_above_m = 0.0
         self._ids = {"thread": model.body(self.label + "_thread").id, "bulb": model.body(self.bulb).id,
                      "catch": model.equality(self.label + "_catch").id,
                      "turn": int(model.jnt_qposadr[model.joint(self.label + "_turn").id])}
@@ -120,7 +132,7 @@ class Socket:
             return False
         ids = self._ids
         if self.engaged:                             # the helix: the bulb's base follows the turn down
-            model.eq_data[ids["catch"], 5] = -PITCH_M * self.turn(data) / (2 * math.pi)
+            model.eq_data[ids["catch"], 5] = self.caught_above_m - PITCH_M * self.turn(data) / (2 * math.pi)
             return True
         top = data.xpos[ids["thread"]]
         base = data.xpos[ids["bulb"]]
@@ -131,7 +143,8 @@ class Socket:
             # the bulb held where it is about its axis (its yaw in the thread's frame), base on the axis
             qt, qb = data.xquat[ids["thread"]], data.xquat[ids["bulb"]]
             yaw = 2 * math.atan2(qb[3], qb[0]) - 2 * math.atan2(qt[3], qt[0])
-            model.eq_data[ids["catch"], 3:10] = [0.0, 0.0, 0.0, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            self.caught_above_m = above
+            model.eq_data[ids["catch"], 3:10] = [0.0, 0.0, above, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
             data.eq_active[ids["catch"]] = 1
             self.engaged = True
         return self.engaged

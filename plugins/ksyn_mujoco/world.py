@@ -4,8 +4,10 @@ Built with `mujoco.MjSpec`:
 
 - the hand: the URDF of the hand spec (collision meshes only; visual meshes are dropped), its mimic
   joints compiled by MuJoCo into joint equality constraints, one position actuator per actuated joint
-  with gain kp = 1 / C_h (the spec's joint compliance) and a torque limit of the actuator's rated
-  fingertip force (`max_force_n`) times `LEVER_M`. The hand never collides with itself.
+  whose stiffness is the spec's, 1 / C_h in the spec's radians (C_h the joint compliance of Eq. 4),
+  and whose torque limit is the actuator's rated fingertip force (`max_force_n`) times `LEVER_M`
+  (`actuator_gains`: the spec's radians map linearly onto the URDF's joint range, so both are
+  converted to the URDF joint by that map's slope). The hand never collides with itself.
 - the wrist: a free body carrying the hand, held by a weld equality to a mocap body that the arm
   backend moves (`World.set_wrist_target`): the hand is carried by the physics, not teleported.
   The tool frame (the pose the arm reports and takes) is the grasp centre between thumb and fingers
@@ -180,6 +182,20 @@ def rotate_vector(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return _quat_mul(_quat_mul(q, qv), np.array([q[0], -q[1], -q[2], -q[3]]))[1:]
 
 
+def actuator_gains(facts: HandFacts, urdf_span: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position gain (N m/rad) and torque limit (N m) of each actuator on its URDF joint.
+
+    The spec's joint stiffness 1 / C_h and its torque limit are in the spec's radians; a spec radian
+    is `s = urdf_span / spec_span` URDF radians (the linear map of `World.urdf_from_spec`). Work is
+    the same in both coordinates, so a URDF joint torque is the spec torque / s and its stiffness is
+    1 / (C_h s^2): a reference driven `d` spec radians past the contact presses with d / C_h N m.
+    """
+    s = np.asarray(urdf_span, float) / (facts.upper_rad - facts.lower_rad)
+    kp = 1.0 / (np.asarray(facts.compliance_rad_per_nm, float) * s * s)
+    torque = np.asarray(facts.max_force_n, float) * LEVER_M / s
+    return kp, torque
+
+
 def _part_volume(part: Any) -> float:
     a, b, c = part.size
     if part.shape == "box":
@@ -262,8 +278,8 @@ class World:
                                  objtype=mj.mjtObj.mjOBJ_BODY)
         weld.data = np.array([0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0], float)   # anchor, relative pose = identity, torque scale
         weld.solref = [0.02, 1.0]
-        kp = 1.0 / np.asarray(self.facts.compliance_rad_per_nm, float)
-        torque = np.asarray(self.facts.max_force_n, float) * LEVER_M
+        span = np.array([float(np.ptp(spec.joint("hand/" + self.facts.urdf_joints[n]).range)) for n in self.facts.joint_names])
+        kp, torque = actuator_gains(self.facts, span)
         for i, name in enumerate(self.facts.joint_names):
             act = spec.add_actuator(name=name, target="hand/" + self.facts.urdf_joints[name],
                                     trntype=mj.mjtTrn.mjTRN_JOINT)
