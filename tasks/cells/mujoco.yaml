@@ -34,6 +34,9 @@ synergy:
 hand:
   plugin: mujoco
   rate_hz: 100                         # hand/state publish rate, >= 50
+  # The tree's heartbeats share one process (and a busy machine's CPU) with the physics thread: a
+  # watchdog of 0.5 s wall time still holds a silent commander's hand, without tripping on a stall.
+  params: {watchdog_s: 0.5}
 arm:
   plugin: mujoco
   params: {approach: from_above}     # over the goal, then down: the fingers come down around the object

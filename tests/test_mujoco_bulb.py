@@ -1,0 +1,163 @@
+"""mount_bulb on the MuJoCo cell, judged from the run's MCAP: the world's truth (`/world/objects`) for
+where the bulb went and the socket's thread, the hand's state for the grip force the physics made.
+
+Fast tests: the actuators' stiffness in the spec's units (`actuator_gains`). Slow tests: the task end
+to end, and a bulb too heavy and slippery to hold.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+pytest.importorskip("mujoco")
+
+from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = ROOT / "tasks" / "mount_bulb.yaml"
+CELL = ROOT / "tasks" / "cells" / "mujoco.yaml"
+
+if not Path(hand_facts().urdf).is_file():
+    pytest.skip(f"the INSPIRE URDF is absent ({hand_facts().urdf})", allow_module_level=True)
+
+
+# ---- the actuators' gains: the spec's stiffness and torque limit on the URDF's joints ----------------
+@given(span=st.lists(st.floats(0.05, 5.0), min_size=6, max_size=6), lag=st.floats(-0.5, 0.5))
+def test_an_actuator_presses_with_the_spec_stiffness_in_spec_radians(span, lag):
+    """A reference `lag` spec radians past the joint gives lag / C_h N m in spec units, whatever the URDF's range."""
+    from ksyn_mujoco.world import LEVER_M, actuator_gains
+
+    facts = hand_facts()
+    span = np.array(span)
+    kp, torque = actuator_gains(facts, span)
+    s = span / (facts.upper_rad - facts.lower_rad)               # URDF radians per spec radian
+    urdf_torque = kp * (lag * s)                                  # the actuator's torque for that lag on its joint
+    spec_torque = urdf_torque * s                                 # the same work in spec coordinates
+    assert np.allclose(spec_torque, lag / np.asarray(facts.compliance_rad_per_nm))
+    assert np.allclose(torque * s, np.asarray(facts.max_force_n) * LEVER_M)
+
+
+def test_the_world_gains_follow_the_urdf_ranges():
+    """The INSPIRE's fingers span 1.47 URDF rad for 2.75 spec rad: their gain is 1 / (C_h s^2), 7 N m/rad."""
+    from ksyn_mujoco.world import World, WorldSettings
+
+    world = World(WorldSettings())
+    gain = world.model.actuator_gainprm[:, 0]
+    names = list(world.facts.joint_names)
+    assert gain[names.index("index")] == pytest.approx(2.0 / (1.47 / np.deg2rad(176.7 - 19.0)) ** 2, rel=1e-3)
+    assert gain[names.index("thumb_rotation")] == pytest.approx(2.0, rel=0.01)   # 1.308 URDF rad for 1.309 spec rad
+
+
+# ---- end to end ------------------------------------------------------------------------------------
+def world_samples(log: str) -> list[dict]:
+    from ksyn_runtime.recording.reader import iter_samples
+
+    return [s for _, s in iter_samples(log, "ksyn/mujoco/world/objects")]
+
+
+def hand_states(log: str) -> list:
+    from ksyn_runtime.recording.reader import iter_samples
+
+    return [s for _, s in iter_samples(log, "ksyn/mujoco/hand/state")]
+
+
+def bulb_track(samples: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    stamps = np.array([s["stamp_s"] for s in samples])
+    bulb = np.array([[t["translation"][k] for k in "xyz"] for s in samples for t in s["transforms"]
+                     if t["child_frame_id"] == "bulb"])
+    tool = np.array([s["tool_m"] for s in samples])
+    return stamps, bulb, tool
+
+
+def manipulation_grip(states: list) -> tuple[object, object]:
+    """The hand states at the start and at the end of the manipulation goal (the rotation primitive)."""
+    ours = [s for s in states if s.goal_id.startswith("manipulate")]
+    assert ours, "no manipulation goal in the log"
+    active = [s for s in ours if s.goal_status == "active"]
+    end = next(s for s in ours if s.goal_status != "active")
+    return active[0], end
+
+
+@pytest.fixture(scope="module")
+def bulb_run(tmp_path_factory):
+    from ksyn_runtime.tasks.runner import run_task
+
+    log = tmp_path_factory.mktemp("bulb") / "run.mcap"
+    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None)
+    return result, str(log)
+
+
+@pytest.mark.slow
+def test_mount_bulb_succeeds_on_the_physics_cell(bulb_run):
+    result, _ = bulb_run
+    assert result.status == "SUCCESS", f"{result.failed_node}: {result.reason}"
+
+
+@pytest.mark.slow
+def test_the_bulb_is_carried_above_the_table_with_the_palm(bulb_run):
+    """During the carry the bulb is >= 3 cm above the table and moves with the palm (< 1 cm slip)."""
+    _, log = bulb_run
+    _, bulb, tool = bulb_track(world_samples(log))
+    table_z = bulb[0, 2]                                           # the bulb stood on the table
+    picked = int(np.argmax(bulb[:, 2] > table_z + 0.005))          # the grasp has raised it off the table
+    assert picked > 0
+    high = np.zeros(len(tool), bool)                               # after the pick, the tool at its carry height
+    high[picked:] = tool[picked:, 2] >= tool[picked:, 2].max() - 0.02
+    assert high.sum() >= 10
+    assert (bulb[high, 2] - table_z).min() >= 0.03                 # every carried sample >= 3 cm above the table
+    offset = bulb[high] - tool[high]
+    slip = np.linalg.norm(offset - offset[0], axis=1)
+    assert slip.max() < 0.01
+    assert np.ptp(tool[high][:, 1]) > 0.15                         # while the arm carried it to the socket
+
+
+@pytest.mark.slow
+def test_the_bulb_is_screwed_in_and_seated(bulb_run):
+    """The thread caught the base on the axis; the bulb turned >= 90 degrees, advanced at the pitch and seated."""
+    from ksyn_mujoco.socket import PITCH_M, SEAT_TURN
+
+    _, log = bulb_run
+    samples = world_samples(log)
+    sockets = [s["socket"] for s in samples if (s.get("socket") or {}).get("engaged")]
+    assert sockets, "the thread never caught the bulb"
+    turn = np.array([s["turn_rad"] for s in sockets])
+    assert np.degrees(turn.max()) >= 90.0
+    assert turn.max() == pytest.approx(2 * np.pi * SEAT_TURN, abs=0.05)        # to the seat, no further
+    assert sockets[-1]["seated"]                                                 # and it stays seated
+    assert sockets[-1]["advance_m"] == pytest.approx(PITCH_M * SEAT_TURN, abs=2e-4)
+
+
+@pytest.mark.slow
+def test_the_grip_rises_in_the_papers_band_as_the_primitive_closes_about_the_caught_bulb(bulb_run):
+    """Eq. 4 in the physics: the primitive drives the references past the contacts; start ~2.38 N, end ~3.57 N.
+
+    The digits the primitive closes most (index, middle) press harder; the thumb, whose rotation the
+    primitive swings, presses less. The mean over the engaged digits starts within 2.38 +- 0.5 N and
+    ends within 3.57 +- 0.5 N.
+    """
+    _, log = bulb_run
+    start, end = manipulation_grip(hand_states(log))
+    names = list(start.joint_names)
+    assert 2.38 - 0.5 <= start.grip_force_n <= 2.38 + 0.5, start.grip_force_n
+    assert 3.57 - 0.5 <= end.grip_force_n <= 3.57 + 0.5, end.grip_force_n
+    for digit in ("index", "middle"):
+        i = names.index(digit)
+        assert end.force_n[i] > start.force_n[i] + 0.5, (digit, start.force_n[i], end.force_n[i])
+
+
+@pytest.mark.slow
+def test_a_heavy_slippery_bulb_fails_with_a_sensed_reason(tmp_path):
+    from ksyn_runtime.tasks.runner import run_task
+
+    log = tmp_path / "heavy.mcap"
+    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None,
+                      overrides=["world.objects.bulb.mass_kg=5", "world.objects.bulb.friction=0.05"])
+    assert result.status == "FAILURE"
+    assert "grip lost" in result.reason or "not lifted" in result.reason, result.reason
+    _, bulb, _ = bulb_track(world_samples(str(log)))
+    assert bulb[:, 2].max() < bulb[0, 2] + 0.03                     # the world agrees: never carried
