@@ -285,12 +285,16 @@ def check_grasp_stops(log: str) -> None:
 
     facts = hand_facts()
     grasp_force = float(facts.force_from_current(facts.grasp_current_threshold_a, True)[0])
-    states = [s for _, s in iter_samples(log, "ksyn/mujoco/hand/state")]
+    states = [s for _, s in iter_samples(log, "ksyn/mujoco/hand/state")
+              if s.goal_id.startswith("synergy_grasp") and s.goal_status == "active"]
     first: dict[int, float] = {}
-    for s in states:
-        for i, status in enumerate(s.finger_status):
-            if status == "contact" and i not in first and s.force_n[i] > 1.0:   # stopped on the bulb
-                first[i] = float(s.force_n[i])
+    for i in range(len(facts.joint_names)):
+        # the stop: the contact that lasts to the grasp's end (a digit blocked for a moment while its
+        # drive paused also reads "contact", below the threshold)
+        contact = [s.finger_status[i] == "contact" for s in states]
+        if contact and contact[-1] and states[-1].force_n[i] > 1.0:    # stopped on the bulb
+            k = len(contact) - contact[::-1].index(False) if False in contact else 0
+            first[i] = float(states[k].force_n[i])
     assert len(first) >= 2, first                              # a tripod: thumb and fingers stopped on the bulb
     for i, force in first.items():
         assert grasp_force - 0.1 <= force <= grasp_force + 0.4, (facts.joint_names[i], force)

@@ -9,8 +9,8 @@ screws in, a right-hand thread): a seated bulb turns no further, so the grip mus
 
 The thread catches the bulb as a real socket does when a bulb is pushed into it: once the base of
 an upright bulb reaches the thread (within `CAPTURE_RADIUS_M` of the axis and `CAPTURE_DEPTH_M`
-above the thread), a weld between thread and bulb is switched on, pulling the base onto the axis
-and upright, at the height where it was caught (the thread takes the base where it meets it: a
+above the thread), a weld between thread and bulb is switched on, drawing the base onto the axis
+and upright over `CATCH_DRAW_S`, at the height where it was caught (the thread takes the base where it meets it: a
 catch that pulled the base along the axis would drag it through the fingers that hold it); from
 then on the bulb turns with the thread, and the weld's offset along the axis follows the turn
 (`PITCH_M` per turn: the helix), so the bulb advances into the socket as it turns. The bore is wide
@@ -59,6 +59,10 @@ CAPTURE_TILT_RAD = 0.35
 #: constant (two physics steps of 2 ms) and a hard impedance.
 CATCH_TIMECONST_S = 0.004
 CATCH_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+#: The thread draws a caught base onto its axis and upright over this time (s), as a socket's lead-in
+#: guides it, not in one step: a rigid catch that snapped a base 7 mm onto the axis at once would
+#: load the fingers that hold the bulb with tens of newtons for a moment.
+CATCH_DRAW_S = 0.2
 #: How deep in the bore the thread starts (m below the socket's top).
 THREAD_DEPTH_M = 0.01
 
@@ -80,6 +84,7 @@ class Socket:
         self.label, self.bulb = label, bulb
         self.engaged = False
         self.caught_above_m = 0.0          # the base's height over the thread when it was caught
+        self._draw: tuple[np.ndarray, np.ndarray, float] = (np.zeros(7), np.zeros(7), 0.0)
         self._ids: dict[str, int] = {}
 
     def add(self, spec: Any, mj: Any, position: tuple[float, float, float], radius: float, height: float,
@@ -131,8 +136,9 @@ class Socket:
         if not self._ids:
             return False
         ids = self._ids
-        if self.engaged:                             # the helix: the bulb's base follows the turn down
-            model.eq_data[ids["catch"], 5] = self.caught_above_m - PITCH_M * self.turn(data) / (2 * math.pi)
+        if self.engaged:
+            model.eq_data[ids["catch"], 3:10] = self._relpose(float(data.time)) + np.array(
+                [0.0, 0.0, -PITCH_M * self.turn(data) / (2 * math.pi), 0.0, 0.0, 0.0, 0.0])  # the helix
             return True
         top = data.xpos[ids["thread"]]
         base = data.xpos[ids["bulb"]]
@@ -140,14 +146,35 @@ class Socket:
         lateral = float(np.hypot(*(base[:2] - top[:2])))
         above = float(base[2] - top[2])
         if lateral <= CAPTURE_RADIUS_M and -CAPTURE_BELOW_M <= above <= CAPTURE_DEPTH_M and up[2] >= math.cos(CAPTURE_TILT_RAD):
-            # the bulb held where it is about its axis (its yaw in the thread's frame), base on the axis
+            # from the bulb's pose in the thread's frame now (no jump) to its base on the axis, upright,
+            # held where it is about the axis (its yaw in the thread's frame) and at the height it was caught
+            import mujoco
+
             qt, qb = data.xquat[ids["thread"]], data.xquat[ids["bulb"]]
-            yaw = 2 * math.atan2(qb[3], qb[0]) - 2 * math.atan2(qt[3], qt[0])
+            inv = np.zeros(4)
+            mujoco.mju_negQuat(inv, qt)
+            q_rel, p_rel = np.zeros(4), np.zeros(3)
+            mujoco.mju_mulQuat(q_rel, inv, qb)
+            mujoco.mju_rotVecQuat(p_rel, base - top, inv)
+            yaw = 2 * math.atan2(q_rel[3], q_rel[0])
             self.caught_above_m = above
-            model.eq_data[ids["catch"], 3:10] = [0.0, 0.0, above, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+            self._draw = (np.concatenate([p_rel, q_rel]),
+                          np.array([0.0, 0.0, above, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]),
+                          float(data.time))
+            model.eq_data[ids["catch"], 3:10] = self._draw[0]
             data.eq_active[ids["catch"]] = 1
             self.engaged = True
         return self.engaged
+
+    def _relpose(self, t: float) -> np.ndarray:
+        """The catch's target pose of the bulb in the thread's frame at time `t` (position, quaternion):
+        drawn from where it was caught onto the axis, upright, over `CATCH_DRAW_S`."""
+        start, end, t0 = self._draw
+        a = min(max((t - t0) / CATCH_DRAW_S, 0.0), 1.0)
+        pose = start + a * (end - start)
+        q = pose[3:] if np.dot(start[3:], end[3:]) >= 0 else start[3:] + a * (-end[3:] - start[3:])
+        pose[3:] = q / np.linalg.norm(q)
+        return pose
 
     def turn(self, data: Any) -> float:
         """The thread's turn (rad), screw-in (clockwise seen from above) positive."""
