@@ -45,19 +45,19 @@ def test_validate_json_reports_every_file(capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     doc = json.loads(lines[0])
     assert [f["ok"] for f in doc["files"]] == [True, False]
-    assert doc["files"][0]["nodes"] == 11
+    assert doc["files"][0]["nodes"] == 12
     assert doc["files"][1]["errors"][0]["line"] == 5 and doc["files"][1]["errors"][0]["col"] == 9
     assert "unknown skill" in json.loads(lines[-1])["error"]
     assert ksyn_main(["validate", "tasks/mount_bulb.yaml", "--json"]) == 0
     assert last_json(capsys.readouterr().out) == {"status": "OK", "files": [
-        {"file": "tasks/mount_bulb.yaml", "ok": True, "nodes": 11, "included": 2}]}
+        {"file": "tasks/mount_bulb.yaml", "ok": True, "nodes": 12, "included": 2}]}
 
 
 def test_show_json_is_the_tree_with_parents(capsys):
     assert ksyn_main(["show", "tasks/mount_bulb.yaml", "--json"]) == 0
     doc = last_json(capsys.readouterr().out)
     nodes = doc["nodes"]
-    assert doc["task"] == "mount_bulb" and len(nodes) == 11 and nodes[0]["parent"] == -1
+    assert doc["task"] == "mount_bulb" and len(nodes) == 12 and nodes[0]["parent"] == -1
     by_name = {n["name"]: n for n in nodes}
     assert nodes[by_name["find bulb"]["parent"]]["name"] == "pick bulb"
     assert by_name["find bulb"]["skill"] == "detect"

@@ -38,7 +38,7 @@ def test_paper_task_succeeds_on_the_fake_cell(task, label):
     assert cell.outcome == ("SUCCESS", "done", "")
     manip = cell.synergy.calls[-1][1]
     assert manip["via_points"][0]["t"] == 0.0 and len(manip["via_points"]) == 2
-    moves = 4 if task == "mount_bulb" else 3                 # approach, lift, carry (and the bulb's wrist turn)
+    moves = 5 if task == "mount_bulb" else 3                 # approach, lift, carry (and the bulb's lowering and wrist turn)
     assert [c[0] for c in cell.arm.calls] == ["move"] * moves
 
 
@@ -106,7 +106,8 @@ def test_progress_lines_on_the_stream():
     lines = stream.getvalue().splitlines()
     assert lines[0].endswith("> open_hand [open_hand]")
     assert any("+ find bulb: found 'bulb' (score 0.90)" in line for line in lines)
-    assert lines[-1].endswith("+ screw bulb in: rotation done, grip force 2.38 -> 3.57 N")
+    assert any(line.endswith("+ screw bulb in: rotation done, grip force 2.38 -> 3.57 N") for line in lines)
+    assert "+ turn bulb in: reached" in lines[-1]
 
 
 def test_leaf_events_and_the_outcome_go_to_the_cells_log_for_foxglove():
@@ -126,7 +127,7 @@ def test_leaf_events_and_the_outcome_go_to_the_cells_log_for_foxglove():
     result = run_tree(build_tree(spec, SKILLS), cell, task=spec.name, progress=stream)
     events = [m for _, node, m in cell.lines if node == "tree"]
     assert events == [line.split("] ", 1)[1] for line in stream.getvalue().splitlines()]
-    assert events[:2] == ["> open_hand [open_hand]", "+ open_hand: hand open"] and len(events) == 14   # find bulb and turn bulb in end on their first tick
+    assert events[:2] == ["> open_hand [open_hand]", "+ open_hand: hand open"] and len(events) == 16   # find bulb and turn bulb in end on their first tick
     assert cell.lines[-1] == ("info", "runner", f"mount_bulb SUCCESS in {result.duration_s:.2f} s "
                                                 f"({result.ticks} ticks): done")
 

@@ -253,6 +253,6 @@ def test_cli_schema_and_show(capsys):
     assert main(["show", "--dot", str(ROOT / "tasks" / "mount_bulb.yaml")]) == 0
     dot = capsys.readouterr().out
     assert dot.startswith('digraph "mount_bulb" {') and dot.rstrip().endswith("}")
-    assert dot.count(" -> ") == 10 and "find bulb\\n[detect]" in dot
+    assert dot.count(" -> ") == 11 and "find bulb\\n[detect]" in dot
     assert main(["show", str(BROKEN / "unknown_skill.yaml")]) == 2
     assert "unknown skill 'detcet'" in capsys.readouterr().err
