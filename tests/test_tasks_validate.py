@@ -131,9 +131,9 @@ def test_param_override_is_checked(capsys):
     """--param values are checked as if written in the file; an unknown name gets a suggestion."""
     _, errors = check_task(ROOT / "tasks" / "mount_bulb.yaml", {"lable": "lemon"}, skills=SKILLS)
     assert len(errors) == 1 and "no parameter 'lable'; did you mean 'label'" in errors[0].message
-    _, errors = check_task(ROOT / "tasks" / "mount_bulb.yaml", {"socket_m": [0.1, 0.2]}, skills=SKILLS)
+    _, errors = check_task(ROOT / "tasks" / "mount_bulb.yaml", {"above_socket_m": [0.1, 0.2]}, skills=SKILLS)
     assert len(errors) == 1 and "expected 3 numbers, got 2" in errors[0].message
-    assert errors[0].path == "--param socket_m" and "via ${position_m}" in errors[0].message
+    assert errors[0].path == "--param above_socket_m" and "via ${position_m}" in errors[0].message
 
 
 # -- parameter types: properties -------------------------------------------------------------------------
