@@ -53,6 +53,39 @@ def test_the_world_gains_follow_the_urdf_ranges():
     assert gain[names.index("thumb_rotation")] == pytest.approx(2.0, rel=0.01)   # 1.308 URDF rad for 1.309 spec rad
 
 
+# ---- the socket's catch -------------------------------------------------------------------------------
+def test_the_thread_draws_a_tilted_base_onto_its_axis_without_a_jump():
+    """Caught 7 mm off the axis and tilted 6 degrees, the base is drawn onto the axis and upright over
+    `CATCH_DRAW_S`, at the height it was caught, and held upright against the fingers' push."""
+    from ksyn_mujoco.socket import CATCH_DRAW_S
+    from ksyn_mujoco.world import World, WorldSettings
+
+    world = World(WorldSettings())
+    m, d = world.model, world.data
+    top = d.xpos[m.body("socket_thread").id].copy()
+    adr = m.jnt_qposadr[m.joint("bulb_free").id]
+    tilt = np.deg2rad(6.0)
+    d.qpos[adr:adr + 3] = top + [0.007, 0.0, 0.002]
+    d.qpos[adr + 3:adr + 7] = [np.cos(tilt / 2), 0.0, np.sin(tilt / 2), 0.0]
+    world.mj.mj_forward(m, d)
+    world.step(5)                                                  # 10 ms
+    assert world.socket.state(d).engaged
+    base = world.object_pose("bulb")[0]
+    assert np.linalg.norm(base - (top + [0.007, 0.0, 0.002])) < 0.001      # no jump at the catch
+    assert world.socket.caught_above_m == pytest.approx(0.002, abs=2e-4)
+    world.step(int(1.5 * CATCH_DRAW_S / m.opt.timestep))
+    base, q = world.object_pose("bulb")
+    assert np.hypot(*(base[:2] - top[:2])) < 0.0005                # on the axis
+    assert base[2] - top[2] == pytest.approx(0.002, abs=3e-4)      # at the height it was caught
+    up = np.zeros(3)
+    world.mj.mju_rotVecQuat(up, np.array([0.0, 0.0, 1.0]), q)
+    assert up[2] > np.cos(np.deg2rad(0.5))                         # upright
+    d.xfrc_applied[world.body_of["bulb"], 4] = 0.12                # the fingers' 2 N on the bulb, 6 cm above the base
+    world.step(100)
+    world.mj.mju_rotVecQuat(up, np.array([0.0, 0.0, 1.0]), world.object_pose("bulb")[1])
+    assert up[2] > np.cos(np.deg2rad(1.0))                         # a thread holds it upright: < 1 degree
+
+
 # ---- end to end ------------------------------------------------------------------------------------
 def world_samples(log: str) -> list[dict]:
     from ksyn_runtime.recording.reader import iter_samples
