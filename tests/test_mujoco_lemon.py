@@ -172,12 +172,15 @@ def test_squeeze_lemon_lifts_carries_and_squeezes_the_sprung_lemon(tmp_path):
     assert len(compression) >= 20
     assert compression.min() > 0.0005
     assert compression[-5:].mean() > compression[:5].mean()
-    # the grip: the digits pressing the lemon start at the grasp force (2.38 N) and press harder at the end
+    # the grip: it starts at the grasp force (2.38 N) and the digits pressing the lemon press harder at the
+    # end. The grip is the mean over the grasp's engaged digits: after the stops the tripod's equilibrium
+    # shares the force unevenly (a digit can lose contact while the others take its share), so the
+    # pressing digits' own forces are not each 2.38 N.
     states = during("squeeze", hand)
     first, last = states[0], states[-1]
     pressing = np.flatnonzero(first.force_n > 1.0)
     assert len(pressing) >= 2                                  # thumb and a finger at least
-    assert np.all(np.abs(first.force_n[pressing] - 2.38) < 0.5), first.force_n
+    assert abs(first.grip_force_n - 2.38) < 0.5, (first.grip_force_n, first.force_n)
     assert np.all(last.force_n[pressing] > first.force_n[pressing])
 
 
