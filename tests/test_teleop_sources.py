@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
+import ksyn_teleop.mediapipe_source as mps
 import numpy as np
 import pytest
 from ksyn_teleop.keypoints import KeypointFile
-from ksyn_teleop.mediapipe_source import MediaPipeHands, landmarks_array, pick_hand
+from ksyn_teleop.mediapipe_source import MediaPipeHands, bundled_model_available, landmarks_array, pick_hand
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.registry import default_registry
@@ -90,7 +91,8 @@ def test_sources_are_plugins_of_kind_teleop() -> None:
         reg.create("teleop", "keypoints", path="x.npy", bogus=1)
 
 
-def test_mediapipe_without_a_model_says_where_to_get_one(tmp_path: Path) -> None:
+def test_mediapipe_without_a_model_says_where_to_get_one(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(mps, "bundled_model_available", lambda: False)
     video = tmp_path / "v.mp4"
     video.write_bytes(b"\0")
     src = MediaPipeHands(video=str(video))
@@ -124,3 +126,68 @@ def test_shared_video_reaches_the_model_boundary(shared_data: Path) -> None:
     src = MediaPipeHands(video=str(video), model_file=None)
     with pytest.raises(UserInputError, match="no model file"):
         src.connect()
+
+
+def test_mediapipe_no_model_names_bundled_when_installed(tmp_path: Path, monkeypatch) -> None:
+    """Without model_file the error offers model_file=bundled when the installed mediapipe has it."""
+    video = tmp_path / "v.mp4"
+    video.write_bytes(b"\0")
+    monkeypatch.setattr(mps, "bundled_model_available", lambda: True)
+    with pytest.raises(UserInputError, match="no model file") as exc:
+        MediaPipeHands(video=str(video)).connect()
+    assert "teleop.params.model_file=bundled" in str(exc.value) and "hand_landmarker.task" in str(exc.value)
+    monkeypatch.setattr(mps, "bundled_model_available", lambda: False)
+    with pytest.raises(UserInputError, match="no model file") as exc:
+        MediaPipeHands(video=str(video)).connect()
+    assert "needs mediapipe 0.10.14" in str(exc.value)
+    with pytest.raises(UserInputError, match=r"model_file=bundled needs mediapipe 0\.10\.14"):
+        MediaPipeHands(video=str(video), model_file="bundled").connect()
+
+
+def test_bundled_model_is_found_in_the_installed_package(tmp_path: Path, monkeypatch) -> None:
+    """`bundled` needs the legacy Hands solution and both of its models inside the mediapipe package."""
+    pkg = tmp_path / "mediapipe"
+    for rel in mps.BUNDLED_FILES:
+        (pkg / rel).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / rel).write_bytes(b"")
+    (pkg / "__init__.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(__import__("sys").modules, "mediapipe", raising=False)
+    assert bundled_model_available()
+    (pkg / mps.BUNDLED_FILES[1]).unlink()
+    assert not bundled_model_available()
+
+
+def test_legacy_hands_result_to_keypoints() -> None:
+    """The legacy solution's result (multi_handedness, multi_hand_world_landmarks) reads like the Tasks one."""
+    pts = np.arange(63, dtype=float).reshape(21, 3) / 100
+    lm = [SimpleNamespace(x=p[0], y=p[1], z=p[2]) for p in pts]
+    cls = lambda label, score: SimpleNamespace(classification=[SimpleNamespace(label=label, score=score)])  # noqa: E731
+    result = SimpleNamespace(multi_handedness=[cls("Right", 0.7), cls("Left", 0.95)],
+                             multi_hand_world_landmarks=[SimpleNamespace(landmark=lm[::-1]),
+                                                         SimpleNamespace(landmark=lm)])
+    got, score = pick_hand(result, "right", selfie=False)
+    assert np.allclose(got, pts) and score == 0.95
+    got, score = pick_hand(result, "right", selfie=True)
+    assert np.allclose(got, pts[::-1]) and score == 0.7
+    none = SimpleNamespace(multi_handedness=None, multi_hand_world_landmarks=None)   # no hand in the frame
+    assert pick_hand(none, "right", False) is None
+
+
+def test_mediapipe_settings_and_pacing() -> None:
+    """Bundled: dex-retargeting's confidence 0.8 by default; a paced video waits until each frame is due."""
+    assert MediaPipeHands(video="v.mp4", model_file="bundled").min_confidence == 0.8
+    assert MediaPipeHands(video="v.mp4", model_file="m.task").min_confidence == 0.5
+    assert MediaPipeHands(video="v.mp4", model_file="bundled", min_confidence=0.3).min_confidence == 0.3
+    for bad in ({"rate_hz": 0.5}, {"rate_hz": True}, {"min_confidence": 1.5}, {"model_file": 3}):
+        with pytest.raises(UserInputError):
+            MediaPipeHands(video="v.mp4", **bad)
+    clock = ManualClock()
+    src = MediaPipeHands(video="v.mp4", model_file="bundled", clock=clock)
+    src._pace_hz = 25.0
+    src._wait_due(0)
+    clock.t += 0.01                                  # detection took 10 ms
+    src._wait_due(1)
+    clock.t += 0.1                                   # this one took 100 ms: behind, no wait
+    src._wait_due(2)
+    assert clock.sleeps == [pytest.approx(0.03)] and clock.t == pytest.approx(0.14)
