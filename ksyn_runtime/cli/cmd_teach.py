@@ -5,7 +5,8 @@ Examples:
     ksyn teach --object bulb --primitive rotation \\
         --source keypoints:../shared/data/human-hand/human_joint_right.npy --out /tmp/demos --json
     ksyn teach --object lemon --primitive tripod --source mediapipe:0 \\
-        --set teleop.params.model_file=hand_landmarker.task --out demos/     # webcam, keys s/e/d/q
+        --set teleop.params.model_file=bundled --out demos/                  # webcam, keys s/e/d/q
+    ksyn teach ... --source mediapipe:hand.mp4 --set teleop.params.model_file=hand_landmarker.task
     ksyn teach ... --set hand=inspire --set hand.port=/dev/ttyUSB0          # the real (or emulated) hand
     ksyn teach ... --retargeting dexpilot                                   # DexPilot: pinches close the hand's tips
     ksyn train synergies /tmp/demos/*.csv --out human.ksyn.npz
