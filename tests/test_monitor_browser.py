@@ -63,31 +63,32 @@ def test_chromium_sees_the_tree_run_in_order_and_draws_the_page(tmp_path):
     port = _free_port()
     url = f"http://127.0.0.1:{port}/"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "run", "tasks/mount_bulb.yaml", "--monitor",
-                             f"127.0.0.1:{port}", "--log-dir", str(tmp_path), "--json", "--quiet"],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        _wait_http(url + "api/state", proc, 300)
-        with sync_api.sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-            try:
-                page = browser.new_page(viewport={"width": 1200, "height": 900})
-                page.add_init_script(OBSERVER)
-                page.goto(url)
-                page.wait_for_selector('[data-node="screw bulb in"][data-status="SUCCESS"]', timeout=180_000)
-                seen = page.evaluate("window.ksynSeen")
-                updates = page.evaluate("window.ksynUpdates")
-                root_status = page.get_attribute('[data-node="mount bulb"]', "data-status")
-                shot = tmp_path / "monitor.png"
-                page.screenshot(path=str(shot), full_page=True)
-                events = page.inner_text("#events")
-            finally:
-                browser.close()
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    proc = None
+    # The browser is up before the run starts: Chromium's start-up (seconds on a loaded machine) would
+    # otherwise let the first skills end before the page is there to see them run.
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.add_init_script(OBSERVER)
+            proc = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "run", "tasks/mount_bulb.yaml", "--monitor",
+                                     f"127.0.0.1:{port}", "--log-dir", str(tmp_path), "--json", "--quiet"],
+                                    cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            _wait_http(url + "api/state", proc, 300)
+            page.goto(url)
+            page.wait_for_selector('[data-node="mount bulb"][data-status="SUCCESS"]', timeout=180_000)
+            seen = page.evaluate("window.ksynSeen")
+            updates = page.evaluate("window.ksynUpdates")
+            root_status = page.get_attribute('[data-node="mount bulb"]', "data-status")
+            shot = tmp_path / "monitor.png"
+            page.screenshot(path=str(shot), full_page=True)
+            events = page.inner_text("#events")
+            out, err = proc.communicate(timeout=120)
+        finally:
+            browser.close()
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert proc.returncode == 0, err
     assert '"status": "SUCCESS"' in out.strip().splitlines()[-1]
     first: dict[tuple[str, str], int] = {}
