@@ -24,10 +24,22 @@ the watchdog (no goal, command or heartbeat for `watchdog_s` of `watchdog_clock`
 active or a finger moves: hold, goal status "watchdog") are the tracker's. This backend adds the
 physics: a `stop_on_contact` goal whose plan ends before a closing digit touched keeps closing that
 digit at `squeeze_speed` until it stops or reaches its limit (the tracker's `extra`), and the
-reference is rate-limited to the spec's joint speeds. `grip_force_n` is, as on the kinematic cell,
-the mean force over the grasp's engaged digits: the closing digits that touched something during
-the last grasp (a `stop_on_contact` goal); a digit that lost contact counts 0, so the value is
-continuous; 0 with no contact. Engagement lasts until the next grasp or an open command.
+reference is rate-limited to the spec's joint speeds.
+
+A digit is its closing joint and the joints that carry it without links of their own (the thumb's
+rotation carries the thumb, `World.joint_digit`). The digit stops as a whole: when the thumb stops
+on contact, its rotation's reference is frozen too, so the thumb holds where it stopped instead of
+being swung on by the rest of the grasp's plan (the grasp plans end by turning the rotation about
+0.3 rad back towards open, which pushed the lemon off the middle finger: a pinch instead of the
+paper's tripod). And the digit presses as a whole: a manipulation goal applies its increment to the
+carrying joint of a pressing digit from where that joint holds, like to the digit's closing joint.
+
+`grip_force_n` is the kinematic cell's contract: the mean force over the grasp's engaged digits,
+the digits of the catalogue grasp type of the grasp's object (`ksyn_runtime.objects`; a tripod:
+thumb, index, middle) or, for an object the catalogue does not know, the closing digits that
+touched something during the last grasp (a `stop_on_contact` goal); an engaged digit that never
+touched or lost contact counts 0 (a real loss, shown, so the value is also continuous); 0 with no
+contact. Engagement lasts until the next grasp or an open command.
 """
 
 from __future__ import annotations
@@ -90,7 +102,8 @@ class MujocoHand:
         self.force_limit = np.full(n, self.safety_force_n)
         self.current_limit = np.full(n, np.inf)
         self.squeezing = np.zeros(n, bool)
-        self.engaged = np.zeros(n, bool)        # digits that touched during the last grasp
+        self.touched = np.zeros(n, bool)        # digits that touched during the last grasp
+        self.grasp_digits: np.ndarray | None = None   # the catalogue grasp's digits of the last grasp's object
         self.driving = np.zeros(n, bool)        # the drive moves: the reference advanced this step
         self.speed = 1.0
         self.commanded = False
@@ -131,7 +144,7 @@ class MujocoHand:
         g = check_goal(goal, self.facts)
         with self.world.lock:
             n = self.facts.n_joints
-            holding = self.stopped | (self.force > TOUCH_N)
+            holding = self.stopped | (self._digit_force() > TOUCH_N)
             self.tracker.start(g, self.world.t, self.reference, holding)
             self.force_limit = np.minimum(self.safety_force_n if g.force_limit_n is None else g.force_limit_n,
                                           self.safety_force_n) * np.ones(n)
@@ -144,7 +157,9 @@ class MujocoHand:
             closing = self.facts.closing_mask & (g.position_rad[-1] < g.position_rad[0] - REACHED_TOL_RAD)
             self.squeezing = closing if g.stop_on_contact else np.zeros(n, bool)
             if g.stop_on_contact and not holding.any():
-                self.engaged = np.zeros(n, bool)
+                self.touched = np.zeros(n, bool)
+            if g.stop_on_contact:
+                self.grasp_digits = self._catalogue_digits(goal.object_label)
             self.stopped[:] = False
             self.speed, self.commanded, self.fault = 1.0, True, ""
 
@@ -160,7 +175,8 @@ class MujocoHand:
             self.tracker.accept()
             if cmd.mode == "open":
                 target = self.facts.open_posture_rad.copy()
-                self.engaged = np.zeros(self.facts.n_joints, bool)
+                self.touched = np.zeros(self.facts.n_joints, bool)
+                self.grasp_digits = None
                 self.world.held_offset = np.zeros(3)      # nothing held: the tool frame is the grasp centre
             elif cmd.mode == "hold":
                 target = self.world.hand_position()
@@ -200,7 +216,7 @@ class MujocoHand:
                     status.append("moving")
                 else:
                     status.append("reached")
-            engaged = self.engaged & self.facts.closing_mask
+            engaged = self.engaged_digits()
             grip = float(force[engaged].mean()) if engaged.any() and (force[engaged] > TOUCH_N).any() else 0.0
             t = self.tracker
             return HandState(stamp_s=w.stamp(), position_rad=position, target_rad=self.reference.copy(),
@@ -235,8 +251,9 @@ class MujocoHand:
         over = ~self.stopped & self.facts.closing_mask & (self.reference < position + REACHED_TOL_RAD) & (
             (current >= self.current_limit) & (closing_now | (self.force > TOUCH_N)) | (self.force >= self.force_limit))
         self.stopped |= over
+        self.stopped |= self.stopped[w.joint_digit]          # a stopped digit holds all its drives
         if goal is not None and goal.stop_on_contact:
-            self.engaged |= self.facts.closing_mask & (self.force > TOUCH_N)
+            self.touched |= self.facts.closing_mask & (self.force > TOUCH_N)
         data.ctrl[w.actuator_ids] = w.urdf_from_spec(self.reference)
         if goal is not None:
             if goal.stop_on_contact:
@@ -254,6 +271,26 @@ class MujocoHand:
                 self._end_goal(status)
         if self.tracker.watchdog(bool(moving.any())):
             self._hold("watchdog")
+
+    def engaged_digits(self) -> np.ndarray:
+        """The digits `grip_force_n` averages over (n,) bool: the kinematic cell's contract.
+
+        For an object of the catalogue (`ksyn_runtime.objects`) these are the digits of its grasp type
+        (a tripod: thumb, index, middle), whether they touched or not: a grasp digit that never touched
+        or let go of the object counts 0, a real loss the mean shows. For an object the catalogue does
+        not know, the closing digits that touched something during the last grasp.
+        """
+        digits = self.touched if self.grasp_digits is None else self.grasp_digits
+        return digits & self.facts.closing_mask
+
+    def _catalogue_digits(self, label: str) -> np.ndarray | None:
+        """The digits of the catalogue grasp of object `label` (None for an object the catalogue or the hand lacks)."""
+        from ksyn_runtime.objects import OBJECTS
+
+        model = OBJECTS.get(label) if label else None
+        if model is None or model.grasp not in self.facts.grasp_fingers:
+            return None
+        return self.facts.engaged_mask(model.grasp)
 
     def _digit_force(self) -> np.ndarray:
         """The contact force on each joint's digit (N): a joint without links of its own (the thumb's
@@ -288,7 +325,7 @@ class MujocoHand:
     def _lost_contact(self) -> str:
         """The digits that touched something during the grasp and feel nothing now, said as a clause ("" if none):
         what the fingers sense when the object was pushed away (a tall object tipped over) before the grasp closed."""
-        lost = self.engaged & self.facts.closing_mask & (self.force <= TOUCH_N)
+        lost = self.touched & self.facts.closing_mask & (self.force <= TOUCH_N)
         if not lost.any():
             return ""
         names = ", ".join(self.joint_names[i] for i in np.flatnonzero(lost))
