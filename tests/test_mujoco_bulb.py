@@ -169,20 +169,25 @@ def test_the_bulb_is_screwed_in_and_seated(bulb_run):
 def test_the_grip_rises_as_the_primitive_closes_about_the_caught_bulb(bulb_run):
     """Eq. 4 in the physics: the primitive drives the references past the contacts, so the grip rises.
 
-    The digits the primitive closes most (index, middle) press harder; the thumb, whose rotation the
-    primitive swings 5 degrees open, presses less. The mean over the engaged digits starts within the
-    paper's 2.38 +- 0.5 N (2.2-2.5 N measured) and rises by 0.5-0.9 N to 3.0-3.1 N, at the lower edge
-    of the paper's 3.57 +- 0.5 N (3.07 N): the test asserts the end from 2.9 N.
+    The grip is the kinematic cell's: the mean over the tripod's thumb, index and middle. It starts
+    within the paper's 2.38 +- 0.5 N (2.19-2.44 N measured) and ends within its 3.57 +- 0.5 N (3.15-3.17
+    N measured, 0.1 N above the band's lower edge). The digits the primitive closes most (index, middle)
+    press harder; the thumb, whose rotation the primitive swings 5 degrees open, presses less (about
+    4 -> 2.2 N), and that loss is why the end is at the band's lower half.
     """
     _, log = bulb_run
     start, end = manipulation_grip(hand_states(log))
     names = list(start.joint_names)
+    tripod = [names.index(d) for d in ("middle", "index", "thumb_bend")]
     assert 2.38 - 0.5 <= start.grip_force_n <= 2.38 + 0.5, start.grip_force_n
-    assert 2.9 <= end.grip_force_n <= 3.57 + 0.5, end.grip_force_n
-    assert end.grip_force_n >= start.grip_force_n + 0.4
+    assert 3.57 - 0.5 <= end.grip_force_n <= 3.57 + 0.5, end.grip_force_n
+    assert end.grip_force_n >= start.grip_force_n + 0.6
+    for state in (start, end):
+        assert state.grip_force_n == pytest.approx(float(np.mean(state.force_n[tripod])), abs=1e-6)
+        assert np.all(state.force_n[tripod] > 1.0), state.force_n          # all three press
     for digit in ("index", "middle"):
         i = names.index(digit)
-        assert end.force_n[i] > start.force_n[i] + 0.5, (digit, start.force_n[i], end.force_n[i])
+        assert end.force_n[i] > start.force_n[i] + 0.8, (digit, start.force_n[i], end.force_n[i])
 
 
 @pytest.mark.slow
