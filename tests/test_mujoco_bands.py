@@ -56,7 +56,7 @@ def test_the_grip_averages_over_the_catalogue_grasp_digits_and_a_digit_that_lost
     names = facts.joint_names
     index, middle, thumb = (names.index(j) for j in ("index", "middle", "thumb_bend"))
     hand.follow(closing_goal(facts, "g1", "lemon"))           # the catalogue's lemon: a tripod
-    assert np.array_equal(hand.engaged_digits(), facts.engaged_mask("tripod"))
+    assert np.array_equal(hand.grip_digits(), facts.engaged_mask("tripod"))
     pinch = np.zeros(facts.n_joints)
     pinch[[index, thumb]] = 3.0                                # the middle let go: a real loss
     set_forces(hand, pinch)
@@ -71,9 +71,9 @@ def test_for_an_object_the_catalogue_lacks_the_grip_averages_over_the_digits_tha
     names = facts.joint_names
     index, thumb = names.index("index"), names.index("thumb_bend")
     hand.follow(closing_goal(facts, "g1", "no_such_object"))
-    assert not hand.engaged_digits().any()
+    assert not hand.grip_digits().any()
     with hand.world.lock:
-        hand.touched[[index, thumb]] = True
+        hand.engaged[[index, thumb]] = True
     force = np.zeros(facts.n_joints)
     force[[index, thumb]] = [2.0, 4.0]
     set_forces(hand, force)

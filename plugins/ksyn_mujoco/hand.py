@@ -102,7 +102,7 @@ class MujocoHand:
         self.force_limit = np.full(n, self.safety_force_n)
         self.current_limit = np.full(n, np.inf)
         self.squeezing = np.zeros(n, bool)
-        self.touched = np.zeros(n, bool)        # digits that touched during the last grasp
+        self.engaged = np.zeros(n, bool)        # digits that touched during the last grasp
         self.grasp_digits: np.ndarray | None = None   # the catalogue grasp's digits of the last grasp's object
         self.driving = np.zeros(n, bool)        # the drive moves: the reference advanced this step
         self.speed = 1.0
@@ -157,7 +157,7 @@ class MujocoHand:
             closing = self.facts.closing_mask & (g.position_rad[-1] < g.position_rad[0] - REACHED_TOL_RAD)
             self.squeezing = closing if g.stop_on_contact else np.zeros(n, bool)
             if g.stop_on_contact and not holding.any():
-                self.touched = np.zeros(n, bool)
+                self.engaged = np.zeros(n, bool)
             if g.stop_on_contact:
                 self.grasp_digits = self._catalogue_digits(goal.object_label)
             self.stopped[:] = False
@@ -175,7 +175,7 @@ class MujocoHand:
             self.tracker.accept()
             if cmd.mode == "open":
                 target = self.facts.open_posture_rad.copy()
-                self.touched = np.zeros(self.facts.n_joints, bool)
+                self.engaged = np.zeros(self.facts.n_joints, bool)
                 self.grasp_digits = None
                 self.world.held_offset = np.zeros(3)      # nothing held: the tool frame is the grasp centre
             elif cmd.mode == "hold":
@@ -216,7 +216,7 @@ class MujocoHand:
                     status.append("moving")
                 else:
                     status.append("reached")
-            engaged = self.engaged_digits()
+            engaged = self.grip_digits()
             grip = float(force[engaged].mean()) if engaged.any() and (force[engaged] > TOUCH_N).any() else 0.0
             t = self.tracker
             return HandState(stamp_s=w.stamp(), position_rad=position, target_rad=self.reference.copy(),
@@ -253,7 +253,7 @@ class MujocoHand:
         self.stopped |= over
         self.stopped |= self.stopped[w.joint_digit]          # a stopped digit holds all its drives
         if goal is not None and goal.stop_on_contact:
-            self.touched |= self.facts.closing_mask & (self.force > TOUCH_N)
+            self.engaged |= self.facts.closing_mask & (self.force > TOUCH_N)
         data.ctrl[w.actuator_ids] = w.urdf_from_spec(self.reference)
         if goal is not None:
             if goal.stop_on_contact:
@@ -272,7 +272,7 @@ class MujocoHand:
         if self.tracker.watchdog(bool(moving.any())):
             self._hold("watchdog")
 
-    def engaged_digits(self) -> np.ndarray:
+    def grip_digits(self) -> np.ndarray:
         """The digits `grip_force_n` averages over (n,) bool: the kinematic cell's contract.
 
         For an object of the catalogue (`ksyn_runtime.objects`) these are the digits of its grasp type
@@ -280,7 +280,7 @@ class MujocoHand:
         or let go of the object counts 0, a real loss the mean shows. For an object the catalogue does
         not know, the closing digits that touched something during the last grasp.
         """
-        digits = self.touched if self.grasp_digits is None else self.grasp_digits
+        digits = self.engaged if self.grasp_digits is None else self.grasp_digits
         return digits & self.facts.closing_mask
 
     def _catalogue_digits(self, label: str) -> np.ndarray | None:
@@ -325,7 +325,7 @@ class MujocoHand:
     def _lost_contact(self) -> str:
         """The digits that touched something during the grasp and feel nothing now, said as a clause ("" if none):
         what the fingers sense when the object was pushed away (a tall object tipped over) before the grasp closed."""
-        lost = self.touched & self.facts.closing_mask & (self.force <= TOUCH_N)
+        lost = self.engaged & self.facts.closing_mask & (self.force <= TOUCH_N)
         if not lost.any():
             return ""
         names = ", ".join(self.joint_names[i] for i in np.flatnonzero(lost))
