@@ -95,6 +95,18 @@ def test_shipped_urdf_parses_with_its_mimic_joints(kin: HandKinematics) -> None:
         parse_mimic('<robot><joint name="a"><mimic multiplier="x" joint="b"/></joint></robot>')
 
 
+def analytic_and_numeric_gradient(f, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The nlopt objective's own gradient at `x`, and central differences of its value (step 1e-6)."""
+    g = np.zeros(len(x))
+    f(x, g)
+    num = np.zeros(len(x))
+    for i in range(len(x)):
+        e = np.zeros(len(x))
+        e[i] = 1e-6
+        num[i] = (f(x + e, np.zeros(0)) - f(x - e, np.zeros(0))) / 2e-6
+    return g, num
+
+
 @settings(max_examples=25, deadline=None)
 @given(u=st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6), seed=st.integers(0, 10_000))
 def test_objective_gradient_matches_finite_differences(kin: HandKinematics, u: list[float], seed: int) -> None:
@@ -105,13 +117,7 @@ def test_objective_gradient_matches_finite_differences(kin: HandKinematics, u: l
     target = r.robot_vectors(r.lower + rng.uniform(size=6) * (r.upper - r.lower)) + rng.normal(0, 0.01, (5, 3))
     last = x + rng.normal(0, 0.05, 6)
     f = r._objective(target, last, [0])
-    g = np.zeros(6)
-    f(x, g)
-    num = np.zeros(6)
-    for i in range(6):
-        e = np.zeros(6)
-        e[i] = 1e-6
-        num[i] = (f(x + e, np.zeros(0)) - f(x - e, np.zeros(0))) / 2e-6
+    g, num = analytic_and_numeric_gradient(f, x)
     num += 2 * CONFIG.norm_delta * (x - last)       # the pull enters the gradient only (as dex-retargeting)
     assert np.allclose(g, num, atol=2e-6, rtol=1e-4)
 
@@ -252,13 +258,7 @@ def test_dexpilot_gradient_matches_finite_differences(kin: HandKinematics, u: li
     weights = np.concatenate([np.where(pinch, r.pinch_weight, 1.0), np.full(5, 15.0)])
     last = x + rng.normal(0, 0.05, 6)
     f = r._objective(target, last, [0], weights)
-    g = np.zeros(6)
-    f(x, g)
-    num = np.zeros(6)
-    for i in range(6):
-        e = np.zeros(6)
-        e[i] = 1e-6
-        num[i] = (f(x + e, np.zeros(0)) - f(x - e, np.zeros(0))) / 2e-6
+    g, num = analytic_and_numeric_gradient(f, x)
     num += 2 * DEXPILOT.norm_delta * (x - last)
     assert np.allclose(g, num, atol=2e-5, rtol=1e-4)
 

@@ -189,8 +189,12 @@ class VectorRetargeter:
         return target, weights.astype(float), scaled.astype(float)
 
     def _objective(self, target: np.ndarray, last: np.ndarray, counter: list[int], weights: np.ndarray | None = None):
-        if weights is not None:
-            return self._weighted_objective(target, last, counter, weights)
+        """The loss and its gradient for nlopt: mean_i huber(|| r_i - t_i ||) (the vector method), or with
+        `weights` sum_i w_i huber(|| r_i - t_i ||) / n_vectors (DexPilot's), plus the change penalty.
+
+        The two are kept as dex-retargeting computes them (a mean, or a weighted sum), so each matches
+        its own reference to the last bit rather than through a weight of one.
+        """
         delta, norm_delta, n_vec = self.config.huber_delta, self.config.norm_delta, len(self.task)
         origin, task, n_links = self.origin, self.task, self.n_links
         mimic_idx, mimic_src, mimic_mul, target_idx = self.mimic_idx, self.mimic_src, self.mimic_mul, self.target_idx
@@ -201,37 +205,13 @@ class VectorRetargeter:
             pos, jac = kin.positions_and_jacobians(full_q(x), frame_ids)
             diff = pos[task] - pos[origin] - target
             d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-            value = float(huber(d, delta).mean())
+            if weights is None:
+                value = float(huber(d, delta).mean())
+            else:
+                value = float((huber(d, delta) * weights / n_vec).sum())
             if grad.size > 0:
-                dl_dd = np.where(d < delta, d / delta, 1.0) / n_vec
-                g_vec = (dl_dd / np.maximum(d, 1e-300))[:, None] * diff
-                g_pos = np.zeros((n_links, 3))
-                np.add.at(g_pos, task, g_vec)
-                np.subtract.at(g_pos, origin, g_vec)
-                g_q = np.einsum("li,lij->j", g_pos, jac)
-                g_x = g_q[target_idx]
-                if mimic_idx.size:
-                    np.add.at(g_x, mimic_src, g_q[mimic_idx] * mimic_mul)
-                grad[:] = g_x + 2.0 * norm_delta * (x - last)
-            return value
-
-        return objective
-
-    def _weighted_objective(self, target: np.ndarray, last: np.ndarray, counter: list[int], weights: np.ndarray):
-        """sum_i w_i huber(|| r_i - t_i ||) / n_vectors and its gradient (DexPilot's objective)."""
-        delta, norm_delta, n_vec = self.config.huber_delta, self.config.norm_delta, len(self.task)
-        origin, task, n_links = self.origin, self.task, self.n_links
-        mimic_idx, mimic_src, mimic_mul, target_idx = self.mimic_idx, self.mimic_src, self.mimic_mul, self.target_idx
-        kin, frame_ids, full_q = self.kin, self.frame_ids, self.full_q
-
-        def objective(x: np.ndarray, grad: np.ndarray) -> float:
-            counter[0] += 1
-            pos, jac = kin.positions_and_jacobians(full_q(x), frame_ids)
-            diff = pos[task] - pos[origin] - target
-            d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-            value = float((huber(d, delta) * weights / n_vec).sum())
-            if grad.size > 0:
-                dl_dd = np.where(d < delta, d / delta, 1.0) * weights / n_vec
+                dl_dd = np.where(d < delta, d / delta, 1.0)
+                dl_dd = dl_dd / n_vec if weights is None else dl_dd * weights / n_vec
                 g_vec = (dl_dd / np.maximum(d, 1e-300))[:, None] * diff
                 g_pos = np.zeros((n_links, 3))
                 np.add.at(g_pos, task, g_vec)
