@@ -8,9 +8,13 @@
 # centre, clear of the table, and the thumb closes at the lemon's equator, opposite the index. The
 # approach offset puts the tilted grasp centre (8.7 cm along the tool's -z, 1.5 cm back) where the
 # upright hand's was, then 0.5 cm lower and 1.5 cm along the tool's -x (towards the robot and down,
-# where the closing fingers go). On the physics cell that is the middle of the placements that hold
-# (each of +-7 mm along the tool's x and y and +-5 mm in z still lifts, carries and squeezes it). The
-# glass is 12 cm high: the lemon is carried with its bottom 3 cm over the rim.
+# where the closing fingers go), then 7 mm along the lemon's long axis (the scene's lemon lies at yaw
+# 0.6 rad: base (0.825, 0.565, 0)). That centres the tripod on the lemon: index and middle straddle the
+# thumb symmetrically along the long axis (about +10 and -10 mm from the equator's plane, thumb at
+# +2 mm), so their pushes along that axis cancel; without the shift the middle sat 2 cm out on the
+# lemon's curved end and pushed the lemon out along the axis, off itself. On the physics cell each of
+# +-3 to 4 mm across and along the lemon and in z still lifts, carries and squeezes with the middle
+# pressing. The glass is 12 cm high: the lemon is carried with its bottom 3 cm over the rim.
 task: squeeze_lemon
 description: Pick the lemon, hold it over the glass and squeeze it with the translation primitive.
 cell:
@@ -27,7 +31,7 @@ root:
       - include: lib/pick.yaml
         name: pick lemon
         with: {label: "${label}", primitive: tripod, grasp_point: [0.12, 0.32],
-               approach_m: [-0.0506, 0.0499, 0.0497], approach_orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
+               approach_m: [-0.0448, 0.0539, 0.0497], approach_orientation: [0.9212, -0.2905, -0.2468, -0.0778]}
       - include: lib/carry.yaml
         name: bring lemon over glass
         with: {position_m: "${glass_m}"}
