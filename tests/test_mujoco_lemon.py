@@ -173,23 +173,25 @@ def test_squeeze_lemon_lifts_carries_and_squeezes_the_sprung_lemon(tmp_path):
     assert compression.min() > 0.0005
     assert compression[-5:].mean() > compression[:5].mean()
     # the grip (the kinematic cell's: the mean over the tripod's thumb, index and middle): a tripod at
-    # the squeeze's start, the grip within the paper's 2.38 +- 0.5 N (2.07-2.13 N measured). The
+    # the squeeze's start, the grip within the paper's 2.38 +- 0.5 N (2.18-2.25 N measured). The
     # primitive presses index and thumb harder, and the grip rises, but not into the paper's
-    # 4.16 +- 0.5 N (2.70-2.75 N measured): the lemon is free, so the thumb balances index and middle
-    # and the increments translate it as much as they squeeze it, and the middle, which the
-    # primitive closes about half as far as the index, lets go (it counts 0, a real loss).
+    # 4.16 +- 0.5 N (2.88-2.95 N measured): the lemon is free, so the thumb balances index and middle
+    # and the increments translate it as much as they squeeze it; the middle, which the primitive
+    # closes about half as far as the index, loses half its force (1.24-1.31 -> 0.48-0.56 N) but,
+    # the tripod centred on the lemon, keeps pressing throughout.
     states = during("squeeze", hand)
     first, last = states[0], states[-1]
     names = list(first.joint_names)
     tripod = [names.index(d) for d in ("middle", "index", "thumb_bend")]
-    index, thumb = names.index("index"), names.index("thumb_bend")
+    middle, index, thumb = tripod
     assert np.all(first.force_n[tripod] > 1.0), first.force_n            # thumb, index and middle press
+    assert min(s.force_n[middle] for s in states) > 0.25                   # and the middle keeps pressing
     assert abs(first.grip_force_n - 2.38) < 0.5, (first.grip_force_n, first.force_n)
     for state in (first, last):
         assert state.grip_force_n == pytest.approx(float(np.mean(state.force_n[tripod])), abs=1e-6)
-    assert last.grip_force_n >= first.grip_force_n + 0.4
-    assert last.force_n[index] > first.force_n[index] + 1.0
-    assert last.force_n[thumb] > first.force_n[thumb] + 0.5
+    assert last.grip_force_n >= first.grip_force_n + 0.5
+    assert last.force_n[index] > first.force_n[index] + 1.5
+    assert last.force_n[thumb] > first.force_n[thumb] + 0.8
 
 
 @needs_urdf
@@ -201,3 +203,62 @@ def test_a_lemon_too_heavy_to_hold_fails_the_lift_with_a_sensed_reason(tmp_path)
                       overrides=["world.objects.lemon.mass_kg=1.0"])
     assert (result.status, result.failed_node) == ("FAILURE", "lift")
     assert "grip lost" in result.reason
+
+
+def pin_lemon_during_the_squeeze(monkeypatch) -> None:
+    """From the manipulation goal's start on, hold the lemon where it is (the kinematic cell's fixed object)."""
+    from ksyn_mujoco.hand import MujocoHand
+    from ksyn_mujoco.world import World
+
+    held: dict = {}
+
+    def pin(model, data, t) -> None:
+        world = pin.world
+        if "qpos" not in held:
+            hand = next((c.__self__ for c in world.controllers if isinstance(getattr(c, "__self__", None), MujocoHand)),
+                        None)
+            goal = hand.tracker.goal if hand is not None and hand.tracker.active else None
+            if goal is None or goal.stop_on_contact or not hand.engaged.any():
+                return
+            joint = model.body_jntadr[world.body_of["lemon"]]
+            held["adr"] = (model.jnt_qposadr[joint], model.jnt_dofadr[joint])
+            held["qpos"] = data.qpos[held["adr"][0]:held["adr"][0] + 7].copy()
+        q, v = held["adr"]
+        data.qpos[q:q + 7] = held["qpos"]
+        data.qvel[v:v + 6] = 0.0
+
+    start = World.start
+
+    def start_with_pin(self) -> None:
+        if pin not in self.controllers:
+            pin.world = self
+            self.controllers.append(pin)
+        start(self)
+
+    monkeypatch.setattr(World, "start", start_with_pin)
+
+
+@needs_urdf
+@pytest.mark.slow
+def test_held_fixed_the_squeezed_lemon_takes_the_paper_grip(tmp_path, monkeypatch):
+    # What separates the physics cell's 2.9 N from the paper's 4.16 N is the lemon's freedom, not the
+    # hand: with the lemon held where the squeeze found it (the kinematic cell's fixed object, G = 0),
+    # the same primitive on the same compliant digits and sprung skin ends in 4.16 +- 0.5 N (4.11 N
+    # measured: middle 4.17, index 4.71, thumb 3.46 N; the kinematic cell: 4.10, 5.52, 2.81 N).
+    from ksyn_runtime.recording.reader import iter_samples
+    from ksyn_runtime.tasks.runner import run_task
+
+    pin_lemon_during_the_squeeze(monkeypatch)
+    log = tmp_path / "pinned.mcap"
+    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None)
+    assert result.status == "SUCCESS", result.reason
+    tree = list(iter_samples(str(log), "ksyn/mujoco/tree"))
+    stamps = [t for t, s in tree if running_node(s) == "squeeze"]
+    states = [s for t, s in iter_samples(str(log), "ksyn/mujoco/hand/state") if min(stamps) <= t <= max(stamps)]
+    first, last = states[0], states[-1]
+    names = list(first.joint_names)
+    middle, index, thumb = (names.index(d) for d in ("middle", "index", "thumb_bend"))
+    assert abs(first.grip_force_n - 2.38) < 0.5, first.force_n
+    assert abs(last.grip_force_n - 4.16) < 0.5, (last.grip_force_n, last.force_n)
+    assert last.force_n[middle] > first.force_n[middle] + 2.0         # the middle presses in, as on the kinematic cell
+    assert last.force_n[index] > first.force_n[index] + 2.0
