@@ -17,7 +17,9 @@ root:
       - open_hand: {}
       - include: lib/pick.yaml
         name: pick spray
-        with: {label: "${label}", primitive: tripod, grasp_point: [-0.11, 0.38]}
+        with: {label: "${label}", primitive: tripod, grasp_point: [-0.11, 0.38],
+               approach_m: [-0.106, -0.016, -0.038], approach_via_m: [-0.106, 0.044, -0.038],
+               approach_orientation: [0.5, -0.5, -0.5, 0.5]}
       - include: lib/carry.yaml
         name: aim at board
         with: {position_m: "${board_m}"}

@@ -98,6 +98,11 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
 
     The preshape is a grasp primitive (the posture `preshape_fraction` of the way along the grasp
     plan for this object) or explicit synergy values mapped by the plan's E and θ0 (Eq. 8).
+
+    With `via_m` the arm goes to that point first (relative to the object, like `offset_m`) and then
+    straight to `offset_m`: a side grasp comes in along the palm's normal, beside the object, instead
+    of down onto it (an arm that approaches goals from above goes down beside the object to the via
+    point, then across to the grasp).
     """
 
     SKILL_NAME = "pre_grasp"
@@ -111,6 +116,9 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                           "grasp primitive, or synergy values [e1, e2, ...]"),
         "orientation": Param(Vector(4), None,
                              "tool orientation quaternion (w, x, y, z) to approach with; default: keep"),
+        "via_m": Param(Vector(3, Float(-1.0, 1.0, "m")), None,
+                       "a point relative to the object's centroid (base frame, m) to go through first; "
+                       "default: straight to offset_m"),
         "preshape_fraction": Param(Float(0.0, 1.0), 0.3, "how far along the grasp plan the preshape is"),
         "preshape_s": Param(Float(0.0, 30.0, "s", exclusive_lo=True), 0.5, "time to reach the preshape"),
         "speed_mps": Param(Float(0.0, 2.0, "m/s", exclusive_lo=True), 0.25, "arm speed"),
@@ -147,8 +155,11 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
             return
         self.target = position + np.asarray(self.params["offset_m"], float)
         orientation = self.params["orientation"]
-        self.send_arm(self.target, self.current_orientation() if orientation is None else orientation,
-                      self.params["speed_mps"])
+        self.orientation = self.current_orientation() if orientation is None else orientation
+        via = self.params["via_m"]
+        self.legs = [self.target] if via is not None else []
+        first = self.target if via is None else position + np.asarray(via, float)
+        self.send_arm(first, self.orientation, self.params["speed_mps"])
         primitive = self.params["preshape"] if isinstance(self.params["preshape"], str) else "tripod"
         req = detection_request(self.detection) | {"primitive": primitive}
         self.pending = self.cell.synergy.plan_grasp(req, self.params["timeout_s"])
@@ -201,6 +212,9 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
         if hand in ("aborted", "watchdog"):
             self.stop_arm_if_moving()
             return self.fail(f"hand {hand} during preshape: {self.hand_fault(state)}")
+        if arm == "done" and self.legs:             # at the via point: on to the grasp
+            self.send_arm(self.legs.pop(0), self.orientation, self.params["speed_mps"])
+            return self.running("approaching from the via point")
         if arm == "done" and hand in ("done", "contact"):
             t = self.target
             return self.succeed(f"at [{t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}] m, hand preshaped")

@@ -9,6 +9,7 @@ params:
   current_threshold_a: {default: 0.288, help: "motor current (A) at which a finger stops closing: 0.288 A is a moving INSPIRE digit pressing 2.38 N, the paper's grasp force"}
   approach_m: {default: [0.0, 0.0, 0.08], help: "pre-grasp position relative to the object (m)"}
   approach_orientation: {default: null, help: "tool orientation (w, x, y, z) to approach with; null: keep the current one"}
+  approach_via_m: {default: null, help: "point relative to the object to pass first, then straight in (a side approach); null: none"}
   retries: {default: 2, help: "perception queries after the first"}
 root:
   sequence:
@@ -17,7 +18,8 @@ root:
       - name: find ${label}
         detect: {label: "${label}", retries: "${retries}", min_score: 0.5, timeout_s: 5.0}
       - name: approach ${label}
-        pre_grasp: {offset_m: "${approach_m}", preshape: "${primitive}", orientation: "${approach_orientation}"}
+        pre_grasp: {offset_m: "${approach_m}", preshape: "${primitive}", orientation: "${approach_orientation}",
+                    via_m: "${approach_via_m}"}
       - name: grasp ${label}
         synergy_grasp:
           primitive: ${primitive}
