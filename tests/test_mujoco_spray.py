@@ -18,7 +18,7 @@ from ksyn_mujoco.spray import (  # noqa: E402
     MASS_KG,
     PRELOAD_NM,
     PRESS_LEVER_M,
-    SHROUD_MASS_KG,
+    BRACKET_MASS_KG,
     STIFFNESS_NM_PER_RAD,
     TRAVEL_RAD,
     rest_force_n,
@@ -83,7 +83,7 @@ def test_the_bottle_has_its_trigger_on_a_sprung_limited_hinge_at_rest():
     np.testing.assert_allclose(m.jnt_range[j], [0.0, TRAVEL_RAD], atol=1e-9)
     lever = m.body(world.trigger.joint_name).id
     assert m.body_parentid[lever] == world.body_of["spray"]     # part of the bottle: it moves with it
-    assert m.body_subtreemass[world.body_of["spray"]] == pytest.approx(0.45 + SHROUD_MASS_KG + MASS_KG, rel=1e-6)
+    assert m.body_subtreemass[world.body_of["spray"]] == pytest.approx(0.45 + BRACKET_MASS_KG + MASS_KG, rel=1e-6)
     world.step(500)
     assert abs(world.trigger.angle(world.data)) < 0.01           # the preload holds it on its outer stop
     pose, _ = world.object_pose("spray")

@@ -30,14 +30,18 @@ from dataclasses import dataclass
 from typing import Any
 
 #: The lever (width, thickness, length down from the hinge), m.
-TRIGGER_SIZE_M = (0.040, 0.005, 0.045)
-#: The hinge: this far from the bottle's axis towards its front (m; the body's radius is 3.3 cm) and this
-#: high above the table (m; the body's top and the head's bottom are at 18 cm).
-HINGE_RADIUS_M = 0.040
-HINGE_HEIGHT_M = 0.195
-#: The nozzle shroud carrying the hinge (width, height, m) and its mass (kg).
-SHROUD_SIZE_M = (0.030, 0.012)
-SHROUD_MASS_KG = 0.005
+TRIGGER_SIZE_M = (0.020, 0.005, 0.045)
+#: The hinge: this far from the bottle's axis (m; the body's radius is 3.3 cm) and this high above the
+#: table (m; the body's top and the head's bottom are at 18 cm), facing this way about the bottle's axis
+#: (rad from the bottle's +x; -pi/2 is the head's broad front face). Where the index and middle of the
+#: side grasp of `tasks/spray_cleanser.yaml` meet the bottle: 9 to 12 cm high, 46 to 56 degrees from
+#: its x axis towards its front (measured in simulation).
+HINGE_RADIUS_M = 0.031
+HINGE_HEIGHT_M = 0.135
+FACING_RAD = math.radians(-52.0)
+#: The bracket on the bottle's body carrying the hinge (width, height, m) and its mass (kg).
+BRACKET_SIZE_M = (0.030, 0.012)
+BRACKET_MASS_KG = 0.005
 #: Where on the lever the fingers press (m below the hinge): the travel the log reports is there.
 PRESS_LEVER_M = 0.03
 #: Travel between the stops (rad): 17 degrees, a real trigger's.
@@ -89,16 +93,26 @@ class Trigger:
     def joint_name(self) -> str:
         return self.label + "_trigger"
 
-    def add(self, spec: Any, mj: Any, body: Any, friction: float, head_half_depth_m: float = 0.015) -> None:
-        """Build shroud and lever on its sprung hinge into the bottle's `body` (an `MjsBody` of `spec`)."""
+    def add(self, spec: Any, mj: Any, body: Any, friction: float, mount_radius_m: float = 0.033) -> None:
+        """Build bracket and lever on its sprung hinge into the bottle's `body` (an `MjsBody` of `spec`).
+
+        `mount_radius_m` is the bottle's radius at the hinge (the body's), where the bracket starts.
+        """
         w, t, length = TRIGGER_SIZE_M
         fr = [friction, 0.005, 0.0001]
-        sw, sh = SHROUD_SIZE_M
-        depth = HINGE_RADIUS_M + t / 2 - head_half_depth_m
-        body.add_geom(type=mj.mjtGeom.mjGEOM_BOX, size=[sw / 2, depth / 2, sh / 2],
-                      pos=[0.0, -(head_half_depth_m + depth / 2), HINGE_HEIGHT_M + sh / 2], mass=SHROUD_MASS_KG,
+        sw, sh = BRACKET_SIZE_M
+        turn = FACING_RAD + math.pi / 2                 # the lever's frame: its local -y faces out
+        quat = [math.cos(turn / 2), 0.0, 0.0, math.sin(turn / 2)]
+        c, s = math.cos(turn), math.sin(turn)
+
+        def place(y: float, z: float) -> list[float]:   # a point at local (0, y, z) in the bottle's frame
+            return [-s * y, c * y, z]
+
+        depth = HINGE_RADIUS_M + t / 2 - mount_radius_m
+        body.add_geom(type=mj.mjtGeom.mjGEOM_BOX, size=[sw / 2, depth / 2, sh / 2], quat=quat,
+                      pos=place(-(mount_radius_m + depth / 2), HINGE_HEIGHT_M + sh / 2), mass=BRACKET_MASS_KG,
                       friction=fr, rgba=[0.10, 0.40, 0.85, 1.0], contype=1, conaffinity=3, condim=4)
-        lever = body.add_body(name=self.joint_name, pos=[0.0, -HINGE_RADIUS_M, HINGE_HEIGHT_M])
+        lever = body.add_body(name=self.joint_name, pos=place(-HINGE_RADIUS_M, HINGE_HEIGHT_M), quat=quat)
         degree = 180.0 / math.pi if spec.compiler.degree else 1.0      # a spec's angles are degrees by default
         # the spring's zero lies beyond the outer stop: at rest it presses the lever onto it with the preload
         lever.add_joint(name=self.joint_name, type=mj.mjtJoint.mjJNT_HINGE, axis=[1.0, 0.0, 0.0],

@@ -335,7 +335,7 @@ class World:
             from ksyn_mujoco.spray import Trigger
 
             self.trigger = Trigger(label)
-            self.trigger.add(spec, mj, body, friction, head_half_depth_m=parts[-1].size[1] / 2)
+            self.trigger.add(spec, mj, body, friction, mount_radius_m=parts[0].size[0])
         self.object_labels.append(label)
 
     def _add_lemon(self, spec: Any, obj: dict[str, Any], table_z: float, yaw: float, part: Any, mass: float,
