@@ -38,7 +38,8 @@ def test_paper_task_succeeds_on_the_fake_cell(task, label):
     assert cell.outcome == ("SUCCESS", "done", "")
     manip = cell.synergy.calls[-1][1]
     assert manip["via_points"][0]["t"] == 0.0 and len(manip["via_points"]) == 2
-    moves = 5 if task == "mount_bulb" else 3                 # approach, lift, carry (and the bulb's lowering and wrist turn)
+    # approach, lift, carry (and the bulb's lowering and wrist turn; the spray's side approach passes a via point)
+    moves = {"mount_bulb": 5, "spray_cleanser": 4}.get(task, 3)
     assert [c[0] for c in cell.arm.calls] == ["move"] * moves
 
 
@@ -64,7 +65,7 @@ def test_scene_without_target_fails_and_names_the_node():
     result, cell = run_on_fake(MOUNT_BULB, scene=("cube", "coke_can"))
     assert (result.status, result.exit_code, result.failed_node) == ("FAILURE", 1, "find bulb")
     assert result.reason.startswith("'find bulb' (detect at ")
-    assert "lib/pick.yaml:18:9" in result.reason
+    assert "lib/pick.yaml:19:9" in result.reason
     assert "no 'bulb' with score >= 0.5 after 3 attempt(s): saw cube 0.90, coke_can 0.90" in result.reason
     assert cell.perception.names() == ["detect"] * 3
     assert cell.outcome == ("FAILURE", result.reason, "find bulb")

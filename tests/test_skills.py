@@ -128,6 +128,21 @@ def test_pre_grasp_approaches_with_the_given_orientation_or_keeps_the_current_on
     np.testing.assert_allclose(rig.cell.arm.calls[0][1].pose.orientation, [1.0, 0.0, 0.0, 0.0])
 
 
+def test_pre_grasp_goes_through_the_via_point_first_then_straight_to_the_offset():
+    det = fake_detection("bulb")
+    rig = Rig(skill("pre_grasp", offset_m=[-0.10, 0.0, 0.0], via_m=[-0.10, 0.06, 0.0]), blackboard={"detection": det})
+    status, ticks = rig.run()
+    assert status == S
+    goals = [c[1] for c in rig.cell.arm.calls if c[0] == "move"]
+    assert len(goals) == 2
+    np.testing.assert_allclose(goals[0].pose.position_m, det.centroid_base + [-0.10, 0.06, 0.0])
+    np.testing.assert_allclose(goals[1].pose.position_m, det.centroid_base + [-0.10, 0.0, 0.0])
+    np.testing.assert_allclose(goals[1].pose.orientation, goals[0].pose.orientation)
+    rig = Rig(skill("pre_grasp", offset_m=[-0.10, 0.0, 0.0]), blackboard={"detection": det})
+    assert rig.run()[0] == S
+    assert len([c for c in rig.cell.arm.calls if c[0] == "move"]) == 1
+
+
 def test_pre_grasp_synergy_values_map_through_eq8():
     rig = Rig(skill("pre_grasp", preshape=[0.1, -0.2], preshape_s=0.3),
               blackboard={"detection": fake_detection("bulb")})

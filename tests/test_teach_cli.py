@@ -146,7 +146,7 @@ def test_one_session_trains_a_model_that_says_what_it_lacks(tmp_path: Path, caps
     assert prim["name"] == "rotation" and prim["n_points"] == 60
     assert main(["validate", "mount_bulb", "--set", f"synergy.params.model={info['path']}"]) == 2
     err = capsys.readouterr().err
-    assert "pick.yaml:20:9: pre_grasp: 'preshape': grasp primitive 'tripod' is not in model" in err
+    assert "pick.yaml:21:9: pre_grasp: 'preshape': grasp primitive 'tripod' is not in model" in err
     assert "trained on rotation only" in err and "Traceback" not in err
 
 

@@ -111,7 +111,7 @@ class Trigger:
         depth = HINGE_RADIUS_M + t / 2 - mount_radius_m
         body.add_geom(type=mj.mjtGeom.mjGEOM_BOX, size=[sw / 2, depth / 2, sh / 2], quat=quat,
                       pos=place(-(mount_radius_m + depth / 2), HINGE_HEIGHT_M + sh / 2), mass=BRACKET_MASS_KG,
-                      friction=fr, rgba=[0.10, 0.40, 0.85, 1.0], contype=1, conaffinity=3, condim=4)
+                      friction=fr, rgba=[0.10, 0.40, 0.85, 1.0], contype=1, conaffinity=3, condim=4, priority=1)
         lever = body.add_body(name=self.joint_name, pos=place(-HINGE_RADIUS_M, HINGE_HEIGHT_M), quat=quat)
         degree = 180.0 / math.pi if spec.compiler.degree else 1.0      # a spec's angles are degrees by default
         # the spring's zero lies beyond the outer stop: at rest it presses the lever onto it with the preload
@@ -121,7 +121,7 @@ class Trigger:
                         damping=DAMPING_NMS_PER_RAD, armature=INERTIA_KGM2, solref_limit=[0.004, 1.0])
         lever.add_geom(type=mj.mjtGeom.mjGEOM_BOX, size=[w / 2, t / 2, length / 2], pos=[0.0, 0.0, -length / 2],
                        mass=MASS_KG, friction=fr, rgba=[0.10, 0.40, 0.85, 1.0],
-                       contype=1, conaffinity=3, condim=4)
+                       contype=1, conaffinity=3, condim=4, priority=1)
 
     def bind(self, model: Any) -> None:
         """Find the trigger's ids in the compiled `model`."""

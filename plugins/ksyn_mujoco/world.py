@@ -71,6 +71,10 @@ JOINT_DAMPING = 0.05
 WORLD_KEYS = ("scene", "timestep_s", "objects", "log_hz", "friction", "grasp_centre_in_tool_m")
 OBJECT_KEYS = ("mass_kg", "friction")
 DEFAULT_FRICTION = 0.8
+#: An object's geoms outrank the hand's and the table's in MuJoCo's contact mixing (which otherwise takes
+#: the larger friction of the pair): a cell's `world.objects.<label>.friction` is the friction the hand
+#: feels on that object, so a slippery object slips.
+OBJECT_PRIORITY = 1
 #: Most physics steps done while holding the lock once.
 MAX_STEPS_PER_LOCK = 10
 
@@ -330,7 +334,7 @@ class World:
                 kind, size = mj.mjtGeom.mjGEOM_ELLIPSOID, [a, b, c]
             body.add_geom(type=kind, size=size, pos=list(part.offset_m), quat=quat,
                           mass=mass * float(vol / volumes.sum()), friction=[friction, 0.005, 0.0001],
-                          rgba=[*part.color, 1.0], contype=1, conaffinity=3, condim=4)
+                          rgba=[*part.color, 1.0], contype=1, conaffinity=3, condim=4, priority=OBJECT_PRIORITY)
         if label == "spray":                        # the bottle's sprung trigger (ksyn_mujoco.spray)
             from ksyn_mujoco.spray import Trigger
 

@@ -18,8 +18,7 @@ root:
       - name: find ${label}
         detect: {label: "${label}", retries: "${retries}", min_score: 0.5, timeout_s: 5.0}
       - name: approach ${label}
-        pre_grasp: {offset_m: "${approach_m}", preshape: "${primitive}", orientation: "${approach_orientation}",
-                    via_m: "${approach_via_m}"}
+        pre_grasp: {offset_m: "${approach_m}", preshape: "${primitive}", orientation: "${approach_orientation}", via_m: "${approach_via_m}"}
       - name: grasp ${label}
         synergy_grasp:
           primitive: ${primitive}
