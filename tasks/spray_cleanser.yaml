@@ -2,6 +2,17 @@
 # little and ring fingers hold the bottle while index and middle press the trigger, the two parts
 # regulated independently with priority 0.5 each (Eq. 3), through e_m1 -0.1 -> 0.14,
 # e_m2 0.39 -> 0.48; the grip force rises from 2.38 N to about 4.76 N.
+# The hand takes the 23.5 cm bottle from the side, as a person does, not from above (from above the
+# thumb only reaches the top of the head and the grasp cannot hold 0.45 kg): the tool is turned so the
+# fingers point along the base's +x and close horizontally around the body's far side, index lowest,
+# the thumb below them on the near side (approach_orientation: tool x = base +y, y = -z, z = -x). The
+# hand goes down beside the bottle, 6 cm to its +y (approach_via_m), then straight in to the grasp
+# (approach_m): so the fingers never come down on the bottle. Both offsets are from the detected
+# centroid, which lies about 2 cm towards the camera from the axis; on the physics cell they put the
+# bottle's axis 8.5 cm out from the tool along the fingers and 2 cm along the tool's x, the tool 10 cm
+# above the table. The index and middle then meet the bottle where its trigger is (ksyn_mujoco.spray).
+# That placement was found by search on the physics cell (tried: the hand upright and turned about
+# the bottle, thumb up or down, 1-2 cm steps); neighbours 5 mm away mostly hold too, 1 cm away often not.
 task: spray_cleanser
 description: Pick the spray bottle, aim it at the board and press it with prioritized finger groups.
 cell:

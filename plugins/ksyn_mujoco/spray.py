@@ -1,26 +1,28 @@
-"""The spray bottle's trigger as a mechanism: a sprung lever on a hinge in front of the bottle's shoulder.
+"""The spray bottle's trigger as a mechanism: a sprung lever on a hinge, flush in the bottle's body.
 
 The bottle itself is the catalogue's `spray` (a 3.3 cm radius body 18 cm high and a 4.5 x 3 x 5.5 cm
 head on it), a free body with the catalogue's mass and the cell's friction, built like every object
-by `ksyn_mujoco.world`. This module adds the trigger to that body: a nozzle shroud from the head's
-front face (the head's broad side, at its -y) forward to just in front of the body, and under it a
-lever `TRIGGER_SIZE_M` hanging from a hinge in front of the body's shoulder, where the index and
-middle fingers of a tripod grasp from above meet the bottle (3 to 4 cm below the head). The hinge is
-a torsion spring: at rest the spring presses the lever onto its outer stop with `PRELOAD_NM`, so a
-finger must push `rest_force_n()` to start it; pulled, the torque rises with `STIFFNESS_NM_PER_RAD`
-up to the inner stop after `TRAVEL_RAD` (17 degrees, about 9 mm where the fingers press). Let go, it
-springs back. The lever swings into the bottle's outline (a real bottle's neck is recessed behind
-its trigger); it never touches its own bottle.
+by `ksyn_mujoco.world`. This module adds the trigger to that body: a small bracket on the body and a
+lever `TRIGGER_SIZE_M` hanging from a hinge under it, set into a recess of the body so that its face
+is flush with the body (`HINGE_RADIUS_M`). It sits where the index and middle fingers of the side
+grasp of `tasks/spray_cleanser.yaml` meet the bottle (`HINGE_HEIGHT_M`, `FACING_RAD`): the hand holds
+the bottle from the side, the way a person holds a spray bottle, with the fingers wrapped around its
+body and the thumb on the other side. A lever standing out of the body there knocked that grasp
+apart in simulation; a flush one does not. The hinge is a torsion spring: at rest the spring presses
+the lever onto its outer stop with `PRELOAD_NM`, so a finger must push `rest_force_n()` to start it;
+pulled, the torque rises with `STIFFNESS_NM_PER_RAD` up to the inner stop after `TRAVEL_RAD`
+(17 degrees, about 9 mm where the fingers press). Let go, it springs back. The lever swings into the
+bottle's outline (into its recess); it never touches its own bottle.
 
 The trigger is pulled by pushing it towards the bottle's axis. The fingers that press it are
 whatever the physics puts there: nothing in the hand or the skills knows about it. The camera
-(`ksyn_mujoco.camera`) draws the catalogue's shape; shroud and lever stand out of it by less than
+(`ksyn_mujoco.camera`) draws the catalogue's shape; bracket and lever stand out of it by less than
 1 cm, so perception sees the same bottle.
 
-`Trigger.add(spec, mj, body, friction)` builds it into the bottle's `mujoco.MjSpec` body;
-`Trigger.bind(model)` finds its ids; `Trigger.state(data)` reports the angle (rad, pulled positive),
-the travel of the point where the fingers press (m) and the spring's torque (N m): world truth, for
-the log only (`ksyn_mujoco.worldlog`).
+`Trigger.add(spec, mj, body, friction, mount_radius_m)` builds it into the bottle's `mujoco.MjSpec`
+body; `Trigger.bind(model)` finds its ids; `Trigger.state(data)` reports the angle (rad, pulled
+positive), the travel of the point where the fingers press (m) and the spring's torque (N m): world
+truth, for the log only (`ksyn_mujoco.worldlog`).
 """
 
 from __future__ import annotations

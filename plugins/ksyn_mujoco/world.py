@@ -22,7 +22,8 @@ Built with `mujoco.MjSpec`:
   The `socket` is a mechanism, not a free body: a fixed collar whose thread catches a bulb pushed
   into it and screws it in as it turns (`ksyn_mujoco.socket`). The `lemon` is a free body with a
   sprung skin that gives under a squeeze (`ksyn_mujoco.lemon`). The `spray` bottle carries a sprung
-  trigger on a hinge in front of its head (`ksyn_mujoco.spray`).
+  trigger on a hinge, flush in its body (`ksyn_mujoco.spray`). An object's geoms outrank the
+  hand's in contact mixing, so its friction (the cell's override) is the friction the hand feels.
 
 The world steps in its own thread to the cell clock's time (a `SimClock` with rate > 1 runs it
 faster than real time as far as the machine allows; it never skips time: it lags). Before every step
