@@ -34,7 +34,7 @@ root:
                approach_orientation: [0.5, -0.5, -0.5, 0.5]}
       - include: lib/carry.yaml
         name: aim at board
-        with: {position_m: "${board_m}"}
+        with: {position_m: "${board_m}", speed_mps: 0.15}
       - name: press spray
         manipulate:
           primitive: press
