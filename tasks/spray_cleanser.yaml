@@ -9,11 +9,13 @@
 # hand goes down beside the bottle, 6 cm to its +y (approach_via_m), then straight in to the grasp
 # (approach_m): so the fingers never come down on the bottle. Both offsets are from the detected
 # centroid, which lies about 2 cm towards the camera from the axis; on the physics cell they put the
-# bottle's axis 8.5 cm out from the tool along the fingers and 2.3 cm along the tool's x, the tool 10 cm
+# bottle's axis 8.5 cm out from the tool along the fingers and 2 cm along the tool's x, the tool 10 cm
 # above the table. The index and middle then meet the bottle where its trigger is (ksyn_mujoco.spray).
 # That placement was found by search on the physics cell (the hand turned about the bottle, thumb up or
-# down, 0.5-2 cm steps). It is narrow along the approach: 3 mm shallower held 8 of 9 runs, 8 mm
-# shallower and 4 mm deeper none (the bottle slips out at the lift or during the press).
+# down, 0.5-2 cm steps). It is narrow: 3 mm shallower, 6 mm deeper, 5 mm along x or 1 cm up or down,
+# the bottle slips out at the lift or the carry (3 mm deeper: half the runs). It holds in about 6 of 7 runs; the rest lose the bottle in
+# the carry, and the run fails with "grip lost". The carry to the board goes at 0.2 m/s: the bottle
+# hangs from a two-digit grip (index and thumb), and a faster carry shakes it out more often.
 task: spray_cleanser
 description: Pick the spray bottle, aim it at the board and press it with prioritized finger groups.
 cell:
@@ -30,11 +32,11 @@ root:
       - include: lib/pick.yaml
         name: pick spray
         with: {label: "${label}", primitive: tripod, grasp_point: [-0.11, 0.38],
-               approach_m: [-0.106, -0.019, -0.038], approach_via_m: [-0.106, 0.041, -0.038],
+               approach_m: [-0.106, -0.016, -0.038], approach_via_m: [-0.106, 0.044, -0.038],
                approach_orientation: [0.5, -0.5, -0.5, 0.5]}
       - include: lib/carry.yaml
         name: aim at board
-        with: {position_m: "${board_m}", speed_mps: 0.15}
+        with: {position_m: "${board_m}", speed_mps: 0.2}
       - name: press spray
         manipulate:
           primitive: press
