@@ -37,7 +37,8 @@ TRIGGER_SIZE_M = (0.020, 0.005, 0.045)
 #: table (m; the body's top and the head's bottom are at 18 cm), facing this way about the bottle's axis
 #: (rad from the bottle's +x; -pi/2 is the head's broad front face). Where the index and middle of the
 #: side grasp of `tasks/spray_cleanser.yaml` meet the bottle: 9 to 12 cm high, 46 to 56 degrees from
-#: its x axis towards its front (measured in simulation).
+#: its x axis towards its front (measured in simulation; since the hand stops each digit as a whole the
+#: index presses there and the middle lets go).
 HINGE_RADIUS_M = 0.031
 HINGE_HEIGHT_M = 0.135
 FACING_RAD = math.radians(-52.0)
