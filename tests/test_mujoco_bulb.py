@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 pytest.importorskip("mujoco")
 
 from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+from test_mujoco import bulb_track, world_samples  # noqa: E402  (the world log's readers)
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "tasks" / "mount_bulb.yaml"
@@ -87,24 +88,10 @@ def test_the_thread_draws_a_tilted_base_onto_its_axis_without_a_jump():
 
 
 # ---- end to end ------------------------------------------------------------------------------------
-def world_samples(log: str) -> list[dict]:
-    from ksyn_runtime.recording.reader import iter_samples
-
-    return [s for _, s in iter_samples(log, "ksyn/mujoco/world/objects")]
-
-
 def hand_states(log: str) -> list:
     from ksyn_runtime.recording.reader import iter_samples
 
     return [s for _, s in iter_samples(log, "ksyn/mujoco/hand/state")]
-
-
-def bulb_track(samples: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    stamps = np.array([s["stamp_s"] for s in samples])
-    bulb = np.array([[t["translation"][k] for k in "xyz"] for s in samples for t in s["transforms"]
-                     if t["child_frame_id"] == "bulb"])
-    tool = np.array([s["tool_m"] for s in samples])
-    return stamps, bulb, tool
 
 
 def manipulation_grip(states: list) -> tuple[object, object]:
