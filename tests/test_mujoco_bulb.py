@@ -178,12 +178,16 @@ def test_the_grip_rises_as_the_primitive_closes_about_the_caught_bulb(bulb_run):
 
 
 @pytest.mark.slow
-def test_a_heavy_slippery_bulb_fails_with_a_sensed_reason(tmp_path):
+@pytest.mark.parametrize("overrides", [
+    ["world.objects.bulb.mass_kg=5", "world.objects.bulb.friction=0.05"],
+    ["world.objects.bulb.mass_kg=5"],                  # held, then lost in the lift
+    ["world.objects.bulb.friction=0.05"],              # squirts out of the closing fingers
+], ids=["heavy-slippery", "heavy", "slippery"])
+def test_a_bulb_physics_cannot_hold_fails_with_a_sensed_reason(tmp_path, overrides):
     from ksyn_runtime.tasks.runner import run_task
 
     log = tmp_path / "heavy.mcap"
-    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None,
-                      overrides=["world.objects.bulb.mass_kg=5", "world.objects.bulb.friction=0.05"])
+    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None, overrides=overrides)
     assert result.status == "FAILURE"
     assert "grip lost" in result.reason or "not lifted" in result.reason, result.reason
     _, bulb, _ = bulb_track(world_samples(str(log)))

@@ -211,6 +211,25 @@ def test_synergy_grasp_without_contact_fails():
     assert rig.root.children[0].feedback_message == "hand closed along the whole plan without touching the object"
 
 
+def test_synergy_grasp_that_touched_then_closed_on_nothing_says_the_grip_was_lost():
+    """Fingers that pressed while closing, then a plan that ends with nothing held: the object slipped out."""
+    import dataclasses
+
+    rig = Rig(skill("synergy_grasp", primitive="tripod"), blackboard={"detection": fake_detection("bulb")})
+    hand = rig.cell.hand
+    hand.outcome = "done"
+    plain = hand.state
+
+    def touching_while_closing():
+        s = plain()
+        return dataclasses.replace(s, force_n=np.full(6, 0.8)) if s.goal_status == "active" else s
+
+    hand.state = touching_while_closing
+    assert rig.run()[0] == F
+    message = rig.root.children[0].feedback_message
+    assert message.startswith("grip lost while closing: the fingers touched the object (up to 0.80 N)")
+
+
 def test_synergy_grasp_planning_error_is_reported():
     rig = Rig(skill("synergy_grasp", primitive="power"), blackboard={"detection": fake_detection("bulb")})
     rig.cell.synergy.error = RuntimeError("ksyn/fake/synergy/plan: ModelFileError: no model for 'power'")

@@ -22,6 +22,8 @@ from ksyn_runtime.skills.params import Float, OneOf, Param, Str, Vector
 
 #: The grasp primitives of the paper (Fig. 3 demonstrations; `objects.ObjectModel.grasp`).
 GRASP_PRIMITIVES = ("power", "precision", "tripod")
+#: A digit force (N) at or above this, sensed while closing, means the fingers touched something.
+TOUCHED_N = 0.2
 
 
 def detection_request(detection: Any) -> dict[str, Any]:
@@ -285,6 +287,7 @@ class CloseHandOnSynergy(HandGoalWatcher):
         self.pending: Any = None
         self.plan: SynergyTrajectory | None = None
         self.f_shown = -1.0
+        self.peak_force_n = 0.0               # the largest digit force sensed while our goal ran
         self.detection = self.read("input")
         if self.detection is None:
             self.problem = f"no detection under {self.params['input']!r} (run detect first)"
@@ -320,6 +323,8 @@ class CloseHandOnSynergy(HandGoalWatcher):
         self._quiet_state = NO_STATE
         status, state = self.goal_status_of(state)
         force = 0.0 if state is None else float(state.grip_force_n)
+        if state is not None and state.goal_id == self.hand_goal_id and len(state.force_n):
+            self.peak_force_n = max(self.peak_force_n, float(np.max(state.force_n)))
         if status in ("contact", "done") and force > 0.0:
             synergy = state.synergy if state.synergy is not None else self.plan.mean[-1]
             self.write("output", {"plan": self.plan, "synergy": np.asarray(synergy, float),
@@ -328,6 +333,10 @@ class CloseHandOnSynergy(HandGoalWatcher):
         if status == "contact":          # the digits stopped on contact, yet nothing presses now
             return self.fail("grip lost: the fingers stopped on contact but no grip force remains "
                              "(the object slipped out or was pushed away)")
+        if status == "done" and self.peak_force_n >= TOUCHED_N:
+            return self.fail(f"grip lost while closing: the fingers touched the object (up to "
+                             f"{self.peak_force_n:.2f} N) but it slipped out or was pushed away, and the hand "
+                             f"closed along the whole plan with nothing held")
         if status == "done":
             return self.fail("hand closed along the whole plan without touching the object")
         if status in ("aborted", "watchdog"):
