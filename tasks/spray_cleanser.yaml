@@ -13,9 +13,12 @@
 # above the table. The index and middle then meet the bottle where its trigger is (ksyn_mujoco.spray).
 # That placement was found by search on the physics cell (the hand turned about the bottle, thumb up or
 # down, 0.5-2 cm steps). It is narrow: 3 mm shallower, 6 mm deeper, 5 mm along x or 1 cm up or down,
-# the bottle slips out at the lift or the carry (3 mm deeper: half the runs). It holds in about 6 of 7 runs; the rest lose the bottle in
-# the carry, and the run fails with "grip lost". The carry to the board goes at 0.2 m/s: the bottle
-# hangs from a two-digit grip (index and thumb), and a faster carry shakes it out more often.
+# the bottle slips out at the lift or the carry (3 mm deeper: half the runs). It held 10 of 10 runs
+# (slip 0.9-1.2 cm), earlier 6 of 7 (a lost run fails with "grip lost"). The carry goes at 0.2 m/s:
+# the bottle hangs from a two-digit grip (index and thumb), and a faster carry shakes it out more often.
+# Middle, ring and little let go because the bottle turns in the hand: their push on its upper body,
+# with the thumb low and stopped (its rotation frozen with it at 2.3 rad; the plan goes on to 1.9), tips it 20
+# deg on the table, then 33 deg at the lift and about 48 deg in the press, away from the stopped digits.
 task: spray_cleanser
 description: Pick the spray bottle, aim it at the board and press it with prioritized finger groups.
 cell:
