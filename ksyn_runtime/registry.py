@@ -12,6 +12,7 @@ from __future__ import annotations
 import difflib
 import os
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
@@ -51,18 +52,13 @@ class Registry:
     def backends(self) -> dict[tuple[str, str], tuple[BackendSpec, str]]:
         """Every backend as `{(kind, name): (spec, plugin_name)}`."""
         if self._backends is None:
-            found: dict[tuple[str, str], tuple[BackendSpec, str]] = {}
-            for plugin, result in self._call_each("ksyn_backends"):
-                for spec in result or ():
-                    if spec.kind not in ALL_KINDS:
-                        raise PluginError(f"plugin {plugin!r} provides a backend of unknown kind "
-                                          f"{spec.kind!r}; kinds are {', '.join(ALL_KINDS)}", plugin)
-                    key = (spec.kind, spec.name)
-                    if key in found:
-                        raise PluginError(f"{spec.kind} backend {spec.name!r} is provided by both "
-                                          f"{found[key][1]!r} and {plugin!r}", plugin)
-                    found[key] = (spec, plugin)
-            self._backends = found
+            def check(spec: BackendSpec, plugin: str) -> None:
+                if spec.kind not in ALL_KINDS:
+                    raise PluginError(f"plugin {plugin!r} provides a backend of unknown kind "
+                                      f"{spec.kind!r}; kinds are {', '.join(ALL_KINDS)}", plugin)
+
+            self._backends = self._collect("ksyn_backends", lambda s: (s.kind, s.name),
+                                           lambda s: f"{s.kind} backend {s.name!r} is provided", check)
         return self._backends
 
     def backend_names(self, kind: str) -> list[str]:
@@ -92,17 +88,13 @@ class Registry:
         if self._hands is None:
             from ksyn_runtime.hands.spec import HandSpec
 
-            found: dict[str, tuple[Any, str]] = {}
-            for plugin, result in self._call_each("ksyn_hands"):
-                for spec in result or ():
-                    if not isinstance(spec, HandSpec):
-                        raise PluginError(f"plugin {plugin!r}: ksyn_hands() must return HandSpec objects, got "
-                                          f"{type(spec).__name__}", plugin)
-                    if spec.name in found:
-                        raise PluginError(f"hand {spec.name!r} is published by both {found[spec.name][1]!r} "
-                                          f"and {plugin!r}", plugin)
-                    found[spec.name] = (spec, plugin)
-            self._hands = found
+            def check(spec: Any, plugin: str) -> None:
+                if not isinstance(spec, HandSpec):
+                    raise PluginError(f"plugin {plugin!r}: ksyn_hands() must return HandSpec objects, got "
+                                      f"{type(spec).__name__}", plugin)
+
+            self._hands = self._collect("ksyn_hands", lambda s: s.name,
+                                        lambda s: f"hand {s.name!r} is published", check)
         return {name: spec for name, (spec, _) in self._hands.items()}
 
     def hand_plugins(self) -> dict[str, str]:
@@ -133,15 +125,8 @@ class Registry:
     def retarget_configs(self) -> dict[str, dict[str, Any]]:
         """Every published retargeting setup as `{hand_name: {method: VectorRetargetConfig}}`."""
         if self._retarget is None:
-            found: dict[tuple[str, str], tuple[Any, str]] = {}
-            for plugin, result in self._call_each("ksyn_retargeting"):
-                for config in result or ():
-                    k = (config.hand, config.method)
-                    if k in found:
-                        raise PluginError(f"{config.method} retargeting for hand {config.hand!r} is published by "
-                                          f"both {found[k][1]!r} and {plugin!r}", plugin)
-                    found[k] = (config, plugin)
-            self._retarget = found
+            self._retarget = self._collect("ksyn_retargeting", lambda c: (c.hand, c.method),
+                                           lambda c: f"{c.method} retargeting for hand {c.hand!r} is published")
         out: dict[str, dict[str, Any]] = {}
         for (hand, method), (config, _) in self._retarget.items():
             out.setdefault(hand, {})[method] = config
@@ -162,14 +147,8 @@ class Registry:
     def skills(self) -> dict[str, type]:
         """Every skill as `{yaml_name: behaviour_class}`."""
         if self._skills is None:
-            found: dict[str, tuple[type, str]] = {}
-            for plugin, result in self._call_each("ksyn_skills"):
-                for name, cls in result or ():
-                    if name in found:
-                        raise PluginError(f"skill {name!r} is provided by both {found[name][1]!r} and "
-                                          f"{plugin!r}", plugin)
-                    found[name] = (cls, plugin)
-            self._skills = found
+            pairs = self._collect("ksyn_skills", lambda item: item[0], lambda item: f"skill {item[0]!r} is provided")
+            self._skills = {name: (item[1], plugin) for name, (item, plugin) in pairs.items()}
         return {name: cls for name, (cls, _) in self._skills.items()}
 
     def skill_plugins(self) -> dict[str, str]:
@@ -198,6 +177,21 @@ class Registry:
         """The first plugin's training data of `kind` (see `hookspecs.ksyn_training_data`), or None."""
         _check_model_kind(kind)
         return self.pm.hook.ksyn_training_data(kind=kind, hand=hand, cell=cell, options=options)
+
+    def _collect(self, hook: str, key: Callable[[Any], Any], says: Callable[[Any], str],
+                 check: Callable[[Any, str], None] | None = None) -> dict[Any, tuple[Any, str]]:
+        """Every item the plugins return from `hook`, as `{key(item): (item, plugin)}`; `check(item, plugin)`
+        may refuse one, and two plugins giving the same key are refused with `says(item)` naming it."""
+        found: dict[Any, tuple[Any, str]] = {}
+        for plugin, result in self._call_each(hook):
+            for item in result or ():
+                if check is not None:
+                    check(item, plugin)
+                k = key(item)
+                if k in found:
+                    raise PluginError(f"{says(item)} by both {found[k][1]!r} and {plugin!r}", plugin)
+                found[k] = (item, plugin)
+        return found
 
     def _call_each(self, hook: str):
         """Call `hook` on each plugin separately, so one broken plugin is named, not fatal."""
