@@ -2,17 +2,37 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import select
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+@contextlib.contextmanager
+def emulated_hand(*args: str) -> Iterator[str]:
+    """`ksyn hand emulate ARGS` in a subprocess; yields its pseudo-terminal's path, stops it after."""
+    emu = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "hand", "emulate", *args],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        ready, _, _ = select.select([emu.stdout], [], [], 30.0)
+        assert ready, "the emulator printed no PTY line within 30 s"
+        yield emu.stdout.readline().split()[1]
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        try:
+            emu.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emu.kill()
+            emu.wait()
 
 
 @pytest.mark.slow
@@ -22,12 +42,7 @@ def test_mount_bulb_with_inspire_hand_on_emulator(tmp_path: Path) -> None:
     task = ROOT / "tasks" / "mount_bulb.yaml"
     if not task.is_file():
         pytest.skip(f"{task} is absent")
-    emu = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "hand", "emulate", "--object", "bulb"],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        ready, _, _ = select.select([emu.stdout], [], [], 30.0)
-        assert ready, "the emulator printed no PTY line within 30 s"
-        port = emu.stdout.readline().split()[1]
+    with emulated_hand("--object", "bulb") as port:
         run = subprocess.run([sys.executable, "-m", "ksyn_runtime", "run", str(task), "--set", "hand=inspire",
                               "--set", f"hand.port={port}", "--log-dir", str(tmp_path), "--json"],
                              capture_output=True, text=True, timeout=300, cwd=ROOT)
@@ -36,10 +51,3 @@ def test_mount_bulb_with_inspire_hand_on_emulator(tmp_path: Path) -> None:
         grasp = re.search(r"grasp bulb: grasped, grip force ([0-9.]+) N", run.stderr)
         assert grasp, run.stderr[-2000:]
         assert 1.5 < float(grasp.group(1)) < 4.0
-    finally:
-        emu.send_signal(signal.SIGTERM)
-        try:
-            emu.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            emu.kill()
-            emu.wait()

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import select
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import SHARED_DATA
+from test_inspire_task import emulated_hand
 
 from ksyn_runtime.cli import main
 from ksyn_runtime.synergy.demos import load_demo
@@ -188,12 +187,7 @@ def test_done_when_command_on_the_whole_human_file(tmp_path: Path, capsys) -> No
 @pytest.mark.slow
 def test_teach_drives_the_emulated_inspire_hand(tmp_path: Path) -> None:
     clip = _clip(tmp_path, start=240, n=45)
-    emu = subprocess.Popen([sys.executable, "-m", "ksyn_runtime", "hand", "emulate"],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        ready, _, _ = select.select([emu.stdout], [], [], 30.0)
-        assert ready, "the emulator printed no PTY line within 30 s"
-        port = emu.stdout.readline().split()[1]
+    with emulated_hand() as port:
         run = subprocess.run([sys.executable, "-m", "ksyn_runtime", "teach", "--object", "bulb", "--primitive",
                               "rotation", "--source", f"keypoints:{clip}", "--set", "hand=inspire", "--set",
                               f"hand.port={port}", "--out", str(tmp_path / "demos"), "--json"],
@@ -203,13 +197,6 @@ def test_teach_drives_the_emulated_inspire_hand(tmp_path: Path) -> None:
         demo = load_demo(result["demos"][0])
         assert result["frames"] == 45 and result["hand_rate_hz"] >= 30
         assert np.ptp(demo.theta, axis=0).max() > 0.1          # the emulated hand moved
-    finally:
-        emu.send_signal(signal.SIGTERM)
-        try:
-            emu.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            emu.kill()
-            emu.wait()
 
 
 def test_teach_drives_the_mujoco_hand(tmp_path: Path, capsys) -> None:
