@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import random
-import signal
 import struct
-import subprocess
-import sys
 import textwrap
 import time
 from pathlib import Path
@@ -19,6 +15,7 @@ from hypothesis import strategies as st
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
+from test_recording import sigkill_writer
 
 from ksyn_runtime.cli import main as ksyn_main
 from ksyn_runtime.recording import summarize
@@ -156,20 +153,7 @@ CHILD = textwrap.dedent("""
 def test_sigkilled_recording_recovers_for_mcaps_indexed_reader(tmp_path, capsys):
     """Kill -9 mid-run, recover, then mcap's indexed reader reads every recovered message."""
     path = tmp_path / "killed.mcap"
-    tests = str(Path(__file__).resolve().parent)
-    proc = subprocess.Popen([sys.executable, "-c", CHILD.format(tests=tests, path=str(path))],
-                            stdout=subprocess.PIPE, text=True, env={**os.environ, "KSYN_NO_AUTOLOAD": "1"})
-    try:
-        line = proc.stdout.readline()
-        assert line.startswith("FLUSHED"), line
-        flushed = int(line.split()[1])
-        time.sleep(0.4)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    flushed = sigkill_writer(CHILD, path, lambda proc: time.sleep(0.4))
     with open(path, "rb") as f, pytest.raises((McapError, EOFError, ValueError, struct.error)):  # the problem: no summary, no footer
         list(make_reader(f).iter_messages())
     info = summarize(path)

@@ -511,23 +511,33 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def test_sigkilled_writer_leaves_a_readable_prefix(tmp_path):
-    """Kill -9 mid-run: the non-seeking reader recovers every message flushed before, in order."""
-    path = tmp_path / "killed.mcap"
+def sigkill_writer(child: str, path: Path, before_kill) -> int:
+    """Run `child` (a Python script whose recorder writes `path` and prints `FLUSHED n`), call
+    `before_kill(proc)` once it flushed, kill -9 it; returns n, the messages flushed before the kill."""
     tests = str(Path(__file__).resolve().parent)
-    proc = subprocess.Popen([sys.executable, "-c", CHILD.format(tests=tests, path=str(path))],
+    proc = subprocess.Popen([sys.executable, "-c", child.format(tests=tests, path=str(path))],
                             stdout=subprocess.PIPE, text=True, env={**os.environ, "KSYN_NO_AUTOLOAD": "1"})
     try:
         line = proc.stdout.readline()
         assert line.startswith("FLUSHED"), line
-        flushed = int(line.split()[1])
-        assert proc.stdout.readline().strip() == "WRITING"     # 300 more queued after the flush
+        before_kill(proc)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return int(line.split()[1])
+
+
+def test_sigkilled_writer_leaves_a_readable_prefix(tmp_path):
+    """Kill -9 mid-run: the non-seeking reader recovers every message flushed before, in order."""
+    path = tmp_path / "killed.mcap"
+
+    def mid_stream(proc) -> None:
+        assert proc.stdout.readline().strip() == "WRITING"     # 300 more queued after the flush
+
+    flushed = sigkill_writer(CHILD, path, mid_stream)
     info = summarize(path)
     assert info["truncated"] and not info["complete"]
     assert info["metadata"]["ksyn.run"]["task"] == "killed"
