@@ -14,7 +14,7 @@
 # That placement was found by search on the physics cell (the hand turned about the bottle, thumb up or
 # down, 0.5-2 cm steps). It is narrow: 3 mm shallower, 6 mm deeper, 5 mm along x or 1 cm up or down,
 # the bottle slips out at the lift or the carry (3 mm deeper: half the runs). It held 10 of 10 runs
-# (slip 0.9-1.2 cm), earlier 6 of 7 (a lost run fails with "grip lost"). The carry goes at 0.2 m/s:
+# (slip in the hand 0.8-0.9 cm: the bottle's base in the tool frame), earlier 6 of 7 (a lost run fails with "grip lost"). The carry goes at 0.2 m/s:
 # the bottle hangs from a two-digit grip (index and thumb), and a faster carry shakes it out more often.
 # Middle, ring and little let go because the bottle turns in the hand: their push on its upper body,
 # with the thumb low and stopped (its rotation frozen with it at 2.3 rad; the plan goes on to 1.9), tips it 20

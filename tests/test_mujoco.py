@@ -8,10 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 pytest.importorskip("mujoco")
 
 from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+from ksyn_mujoco.worldlog import object_in_tool, slip_m  # noqa: E402
 
 from ksyn_runtime.cellconfig import load_cell  # noqa: E402
 from ksyn_runtime.clock import ManualClock  # noqa: E402
@@ -196,6 +199,57 @@ def test_the_world_log_sample_has_frame_transforms_and_finger_forces(backends):
     bulb = sample["transforms"][0]["translation"]
     assert (bulb["x"], bulb["y"]) == pytest.approx((0.45, 0.10), abs=1e-3)
     assert set(sample["finger_force_n"]) == set(world.facts.joint_names)
+    tool, tool_q = world.tool_pose()
+    assert sample["tool_m"] == pytest.approx(tool.tolist()) and sample["tool_quat"] == pytest.approx(tool_q.tolist())
+
+
+def _sample(obj_p, obj_q, tool_p, tool_q) -> dict:
+    from ksyn_mujoco.worldlog import frame_transform
+
+    return {"transforms": [frame_transform("thing", obj_p, obj_q, 0.0)], "tool_m": list(tool_p), "tool_quat": list(tool_q)}
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1).map(_unit)
+offsets = st.lists(st.floats(-0.2, 0.2), min_size=3, max_size=3).map(np.array)
+
+
+@given(st.lists(st.tuples(quaternions, offsets), min_size=2, max_size=6), quaternions, offsets, offsets)
+def test_an_object_rigid_in_the_hand_does_not_slip_however_the_wrist_moves(wrists, q_rel, p_rel, point):
+    """An object fixed to the tool sits at one place in the tool frame, whatever the wrist does; in the world frame
+    its offset from the tool turns with the wrist (the reading the tests used to take for slip)."""
+    from ksyn_mujoco.world import rotate_vector
+
+    samples = []
+    for q_tool, p_tool in wrists:
+        w1, v1 = q_tool[0], q_tool[1:]
+        w2, v2 = q_rel[0], q_rel[1:]
+        q_obj = np.array([w1 * w2 - v1 @ v2, *(w1 * v2 + w2 * v1 + np.cross(v1, v2))])
+        samples.append(_sample(p_tool + rotate_vector(q_tool, p_rel), q_obj, p_tool, q_tool))
+    in_hand = object_in_tool(samples, "thing", tuple(point))
+    expected = p_rel + rotate_vector(q_rel, point)
+    assert np.allclose(in_hand, expected, atol=1e-9)
+    assert slip_m(in_hand) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_an_object_sliding_in_the_hand_slips_by_how_far_it_slid():
+    turn = np.array([np.cos(np.pi / 8), 0.0, np.sin(np.pi / 8), 0.0])       # the wrist turned 45 deg about y
+    ident = np.array([1.0, 0.0, 0.0, 0.0])
+    samples = [_sample([0.3, 0.0, -0.1], ident, [0.3, 0.0, 0.0], ident),
+               _sample([0.3, 0.0, -0.1], ident, [0.3, 0.0, 0.0], ident),
+               _sample([0.3, 0.007, -0.1], ident, [0.3, 0.0, 0.0], ident)]      # slid 7 mm along y
+    assert slip_m(object_in_tool(samples, "thing")) == pytest.approx(0.007)
+    base = np.array([0.3, 0.0, 0.0])
+    held = object_in_tool([_sample(base + [0.0, 0.0, -0.1], ident, base, ident),
+                           _sample(base + [-0.1 * np.sin(np.pi / 4), 0.0, -0.1 * np.cos(np.pi / 4)], turn, base, turn)],
+                          "thing")
+    assert slip_m(held) == pytest.approx(0.0, abs=1e-12)                     # turned with the wrist: no slip
+    with pytest.raises(ValueError, match="not in every"):
+        object_in_tool(samples, "other")
 
 
 def test_the_plugin_answers_default_model_hooks_only_for_a_mujoco_cell():
@@ -239,9 +293,8 @@ def test_mount_bulb_carries_the_bulb_physically(tmp_path):
     assert lifted.sum() >= 10, f"the bulb was never lifted (run: {result.status} {result.reason})"
     carried = lifted & (tool[:, 2] >= tool[lifted, 2].max() - 0.02)  # lift and carry, not the lowering at the socket
     assert carried.sum() >= 10, f"the bulb was not carried (run: {result.status} {result.reason})"
-    offset = bulb[carried] - tool[carried]
-    slip = np.linalg.norm(offset - offset[0], axis=1)
-    assert slip.max() < 0.01                                   # moves with the palm: < 1 cm slip
+    in_hand = object_in_tool([s for s, c in zip(samples, carried, strict=True) if c], "bulb")
+    assert slip_m(in_hand) < 0.01                              # moves with the palm: < 1 cm slip in the tool frame
     assert np.ptp(tool[carried][:, 1]) > 0.15                  # while the arm carried it to the socket
     check_grasp_stops(str(log))
     check_bulb_reaches_the_socket(samples)

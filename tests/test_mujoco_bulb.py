@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 pytest.importorskip("mujoco")
 
 from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+from ksyn_mujoco.worldlog import object_in_tool, slip_m  # noqa: E402
 from test_mujoco import bulb_track, world_samples  # noqa: E402  (the world log's readers)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,7 +123,8 @@ def test_mount_bulb_succeeds_on_the_physics_cell(bulb_run):
 def test_the_bulb_is_carried_above_the_table_with_the_palm(bulb_run):
     """During the carry the bulb is >= 3 cm above the table and moves with the palm (< 1 cm slip)."""
     _, log = bulb_run
-    _, bulb, tool = bulb_track(world_samples(log))
+    samples = world_samples(log)
+    _, bulb, tool = bulb_track(samples)
     table_z = bulb[0, 2]                                           # the bulb stood on the table
     picked = int(np.argmax(bulb[:, 2] > table_z + 0.005))          # the grasp has raised it off the table
     assert picked > 0
@@ -130,9 +132,7 @@ def test_the_bulb_is_carried_above_the_table_with_the_palm(bulb_run):
     high[picked:] = tool[picked:, 2] >= tool[picked:, 2].max() - 0.02
     assert high.sum() >= 10
     assert (bulb[high, 2] - table_z).min() >= 0.03                 # every carried sample >= 3 cm above the table
-    offset = bulb[high] - tool[high]
-    slip = np.linalg.norm(offset - offset[0], axis=1)
-    assert slip.max() < 0.01
+    assert slip_m(object_in_tool([s for s, h in zip(samples, high, strict=True) if h], "bulb")) < 0.01
     assert np.ptp(tool[high][:, 1]) > 0.15                         # while the arm carried it to the socket
 
 

@@ -14,6 +14,7 @@ pytest.importorskip("mujoco")
 
 from ksyn_mujoco import lemon as L  # noqa: E402
 from ksyn_mujoco.handspec import hand_facts  # noqa: E402
+from ksyn_mujoco.worldlog import object_in_tool, slip_m  # noqa: E402
 
 from ksyn_runtime.cellconfig import load_cell  # noqa: E402
 from ksyn_runtime.clock import ManualClock  # noqa: E402
@@ -164,8 +165,8 @@ def test_squeeze_lemon_lifts_carries_and_squeezes_the_sprung_lemon(tmp_path):
     assert (centre[:, 2] - rest[2]).max() >= 0.03
     lifted = centre[:, 2] - rest[2] >= 0.03
     assert lifted.sum() >= 10
-    offset = centre[lifted] - np.array([s["tool_m"] for s in carried])[lifted]
-    assert np.linalg.norm(offset - offset[0], axis=1).max() < 0.01
+    in_hand = object_in_tool([s for s, up in zip(carried, lifted, strict=True) if up], "lemon", (0.0, 0.0, LEMON_AXES[2]))
+    assert slip_m(in_hand) < 0.01                           # its centre, in the tool frame
     # the squeeze: the skin is compressed throughout, and more at the end than at the start
     squeeze = during("squeeze", world)
     compression = np.array([s["lemon"]["compression_m"] for s in squeeze])

@@ -167,18 +167,18 @@ def world_samples(log: str) -> list[dict]:
 
 
 def carry_figures(samples: list[dict], until_s: float) -> tuple[float, float]:
-    """The bottle's lift above where it stood (m) and its slip against the tool (m) while lifted >= 3 cm
-    before `until_s` (the lift and the carry: the hand holds it there without manipulating it)."""
+    """The bottle's lift above where it stood (m) and its slip in the hand (m, its base in the tool frame) while
+    lifted >= 3 cm before `until_s` (the lift and the carry: the hand holds it there without manipulating it)."""
+    from ksyn_mujoco.worldlog import object_in_tool, slip_m
+
     bottle = np.array([[t["translation"][k] for k in "xyz"] for s in samples for t in s["transforms"]
                        if t["child_frame_id"] == "spray"])
-    tool = np.array([s["tool_m"] for s in samples])
     stamps = np.array([s["stamp_s"] for s in samples])
     lift = bottle[:, 2] - bottle[0, 2]
     lifted = (lift > 0.03) & (stamps < until_s)
     if not lifted.any():
         return float(lift.max()), float("inf")
-    offset = bottle[lifted] - tool[lifted]
-    return float(lift.max()), float(np.linalg.norm(offset - offset[0], axis=1).max())
+    return float(lift.max()), slip_m(object_in_tool([s for s, up in zip(samples, lifted, strict=True) if up], "spray"))
 
 
 @pytest.fixture(scope="module")
@@ -211,11 +211,11 @@ def test_spray_cleanser_on_the_physics_cell_sees_the_bottle_logs_its_trigger_and
 @pytest.mark.slow
 def test_spray_cleanser_lifts_the_bottle_and_the_press_pulls_the_trigger(spray_run):
     """Issue 11's done-when for the spray, as far as it holds: SUCCESS; the side grasp lifts the bottle >= 3 cm
-    and carries it with a slip of about 1 cm (the done-when's < 1 cm holds in some runs only: 1.0-1.1 cm
-    measured); during the press the trigger is pulled further than when the press began and the pressing
-    digits' forces rise. About 1 run in 7 loses the bottle in the carry: the run then fails with a sensed
-    reason, and this test says so as an expected failure. The grip band's end (4.76 +- 0.5 N) is not reached
-    on this cell (about 3.5-3.9 N, see /work/wt/notes/spray2.md), so it is not asserted."""
+    and carries it with < 1 cm slip in the hand (its base in the tool frame: 0.77-0.87 cm measured); during the
+    press the trigger is pulled further than when the press began and the pressing digits' forces rise. A run
+    that loses the bottle in the lift or the carry (1 in 7 with an earlier placement, none in 18 since) fails with
+    a sensed reason, and this test says so as an expected failure. The grip band's end (4.76 +- 0.5 N) is not
+    reached on this cell (3.54-3.62 N: only index and thumb press), so it is not asserted."""
     from ksyn_runtime.recording.reader import iter_samples
 
     result, log = spray_run
@@ -228,7 +228,7 @@ def test_spray_cleanser_lifts_the_bottle_and_the_press_pulls_the_trigger(spray_r
     t0, t1 = press[0].stamp_s, end.stamp_s
     samples = world_samples(log)
     lift, slip = carry_figures(samples, t0)
-    assert lift >= 0.03 and slip < 0.015
+    assert lift >= 0.03 and slip < 0.01
     z = [next(t["translation"]["z"] for t in s["transforms"] if t["child_frame_id"] == "spray") for s in samples]
     assert all(zi - z[0] >= 0.03 for s, zi in zip(samples, z, strict=True) if t0 <= s["stamp_s"] <= t1)  # held up
     travel = [s["spray"]["trigger_travel_m"] for s in samples if t0 <= s["stamp_s"] <= t1]

@@ -174,17 +174,11 @@ def _hand_urdf_text(urdf: str) -> str:
     return text
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
 def rotate_vector(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """`v` rotated by the unit quaternion `q` (w, x, y, z)."""
-    qv = np.array([0.0, *v])
-    return _quat_mul(_quat_mul(q, qv), np.array([q[0], -q[1], -q[2], -q[3]]))[1:]
+    """`v` (..., 3) rotated by the unit quaternion `q` (..., 4), (w, x, y, z); the two broadcast."""
+    q, v = np.asarray(q, float), np.asarray(v, float)
+    w, u = q[..., :1], q[..., 1:]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
 
 
 def actuator_gains(facts: HandFacts, urdf_span: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
