@@ -167,12 +167,23 @@ def test_open_releases_the_object():
     assert state.goal_status == "contact"       # a finished goal keeps its outcome
 
 
+def test_a_goal_a_few_microradians_past_a_limit_is_clamped_without_a_warning(caplog):
+    """A goal starting from a measured posture a hair past a limit (soft joint limits) is not the plan's mistake."""
+    sim = HandSim()
+    theta = np.stack([hm.upper_rad + 5e-6, hm.upper_rad - 0.1])
+    with caplog.at_level(logging.WARNING, logger="ksyn.hand"):
+        sim.follow(HandGoal(joint_names=hm.joint_names, goal_id="g", t_s=np.array([0.0, 0.5]), position_rad=theta))
+    assert "clamped" not in caplog.text
+    sim.advance(1.0)
+    assert np.all(sim.state().position_rad <= hm.upper_rad)
+
+
 def test_out_of_limit_goals_are_clamped_with_a_warning_and_bad_ones_rejected(caplog):
     sim = HandSim()
     theta = np.tile(hm.lower_rad - 0.3, (2, 1))
     with caplog.at_level(logging.WARNING, logger="ksyn.sim.hand"):
         sim.follow(HandGoal(joint_names=hm.joint_names, goal_id="g", t_s=np.array([0.0, 0.5]), position_rad=theta))
-    assert "clamped" in caplog.text and "thumb_rotation" in caplog.text
+    assert "clamped" in caplog.text and "thumb_rotation" in caplog.text and "0.3000 rad outside" in caplog.text
     sim.advance(2.0)
     np.testing.assert_allclose(sim.state().position_rad, hm.lower_rad, atol=1e-5)
     with pytest.raises(ValueError, match="finite"):

@@ -21,8 +21,10 @@ log = logging.getLogger("ksyn.hand")
 
 COMMAND_MODES: tuple[str, ...] = ("position", "hold", "open", "heartbeat")
 
-#: How far outside a joint limit a target may be before clamping it is logged (rad).
-LIMIT_SLACK_RAD = 1e-6
+#: How far outside a joint limit a target may be before clamping it is logged (rad): a goal that starts from
+#: the measured posture inherits a few microradians past a limit from the physics cell's soft joint limits
+#: (3.4e-6 rad seen), which is not the plan's doing; 1e-4 rad is still a tenth of the INSPIRE's resolution.
+LIMIT_SLACK_RAD = 1e-4
 #: Most samples a goal may hold (a 10 min plan at 100 Hz).
 MAX_GOAL_STEPS = 60_000
 
@@ -58,7 +60,7 @@ def clamped(pos: np.ndarray, what: str, spec: HandSpec) -> np.ndarray:
     if np.any(changed):
         joints = sorted({spec.joint_names[j] for j in np.nonzero(changed)[-1]})
         worst = float(np.max(np.abs(out - pos)))
-        log.warning("%s: clamped %s to the joint limits (up to %.3f rad outside)", what, ", ".join(joints), worst)
+        log.warning("%s: clamped %s to the joint limits (up to %.4f rad outside)", what, ", ".join(joints), worst)
     return out
 
 
