@@ -22,6 +22,7 @@ from ksyn_runtime.errors import UserInputError  # noqa: E402
 from ksyn_runtime.messages import ArmGoal, HandCommand, Pose  # noqa: E402
 
 CELL = Path(__file__).resolve().parents[1] / "tasks" / "cells" / "mujoco.yaml"
+TASK = Path(__file__).resolve().parents[1] / "tasks" / "mount_bulb.yaml"
 
 if not Path(hand_facts().urdf).is_file():
     pytest.skip(f"the INSPIRE URDF is absent ({hand_facts().urdf})", allow_module_level=True)
@@ -100,6 +101,14 @@ def test_bad_world_settings_are_clear_errors(override, message):
 
     with pytest.raises(UserInputError, match=message):
         WorldSettings.from_cell(cell_dict(override))
+
+
+def test_a_bad_world_setting_is_said_once_though_hand_arm_and_sensor_all_read_it(capsys):
+    from ksyn_runtime.cli import main as ksyn_main
+
+    assert ksyn_main(["validate", str(TASK), "--cell", str(CELL), "--set", "world.log_hz=1e9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("world.log_hz must be a number in [1, 200]") == 1, err
 
 
 def test_the_wrist_is_carried_by_physics_within_the_speed_limit(backends):
@@ -261,7 +270,6 @@ def test_the_plugin_answers_default_model_hooks_only_for_a_mujoco_cell():
 
 
 # ---- end to end: mount_bulb on the physics cell, judged from the log's world truth ----------------
-TASK = Path(__file__).resolve().parents[1] / "tasks" / "mount_bulb.yaml"
 
 
 def world_samples(log: str, cell: str = "mujoco") -> list[dict]:

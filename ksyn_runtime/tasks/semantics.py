@@ -152,6 +152,7 @@ def check_backends(cfg: Any, registry: Any, kinds: Sequence[str] = PRECHECKED_KI
     Each backend is built with its factory, which the plugin contract forbids to touch hardware, and
     dropped unconnected; kinds served by another process (`remote`) are left to that process. A
     plugin that cannot be loaded, or a factory failing otherwise, is left for opening the cell to report.
+    A setting several backends read (the one world of a MuJoCo cell's hand, arm and sensor) is said once.
     """
     from ksyn_runtime.bus.cell import create_backend, make_clock
 
@@ -164,7 +165,8 @@ def check_backends(cfg: Any, registry: Any, kinds: Sequence[str] = PRECHECKED_KI
         try:
             create_backend(cfg, kind, registry, clock)
         except UserInputError as exc:
-            errors.append(exc)
+            if str(exc) not in {str(e) for e in errors}:
+                errors.append(exc)
         except Exception:  # noqa: BLE001 - a missing plugin or other failure: open_cell reports it in context
             continue
     return errors
