@@ -16,9 +16,13 @@
 # the bottle slips out at the lift or the carry (3 mm deeper: half the runs). It held 10 of 10 runs
 # (slip in the hand 0.8-0.9 cm: the bottle's base in the tool frame), earlier 6 of 7 (a lost run fails with "grip lost"). The carry goes at 0.2 m/s:
 # the bottle hangs from a two-digit grip (index and thumb), and a faster carry shakes it out more often.
-# Middle, ring and little let go because the bottle turns in the hand: their push on its upper body,
-# with the thumb low and stopped (its rotation frozen with it at 2.3 rad; the plan goes on to 1.9), tips it 20
-# deg on the table, then 33 deg at the lift and about 48 deg in the press, away from the stopped digits.
+# Middle, ring and little let go because the bottle turns in the hand. Thumb and fingers meet it within
+# 50 ms and push along the same horizontal line, but the thumb (its rotation frozen with it at 2.3 rad;
+# the plan goes on to 1.9) presses at 6 cm and middle, ring and little at 12-16 cm: that couple (about
+# 0.3 N m against the 0.15 N m that keeps the bottle standing) tips it 20 deg on the table, then 33 deg
+# at the lift and about 48 deg in the press, away from the stopped digits. The hand turned 20-35 deg so
+# the thumb meets the bottle at the fingers' height keeps it within about 10 deg with the middle on it
+# (slip 0.1-0.3 cm), but then the grip at the press's start falls to 1.5-2.0 N and at its end to 3.1-3.3 N.
 task: spray_cleanser
 description: Pick the spray bottle, aim it at the board and press it with prioritized finger groups.
 cell:
