@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -132,6 +133,41 @@ def cache_key(kind: str, settings: dict[str, Any], sources: tuple[str, ...] = ()
                        "sources": source_fingerprint(sources) if sources else ""},
                       sort_keys=True, default=str)
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
+
+
+def output_file(path: str | Path, what: str = "output file", inputs: Iterable[str | Path] = ()) -> Path:
+    """Check that a command may write the file `path`; returns it, or raises `UserInputError`.
+
+    Refused: a folder (or anything else that is not a regular file) at `path`, and a `path` that
+    is one of the command's `inputs` (the same file by another name included), so that a slip such
+    as `--csv runs/x.mcap` or `--out demos/a.csv` never destroys what the command reads.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        kind = "a folder" if path.is_dir() else "not a regular file"
+        raise UserInputError(f"{what} is {kind}; give a file name", str(path))
+    if path.exists():
+        for other in inputs:
+            try:
+                same = Path(other).exists() and os.path.samefile(path, other)
+            except OSError:
+                same = False
+            if same:
+                raise UserInputError(f"{what} is also an input of the command ({other}); refusing to "
+                                     "overwrite it, give another name", str(path))
+    if path.parent.exists() and not path.parent.is_dir():
+        raise UserInputError(f"{what}: {path.parent} is not a folder", str(path))
+    return path
+
+
+def write_output(path: str | Path, data: bytes, what: str = "output file") -> Path:
+    """Write `data` to `path` atomically (`atomic_write_bytes`); an OS refusal is a `UserInputError`."""
+    path = Path(path)
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        raise UserInputError(f"cannot write the {what}: {exc.strerror or exc}", str(path)) from None
+    return path
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

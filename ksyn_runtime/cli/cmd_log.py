@@ -27,6 +27,7 @@ import argparse
 import base64
 import csv
 import fnmatch
+import io
 import json
 import sys
 import time
@@ -35,6 +36,7 @@ from typing import Any
 
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
+from ksyn_runtime.paths import output_file, write_output
 
 
 def render(info: dict[str, Any]) -> str:
@@ -201,6 +203,8 @@ def _run_export(args: argparse.Namespace) -> int:
     path = _log_file(args.file)
     if args.json and args.csv == "-":
         raise UserInputError("--json with --csv -: the CSV goes to stdout; write it to a file to get the JSON")
+    if args.csv != "-":
+        output_file(args.csv, "--csv", [path])
     topics = {c["topic"] for c in summarize(path)["channels"]}
     topic = args.topic if args.topic in topics else "/" + args.topic if "/" + args.topic in topics else None
     if topic is None:
@@ -215,15 +219,15 @@ def _run_export(args: argparse.Namespace) -> int:
         if len(columns) > MAX_CSV_COLUMNS:
             raise UserInputError(f"{topic}: more than {MAX_CSV_COLUMNS} columns; use 'ksyn log cat --json'")
         rows.append(row)
-    out = sys.stdout if args.csv == "-" else open(args.csv, "w", newline="")  # noqa: SIM115 - closed below
-    try:
-        writer = csv.DictWriter(out, fieldnames=list(columns), restval="")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    out = io.StringIO(newline="")
+    writer = csv.DictWriter(out, fieldnames=list(columns), restval="")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    if args.csv == "-":
+        sys.stdout.write(out.getvalue())
+    else:
+        write_output(args.csv, out.getvalue().encode(), "CSV file")
     if args.json:
         print(json.dumps({"status": "OK", "out": args.csv, "topic": topic, "rows": len(rows),
                           "columns": len(columns)}))
@@ -386,7 +390,7 @@ def _run_layout(args: argparse.Namespace) -> int:
     if args.out == "-":
         sys.stdout.write(text)
     else:
-        Path(args.out).write_text(text)
+        write_output(output_file(args.out, "--out"), text.encode(), "layout")
         if args.json:
             print(json.dumps({"status": "OK", "out": args.out, "cell": args.cell}))
             return 0

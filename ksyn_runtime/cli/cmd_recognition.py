@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
 from ksyn_runtime.cli.flags import count
 from ksyn_runtime.errors import UserInputError
@@ -67,11 +66,10 @@ def _add_segmentation(p, what: str) -> None:
 
 
 def _run_train(args) -> int:
+    from ksyn_runtime.paths import output_file
     from ksyn_runtime.perception.recognition import DEFAULT_C, train
 
-    out = Path(args.out)
-    if out.is_dir():
-        raise UserInputError("--out must be a file name, not a directory", str(out))
+    out = output_file(args.out, "--out")
     t0 = time.perf_counter()
     clf, data = train(n_orientations=args.orientations, seed=args.seed, C=DEFAULT_C,
                       segmentation=args.segmentation, viewpoints=args.viewpoints, progress=_progress(args.quiet))

@@ -41,10 +41,13 @@ def _run_train(args: argparse.Namespace) -> int:
 
     if args.gaussians < 1:
         raise UserInputError(f"--gaussians must be >= 1, got {args.gaussians}")
+    from ksyn_runtime.paths import output_file, write_output
+
     demos = load_demos(args.demos)
+    out = output_file(args.out, "--out", [d.source for d in demos if d.source])
     settings = TrainingSettings(n_components=args.components, n_gaussians=args.gaussians)
     model = train_model(demos, settings, published_spec(demos[0].hand))
-    path = model.save(args.out)
+    path = write_output(out, model.to_bytes(), "model")
     sub = model.subspace
     single = model.metadata.get("single_demo_primitives") or []
     if single:

@@ -1,0 +1,83 @@
+"""A stranger's review: user journeys fed hostile input, each a one-line error and exit 2.
+
+Every case here was a traceback, a hang, a silent success or a destroyed file before its fix.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pytest
+from mcap.writer import Writer
+
+from ksyn_runtime.cli import main
+
+
+def _json_log(path: Path) -> Path:
+    """A small valid MCAP file with one JSON channel `/a` (what `ksyn log export` reads)."""
+    buf = io.BytesIO()
+    w = Writer(buf)
+    w.start(profile="", library="test")
+    sid = w.register_schema("a", "jsonschema", json.dumps({"type": "object"}).encode())
+    cid = w.register_channel("/a", "json", sid)
+    for i in range(5):
+        w.add_message(cid, log_time=i, data=json.dumps({"x": i}).encode(), publish_time=i)
+    w.finish()
+    path.write_bytes(buf.getvalue())
+    return path
+
+
+def _one_line_exit_2(argv: list[str], capsys, words: str) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, err
+    assert words in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    return err
+
+
+# -- outputs never destroy inputs, and a folder is no output file --------------------------------------
+def test_log_export_refuses_to_write_its_csv_over_the_log(tmp_path, capsys):
+    log = _json_log(tmp_path / "run.mcap")
+    before = log.read_bytes()
+    _one_line_exit_2(["log", "export", str(log), "--topic", "/a", "--csv", str(log)], capsys, "also an input")
+    assert log.read_bytes() == before
+
+
+def test_log_export_writes_the_csv(tmp_path, capsys):
+    log = _json_log(tmp_path / "run.mcap")
+    out = tmp_path / "a.csv"
+    assert main(["log", "export", str(log), "--topic", "/a", "--csv", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "log_time_s,x" and len(lines) == 6 and lines[-1].endswith(",4")
+
+
+@pytest.mark.parametrize("argv", [
+    ["log", "export", "LOG", "--topic", "/a", "--csv", "DIR"],
+    ["log", "layout", "--cell", "sim", "--out", "DIR"],
+])
+def test_a_folder_as_the_output_file_is_a_one_line_error(argv, tmp_path, capsys):
+    log = _json_log(tmp_path / "run.mcap")
+    argv = [str(log) if a == "LOG" else str(tmp_path) if a == "DIR" else a for a in argv]
+    _one_line_exit_2(argv, capsys, "is a folder")
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("demos")
+    assert main(["sim", "demos", "--out", str(out), "--per-object", "2", "--objects", "bulb", "lemon"]) == 0
+    return out / "train"
+
+
+def test_train_synergies_refuses_to_write_the_model_over_a_demonstration(demos, capsys):
+    victim = sorted(demos.glob("*.csv"))[0]
+    before = victim.read_bytes()
+    _one_line_exit_2(["train", "synergies", str(demos), "--out", str(victim)], capsys, "also an input")
+    assert victim.read_bytes() == before
+
+
+def test_train_synergies_to_a_folder_is_a_one_line_error(demos, tmp_path, capsys):
+    _one_line_exit_2(["train", "synergies", str(demos), "--out", str(tmp_path)], capsys, "is a folder")
+    assert list(tmp_path.iterdir()) == []
