@@ -81,3 +81,13 @@ def test_train_synergies_refuses_to_write_the_model_over_a_demonstration(demos, 
 def test_train_synergies_to_a_folder_is_a_one_line_error(demos, tmp_path, capsys):
     _one_line_exit_2(["train", "synergies", str(demos), "--out", str(tmp_path)], capsys, "is a folder")
     assert list(tmp_path.iterdir()) == []
+
+
+# -- a log folder that cannot be one is a user mistake found before the cell opens -----------------------
+def test_run_with_a_file_as_the_log_folder_is_exit_2_before_the_cell_opens(tmp_path, capsys):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x")
+    task = str(Path(__file__).resolve().parents[1] / "tasks" / "mount_bulb.yaml")
+    err = _one_line_exit_2(["run", task, "--log-dir", str(blocker), "--quiet"], capsys, "is a file, not a folder")
+    assert "opening cell" not in err
+    assert blocker.read_text() == "x"

@@ -40,6 +40,7 @@ import numpy as np
 from ksyn_runtime import codec
 from ksyn_runtime.bus.keys import cell_prefix
 from ksyn_runtime.bus.ratelimit import LogLimiter
+from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.messages import ArmState, Cloud, DetectResult, HandKeypoints, HandState
 from ksyn_runtime.recording import jsonmsg, views
 from ksyn_runtime.recording.channels import LogChannels
@@ -112,6 +113,26 @@ class _NoFile:
         pass
 
 
+def log_file(path: str | Path) -> Path:
+    """`path` made ready for a new log: its folder created; a `UserInputError` when it cannot be.
+
+    Called before a cell opens (`ksyn run --log-dir`), so that a log folder that is a file or a place
+    nobody may write is a one-line mistake before anything moves, not a failed cell.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise UserInputError("the log file is a folder; give a file name", str(path))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise UserInputError(f"the log folder {path.parent} is a file, not a folder", str(path)) from None
+    except OSError as exc:
+        raise UserInputError(f"cannot make the log folder {path.parent}: {exc.strerror or exc}", str(path)) from None
+    if not path.parent.is_dir():
+        raise UserInputError(f"the log folder {path.parent} is not a folder", str(path))
+    return path
+
+
 class Recorder:
     """Record a cell's bus to `path`; `start(session)` subscribes, `close(outcome)` finalises.
 
@@ -130,7 +151,7 @@ class Recorder:
                  registry: Any = None, channels: LogChannels | None = None) -> None:
         self.path = Path(path) if path is not None else None
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            log_file(self.path)
         self.cell = cell
         self.cell_name = cell.name if hasattr(cell, "name") else str(cell)
         self.transforms = getattr(cell, "transforms", None)
@@ -150,7 +171,10 @@ class Recorder:
         self._lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
         self.channels = channels or LogChannels()
-        self._mcap = self.channels.open_mcap(self.path) if self.path is not None else _NoFile()
+        try:
+            self._mcap = self.channels.open_mcap(self.path) if self.path is not None else _NoFile()
+        except Exception as exc:  # foxglove-sdk raises its own FoxgloveError for an unwritable file
+            raise UserInputError(f"cannot write the log: {exc}", str(self.path)) from None
         self._last_view_ns = -1
         self._sync_flush_ns: int | None = None
         self._last_hand_tf_ns = -1

@@ -412,7 +412,9 @@ def run_task(task_path: str | Path, *, cell_path: str | Path | None = None, over
     if errors:
         raise ValidationErrors(errors)
     tree = build_tree(task, registry.skills())
-    log = Path(log_path) if log_path is not None else default_log_path(log_dir, task.name)
+    from ksyn_runtime.recording.writer import log_file
+
+    log = log_file(Path(log_path) if log_path is not None else default_log_path(log_dir, task.name))
     attachments = {}
     for f in task.files:
         try:
