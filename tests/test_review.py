@@ -7,12 +7,18 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.writer import Writer
 
 from ksyn_runtime.cli import main
+from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.teleop.keyfile import load_keypoints
 
 
 def _json_log(path: Path) -> Path:
@@ -91,3 +97,34 @@ def test_run_with_a_file_as_the_log_folder_is_exit_2_before_the_cell_opens(tmp_p
     err = _one_line_exit_2(["run", task, "--log-dir", str(blocker), "--quiet"], capsys, "is a file, not a folder")
     assert "opening cell" not in err
     assert blocker.read_text() == "x"
+
+
+# -- keypoint recordings: read like every other user file ------------------------------------------------
+def _npz_named_npy(path: Path) -> Path:
+    buf = io.BytesIO()
+    np.savez(buf, a=np.zeros((3, 21, 3)))
+    path.write_bytes(buf.getvalue())
+    return path
+
+
+@pytest.mark.parametrize("name, make, words", [
+    ("empty.npy", lambda p: p.write_bytes(b""), "not a numpy array file"),
+    ("archive.npy", _npz_named_npy, "an .npz archive?"),
+    ("complex.npy", lambda p: np.save(p, np.zeros((4, 21, 3), complex)), "expected numbers"),
+    ("folder.npy", lambda p: p.mkdir(), "is a folder"),
+])
+def test_a_bad_keypoint_file_is_a_user_error(name, make, words, tmp_path):
+    path = tmp_path / name
+    make(path)
+    with pytest.raises(UserInputError, match=words):
+        load_keypoints(path)
+
+
+@pytest.mark.parametrize("suffix", [".npy", ".csv"])
+def test_a_fifo_as_the_keypoint_file_is_refused_not_waited_on(suffix, tmp_path):
+    fifo = tmp_path / f"keys{suffix}"
+    os.mkfifo(fifo)
+    proc = subprocess.run([sys.executable, "-m", "ksyn_runtime", "bench", "teleop", "--keypoints", str(fifo)],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "is a FIFO" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

@@ -10,11 +10,13 @@ Errors name the file (and line and column for CSV).
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
+from ksyn_runtime import safeyaml
 from ksyn_runtime.errors import UserInputError
 
 #: Bounds on a recording.
@@ -33,30 +35,34 @@ def load_keypoints(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise UserInputError(f"cannot read keypoint file: {exc}", str(path)) from None
     if size > MAX_BYTES:
         raise UserInputError(f"keypoint file larger than {MAX_BYTES // 2**20} MiB", str(path))
+    if path.suffix.lower() not in (".npy", ".csv"):
+        raise UserInputError("keypoint files are .npy (T, 21, 3) or .csv (63 or 64 columns)", str(path))
+    raw = safeyaml.read_bytes(path, "keypoint file", MAX_BYTES)   # a FIFO or a device is refused, not waited on
     if path.suffix.lower() == ".npy":
         try:
-            arr = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+            arr = np.load(io.BytesIO(raw), allow_pickle=False)
+        except (OSError, ValueError, EOFError) as exc:
             raise UserInputError(f"not a numpy array file without pickles: {exc}", str(path)) from None
+        if not isinstance(arr, np.ndarray):
+            raise UserInputError("not a .npy array file (an .npz archive?); save one array of shape (T, 21, 3) "
+                                 "with numpy.save", str(path))
         if arr.ndim != 3 or arr.shape[1:] != (21, 3) or not 1 <= arr.shape[0] <= MAX_FRAMES:
             raise UserInputError(f"expected an array of shape (T, 21, 3) with 1 <= T <= {MAX_FRAMES}, got "
                                  f"{arr.shape}", str(path))
-        if not np.issubdtype(arr.dtype, np.number):
+        if arr.dtype.kind not in "iuf":
             raise UserInputError(f"expected numbers, got dtype {arr.dtype}", str(path))
         arr = arr.astype(float)
         bad = np.argwhere(~np.isfinite(arr))
         if bad.size:
             raise UserInputError(f"frame {int(bad[0][0])}: keypoint {int(bad[0][1])} is not finite", str(path))
         return arr, None
-    if path.suffix.lower() == ".csv":
-        return _load_csv(path)
-    raise UserInputError("keypoint files are .npy (T, 21, 3) or .csv (63 or 64 columns)", str(path))
+    return _load_csv(path, raw)
 
 
-def _load_csv(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+def _load_csv(path: Path, raw: bytes) -> tuple[np.ndarray, np.ndarray | None]:
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise UserInputError(f"cannot read keypoint file: {exc}", str(path)) from None
     rows: list[list[float]] = []
     lines: list[int] = []
