@@ -128,3 +128,29 @@ def test_a_fifo_as_the_keypoint_file_is_refused_not_waited_on(suffix, tmp_path):
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "is a FIFO" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+# -- the MuJoCo world reads scene files only from the folders a cell may use -----------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("scene", ["/etc/passwd", "../../../../../../etc/hostname"])
+def test_the_mujoco_cell_confines_scene_files_like_the_sim_cell(scene, capsys):
+    pytest.importorskip("mujoco")
+    task = str(ROOT / "tasks" / "mount_bulb.yaml")
+    assert main(["validate", task, "--cell", str(ROOT / "tasks" / "cells" / "mujoco.yaml"),
+                 "--set", f"sensor.scene={scene}"]) == 2
+    err = capsys.readouterr().err
+    assert "outside the folders it may come from" in err and "Traceback" not in err, err
+    assert "must be a mapping" not in err           # the file was not read
+
+
+def test_the_mujoco_cell_reads_a_scene_from_an_allowed_folder(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("table: {}\n")
+    task = str(ROOT / "tasks" / "mount_bulb.yaml")
+    assert main(["validate", task, "--cell", str(ROOT / "tasks" / "cells" / "mujoco.yaml"),
+                 "--set", f"sensor.scene={scene}", "--allow-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "missing key 'camera'" in err and "outside the folders" not in err, err

@@ -108,6 +108,10 @@ class WorldSettings:
         sensor = cell.get("sensor") or {}
         if isinstance(sensor, dict) and sensor.get("plugin") == "mujoco":
             scene = (sensor.get("params") or {}).get("scene", scene)
+        from ksyn_sim.scene import confine_scene, load_scene
+
+        confine_scene(scene, cell)        # a scene file the cell names stays in the allowed folders
+        load_scene(scene)                 # and is checked now, so that validate finds its mistakes
         dt = raw.get("timestep_s", 0.002)
         if isinstance(dt, bool) or not isinstance(dt, int | float) or not 0.0001 <= dt <= 0.01:
             raise UserInputError(f"world.timestep_s must be a number in [0.0001, 0.01] s, got {dt!r}")

@@ -43,7 +43,7 @@ import open3d as o3d
 from ksyn_runtime.messages import Cloud
 from ksyn_runtime.sensors import FramePacer
 from ksyn_sim.models import PartMesh, object_part_meshes, table_mesh
-from ksyn_sim.scene import SCENES_DIR, load_scene, resolve_scene_path
+from ksyn_sim.scene import confine_scene, load_scene, resolve_scene_path
 
 #: Colour-camera intrinsics of a RealSense D435 at 640×480 (pixels); see the module docstring.
 D435_INTRINSICS = {"width": 640, "height": 480, "fx": 615.0, "fy": 615.0, "cx": 320.0, "cy": 240.0}
@@ -293,11 +293,7 @@ class SimCamera:
 
         if not (isinstance(rate_hz, int | float) and rate_hz > 0):
             raise UserInputError(f"sensor sim: rate_hz must be a positive number, got {rate_hz!r}")
-        if isinstance(cell, dict) and "allow_dirs" in cell and not isinstance(scene, dict):
-            from ksyn_runtime.safeyaml import confined_file
-
-            path = resolve_scene_path(scene)  # a scene file named in a cell stays in the allowed folders
-            confined_file(path, [SCENES_DIR, *cell["allow_dirs"]], "scene", "--allow-dir DIR or the cell's allow_dirs")
+        confine_scene(scene, cell)         # a scene file named in a cell stays in the allowed folders
         self.scene = load_scene(scene)     # checked now: a bad scene fails at construction
         self.rate_hz = float(rate_hz)
         self.seed = int(seed)

@@ -96,6 +96,22 @@ def resolve_scene_path(name_or_path: str | Path) -> Path:
     return candidate
 
 
+def confine_scene(name_or_path: str | Path, cell: Any) -> None:
+    """Refuse a scene file named in a cell outside the folders the cell's files may come from.
+
+    `cell` is the dict backends receive; its `allow_dirs` are the task's folder, the cell file's, the
+    shipped library and `--allow-dir` folders, and the shipped scenes are always allowed. A cell
+    without `allow_dirs` (a backend built in code) is not confined. Every backend that reads a scene
+    named in a cell (the sim camera, the MuJoCo world) checks it here.
+    """
+    if not isinstance(cell, dict) or "allow_dirs" not in cell or isinstance(name_or_path, dict):
+        return
+    from ksyn_runtime.safeyaml import confined_file
+
+    confined_file(resolve_scene_path(name_or_path), [SCENES_DIR, *cell["allow_dirs"]], "scene",
+                  "--allow-dir DIR or the cell's allow_dirs")
+
+
 class _Checker:
     """Reads typed values out of the YAML tree, raising file:line:col errors."""
 
