@@ -144,7 +144,11 @@ def _mark(node: Any) -> tuple[int | None, int | None]:
 
 
 class Loader(yaml.SafeLoader):
-    """PyYAML's safe loader that refuses documents nested deeper than `MAX_DEPTH`."""
+    """PyYAML's safe loader that refuses documents nested deeper than `MAX_DEPTH`.
+
+    It reads YAML 1.2 floats too: `1e-3` and `2e-1` are numbers, not the strings PyYAML's YAML 1.1
+    rules make of them, in task files, cell files, scenes, `--set` and `--param` alike.
+    """
 
     max_depth = MAX_DEPTH
 
@@ -160,6 +164,12 @@ class Loader(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self._ksyn_depth = depth
+
+
+Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
 
 
 def yaml_error(exc: yaml.YAMLError, file: str) -> UserInputError:

@@ -154,3 +154,22 @@ def test_the_mujoco_cell_reads_a_scene_from_an_allowed_folder(tmp_path, capsys):
                  "--set", f"sensor.scene={scene}", "--allow-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "missing key 'camera'" in err and "outside the folders" not in err, err
+
+
+# -- YAML 1.2 floats everywhere: `2e-1` is a number on the command line and in cell files too -------------
+@pytest.mark.parametrize("argv", [
+    ["--set", "hand.watchdog_s=2e-1"],
+    ["--param", "socket_m=[4e-1, -0.12, 1.74e-1]"],
+])
+def test_exponent_floats_without_a_dot_are_numbers_in_set_and_param(argv, capsys):
+    assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), *argv]) == 0, capsys.readouterr().err
+
+
+def test_exponent_floats_without_a_dot_are_numbers_in_a_cell_file(tmp_path, capsys):
+    cell = tmp_path / "cell.yaml"
+    text = (ROOT / "tasks" / "cells" / "sim.yaml").read_text()
+    assert "params: {spec: inspire}" in text
+    cell.write_text(text.replace("params: {spec: inspire}", "params: {spec: inspire, watchdog_s: 2e-1}", 1))
+    from ksyn_runtime.cellconfig import load_cell
+
+    assert load_cell(cell).backends["hand"].params["watchdog_s"] == pytest.approx(0.2)

@@ -16,7 +16,6 @@ and syntax errors are reported as `ksyn_runtime.errors.UserInputError` with thei
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -121,14 +120,7 @@ def yaml_type_name(value: Any) -> str:
     return type(value).__name__
 
 
-class _Loader(safeyaml.Loader):
-    """PyYAML's safe loader, plus YAML 1.2 floats: `1e-3` is a number, not the string "1e-3"."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"))
+_Loader = safeyaml.Loader       # reads YAML 1.2 floats: `1e-3` is a number, not the string "1e-3"
 
 
 def loads_marked(text: str, file: str = "<string>") -> Node:
