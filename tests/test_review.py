@@ -173,3 +173,17 @@ def test_exponent_floats_without_a_dot_are_numbers_in_a_cell_file(tmp_path, caps
     from ksyn_runtime.cellconfig import load_cell
 
     assert load_cell(cell).backends["hand"].params["watchdog_s"] == pytest.approx(0.2)
+
+
+# -- a port in use is the user's choice of port: one line, exit 2 ----------------------------------------
+def test_listening_on_a_port_in_use_is_exit_2(tmp_path, capsys):
+    import socket
+
+    log = _json_log(tmp_path / "run.mcap")
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        err = _one_line_exit_2(["log", "replay", str(log), "--listen", f"tcp/127.0.0.1:{port}"], capsys,
+                               "the port is in use")
+    assert f"tcp/127.0.0.1:{port}" in err

@@ -182,6 +182,10 @@ def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[s
         except UserInputError:
             raise
         except Exception as exc:
+            if "Address already in use" in str(exc):      # a user's choice of port, not a bus fault
+                where = ", ".join(flat.get("listen/endpoints") or []) or "the listen endpoint"
+                raise UserInputError(f"cannot listen on {where}: the port is in use (another 'ksyn serve', "
+                                     "'log replay' or listening run?); choose another port") from None
             hint = ""
             if connect or (settings or {}).get("connect"):
                 hint = " (is a 'ksyn serve ... --listen' process running at that endpoint?)"
