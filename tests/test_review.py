@@ -187,3 +187,33 @@ def test_listening_on_a_port_in_use_is_exit_2(tmp_path, capsys):
         err = _one_line_exit_2(["log", "replay", str(log), "--listen", f"tcp/127.0.0.1:{port}"], capsys,
                                "the port is in use")
     assert f"tcp/127.0.0.1:{port}" in err
+
+
+# -- flags are bounded like every other flag --------------------------------------------------------------
+@pytest.mark.parametrize("argv, words", [
+    (["schema", "--indent", "1000000000"], "--indent: must be an integer in [0, 16]"),    # was a MemoryError kill
+    (["schema", "--indent", "-5"], "--indent: must be an integer in [0, 16]"),
+    (["bench", "mujoco", "--seconds", "nan"], "--seconds: must be a finite number"),       # was a traceback
+    (["bench", "mujoco", "--seconds", "1e9"], "--seconds: must be a finite number"),       # was a hang
+    (["bench", "mujoco", "--seconds", "-1"], "--seconds: must be a finite number"),        # was exit 0
+    (["detect", "--from-log", "LOG", "--tolerance-m", "-1"], "--tolerance-m: must be a finite number"),
+    (["detect", "--from-log", "LOG", "--tolerance-m", "nan"], "--tolerance-m: must be a finite number"),
+])
+def test_out_of_range_flags_are_one_line_and_exit_2(argv, words, tmp_path, capsys):
+    if argv[:2] == ["bench", "mujoco"]:
+        pytest.importorskip("mujoco")
+    argv = [str(_json_log(tmp_path / "run.mcap")) if a == "LOG" else a for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as exc:      # argparse's own errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_schema_indent_zero_is_one_line(capsys):
+    assert main(["schema", "--indent", "0"]) == 0
+    out = capsys.readouterr().out.strip()
+    assert "\n" not in out and json.loads(out)["type"] == "object"

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ksyn_runtime.cli.flags import number
 from ksyn_runtime.errors import UserInputError
 from ksyn_runtime.hookspecs import CommandSpec
 
@@ -40,8 +41,8 @@ def _configure_detect(p) -> None:
     p.add_argument("--from-log", metavar="LOG",
                    help="re-run the run's perception backend on the logged clouds and compare with the logged "
                         "detections (exit 1 if they differ)")
-    p.add_argument("--tolerance-m", type=float, default=0.02, metavar="M",
-                   help="with --from-log: largest centroid difference that still agrees (default 0.02 m)")
+    p.add_argument("--tolerance-m", type=number(0.0, 1.0, unit="m"), default=0.02, metavar="M",
+                   help="with --from-log: largest centroid difference that still agrees, [0, 1] (default 0.02 m)")
     p.add_argument("--label", metavar="L", help="only objects recognised as L (needs --model)")
     p.add_argument("--model", metavar="M",
                    help="recognition model file, or 'default' for the cached default model "

@@ -187,7 +187,8 @@ def tree_json(spec: Any) -> list[dict[str, Any]]:
 
 # -- schema --------------------------------------------------------------------------------------------
 def _configure_schema(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--indent", type=int, default=2, help="JSON indentation (default 2)")
+    p.add_argument("--indent", type=count(0, 16), default=2, metavar="N",
+                   help="JSON indentation, 0..16 spaces (default 2; 0: one line)")
 
 
 def _run_schema(args: argparse.Namespace) -> int:

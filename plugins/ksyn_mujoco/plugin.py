@@ -55,7 +55,10 @@ def ksyn_training_data(kind, hand, cell, options):
 
 
 def _configure_bench(p) -> None:
-    p.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per run (default 5)")
+    from ksyn_runtime.cli.flags import number
+
+    p.add_argument("--seconds", type=number(0.0, 600.0, lo_open=True, unit="s"), default=5.0,
+                   help="simulated seconds per run, (0, 600] (default 5)")
     p.add_argument("--cell", default=None, help="cell file (default tasks/cells/mujoco.yaml)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
