@@ -217,3 +217,17 @@ def test_schema_indent_zero_is_one_line(capsys):
     assert main(["schema", "--indent", "0"]) == 0
     out = capsys.readouterr().out.strip()
     assert "\n" not in out and json.loads(out)["type"] == "object"
+
+
+# -- a file that is no MediaPipe model is a user error ---------------------------------------------------
+def test_a_model_file_that_is_no_model_is_a_user_error(tmp_path):
+    pytest.importorskip("mediapipe")
+    from ksyn_teleop.mediapipe_source import MediaPipeHands
+
+    fake = tmp_path / "hand_landmarker.task"
+    fake.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    video = tmp_path / "video.mp4"
+    video.write_bytes(b"\0" * 64)
+    source = MediaPipeHands(video=str(video), model_file=str(fake))
+    with pytest.raises(UserInputError, match="not a hand landmarker model"):
+        source.connect()

@@ -192,7 +192,11 @@ class MediaPipeHands:
                 base_options=mp.tasks.BaseOptions(model_asset_path=model), running_mode=vision.RunningMode.VIDEO,
                 num_hands=2, min_hand_detection_confidence=self.min_confidence,
                 min_tracking_confidence=self.min_confidence)
-            self._landmarker = vision.HandLandmarker.create_from_options(options)
+            try:
+                self._landmarker = vision.HandLandmarker.create_from_options(options)
+            except (RuntimeError, ValueError) as exc:   # not a model: MediaPipe cannot open or parse it
+                raise UserInputError(f"teleop mediapipe: not a hand landmarker model ({exc}); {MODEL_HELP}",
+                                     model) from None
         self._capture = cv2.VideoCapture(int(self.video) if is_camera else self.video)
         if not self._capture.isOpened():
             self.disconnect()
