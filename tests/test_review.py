@@ -231,3 +231,22 @@ def test_a_model_file_that_is_no_model_is_a_user_error(tmp_path):
     source = MediaPipeHands(video=str(video), model_file=str(fake))
     with pytest.raises(UserInputError, match="not a hand landmarker model"):
         source.connect()
+
+
+# -- arm targets: a huge position or a zero quaternion is a validate error, not a failed run -------------
+@pytest.mark.parametrize("step, words", [
+    ("move_arm: {position: [1.0e300, 0, 0.2]}", "value 1e+300 is out of range"),
+    ("move_arm: {offset: [0, 0, 0.01], orientation: [0, 0, 0, 0]}", "the quaternion is zero"),
+    ("move_arm: {offset: [0, 0, 0.01], orientation: [1.0e300, 0, 0, 0]}", "out of range"),
+    ("pre_grasp: {orientation: [0, 0, 0, 0]}", "the quaternion is zero"),
+])
+def test_bad_arm_targets_are_refused_by_validate(step, words, tmp_path, capsys):
+    task = tmp_path / "t.yaml"
+    task.write_text(f"task: t\nroot:\n  sequence:\n    memory: true\n    children:\n      - {step}\n")
+    assert main(["validate", str(task), "--syntax-only"]) == 2
+    out = capsys.readouterr()
+    assert words in out.err + out.out and "Traceback" not in out.err, out.err
+
+
+def test_shipped_orientations_still_validate(capsys):
+    assert main(["validate", *(str(p) for p in sorted((ROOT / "tasks").glob("*.yaml"))), "--syntax-only"]) == 0

@@ -18,7 +18,7 @@ from py_trees.common import Status
 from ksyn_runtime.messages import HandGoal, SynergyTrajectory
 from ksyn_runtime.skills.base import NO_STATE, Skill, new_goal_id
 from ksyn_runtime.skills.motion import ArmGoalWatcher, detection_position
-from ksyn_runtime.skills.params import Float, OneOf, Param, Str, Vector
+from ksyn_runtime.skills.params import Float, OneOf, Param, Quaternion, Str, Vector
 
 #: The grasp primitives of the paper (Fig. 3 demonstrations; `objects.ObjectModel.grasp`).
 GRASP_PRIMITIVES = ("power", "precision", "tripod")
@@ -116,7 +116,7 @@ class PreGraspApproach(ArmGoalWatcher, HandGoalWatcher):
                           "approach position relative to the object's centroid, base frame (m)"),
         "preshape": Param(OneOf((Str(GRASP_PRIMITIVES), Vector(None, Float(-5.0, 5.0)))), "tripod",
                           "grasp primitive, or synergy values [e1, e2, ...]"),
-        "orientation": Param(Vector(4), None,
+        "orientation": Param(Quaternion(), None,
                              "tool orientation quaternion (w, x, y, z) to approach with; default: keep"),
         "via_m": Param(Vector(3, Float(-1.0, 1.0, "m")), None,
                        "a point relative to the object's centroid (base frame, m) to go through first; "

@@ -13,7 +13,7 @@ from py_trees.common import Status
 
 from ksyn_runtime.messages import ArmGoal, HandCommand, Pose
 from ksyn_runtime.skills.base import NO_STATE, Skill, new_goal_id
-from ksyn_runtime.skills.params import Float, Param, Str, Vector
+from ksyn_runtime.skills.params import Float, Param, Quaternion, Str, Vector
 
 IDENTITY_QUATERNION = (1.0, 0.0, 0.0, 0.0)
 _STILL = frozenset(("reached", "idle"))
@@ -81,10 +81,11 @@ class MoveArm(ArmGoalWatcher):
     SUMMARY = "move the arm to a pose, or by an offset from the tool or from a detection"
     READS = ("relative_to",)
     PARAMETERS = {
-        "position": Param(Vector(3), None, "target tool position in the base frame (m)"),
-        "offset": Param(Vector(3), None, "offset (m) from the tool's position, or from `relative_to`"),
+        "position": Param(Vector(3, Float(-10.0, 10.0, "m")), None, "target tool position in the base frame (m)"),
+        "offset": Param(Vector(3, Float(-10.0, 10.0, "m")), None,
+                        "offset (m) from the tool's position, or from `relative_to`"),
         "relative_to": Param(Str(), None, "blackboard key of a detection the offset is taken from"),
-        "orientation": Param(Vector(4), None, "tool orientation quaternion (w, x, y, z); default: keep"),
+        "orientation": Param(Quaternion(), None, "tool orientation quaternion (w, x, y, z); default: keep"),
         "speed_mps": Param(Float(0.0, 2.0, "m/s", exclusive_lo=True), 0.25, "tool speed"),
         "timeout_s": Param(Float(0.0, 600.0, "s", exclusive_lo=True), 30.0, "time allowed for the move"),
         "grip_min_n": Param(Float(0.0, 50.0, "N"), None,

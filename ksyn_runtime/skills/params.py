@@ -206,6 +206,25 @@ class Vector(ParamType):
 
 
 @dataclass(frozen=True)
+class Quaternion(Vector):
+    """An orientation quaternion (w, x, y, z): 4 numbers in [-1, 1], not all zero (normalised when used)."""
+
+    n: int | None = 4
+    item: Float = Float(-1.0, 1.0)
+
+    @property
+    def description(self) -> str:  # type: ignore[override]
+        return "a quaternion of 4 numbers (w, x, y, z)"
+
+    def check(self, node: Node) -> list[float]:
+        q = super().check(node)
+        if math.fsum(v * v for v in q) < 1e-12:
+            raise node.error("the quaternion is zero; an orientation needs a non-zero (w, x, y, z), "
+                             "e.g. [1, 0, 0, 0] for none")
+        return q
+
+
+@dataclass(frozen=True)
 class ListOf(ParamType):
     """A list whose items all have type `item`."""
 
