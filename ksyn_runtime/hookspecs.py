@@ -63,7 +63,8 @@ class CommandSpec:
     """One CLI subcommand a plugin adds, e.g. `("hand", "status")` -> `ksyn hand status`.
 
     `configure(parser)` adds the arguments; `run(args)` does the work and returns the exit code.
-    Raise `UserInputError` for user mistakes: the CLI prints it and exits 2.
+    Raise `UserInputError` for user mistakes: the CLI prints it and exits 2. `examples` are typical
+    command lines, shown at the end of the command's `--help`.
     """
 
     path: tuple[str, ...]
@@ -72,6 +73,7 @@ class CommandSpec:
     run: Callable[[Any], int]
     description: str = ""
     group_help: dict[str, str] = field(default_factory=dict)   # help for intermediate words
+    examples: tuple[str, ...] = ()      # command lines `--help` shows under "examples:"
 
 
 @hookspec

@@ -250,3 +250,29 @@ def test_bad_arm_targets_are_refused_by_validate(step, words, tmp_path, capsys):
 
 def test_shipped_orientations_still_validate(capsys):
     assert main(["validate", *(str(p) for p in sorted((ROOT / "tasks").glob("*.yaml"))), "--syntax-only"]) == 0
+
+
+# -- --help teaches: every command says what it does and shows itself in an example ----------------------
+def _leaf_parsers():
+    from ksyn_runtime.cli import build_parser
+    from ksyn_runtime.registry import default_registry
+
+    parser = build_parser()
+    for spec in sorted(default_registry().commands(), key=lambda s: s.path):
+        sub = parser
+        for word in spec.path:
+            action = next(a for a in sub._actions if a.__class__.__name__ == "_SubParsersAction")
+            sub = action.choices[word]
+        yield spec, sub
+
+
+def test_every_commands_help_shows_an_example_of_itself():
+    import re
+
+    missing = []
+    for spec, sub in _leaf_parsers():
+        name = "ksyn " + " ".join(spec.path)
+        text = sub.format_help()
+        if not re.search(r"^\s+" + re.escape(name) + r"(\s|$)", text, re.MULTILINE):
+            missing.append(name)
+    assert missing == []

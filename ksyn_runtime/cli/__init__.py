@@ -82,6 +82,9 @@ def build_parser(registry=None) -> argparse.ArgumentParser:
                                 description=(spec.description or spec.help).strip(),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
         spec.configure(sub)
+        if spec.examples:               # after configure, which may set an epilog of its own
+            examples = "examples:\n" + "\n".join(f"  {e}" for e in spec.examples)
+            sub.epilog = f"{examples}\n\n{sub.epilog}" if sub.epilog else examples
         sub.set_defaults(_run=spec.run)
         parsers[spec.path] = sub
     return parser

@@ -190,13 +190,24 @@ COMMANDS = [
     CommandSpec(path=("bench", "teleop"), help="retargeting throughput and keypoint-to-command latency",
                 description="Retargeting frames per second against a finite-difference SLSQP baseline run in the "
                             "same process, and the keypoint-to-command latency, against the issue's goals.",
-                configure=_configure_teleop, run=_run_teleop),
+                configure=_configure_teleop, run=_run_teleop,
+                examples=("ksyn bench teleop --json",
+                          "ksyn bench teleop --keypoints ../shared/data/human-hand/human_joint_right.npy")),
     CommandSpec(path=("bench", "kmp"), help="KMP query/adaptation speed vs a naive implementation",
-                configure=_configure_kmp, run=_run_kmp, description=__doc__.split("\n\n")[0]),
+                configure=_configure_kmp, run=_run_kmp,
+                description="One KMP mean query, a 3 s trajectory at 1 kHz and a via-point adaptation, each timed "
+                            "against a naive implementation in the same process (the ratio is reported).",
+                examples=("ksyn bench kmp --json", "ksyn bench kmp --check      # exit 1 if a budget is missed")),
     CommandSpec(path=("bench", "tree"), help="task tree tick cost vs a bare py_trees tree",
-                configure=_configure_tree, run=_run_tree, description=__doc__.split("\n\n")[0]),
+                configure=_configure_tree, run=_run_tree,
+                description="The cost of one tick of a task's tree (skills on test doubles) against a bare "
+                            "py_trees tree of the same shape, rounds alternating.",
+                examples=("ksyn bench tree --json", "ksyn bench tree --task squeeze_lemon --rounds 20")),
     CommandSpec(path=("bench", "bus"), help="codec and query round-trip costs vs in-process baselines",
-                configure=_configure_bus, run=_run_bus, description=__doc__.split("\n\n")[0]),
+                configure=_configure_bus, run=_run_bus,
+                description="Encoding and decoding a 640x480 cloud with the bus codec against a memory copy, and a "
+                            "zenoh query's round trip against an in-process call.",
+                examples=("ksyn bench bus --json", "ksyn bench bus --repeat 200")),
     CommandSpec(path=("bench", "watchdog"), help="commander killed -> hand still, on a served sim or INSPIRE hand",
                 configure=_configure_watchdog, run=_run_watchdog,
                 description="A served hand (sim, or INSPIRE on 'ksyn hand emulate') is driven by a child process\n"
@@ -204,5 +215,8 @@ COMMANDS = [
                             "moves, and the time to a still hand/state is taken. Baseline: an explicit stop.\n\n"
                             "  ksyn bench watchdog --trials 20 --hand inspire --json"),
     CommandSpec(path=("bench", "pcd"), help="PCD reading speed: liblzf vs the pure-Python LZF decoder",
-                configure=_configure_pcd, run=_run_pcd, description=__doc__.split("\n\n")[0]),
+                configure=_configure_pcd, run=_run_pcd,
+                description="Reading PCD files with the compiled LZF decoder against the pure-Python one (goal: a "
+                            "640x480 binary_compressed frame in <= 30 ms).",
+                examples=("ksyn bench pcd --json", "ksyn bench pcd ../shared/data/mosd/learn0.pcd --check")),
 ]

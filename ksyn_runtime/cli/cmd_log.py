@@ -408,7 +408,9 @@ COMMANDS = [
     CommandSpec(path=("log", "replay"), help="re-publish a run log's bus samples with the recorded timing",
                 description=__doc__, configure=_configure_replay, run=_run_replay),
     CommandSpec(path=("log", "layout"), help="write the Foxglove layout (3D, plots, log, tree) for a cell",
-                description=__doc__, configure=_configure_layout, run=_run_layout),
+                description=__doc__, configure=_configure_layout, run=_run_layout,
+                examples=("ksyn log layout --cell mujoco --out cell-mujoco.json",
+                          "ksyn log layout --cell sim --out -")),
     CommandSpec(path=("log", "recover"), help="rewrite a killed or damaged log as a valid, indexed MCAP file",
                 description=__doc__, configure=_configure_recover, run=_run_recover),
 ]

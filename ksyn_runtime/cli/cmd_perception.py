@@ -208,5 +208,8 @@ COMMANDS = [
     CommandSpec(path=("detect",), help="find the objects on the table in a PCD/PLY file",
                 configure=_configure_detect, run=_run_detect, description=__doc__),
     CommandSpec(path=("eval", "segmentation"), help="object-level F1 on labelled mOSD clouds",
-                configure=_configure_eval, run=_run_eval),
+                configure=_configure_eval, run=_run_eval,
+                description="Object-level F1 of the segmentation on labelled clouds (a detection matches an object "
+                            "at IoU >= 0.5 of its points).",
+                examples=("ksyn eval segmentation ../shared/data/mosd/*.pcd --json",)),
 ]

@@ -137,5 +137,9 @@ COMMANDS = [
     CommandSpec(path=("train", "synergies"), help="train a synergy model from demonstrations",
                 description=__doc__, configure=_configure_train, run=_run_train),
     CommandSpec(path=("model", "info"), help="describe a model file (synergy or perception)",
-                configure=_configure_info, run=_run_info),
+                configure=_configure_info, run=_run_info,
+                description="Describe a model file: its hand and joints, synergies, primitives, the demonstrations "
+                            "it was trained on (objects, primitives, sources) or, for perception, its classes.",
+                examples=("ksyn model info human.ksyn.npz", "ksyn model info models/perception.npz --json",
+                          "ksyn model info inspire.ksyn.npz --hand inspire")),
 ]

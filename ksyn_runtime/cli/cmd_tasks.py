@@ -271,9 +271,19 @@ COMMANDS: list[CommandSpec] = [
                             "  ksyn run tasks/mount_bulb.yaml --set hand=inspire --set hand.port=/dev/ttyUSB0\n\n"
                             "Exit codes: 0 SUCCESS, 1 FAILURE, 2 bad input (task, cell, flags)."),
     CommandSpec(path=("validate",), help="check task files (file:line:col errors)",
-                configure=_configure_validate, run=_run_validate),
+                configure=_configure_validate, run=_run_validate,
+                description="Check task files without running them: syntax, skills and their parameters, includes, "
+                            "and the synergy values against the model of the cell's synergy backend (the cell's "
+                            "backends are built, never connected). Errors are file:line:col lines; exit 2.",
+                examples=("ksyn validate tasks/*.yaml", "ksyn validate mount_bulb --cell tasks/cells/mujoco.yaml",
+                          "ksyn validate my_task.yaml --syntax-only --json")),
     CommandSpec(path=("show",), help="print a task's tree (--dot for Graphviz)", configure=_configure_show,
-                run=_run_show),
+                run=_run_show,
+                description="Print the tree a task file builds, its includes expanded and parameters applied.",
+                examples=("ksyn show mount_bulb", "ksyn show tasks/mount_bulb.yaml --dot | dot -Tpng -o tree.png",
+                          "ksyn show squeeze_lemon --json")),
     CommandSpec(path=("schema",), help="print the JSON Schema of task files", configure=_configure_schema,
-                run=_run_schema),
+                run=_run_schema,
+                description="Print the JSON Schema of task files (every skill and its parameters), for editors.",
+                examples=("ksyn schema > ksyn-task.schema.json", "ksyn schema --indent 0")),
 ]

@@ -80,4 +80,5 @@ def _run_bench(args) -> int:
 @hookimpl
 def ksyn_commands():
     return [CommandSpec(path=("bench", "mujoco"), help="real-time factor and start-up time of the MuJoCo world",
-                        configure=_configure_bench, run=_run_bench)]
+                        configure=_configure_bench, run=_run_bench,
+                        examples=("ksyn bench mujoco --json", "ksyn bench mujoco --seconds 10"))]

@@ -149,8 +149,10 @@ COMMANDS = [
                 description=__doc__, configure=_configure_demos, run=_run_demos),
     CommandSpec(path=("bench", "perception"),
                 help="detect vs the Open3D tutorial pipeline on a rendered 640x480 frame",
-                configure=_configure_bench, run=_run_bench),
+                configure=_configure_bench, run=_run_bench,
+                examples=("ksyn bench perception --json", "ksyn bench perception --repeat 100 --seed 3")),
     CommandSpec(path=("bench", "recorder"),
                 help="log size (MB/s) and the recorder's CPU share, the foxglove-sdk writer vs the raw-codec one",
-                configure=_configure_bench_recorder, run=_run_bench_recorder),
+                configure=_configure_bench_recorder, run=_run_bench_recorder,
+                examples=("ksyn bench recorder --json", "ksyn bench recorder --log runs/x.mcap")),
 ]
