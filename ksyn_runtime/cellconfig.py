@@ -323,7 +323,7 @@ def _validate(data: dict[str, Any], marks: _Marks) -> CellConfig:
     transforms = _transforms(data.get("transforms") or {}, marks)
     return CellConfig(name=name, backends=backends, transforms=transforms,
                       zenoh=_zenoh(data.get("zenoh") or {}, marks), clock=_clock(data.get("clock"), marks),
-                      recording=_mapping(data.get("recording") or {}, "recording", marks), path=marks.path,
+                      recording=_recording(data.get("recording") or {}, marks), path=marks.path,
                       world=_mapping(data.get("world") or {}, "world", marks),
                       allow_dirs=_allow_dirs(data.get("allow_dirs") or [], marks),
                       security=_security(data.get("security") or {}, marks))
@@ -364,6 +364,23 @@ def _mapping(value: Any, key: str, marks: _Marks) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise marks.error(f"{key!r} must be a mapping, got {type(value).__name__}", (key,))
     return dict(value)
+
+
+#: The `recording:` settings the recorder reads: a number in [lo, hi], or 0 (off) where zero_ok.
+RECORDING_NUMBERS = {"cloud_view_hz": (0.01, 1000.0, True), "cloud_voxel_m": (0.0005, 1.0, False),
+                     "hand_tf_hz": (0.01, 1000.0, True)}
+
+
+def _recording(value: Any, marks: _Marks) -> dict[str, Any]:
+    value = _mapping(value, "recording", marks)
+    for key, (lo, hi, zero_ok) in RECORDING_NUMBERS.items():
+        v = value.get(key)
+        if v is None or (zero_ok and v == 0 and not isinstance(v, bool)):
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float) or not lo <= v <= hi:
+            raise marks.error(f"recording: {key!r} must be a number in [{lo:g}, {hi:g}]{' or 0' if zero_ok else ''}, "
+                              f"got {v!r}", ("recording", key))
+    return value
 
 
 def _clock(value: Any, marks: _Marks) -> dict[str, Any]:

@@ -276,3 +276,20 @@ def test_every_commands_help_shows_an_example_of_itself():
         if not re.search(r"^\s+" + re.escape(name) + r"(\s|$)", text, re.MULTILINE):
             missing.append(name)
     assert missing == []
+
+
+# -- the cell's recording settings are checked with the others --------------------------------------------
+@pytest.mark.parametrize("setting, words", [
+    ("recording.cloud_voxel_m=abc", "'cloud_voxel_m' must be a number"),    # was a ValueError, exit 1
+    ("recording.cloud_view_hz=1e-300", "'cloud_view_hz' must be a number"),  # was an OverflowError, exit 1
+    ("recording.hand_tf_hz=-5", "'hand_tf_hz' must be a number"),            # was taken
+])
+def test_bad_recording_settings_are_validate_errors(setting, words, capsys):
+    assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set", setting]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+
+
+def test_recording_settings_off_and_in_range_are_fine(capsys):
+    assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set", "recording.hand_tf_hz=0",
+                 "--set", "recording.cloud_view_hz=2", "--set", "recording.cloud_voxel_m=0.01"]) == 0
