@@ -293,3 +293,17 @@ def test_bad_recording_settings_are_validate_errors(setting, words, capsys):
 def test_recording_settings_off_and_in_range_are_fine(capsys):
     assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set", "recording.hand_tf_hz=0",
                  "--set", "recording.cloud_view_hz=2", "--set", "recording.cloud_voxel_m=0.01"]) == 0
+
+
+# -- a run's log stays in its log folder whatever the task calls itself ----------------------------------
+@pytest.mark.parametrize("name", ["../../escaped", "x" * 5000])
+def test_the_run_log_stays_in_the_log_folder(name, tmp_path, capsys):
+    task = tmp_path / "tasks" / "t.yaml"
+    task.parent.mkdir()
+    task.write_text(f"task: {json.dumps(name)}\nroot: {{open_hand: {{}}}}\n")
+    logs = tmp_path / "a" / "b" / "logs"
+    assert main(["run", str(task), "--log-dir", str(logs), "--quiet", "--json"]) == 0, capsys.readouterr().err
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    log = Path(result["log"])
+    assert log.parent == logs and log.is_file() and len(log.name) < 120
+    assert sorted(p for p in tmp_path.rglob("*.mcap")) == [log]

@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import re
 import sys
 import time
 import traceback
@@ -331,9 +332,15 @@ def run_tree(tree: BuiltTree, cell: Any, *, task: str, log: str | None = None,
 
 
 def default_log_path(log_dir: Path | str, task: str) -> Path:
-    """`<log_dir>/<UTC time>_<task>.mcap`."""
+    """`<log_dir>/<UTC time>_<task>.mcap`, inside `log_dir` whatever the task calls itself.
+
+    The task's name is a file name here: anything but letters, digits, `_`, `-` and `.` becomes `_`
+    and it is cut to 80 characters, so `task: ../../x` or a 10,000-character name stays one file of
+    the log folder.
+    """
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    return Path(log_dir) / f"{stamp}_{task}.mcap"
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", task)[:80].lstrip(".") or "task"
+    return Path(log_dir) / f"{stamp}_{name}.mcap"
 
 
 def _noting_patch(exc: UserInputError, task: TaskSpec) -> UserInputError:
