@@ -307,3 +307,31 @@ def test_the_run_log_stays_in_the_log_folder(name, tmp_path, capsys):
     log = Path(result["log"])
     assert log.parent == logs and log.is_file() and len(log.name) < 120
     assert sorted(p for p in tmp_path.rglob("*.mcap")) == [log]
+
+
+# -- certificates that are no certificates are a user error ----------------------------------------------
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("certs") / "certs"
+    assert main(["security", "init", str(out), "--roles", "hand,runner"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("victim, words", [("hand.pem", "not a PEM certificate"), ("hand.key", "not a PEM private key"),
+                                           ("ca.pem", "not a PEM certificate")])
+def test_a_damaged_certificate_is_a_one_line_error(victim, words, certs, tmp_path, capsys):
+    import shutil
+
+    bad = tmp_path / "certs"
+    shutil.copytree(certs, bad)
+    (bad / victim).write_text("garbage\n")
+    from ksyn_runtime.bus.security import Security
+
+    with pytest.raises(UserInputError, match=words):
+        Security(dir=str(bad), role="hand").check()
+
+
+def test_good_certificates_pass_the_check(certs):
+    from ksyn_runtime.bus.security import Security
+
+    assert Security(dir=str(certs), role="runner").check().role == "runner"

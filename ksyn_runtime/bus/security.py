@@ -134,6 +134,22 @@ class Security:
             if not Path(path).is_file():
                 raise UserInputError(f"security: {path} not found (create the certificates with "
                                      f"'ksyn security init {self.dir}')")
+        from cryptography import x509
+        from cryptography.hazmat.primitives import serialization
+
+        from ksyn_runtime import safeyaml
+
+        hint = f"make them again with 'ksyn security init {self.dir} --force'"
+        for path, what in ((self.ca(), "certificate"), (self.cert(), "certificate"), (self.key(), "private key")):
+            data = safeyaml.read_bytes(path, f"security {what}", 1 << 20)
+            try:
+                if what == "certificate":
+                    x509.load_pem_x509_certificate(data)
+                else:
+                    serialization.load_pem_private_key(data, password=None)
+            except (ValueError, TypeError):      # zenoh would only say "no private key found", exit 1
+                raise UserInputError(f"security: not a PEM {what} (or a key with a passphrase); {hint}",
+                                     path) from None
         return self
 
 
