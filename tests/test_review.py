@@ -335,3 +335,16 @@ def test_good_certificates_pass_the_check(certs):
     from ksyn_runtime.bus.security import Security
 
     assert Security(dir=str(certs), role="runner").check().role == "runner"
+
+
+# -- a demonstration's time is bounded --------------------------------------------------------------------
+def test_a_demonstration_with_an_absurd_time_is_a_located_error(demos, tmp_path, capsys):
+    src = sorted(demos.glob("*.csv"))[0].read_text().splitlines()
+    row = len(src) - 1                  # the last row: time still increases
+    fields = src[row].split(",")
+    src[row] = ",".join(["1e300", *fields[1:]])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(src) + "\n")
+    err = _one_line_exit_2(["train", "synergies", str(bad), "--out", str(tmp_path / "m.npz")], capsys,
+                           "a demonstration may last at most")
+    assert f"bad.csv:{row + 1}:1:" in err

@@ -166,6 +166,10 @@ def parse_demo(text: str, path: str = "<string>", spec_of: SpecLookup | None = N
         i = int(bad[0]) + 1
         raise UserInputError(f"time must increase strictly: t = {t[i]:g} s after {t[i - 1]:g} s", path,
                              row_lines[i], 1)
+    if t[-1] - t[0] > MAX_DEMO_S:
+        i = int(np.argmax(t - t[0] > MAX_DEMO_S))
+        raise UserInputError(f"t = {t[i]:g} s: a demonstration may last at most {MAX_DEMO_S:g} s", path,
+                             row_lines[i], 1)
     _check_limits(theta, head.spec, path, row_lines)
     return Demonstration(t=t, theta=theta, object=head.object, primitive=head.primitive, hand=head.hand,
                          joint_names=head.spec.joint_names, grasp=head.grasp, meta=meta, source=str(path))
@@ -213,6 +217,8 @@ def _parse_head(raw: str, lineno: int, meta: dict[str, str], meta_line: dict[str
 
 #: Largest demonstration CSV read (a 60 s recording at 1 kHz of 6 joints is about 3 MB).
 MAX_DEMO_BYTES = 64 << 20
+#: The longest demonstration (s), as long as the longest `ksyn teach` session (`--max-duration`).
+MAX_DEMO_S = 86400.0
 
 
 def load_demo(path: str | Path, spec_of: SpecLookup | None = None) -> Demonstration:
