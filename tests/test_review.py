@@ -348,3 +348,15 @@ def test_a_demonstration_with_an_absurd_time_is_a_located_error(demos, tmp_path,
     err = _one_line_exit_2(["train", "synergies", str(bad), "--out", str(tmp_path / "m.npz")], capsys,
                            "a demonstration may last at most")
     assert f"bad.csv:{row + 1}:1:" in err
+
+
+# -- a keypoint file with no usable hand says so ----------------------------------------------------------
+def test_teach_from_keypoints_with_no_usable_frame_is_a_user_error(tmp_path, capsys):
+    keys = tmp_path / "flat.npy"
+    np.save(keys, np.zeros((20, 21, 3)))                  # every keypoint at one point: no palm
+    argv = ["teach", "--object", "bulb", "--primitive", "rotation", "--source", f"keypoints:{keys}",
+            "--out", str(tmp_path / "demos"), "--rate-hz", "200", "--json"]
+    assert main(argv) == 2
+    out = capsys.readouterr()
+    assert "none of its 20 keypoint frames could be retargeted" in out.err and "Traceback" not in out.err, out.err
+    assert json.loads(out.out.strip().splitlines()[-1])["exit"] == 2

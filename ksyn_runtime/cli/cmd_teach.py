@@ -192,6 +192,9 @@ def _run(args: argparse.Namespace) -> int:
             keys.close()
         with contextlib.suppress(Exception):
             source.disconnect()
+    if result.frames == 0 and result.skipped_frames:      # the person's input, not the cell, is at fault
+        raise UserInputError(f"--source {args.source}: none of its {result.skipped_frames} keypoint frames could be "
+                             f"retargeted ({result.skip_reason}); is it a recording of a hand?")
     summary = {"demos": [str(p) for p in result.demos], "frames": result.frames,
                "hand_rate_hz": round(result.hand_rate_hz, 2),
                "latency_ms_median": round(result.latency_ms_median, 3) if result.latency_ms else None,

@@ -67,6 +67,8 @@ class TeachResult:
     clamped_frames: int
     limited_frames: int
     missed_reads: int
+    skipped_frames: int = 0              # frames the retargeting could not use (degenerate keypoints)
+    skip_reason: str = ""                # why the last of them was skipped
     targets: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     target_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     target_dt: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -177,7 +179,8 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     targets: list[np.ndarray] = []
     target_t: list[float] = []
     target_dt: list[float] = []
-    clamped = limited = missed = frames = 0
+    clamped = limited = missed = frames = skipped = 0
+    skip_reason = ""
     first = None
     last_stamp: float | None = None
     started = time.monotonic()
@@ -216,6 +219,8 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
                     result = retargeter.retarget_keypoints(frame.points)
                 except ValueError as exc:        # a degenerate detection (collinear knuckles): skip it
                     missed += 1
+                    skipped += 1
+                    skip_reason = str(exc)
                     log.debug("frame %d skipped: %s", frame.seq, exc)
                     continue
                 theta, was_clamped = joint_map(result.q)
@@ -273,5 +278,6 @@ def run_session(cell: Any, teaching: Teaching, source: Any, settings: TeachSetti
     in_session = [s for s in samples if first is not None and first <= s[0] <= end]
     return TeachResult(demos=written, frames=frames, hand_rate_hz=hand_rate_hz(in_session), latency_ms=latency,
                        residual_m=residual, clamped_frames=clamped, limited_frames=limited, missed_reads=missed,
+                       skipped_frames=skipped, skip_reason=skip_reason,
                        targets=np.array(targets), target_times=np.array(target_t), target_dt=np.array(target_dt),
                        states=samples)
