@@ -360,3 +360,18 @@ def test_teach_from_keypoints_with_no_usable_frame_is_a_user_error(tmp_path, cap
     out = capsys.readouterr()
     assert "none of its 20 keypoint frames could be retargeted" in out.err and "Traceback" not in out.err, out.err
     assert json.loads(out.out.strip().splitlines()[-1])["exit"] == 2
+
+
+# -- the INSPIRE hand's settings say what is wrong in words, not a Python comparison error -----------------
+@pytest.mark.parametrize("setting, words", [
+    ("hand.watchdog_s=nan", "watchdog_s must be a finite number, got 'nan'"),    # was "'<' not supported ..."
+    ("hand.timeout_s=[1]", "timeout_s must be a finite number"),
+    ("hand.hand_id=1.5", "hand_id must be an integer"),
+])
+def test_inspire_settings_of_the_wrong_type_are_plain_errors(setting, words, capsys):
+    pytest.importorskip("serial")
+    argv = ["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set", "hand=inspire",
+            "--set", "hand.port=/dev/null", "--set", setting]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert words in err and "not supported between" not in err and "Traceback" not in err, err

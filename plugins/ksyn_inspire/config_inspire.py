@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
 
 from ksyn_inspire.registers import BAUD_CODES
 from ksyn_inspire.spec import SPEC
 from ksyn_runtime.backends import DEFAULT_WATCHDOG_S
+
+
+def _check_types(config: object) -> None:
+    """Each setting of the type its field declares (a `--set hand.watchdog_s=nan` arrives as a string)."""
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if f.type == "str" and not isinstance(value, str):
+            raise ValueError(f"{f.name} must be a string, got {value!r}")
+        if f.type in ("int", "float"):
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not number or not math.isfinite(value) or (f.type == "int" and value != int(value)):
+                kind = "an integer" if f.type == "int" else "a finite number"
+                raise ValueError(f"{f.name} must be {kind}, got {value!r}")
 
 
 @dataclass(kw_only=True)
@@ -20,6 +34,7 @@ class InspireDriverConfig:
     retries: int = 2            # extra attempts after a missing or corrupt reply
 
     def __post_init__(self) -> None:
+        _check_types(self)
         if not self.port:
             raise ValueError("port must name a serial device, e.g. /dev/ttyUSB0")
         if not 1 <= int(self.hand_id) <= 254:
