@@ -375,3 +375,29 @@ def test_inspire_settings_of_the_wrong_type_are_plain_errors(setting, words, cap
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert words in err and "not supported between" not in err and "Traceback" not in err, err
+
+
+# -- a backend factory's refusal of a setting is a validate error ------------------------------------------
+@pytest.mark.parametrize("setting, words", [
+    ("sensor.width=abc", "width must be an integer"),          # was a ValueError traceback at run, exit 1
+    ("sensor.width=100000", "width must be an integer"),       # was a render so large the hand's watchdog tripped
+    ("sensor.seed=-1", "seed must be an integer"),             # was a ValueError traceback at run, exit 1
+])
+def test_sim_camera_settings_are_checked_by_validate(setting, words, capsys):
+    assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set", setting]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+
+
+def test_a_factorys_value_error_is_a_user_error():
+    from ksyn_runtime.bus.cell import create_backend
+    from ksyn_runtime.cellconfig import load_cell
+    from ksyn_runtime.clock import ManualClock
+
+    class Registry:
+        def create(self, kind, plugin, **params):
+            return int("abc")
+
+    cell = load_cell(ROOT / "tasks" / "cells" / "sim.yaml")
+    with pytest.raises(UserInputError, match="sensor sim: bad setting in sensor.params"):
+        create_backend(cell, "sensor", Registry(), ManualClock())

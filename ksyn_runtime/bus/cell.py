@@ -30,7 +30,7 @@ from ksyn_runtime.bus.security import cell_security
 from ksyn_runtime.bus.session import acquire_session, release_session
 from ksyn_runtime.cellconfig import CellConfig, load_cell
 from ksyn_runtime.clock import Clock, SimClock, WallClock
-from ksyn_runtime.errors import BusError
+from ksyn_runtime.errors import BusError, UserInputError
 from ksyn_runtime.hookspecs import BACKEND_KINDS
 
 log = logging.getLogger("ksyn.bus")
@@ -214,9 +214,19 @@ def _find_remote(session: Any, cell: CellConfig, kinds: tuple[str, ...] | None =
 
 
 def create_backend(cell: CellConfig, kind: str, registry: Any, clock: Clock) -> Any:
-    """Build (not connect) the backend the cell names for `kind`."""
+    """Build (not connect) the backend the cell names for `kind`.
+
+    A factory that refuses its parameters with a plain `ValueError` or `TypeError` (`int('abc')` of a
+    `--set sensor.width=abc`) is given a user's setting it cannot use: that is a `UserInputError`
+    naming the backend, found by `ksyn validate` and reported with exit 2, not a failed cell.
+    """
     b = cell.backends[kind]
-    return registry.create(kind, b.plugin, clock=clock, cell=cell.to_dict(), **b.params)
+    try:
+        return registry.create(kind, b.plugin, clock=clock, cell=cell.to_dict(), **b.params)
+    except UserInputError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise UserInputError(f"{kind} {b.plugin}: bad setting in {kind}.params ({exc})") from None
 
 
 @contextlib.contextmanager

@@ -296,6 +296,9 @@ class SimCamera:
         confine_scene(scene, cell)         # a scene file named in a cell stays in the allowed folders
         self.scene = load_scene(scene)     # checked now: a bad scene fails at construction
         self.rate_hz = float(rate_hz)
+        for name, value, lo, hi in (("seed", seed, 0, 2**32 - 1), ("width", width, 16, 4096), ("height", height, 16, 4096)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or not lo <= value <= hi:
+                raise UserInputError(f"sensor sim: {name} must be an integer in [{lo}, {hi}], got {value!r}")
         self.seed = int(seed)
         self.width, self.height = int(width), int(height)
         self.clock = clock or WallClock()
