@@ -401,3 +401,19 @@ def test_a_factorys_value_error_is_a_user_error():
     cell = load_cell(ROOT / "tasks" / "cells" / "sim.yaml")
     with pytest.raises(UserInputError, match="sensor sim: bad setting in sensor.params"):
         create_backend(cell, "sensor", Registry(), ManualClock())
+
+
+# -- a misspelt synergy setting is refused, not ignored in favour of the default model ---------------------
+def test_a_misspelt_synergy_parameter_is_refused(tmp_path, capsys):
+    assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set",
+                 f"synergy.params.modle={tmp_path / 'mine.ksyn.npz'}"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown parameter(s) modle" in err and "known: model" in err, err
+
+
+def test_a_baseline_synergy_backend_refuses_unknown_parameters():
+    pytest.importorskip("ksyn_baselines")
+    from ksyn_baselines.backend import BaselineSynergyBackend
+
+    with pytest.raises(UserInputError, match="unknown parameter"):
+        BaselineSynergyBackend(n_compnents=3)

@@ -77,9 +77,12 @@ class KernelizedSynergyBackend:
     """
 
     def __init__(self, model: str | None = None, hand: str | None = None, dt_s: float = 0.01,
-                 clock: Any = None, cell: Any = None, **_ignored: Any) -> None:
+                 clock: Any = None, cell: Any = None, **unknown: Any) -> None:
         from ksyn_runtime.hands.cell import cell_hand_name
 
+        if unknown:              # a typo such as `synergy.params.modle` must not fall back to the default model
+            raise UserInputError(f"synergy kernelized: unknown parameter(s) {', '.join(sorted(unknown))}; "
+                                 "known: model, hand, dt_s")
         self.model_path = model
         if hand is None and cell:
             try:

@@ -28,7 +28,10 @@ class BaselineSynergyBackend:
     method = "manipulation"
 
     def __init__(self, n_components: int = 2, n_steps: int = 200, demos: str | list[str] | None = None,
-                 hand: str = "inspire", clock: Any = None, cell: Any = None, **_ignored: Any) -> None:
+                 hand: str = "inspire", clock: Any = None, cell: Any = None, **unknown: Any) -> None:
+        if unknown:
+            raise UserInputError(f"synergy {self.method}: unknown parameter(s) {', '.join(sorted(unknown))}; "
+                                 "known: n_components, n_steps, demos, hand")
         self.n_components = int(n_components)
         self.n_steps = int(n_steps)
         self.demos = [demos] if isinstance(demos, str) else list(demos or [])
