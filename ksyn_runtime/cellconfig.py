@@ -373,6 +373,10 @@ RECORDING_NUMBERS = {"cloud_view_hz": (0.01, 1000.0, True), "cloud_voxel_m": (0.
 
 def _recording(value: Any, marks: _Marks) -> dict[str, Any]:
     value = _mapping(value, "recording", marks)
+    unknown = [k for k in value if k not in RECORDING_NUMBERS]
+    if unknown:
+        raise marks.error(f"recording: unknown key {unknown[0]!r}; known: {', '.join(RECORDING_NUMBERS)}",
+                          ("recording", unknown[0]))
     for key, (lo, hi, zero_ok) in RECORDING_NUMBERS.items():
         v = value.get(key)
         if v is None or (zero_ok and v == 0 and not isinstance(v, bool)):

@@ -283,6 +283,7 @@ def test_every_commands_help_shows_an_example_of_itself():
     ("recording.cloud_voxel_m=abc", "'cloud_voxel_m' must be a number"),    # was a ValueError, exit 1
     ("recording.cloud_view_hz=1e-300", "'cloud_view_hz' must be a number"),  # was an OverflowError, exit 1
     ("recording.hand_tf_hz=-5", "'hand_tf_hz' must be a number"),            # was taken
+    ("recording.foxglove_cloud_hz=1", "unknown key 'foxglove_cloud_hz'"),     # was taken and read by nothing
 ])
 def test_bad_recording_settings_are_validate_errors(setting, words, capsys):
     assert main(["validate", str(ROOT / "tasks" / "mount_bulb.yaml"), "--set", setting]) == 2

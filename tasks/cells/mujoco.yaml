@@ -47,5 +47,6 @@ transforms:
   cam2marker: {xyz: [0.55, 0.0, 0.55], rpy: [-2.35619449, 0.0, 1.57079633]}
   marker2base: {xyz: [0.45, 0.0, 0.0], rpy: [0.0, 0.0, 0.0]}
 recording:
-  foxglove_cloud_hz: 1.0               # clouds converted to foxglove.PointCloud at most this often
-  foxglove_cloud_points: 60000         # and subsampled to at most this many points
+  cloud_view_hz: 1.0                   # clouds shown as foxglove.PointCloud (/mujoco/cloud) at most this often
+  cloud_voxel_m: 0.005                 # one point per 5 mm voxel in that view
+  hand_tf_hz: 20                       # hand links and tool pose on /tf at most this often (0: every state)
