@@ -86,3 +86,23 @@ def test_ksyn_serve_hand_of_the_mujoco_cell_serves_its_arm_and_camera_from_one_p
     assert code == 0, served.stderr
     for kind in ("hand", "sensor", "arm"):
         assert f"ksyn serve: {kind} stopped" in served.stderr
+
+
+@pytest.mark.slow
+def test_a_connect_run_that_finds_no_server_of_its_cell_says_whose_servers_it_found(caplog):
+    """`--connect` to the server of another cell file: the run goes on in this process, and says why."""
+    import logging
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    served = Served(KSYN + ["serve", "perception", "--listen", ep])        # the sim cell's, named 'sim'
+    try:
+        assert served.ready == "READY ksyn/sim/perception"
+        other = load_cell(None, ["name=elsewhere"])
+        with caplog.at_level(logging.WARNING, logger="ksyn.bus"):
+            with open_cell(other, connect=ep, kinds=("perception",)) as cell:
+                assert cell.remote == [] and "perception" in cell.local
+        said = [r.getMessage() for r in caplog.records if "no process there serves" in r.getMessage()]
+        assert len(said) == 1, caplog.text
+        assert f"connected to {ep}" in said[0] and "cell 'elsewhere'" in said[0] and "for cell 'sim'" in said[0]
+    finally:
+        served.stop()

@@ -194,6 +194,24 @@ def live_kinds(session: Any, cell: str, timeout_s: float = 0.5) -> set[str]:
     return found
 
 
+def served_cells(session: Any, timeout_s: float = 0.3) -> set[str]:
+    """Names of the cells with a live server on the bus (liveliness tokens `ksyn/*/*/alive`)."""
+    try:
+        replies = session.liveliness().get(key("*", "*", "alive"), timeout=timeout_s)
+        return {str(r.ok.key_expr).split("/")[1] for r in replies if r.ok is not None}
+    except Exception:  # noqa: BLE001 - only a hint for a warning: no answer is no hint
+        return set()
+
+
+def _nothing_served(session: Any, cell: str, connect: Any) -> str:
+    """The warning for a `--connect` run that found no server of its cell: every backend runs here."""
+    others = sorted(served_cells(session) - {cell})
+    why = (f"the servers there are for cell {', '.join(repr(c) for c in others)} (serve with the same cell "
+           "file, or run with theirs)") if others else "no server answered there"
+    return (f"connected to {connect}, but no process there serves cell {cell!r}: {why}; "
+            "every backend runs in this process")
+
+
 def _find_remote(session: Any, cell: CellConfig, kinds: tuple[str, ...] | None = None) -> list[str]:
     required = {k for k, b in cell.backends.items() if b.remote and (kinds is None or k in kinds)}
     deadline_required = time.monotonic() + cell.zenoh.get("query_timeout_s", 10.0)
@@ -266,6 +284,8 @@ def open_cell(cell_cfg: CellConfig | str | Path | None = None, connect: str | li
                                        metadata=_run_metadata(cell, registry, metadata, connect))
             handle.recorder.start(session)
         handle.remote = _find_remote(session, cell, kinds) if connect else []
+        if connect and not handle.remote:
+            log.warning("%s", _nothing_served(session, cell.name, connect))
         if handle.remote:
             handle.watch = BusWatch(session, cell.name, handle.remote,
                                     router=not (listen or cell.zenoh.get("listen")))
