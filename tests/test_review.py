@@ -196,6 +196,7 @@ def test_listening_on_a_port_in_use_is_exit_2(tmp_path, capsys):
     (["bench", "mujoco", "--seconds", "nan"], "--seconds: must be a finite number"),       # was a traceback
     (["bench", "mujoco", "--seconds", "1e9"], "--seconds: must be a finite number"),       # was a hang
     (["bench", "mujoco", "--seconds", "-1"], "--seconds: must be a finite number"),        # was exit 0
+    (["bench", "mujoco", "--cell", str(ROOT / "tasks" / "cells" / "sim.yaml")], "has no MuJoCo backend"),         # benched a default world
     (["detect", "--from-log", "LOG", "--tolerance-m", "-1"], "--tolerance-m: must be a finite number"),
     (["detect", "--from-log", "LOG", "--tolerance-m", "nan"], "--tolerance-m: must be a finite number"),
 ])

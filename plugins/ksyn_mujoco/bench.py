@@ -29,8 +29,12 @@ def bench_mujoco(seconds: float = 5.0, cell_path: str | None = None) -> dict[str
     from ksyn_mujoco.hand import MujocoHand
     from ksyn_runtime.cellconfig import load_cell
     from ksyn_runtime.clock import ManualClock
+    from ksyn_runtime.errors import UserInputError
 
     cell = load_cell(cell_path or DEFAULT_CELL)
+    if not any(b.plugin == "mujoco" for b in cell.backends.values()):
+        raise UserInputError(f"cell {cell.name!r} has no MuJoCo backend (no hand, arm or sensor with plugin: mujoco): "
+                             "there is no world to measure; give a MuJoCo cell, e.g. tasks/cells/mujoco.yaml")
     cd = cell.to_dict()
     cd["name"] = f"bench-{time.monotonic_ns()}"
     clock = ManualClock()
