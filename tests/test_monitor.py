@@ -330,3 +330,26 @@ def test_any_bus_value_on_the_tree_key_is_refused_or_bounded(value):
     if snap is not None:
         assert all(len(n["feedback"]) <= 300 and n["status"] in ("INVALID", "RUNNING", "SUCCESS", "FAILURE")
                    for n in snap["nodes"])
+
+
+def test_a_client_that_never_finishes_its_handshake_does_not_hold_the_live_view_open(tmp_path, monkeypatch):
+    """A slowloris on the Foxglove port: the SDK's `stop()` waits for it forever, the run must not."""
+    import threading
+    import time
+
+    from ksyn_runtime.monitor.live import start_relay
+    from ksyn_runtime.recording import channels
+
+    monkeypatch.setattr(channels, "LIVE_STOP_WAIT_S", 0.5, raising=False)
+    monkeypatch.chdir(tmp_path)
+    relay = start_relay(OnlySubscribes(), "t", 0)
+    slow = socket.create_connection(("127.0.0.1", relay.port), timeout=5)
+    try:
+        slow.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n")       # and never the blank line
+        time.sleep(0.2)
+        closer = threading.Thread(target=relay.close, daemon=True)
+        closer.start()
+        closer.join(10.0)
+        assert not closer.is_alive()
+    finally:
+        slow.close()

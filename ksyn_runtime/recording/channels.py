@@ -22,6 +22,7 @@ indexes that the non-seeking reader (and `ksyn log recover`) reads.
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,27 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 CHUNK_SIZE = 64 * 1024
 LIVE_KEY = "ksyn.live"          # channel metadata of a latched topic's live twin (servers only)
+#: Longest wait for a live server to stop, s. The SDK's `stop()` (0.30) waits for every client's
+#: handshake to end, so one client that never finishes its request would hold the run open forever.
+LIVE_STOP_WAIT_S = 2.0
+
+
+def stop_server(server: Any, timeout_s: float | None = None) -> bool:
+    """Stop a Foxglove server, waiting `timeout_s` (default `LIVE_STOP_WAIT_S`) at most.
+
+    Returns whether it stopped in time. If not, its port stays open until the process ends (the
+    stop goes on in a daemon thread); the run ends on time either way.
+    """
+    wait = LIVE_STOP_WAIT_S if timeout_s is None else timeout_s
+    stopper = threading.Thread(target=server.stop, name="ksyn-live-stop", daemon=True)
+    stopper.start()
+    stopper.join(wait)
+    if stopper.is_alive():
+        logging.getLogger("ksyn.live").warning(
+            "the live view's server did not stop within %.1f s (a client that never finished its "
+            "handshake); going on", wait)
+        return False
+    return True
 
 
 def _file_sink_takes(channel: Any) -> bool:
@@ -151,7 +173,7 @@ class LogChannels:
     def close(self) -> None:
         """Close the channels and stop any live server (the MCAP writer is closed by its owner)."""
         for server in self.servers:
-            server.stop()
+            stop_server(server)
         self.servers.clear()
         for ch in [*self._channels.values(), *self._twins.values()]:
             ch.close()
