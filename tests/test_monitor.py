@@ -353,3 +353,33 @@ def test_a_client_that_never_finishes_its_handshake_does_not_hold_the_live_view_
         assert not closer.is_alive()
     finally:
         slow.close()
+
+
+def _status_for_host(url: str, host: str) -> int:
+    req = urllib.request.Request(url, headers={"Host": host})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as resp:
+            return resp.status
+    except urllib.error.HTTPError as exc:
+        return exc.code
+
+
+def test_a_loopback_page_answers_only_to_loopback_host_names():
+    """DNS rebinding: a page of evil.example whose name now resolves to 127.0.0.1 must not read the cell."""
+    state = MonitorState("live", "test")
+    state.on_value("tree", snap(2, RUN[1], "looking"), 0.0)
+    server = MonitorServer("127.0.0.1", 0, state=state).start()
+    try:
+        api = server.url + "api/state"
+        for host in (f"127.0.0.1:{server.port}", f"localhost:{server.port}", "localhost", f"[::1]:{server.port}"):
+            assert _status_for_host(api, host) == 200, host
+        for host in (f"evil.example:{server.port}", "evil.example", f"127.0.0.1.evil.example:{server.port}"):
+            assert _status_for_host(api, host) == 400, host
+            assert _status_for_host(server.url + "api/stream", host) == 400, host
+    finally:
+        server.stop()
+    from ksyn_runtime.monitor.server import allowed_hosts
+
+    # bound elsewhere (only with --allow-remote-http) the user serves other names on purpose
+    assert allowed_hosts("0.0.0.0") == allowed_hosts("192.168.1.5") == ["*"]
+    assert "evil.example" not in allowed_hosts("::1") and "[::1]" in allowed_hosts("::1")

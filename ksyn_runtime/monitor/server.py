@@ -6,7 +6,9 @@ fetched from elsewhere), `/api/state` the current state as JSON (with `?t=S` for
 second, the current state at once on connect (so a browser attaching mid-run sees it).
 
 Read-only by construction: the feed only declares zenoh subscribers, and no route writes to the
-bus. The server binds loopback unless `allow_remote` is given.
+bus. The server binds loopback unless `allow_remote` is given, and a loopback server answers only
+requests whose `Host` names loopback (`allowed_hosts`): a web page elsewhere whose name an attacker
+re-points at 127.0.0.1 (DNS rebinding) gets 400, not the cell's state.
 """
 
 from __future__ import annotations
@@ -44,6 +46,22 @@ def parse_address(text: str, allow_remote: bool = False, flag: str = "--http") -
         raise UserInputError(f"{flag} {text!r}: the monitor binds loopback only (e.g. 127.0.0.1:8080); "
                              "pass --allow-remote-http to serve other hosts")
     return host, int(port)
+
+
+#: `Host` names a loopback-bound page answers to (Starlette keeps IPv6 literals' brackets).
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]")
+
+
+def allowed_hosts(host: str) -> list[str]:
+    """The `Host` header names the page bound to `host` serves: loopback names, or any for a remote bind."""
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False
+    if not loopback:
+        return ["*"]
+    literal = f"[{host}]" if ":" in host else host
+    return list(dict.fromkeys([*LOOPBACK_NAMES, literal]))
 
 
 class BusFeed:
@@ -98,12 +116,15 @@ class BusFeed:
 
 
 def make_app(state: MonitorState | None = None, timeline: Any = None, stopping: threading.Event | None = None,
-             sent: dict[int, int] | None = None) -> Any:
+             sent: dict[int, int] | None = None, hosts: list[str] | None = None) -> Any:
     """The Starlette app for a live `state` or a finished log's `timeline`.
 
     `sent` (stream id -> last version sent) lets the owner wait until every browser has the final state.
+    `hosts` are the `Host` names answered (default any; `MonitorServer` passes `allowed_hosts`).
     """
     from starlette.applications import Starlette
+    from starlette.middleware import Middleware
+    from starlette.middleware.trustedhost import TrustedHostMiddleware
     from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
     from starlette.routing import Mount, Route
     from starlette.staticfiles import StaticFiles
@@ -154,8 +175,10 @@ def make_app(state: MonitorState | None = None, timeline: Any = None, stopping: 
     async def favicon(request: Any) -> Any:
         return Response(status_code=204)
 
-    return Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", api_state), Route("/api/stream", api_stream),
-                             Mount("/static", app=StaticFiles(directory=STATIC), name="static")])
+    return Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", api_state),
+                             Route("/api/stream", api_stream),
+                             Mount("/static", app=StaticFiles(directory=STATIC), name="static")],
+                     middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts or ["*"], www_redirect=False)])
 
 
 class MonitorServer:
@@ -172,7 +195,7 @@ class MonitorServer:
         self.stopping = threading.Event()
         self.state = state
         self.sent: dict[int, int] = {}
-        app = make_app(state, timeline, self.stopping, self.sent)
+        app = make_app(state, timeline, self.stopping, self.sent, allowed_hosts(host))
         config = uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False, lifespan="off",
                                 timeout_graceful_shutdown=1, ws="none")
         self.server = uvicorn.Server(config)
