@@ -396,3 +396,61 @@ def test_through_a_router_of_another_role_each_role_keeps_its_rights(certs):
     finally:
         for s in reversed(sessions):
             s.close()
+
+
+def _resign(directory: Path, role: str, *, days: tuple[int, int] = (-1, 30), subject_of: str | None = None,
+            ca_dir: Path | None = None) -> None:
+    """Rewrite `role`'s certificate: a validity window in days from now, another CN, or another CA."""
+    import datetime
+    import shutil
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+
+    ca_dir = ca_dir or directory
+    if subject_of is not None:
+        for ext in ("pem", "key"):
+            shutil.copy(directory / f"{subject_of}.{ext}", directory / f"{role}.{ext}")
+        return
+    ca = x509.load_pem_x509_certificate((ca_dir / "ca.pem").read_bytes())
+    ca_key = serialization.load_pem_private_key((ca_dir / "ca.key").read_bytes(), None)
+    old = x509.load_pem_x509_certificate((directory / f"{role}.pem").read_bytes())
+    now = datetime.datetime.now(datetime.UTC)
+    builder = (x509.CertificateBuilder().subject_name(old.subject).issuer_name(ca.subject)
+               .public_key(old.public_key()).serial_number(x509.random_serial_number())
+               .not_valid_before(now + datetime.timedelta(days=days[0]))
+               .not_valid_after(now + datetime.timedelta(days=days[1])))
+    for ext in old.extensions:
+        if not isinstance(ext.value, x509.AuthorityKeyIdentifier):
+            builder = builder.add_extension(ext.value, ext.critical)
+    (directory / f"{role}.pem").write_bytes(builder.sign(ca_key, hashes.SHA256()).public_bytes(
+        serialization.Encoding.PEM))
+
+
+@pytest.mark.parametrize("damage, words", [
+    ("expired", r"runner\.pem.*expired on \d{4}-\d\d-\d\d"),
+    ("future", r"runner\.pem.*not valid before \d{4}-\d\d-\d\d"),
+    ("other_ca", r"runner\.pem.*not signed by .*ca\.pem"),
+    ("other_role", r"runner\.pem.*is the certificate of 'monitor', not of 'runner'"),
+    ("other_key", r"runner\.key.*does not belong to .*runner\.pem"),
+])
+def test_a_certificate_that_zenoh_would_refuse_silently_is_refused_at_once_naming_why(tmp_path, damage, words):
+    """Expired, another CA, another role's: zenoh only times out 10 s later, or its ACL drops every message."""
+    import shutil
+
+    init_dir(tmp_path / "c")
+    d = tmp_path / "c"
+    if damage == "expired":
+        _resign(d, "runner", days=(-30, -1))
+    elif damage == "future":
+        _resign(d, "runner", days=(2, 30))
+    elif damage == "other_ca":
+        init_dir(tmp_path / "other")
+        _resign(d, "runner", ca_dir=tmp_path / "other")
+    elif damage == "other_role":
+        _resign(d, "runner", subject_of="monitor")
+    else:
+        shutil.copy(d / "hand.key", d / "runner.key")
+    with pytest.raises(UserInputError, match=words):
+        Security(str(d), "runner").check()
+    Security(str(d), "hand").check()               # the others are fine

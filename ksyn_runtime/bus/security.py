@@ -140,17 +140,51 @@ class Security:
         from ksyn_runtime import safeyaml
 
         hint = f"make them again with 'ksyn security init {self.dir} --force'"
+        loaded: list[Any] = []
         for path, what in ((self.ca(), "certificate"), (self.cert(), "certificate"), (self.key(), "private key")):
             data = safeyaml.read_bytes(path, f"security {what}", 1 << 20)
             try:
                 if what == "certificate":
-                    x509.load_pem_x509_certificate(data)
+                    loaded.append(x509.load_pem_x509_certificate(data))
                 else:
-                    serialization.load_pem_private_key(data, password=None)
+                    loaded.append(serialization.load_pem_private_key(data, password=None))
             except (ValueError, TypeError):      # zenoh would only say "no private key found", exit 1
                 raise UserInputError(f"security: not a PEM {what} (or a key with a passphrase); {hint}",
                                      path) from None
+        self._check_chain(*loaded, hint)
         return self
+
+    def _check_chain(self, ca: Any, cert: Any, key: Any, hint: str) -> None:
+        """What zenoh would refuse without a word: the peer only times out, or its ACL drops everything.
+
+        The certificate must be in its validity window, issued by `ca.pem`, name this role (the
+        access table matches the common name) and match the private key.
+        """
+        import datetime
+
+        from cryptography.hazmat.primitives import serialization
+        from cryptography.x509.oid import NameOID
+
+        now = datetime.datetime.now(datetime.UTC)
+        if cert.not_valid_after_utc < now:
+            raise UserInputError(f"security: this certificate expired on {cert.not_valid_after_utc:%Y-%m-%d %H:%M} "
+                                 f"UTC; {hint}", self.cert())
+        if cert.not_valid_before_utc > now:
+            raise UserInputError(f"security: this certificate is not valid before "
+                                 f"{cert.not_valid_before_utc:%Y-%m-%d %H:%M} UTC (is the clock right?)", self.cert())
+        try:
+            cert.verify_directly_issued_by(ca)
+        except Exception:       # ValueError, TypeError or InvalidSignature: another CA either way
+            raise UserInputError(f"security: this certificate is not signed by {self.ca()} (another CA's?); "
+                                 f"every process of a cell needs certificates of one CA; {hint}", self.cert()) from None
+        names = [a.value for a in cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)]
+        if names != [self.role]:
+            raise UserInputError(f"security: this is the certificate of {', '.join(map(repr, names)) or 'no role'}, "
+                                 f"not of {self.role!r}: the access control would refuse what this process "
+                                 f"does as {self.role!r}", self.cert())
+        spki = serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo
+        if key.public_key().public_bytes(*spki) != cert.public_key().public_bytes(*spki):
+            raise UserInputError(f"security: this private key does not belong to {self.cert()}; {hint}", self.key())
 
 
 def resolve(flag_dir: str | None, cell_security: dict[str, Any] | None, role: str) -> Security | None:
