@@ -241,3 +241,20 @@ def test_bench_bus_reports_ratios(capsys):
     assert {"codec_ratio", "query_ratio", "codec_cloud_ms", "query_rtt_us"} <= set(out)
     assert all(out[k] > 0 for k in ("codec_ratio", "query_ratio"))
     assert main(["bench", "bus", "--repeat", "1"]) == 2
+
+
+def test_a_link_that_is_refused_or_unanswered_says_why_in_one_line_without_zenohs_source_path():
+    """A TLS router refuses a plain-tcp client (or one of another CA) by silence: zenoh says only 'Timeout!'."""
+    import socket
+
+    from ksyn_runtime.bus.session import acquire_session
+    from ksyn_runtime.errors import BusError
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(BusError) as err:
+        acquire_session({"connect_timeout_s": 0.3}, connect=f"tcp/127.0.0.1:{port}")
+    text = str(err.value)
+    assert "\n" not in text and ".rs:" not in text and "cargo" not in text
+    assert f"tcp/127.0.0.1:{port}" in text and "within 0.3 s" in text and "--security" in text

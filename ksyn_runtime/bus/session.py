@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 from typing import Any
 
@@ -149,6 +150,12 @@ def make_config(settings: dict[str, Any] | None = None, listen: str | list[str] 
     return conf
 
 
+def zenoh_reason(exc: BaseException) -> str:
+    """zenoh's error text on one line, without the Rust source location it appends (`at /root/.cargo/...`)."""
+    text = " ".join(str(exc).split())
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?", "", text).strip()
+
+
 _lock = threading.Lock()
 _session: Any = None
 _session_key: str = ""
@@ -186,10 +193,15 @@ def acquire_session(settings: dict[str, Any] | None = None, listen: str | list[s
                 where = ", ".join(flat.get("listen/endpoints") or []) or "the listen endpoint"
                 raise UserInputError(f"cannot listen on {where}: the port is in use (another 'ksyn serve', "
                                      "'log replay' or listening run?); choose another port") from None
-            hint = ""
-            if connect or (settings or {}).get("connect"):
-                hint = " (is a 'ksyn serve ... --listen' process running at that endpoint?)"
-            raise BusError(f"could not open the zenoh session{hint}: {exc}; settings {brief}") from exc
+            reason = zenoh_reason(exc)
+            targets = flat.get("connect/endpoints") or []
+            if targets and "Unable to connect" in reason:
+                wait = flat.get("connect/timeout_ms", 0) / 1e3
+                raise BusError(f"could not reach {', '.join(targets)} within {wait:g} s: no 'ksyn serve ... --listen' "
+                               "there, or it refused this link (a --security router refuses plain tcp/ and "
+                               "certificates of another CA; without --security a tls/ router cannot be "
+                               "reached)") from None
+            raise BusError(f"could not open the zenoh session: {reason}; settings {json.dumps(brief)}") from None
         _session_key = key
         _users = 1
         return _session
