@@ -118,3 +118,25 @@ def test_goals_and_commands_for_another_hand_are_refused():
     target = check_command(HandCommand(mode="position", joint_names=SPEC.joint_names,
                                        position_rad=SPEC.upper_rad + 0.1), SPEC)
     np.testing.assert_allclose(target, SPEC.upper_rad)
+
+
+def test_a_goal_past_the_hands_force_or_current_or_a_day_is_clamped_with_a_warning_or_refused(caplog):
+    """A hostile `hand/goal`: force_limit_n=1e9 went to the INSPIRE as FORCE_SET 1000 g without a word."""
+    pos = np.tile(SPEC.open_posture_rad, (2, 1))
+
+    def goal(**kw):
+        args = dict(goal_id="h", joint_names=SPEC.joint_names, t_s=np.array([0.0, 1.0]), position_rad=pos)
+        return check_goal(HandGoal(**{**args, **kw}), SPEC)
+
+    with caplog.at_level("WARNING", logger="ksyn.hand"):
+        g = goal(force_limit_n=1e9, current_limit_a=np.full(SPEC.n_joints, 50.0))
+    np.testing.assert_allclose(g.force_limit_n, SPEC.max_force_n)
+    np.testing.assert_allclose(g.current_limit_a, SPEC.stall_current_a)
+    text = caplog.text
+    assert "force_limit_n" in text and "12" in text and "current_limit_a" in text and "1.2" in text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="ksyn.hand"):
+        np.testing.assert_allclose(goal(force_limit_n=3.0).force_limit_n, 3.0)
+    assert caplog.text == ""
+    with pytest.raises(ValueError, match=r"lasts 1e\+09 s.*at most 3600 s"):
+        goal(t_s=np.array([0.0, 1e9]))

@@ -27,6 +27,8 @@ COMMAND_MODES: tuple[str, ...] = ("position", "hold", "open", "heartbeat")
 LIMIT_SLACK_RAD = 1e-4
 #: Most samples a goal may hold (a 10 min plan at 100 Hz).
 MAX_GOAL_STEPS = 60_000
+#: Longest goal, s: a grasp or a carry takes seconds; a goal of years is a hostile or broken plan.
+MAX_GOAL_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,13 @@ def clamped(pos: np.ndarray, what: str, spec: HandSpec) -> np.ndarray:
     return out
 
 
-def per_finger_limit(value: Any, name: str, goal_id: str, n: int) -> np.ndarray | None:
-    """A positive per-finger limit (n,) from a scalar or an n-vector; None stays None."""
+def per_finger_limit(value: Any, name: str, goal_id: str, n: int, cap: np.ndarray | None = None,
+                     unit: str = "") -> np.ndarray | None:
+    """A positive per-finger limit (n,) from a scalar or an n-vector; None stays None.
+
+    Above `cap` (the hand's largest, per joint) a limit is clamped to it with a warning, so a goal
+    cannot ask a driver for more than the hand has, and the driver never clips it silently.
+    """
     if value is None:
         return None
     try:
@@ -74,6 +81,10 @@ def per_finger_limit(value: Any, name: str, goal_id: str, n: int) -> np.ndarray 
         raise ValueError(f"hand goal {goal_id!r}: {name} must be a number or {n} numbers, got {value!r}") from None
     if np.any(np.isnan(arr)) or np.any(arr <= 0):
         raise ValueError(f"hand goal {goal_id!r}: {name} must be > 0 per joint, got {value!r}")
+    if cap is not None and np.any(arr > cap):
+        log.warning("hand goal %r: %s up to %.4g %s clamped to the hand's largest, %.4g %s", goal_id, name,
+                    float(np.max(arr)), unit, float(np.max(cap)), unit)
+        arr = np.minimum(arr, cap)
     return arr
 
 
@@ -90,13 +101,17 @@ def check_goal(goal: HandGoal, spec: HandSpec) -> CheckedGoal:
         raise ValueError(f"hand goal {goal.goal_id!r}: t_s and position_rad must be finite")
     if np.any(np.diff(t_s) < 0):
         raise ValueError(f"hand goal {goal.goal_id!r}: t_s must not decrease")
+    if t_s[-1] - t_s[0] > MAX_GOAL_S:
+        raise ValueError(f"hand goal {goal.goal_id!r}: lasts {t_s[-1] - t_s[0]:.4g} s, at most {MAX_GOAL_S:g} s")
     synergy = None if goal.synergy is None else np.asarray(goal.synergy, dtype=float)
     if synergy is not None and (synergy.ndim != 2 or synergy.shape[0] != t_s.size):
         synergy = None                   # for display only: a mismatched one is dropped, not fatal
     return CheckedGoal(goal_id=goal.goal_id, t_s=t_s - t_s[0],
                        position_rad=clamped(pos, f"hand goal {goal.goal_id!r}", spec),
-                       force_limit_n=per_finger_limit(goal.force_limit_n, "force_limit_n", goal.goal_id, n),
-                       current_limit_a=per_finger_limit(goal.current_limit_a, "current_limit_a", goal.goal_id, n),
+                       force_limit_n=per_finger_limit(goal.force_limit_n, "force_limit_n", goal.goal_id, n,
+                                                      spec.max_force_n, "N"),
+                       current_limit_a=per_finger_limit(goal.current_limit_a, "current_limit_a", goal.goal_id, n,
+                                                        spec.stall_current_a, "A"),
                        synergy=synergy, stop_on_contact=bool(goal.stop_on_contact))
 
 
