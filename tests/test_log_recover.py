@@ -248,3 +248,46 @@ def test_files_of_other_writer_settings_read_and_recover(tmp_path, options):
         got = _indexed(Path(res["output"]))
         assert len(got) > 100 and got == payloads[:len(got)] and res["messages"] == len(got) == info["messages"]
     assert summarize(src)["messages"] == 500
+
+
+def _bomb_chunk(zeros: int, compression: str) -> bytes:
+    """A chunk record holding `zeros` zero bytes (records of opcode 0x00), compressed to a few KB."""
+    if compression == "zstd":
+        import io
+
+        import zstandard
+
+        out = io.BytesIO()
+        with zstandard.ZstdCompressor().stream_writer(out, closefd=False, size=zeros) as w:
+            block = bytes(1 << 22)
+            for start in range(0, zeros, len(block)):
+                w.write(block[:min(len(block), zeros - start)])
+        comp = out.getvalue()
+    else:
+        import lz4.frame
+
+        comp = lz4.frame.compress(bytes(zeros))
+    name = compression.encode()
+    body = struct.pack("<QQQI", 0, 0, zeros, 0) + struct.pack("<I", len(name)) + name \
+        + struct.pack("<Q", len(comp)) + comp
+    return bytes([0x06]) + struct.pack("<Q", len(body)) + body
+
+
+@pytest.mark.parametrize("zeros, compression", [(200 << 20, "zstd"), (8 << 20, "zstd"), (200 << 20, "lz4")])
+def test_a_decompression_bomb_chunk_is_damage_not_gigabytes_and_minutes(tmp_path, zeros, compression):
+    """A 33 KB file whose chunk inflates to 1 GB of opcode-0 records took `log info` over 60 s and 1.1 GB."""
+    import tracemalloc
+
+    payloads = _write_mcap(tmp_path / "good.mcap", n=30)
+    good = (tmp_path / "good.mcap").read_bytes()
+    head = 8 + 9 + struct.unpack_from("<Q", good, 9)[0]                 # magic and header record
+    path = tmp_path / "bomb.mcap"
+    path.write_bytes(good[:head] + _bomb_chunk(zeros, compression) + good[head:])
+    tracemalloc.start()
+    try:
+        info = summarize(path)
+        grown_mb = tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+    assert info["corrupt_chunks"] == 1 and info["messages"] == len(payloads)
+    assert grown_mb < 150, f"reading the bomb took {grown_mb:.0f} MB more"

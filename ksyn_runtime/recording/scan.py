@@ -26,8 +26,13 @@ from typing import Any, BinaryIO
 from ksyn_runtime.errors import UserInputError
 
 MAGIC = b"\x89MCAP0\r\n"
-#: Largest record (and uncompressed chunk) the walker loads; a bigger length is damage, not data.
+#: Largest record the walker loads; a bigger length is damage, not data.
 MAX_RECORD_BYTES = 1 << 30
+#: Largest uncompressed chunk (writers use 64 KiB to a few MiB): a few KB of zstd or lz4 inflate to
+#: 1 GB, so a bigger claim is damage, refused before decompressing.
+MAX_CHUNK_BYTES = 64 << 20
+#: The records a chunk may hold (MCAP: Schema, Channel, Message); anything else is damage.
+_CHUNK_OPCODES = frozenset((0x03, 0x04, 0x05))
 #: How far the walker searches forward for the next chunk after a damaged record header.
 MAX_RESYNC_BYTES = 256 << 20
 _OP_CHUNK = 0x06
@@ -79,8 +84,9 @@ def chunk_records(chunk: Any) -> list[Any]:
     from mcap import records as r
     from mcap.data_stream import ReadDataStream
 
-    if chunk.uncompressed_size > MAX_RECORD_BYTES:
-        raise ValueError(f"chunk claims {chunk.uncompressed_size} bytes uncompressed")
+    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+        raise ValueError(f"chunk claims {chunk.uncompressed_size} bytes uncompressed, more than "
+                         f"{MAX_CHUNK_BYTES >> 20} MiB")
     if chunk.compression == "zstd":
         import zstandard
 
@@ -88,7 +94,8 @@ def chunk_records(chunk: Any) -> list[Any]:
     elif chunk.compression == "lz4":
         import lz4.frame
 
-        data = lz4.frame.decompress(chunk.data)
+        # at most one byte past the claim: enough to see a chunk that holds more than it says
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=chunk.uncompressed_size + 1)
     elif chunk.compression == "":
         data = chunk.data
     else:
@@ -103,6 +110,8 @@ def chunk_records(chunk: Any) -> list[Any]:
         if pos + 9 > len(data):
             raise ValueError("chunk ends inside a record header")
         opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode not in _CHUNK_OPCODES:
+            raise ValueError(f"a record of opcode 0x{opcode:02x} inside a chunk at byte {pos}")
         if pos + 9 + length > len(data):
             raise ValueError("a record runs past the end of its chunk")
         body = data[pos + 9:pos + 9 + length]
