@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from ksyn_inspire.bench import cycle_bytes, limit_hz
@@ -184,3 +185,13 @@ def test_emulate_prints_pty_first_and_stops_on_sigterm() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_a_port_that_is_no_serial_device_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A regular file, a folder or /dev/null named as the port is the user's mistake (exit 2), not a device fault."""
+    text = tmp_path / "notes.txt"
+    text.write_text("x")
+    for port in (str(text), str(tmp_path), "/dev/null"):
+        code, _, err = run(capsys, "hand", "status", "--port", port)
+        assert code == 2 and f"{port}" in err and "not a serial device" in err and "Traceback" not in err, err
+    assert text.read_text() == "x"

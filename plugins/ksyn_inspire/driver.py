@@ -77,8 +77,24 @@ def _port_key(port: str) -> str:
 
 
 def _open_serial(port: str, baudrate: int) -> Any:
+    import stat
+
     import serial
 
+    from ksyn_runtime.errors import UserInputError
+
+    try:
+        mode = os.stat(port).st_mode
+    except OSError:
+        mode = None                    # missing or unreadable: pyserial names why (a device fault, exit 1)
+    if mode is not None and not stat.S_ISCHR(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a regular file" if stat.S_ISREG(mode) else "not a device"
+        raise UserInputError(f"--port {port}: not a serial device ({kind}); name the hand's adapter, e.g. "
+                             "/dev/ttyUSB0, or the PTY 'ksyn hand emulate' prints")
+    if mode is not None and os.path.realpath(port) in ("/dev/null", "/dev/zero", "/dev/full", "/dev/random",
+                                                       "/dev/urandom"):
+        raise UserInputError(f"--port {port}: not a serial device; name the hand's adapter, e.g. /dev/ttyUSB0, "
+                             "or the PTY 'ksyn hand emulate' prints")
     try:
         return serial.Serial(port, baudrate=baudrate, bytesize=8, parity="N", stopbits=1, timeout=0,
                              write_timeout=1.0, exclusive=True)
