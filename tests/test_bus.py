@@ -51,6 +51,8 @@ def test_default_zenoh_config_has_no_sockets_and_no_scouting():
     assert conf["mode"] == "peer"
     assert config_dict({}, listen="tcp/127.0.0.1:7447")["mode"] == "router"
     assert config_dict({}, connect=["tcp/127.0.0.1:7447"])["mode"] == "client"
+    twice = config_dict({}, listen=["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7447"], connect=["tcp/127.0.0.1:7448"] * 2)
+    assert twice["listen/endpoints"] == ["tcp/127.0.0.1:7447"] and twice["connect/endpoints"] == ["tcp/127.0.0.1:7448"]
 
 
 @pytest.mark.parametrize("endpoint, match", [

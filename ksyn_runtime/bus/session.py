@@ -86,8 +86,9 @@ def config_dict(settings: dict[str, Any] | None = None, listen: str | list[str] 
     settings = dict(settings or {})
     allow = bool(settings.get("allow_remote_hosts", False))
     secure = security is not None
-    listen_eps = _as_list(listen) or _as_list(settings.get("listen"))
-    connect_eps = _as_list(connect) or _as_list(settings.get("connect"))
+    # an endpoint given twice is one endpoint (zenoh would bind it twice and call the port in use)
+    listen_eps = list(dict.fromkeys(_as_list(listen) or _as_list(settings.get("listen"))))
+    connect_eps = list(dict.fromkeys(_as_list(connect) or _as_list(settings.get("connect"))))
     mode = settings.get("mode", "auto")
     if mode == "auto":      # a process others connect to routes between them (peers do not forward)
         mode = "router" if listen_eps else ("client" if connect_eps else "peer")
