@@ -337,13 +337,8 @@ FLAGS = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(FLAGS))
-def test_bad_flags_are_one_line_and_exit_2(name, tmp_path, capsys):
-    argv, words = FLAGS[name]
-    task = str(ROOT / "tasks" / "mount_bulb.yaml")
-    argv = [task if a == "TASK" else a for a in argv]
-    if argv[0] == "run":
-        argv += ["--log-dir", str(tmp_path), "--quiet"]
+def assert_one_line_exit_2(argv: list[str], words: str, capsys) -> None:
+    """`ksyn ARGV` exits 2 with one line on stderr that contains `words`, and no traceback."""
     try:
         code = main(argv)
     except SystemExit as exc:      # argparse's own errors
@@ -352,6 +347,16 @@ def test_bad_flags_are_one_line_and_exit_2(name, tmp_path, capsys):
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("name", sorted(FLAGS))
+def test_bad_flags_are_one_line_and_exit_2(name, tmp_path, capsys):
+    argv, words = FLAGS[name]
+    task = str(ROOT / "tasks" / "mount_bulb.yaml")
+    argv = [task if a == "TASK" else a for a in argv]
+    if argv[0] == "run":
+        argv += ["--log-dir", str(tmp_path), "--quiet"]
+    assert_one_line_exit_2(argv, words, capsys)
 
 
 # -- fuzz: any text is a task (or an error), never an exception of another kind ----------------------

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.writer import Writer
+from test_hostile_input import assert_one_line_exit_2
 
 from ksyn_runtime.cli import main
 from ksyn_runtime.errors import UserInputError
@@ -204,14 +205,7 @@ def test_out_of_range_flags_are_one_line_and_exit_2(argv, words, tmp_path, capsy
     if argv[:2] == ["bench", "mujoco"]:
         pytest.importorskip("mujoco")
     argv = [str(_json_log(tmp_path / "run.mcap")) if a == "LOG" else a for a in argv]
-    try:
-        code = main(argv)
-    except SystemExit as exc:      # argparse's own errors
-        code = exc.code
-    assert code == 2
-    err = capsys.readouterr().err
-    assert words in err and "Traceback" not in err, err
-    assert len(err.strip().splitlines()) == 1, err
+    assert_one_line_exit_2(argv, words, capsys)
 
 
 def test_schema_indent_zero_is_one_line(capsys):
