@@ -211,7 +211,7 @@ def test_spray_cleanser_on_the_physics_cell_sees_the_bottle_logs_its_trigger_and
 @pytest.mark.slow
 def test_spray_cleanser_lifts_the_bottle_and_the_press_pulls_the_trigger(spray_run):
     """Issue 11's done-when for the spray, as far as it holds: SUCCESS; the side grasp lifts the bottle >= 3 cm
-    and carries it with < 1 cm slip in the hand (its base in the tool frame: 0.77-0.87 cm measured); during the
+    and carries it with < 1 cm slip in the hand (its base in the tool frame: 0.65-0.93 cm measured); during the
     press the trigger is pulled further than when the press began and the pressing digits' forces rise. A run
     that loses the bottle in the lift or the carry (about 1 in 20 runs, seen under heavy load) fails with a sensed
     reason, and this test says so as an expected failure. The grip band's end (4.76 +- 0.5 N) is not
