@@ -260,3 +260,26 @@ def test_a_link_that_is_refused_or_unanswered_says_why_in_one_line_without_zenoh
     text = str(err.value)
     assert "\n" not in text and ".rs:" not in text and "cargo" not in text
     assert f"tcp/127.0.0.1:{port}" in text and "within 0.3 s" in text and "--security" in text
+
+
+def test_a_cancelled_query_raises_even_if_its_reply_had_come():
+    """A fast local node may answer before the caller cancels; what the caller gave up is not handed out."""
+    from types import SimpleNamespace
+
+    from ksyn_runtime.bus.clients import Pending
+
+    answered = Pending("ksyn/t/synergy/plan", dict, 1.0)
+    payload = SimpleNamespace(to_bytes=lambda: codec.encode({"ok": True}))
+    answered._on_reply(SimpleNamespace(ok=SimpleNamespace(payload=payload), err=None))
+    answered._on_done()
+    assert answered.done()
+    answered.cancel()
+    with pytest.raises(BusError, match="cancelled"):
+        answered.result()
+    waiting = Pending("ksyn/t/synergy/plan", dict, 1.0)
+    waiting.cancel()
+    with pytest.raises(BusError, match="cancelled"):
+        waiting.result()
+    waiting._on_reply(SimpleNamespace(ok=SimpleNamespace(payload=payload), err=None))   # late: ignored
+    with pytest.raises(BusError, match="cancelled"):
+        waiting.result()

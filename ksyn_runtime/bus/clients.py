@@ -91,15 +91,17 @@ class Pending(Generic[T]):
         return self._value
 
     def cancel(self) -> None:
-        """Give up on the reply; `result()` then raises `BusError`."""
-        if not self._event.is_set():
-            self._error = BusError(f"{self.key_expr}: cancelled")
-            if self._token is not None:
-                try:
-                    self._token.cancel()
-                except Exception:  # already finished
-                    pass
-            self._event.set()
+        """Give up on the reply; `result()` then raises `BusError`, also when a reply had already come
+        (a fast local node may answer before the caller cancels: what was given up is not handed out)."""
+        finished = self._event.is_set()
+        self._error = BusError(f"{self.key_expr}: cancelled")
+        self._value = None
+        if not finished and self._token is not None:
+            try:
+                self._token.cancel()
+            except Exception:  # already finished
+                pass
+        self._event.set()
 
 
 def query(session: Any, key_expr: str, request: Any, expected: type | tuple[type, ...] | None,
