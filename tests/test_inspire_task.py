@@ -6,13 +6,14 @@ import contextlib
 import json
 import re
 import select
-import signal
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from ksyn_runtime.procs import stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,12 +28,7 @@ def emulated_hand(*args: str) -> Iterator[str]:
         assert ready, "the emulator printed no PTY line within 30 s"
         yield emu.stdout.readline().split()[1]
     finally:
-        emu.send_signal(signal.SIGTERM)
-        try:
-            emu.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            emu.kill()
-            emu.wait()
+        stop_process(emu)
 
 
 @pytest.mark.slow

@@ -24,6 +24,7 @@ import pytest
 from ksyn_runtime.bus import open_cell
 from ksyn_runtime.cellconfig import load_cell, parse_cell
 from ksyn_runtime.messages import HandCommand, HandGoal
+from ksyn_runtime.procs import stop_process
 from ksyn_runtime.registry import get_plugin_manager
 
 TESTS = Path(__file__).resolve().parent
@@ -65,13 +66,7 @@ class Served:
         raise AssertionError(f"no READY line from {self.proc.args[-8:]}; stderr:\n{self.stderr[-3000:]}")
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc, timeout_s=15.0)
         self.stderr = self.proc.stderr.read() if self.proc.stderr else ""
         return self.proc.returncode
 

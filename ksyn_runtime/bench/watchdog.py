@@ -29,6 +29,7 @@ import time
 from typing import Any
 
 from ksyn_runtime.errors import UserInputError
+from ksyn_runtime.procs import stop_process
 
 #: The commander: a goal from the current posture towards `target`, then heartbeats (or a stop).
 COMMANDER = r"""
@@ -248,12 +249,7 @@ def run_watchdog_bench(trials: int = 20, hand: str = "sim", promise_ms: float = 
         release_session()
     finally:
         for proc in reversed(procs):
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            stop_process(proc, signal.SIGINT, timeout_s=5.0)
     k = sorted(r["kill_to_still_ms"] for r in kills)
     c = sorted(r["last_command_to_still_ms"] for r in kills)
     s = sorted(r["stop_to_still_ms"] for r in stops)
