@@ -272,6 +272,14 @@ def test_the_plugin_answers_default_model_hooks_only_for_a_mujoco_cell():
 # ---- end to end: mount_bulb on the physics cell, judged from the log's world truth ----------------
 
 
+def logged_run(tmp_path_factory, task: Path, name: str) -> tuple:
+    """`task` run on the physics cell with its MCAP in a fresh temporary folder: (result, log path)."""
+    from ksyn_runtime.tasks.runner import run_task
+
+    log = tmp_path_factory.mktemp(name) / "run.mcap"
+    return run_task(task, cell_path=CELL, log_path=log, progress=None), str(log)
+
+
 def world_samples(log: str, cell: str = "mujoco") -> list[dict]:
     from ksyn_runtime.recording.reader import iter_samples
 

@@ -18,7 +18,7 @@ pytest.importorskip("mujoco")
 
 from ksyn_mujoco.handspec import hand_facts  # noqa: E402
 from ksyn_mujoco.worldlog import object_in_tool, slip_m  # noqa: E402
-from test_mujoco import bulb_track, world_samples  # noqa: E402  (the world log's readers)
+from test_mujoco import bulb_track, logged_run, world_samples  # noqa: E402  (the world log's readers)
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "tasks" / "mount_bulb.yaml"
@@ -106,11 +106,7 @@ def manipulation_grip(states: list) -> tuple[object, object]:
 
 @pytest.fixture(scope="module")
 def bulb_run(tmp_path_factory):
-    from ksyn_runtime.tasks.runner import run_task
-
-    log = tmp_path_factory.mktemp("bulb") / "run.mcap"
-    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None)
-    return result, str(log)
+    return logged_run(tmp_path_factory, TASK, "bulb")
 
 
 @pytest.mark.slow

@@ -25,6 +25,7 @@ from ksyn_mujoco.spray import (  # noqa: E402
     spring_torque_nm,
     travel_m,
 )
+from test_mujoco import logged_run, world_samples  # noqa: E402  (the world log's readers)
 
 from ksyn_runtime.cellconfig import load_cell  # noqa: E402
 
@@ -160,12 +161,6 @@ def test_a_grasp_that_pushed_the_object_away_says_which_digits_lost_it():
 
 
 # ---- end to end: spray_cleanser on the physics cell, judged from the log's world truth ----------
-def world_samples(log: str) -> list[dict]:
-    from ksyn_runtime.recording.reader import iter_samples
-
-    return [s for _, s in iter_samples(log, "ksyn/mujoco/world/objects")]
-
-
 def carry_figures(samples: list[dict], until_s: float) -> tuple[float, float]:
     """The bottle's lift above where it stood (m) and its slip in the hand (m, its base in the tool frame) while
     lifted >= 3 cm before `until_s` (the lift and the carry: the hand holds it there without manipulating it)."""
@@ -183,11 +178,7 @@ def carry_figures(samples: list[dict], until_s: float) -> tuple[float, float]:
 
 @pytest.fixture(scope="module")
 def spray_run(tmp_path_factory):
-    from ksyn_runtime.tasks.runner import run_task
-
-    log = tmp_path_factory.mktemp("spray") / "run.mcap"
-    result = run_task(TASK, cell_path=CELL, log_path=log, progress=None)
-    return result, str(log)
+    return logged_run(tmp_path_factory, TASK, "spray")
 
 
 @pytest.mark.slow
